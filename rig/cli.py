@@ -1,0 +1,75 @@
+"""``vfish``: the command line of the rig.
+
+Every subcommand lives in the package that owns it and is reached here by dotted name, imported only
+when called, so ``vfish --help`` stays fast and ``rig`` imports no other package. Each target is a
+``main(argv) -> int`` that builds its own ``argparse`` parser with ``prog="vfish NAME"``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: subcommand -> (module:function, one-line help)
+COMMANDS = {
+    "sim": ("rig.launcher:sim_main", "run the whole loop on the simulated camera"),
+    "run": ("rig.launcher:run_main", "run the whole loop on the configured hardware"),
+    "node": ("rig.nodes:node_main", "run one node (what a systemd unit runs)"),
+    "synth": ("sim.synth:main", "write a synthetic fish video and its ground truth"),
+    "track": ("tracker.cli:track_main", "track a fish in a video file offline"),
+    "eval": ("tracker.evaluate:main", "tracking accuracy of a Poses CSV against ground truth"),
+    "learn": ("animator.cli:learn_main", "fit the swimming motion model from a Poses CSV"),
+    "render": ("display.cli:render_main", "render the virtual fish swimming to a video, headless"),
+    "bench": ("rig.bench:main", "benchmarks: latency, wire, track, render, soak"),
+    "status": ("rig.status:main", "live stats of a running rig"),
+    "control": ("rig.control:main", "send a command (behaviour switch) to a running rig"),
+    "capture": ("capture.cli:main", "camera tools: list V4L2 devices and formats"),
+    "config": ("rig.config_cli:main", "show the effective config or check a config file"),
+    "systemd": ("rig.systemd:main", "install systemd units for the rig's nodes"),
+}
+
+
+def resolve(target: str):
+    module, _, func = target.partition(":")
+    return getattr(importlib.import_module(module), func)
+
+
+def usage() -> str:
+    width = max(map(len, COMMANDS))
+    lines = ["usage: vfish COMMAND [options]   (vfish COMMAND --help for its options)", "", "commands:"]
+    lines += [f"  {name:<{width}}  {help_}" for name, (_, help_) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    if argv[0] == "--version":
+        from rig import version
+
+        print(version.describe())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"vfish: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    try:
+        func = resolve(COMMANDS[name][0])
+    except (ImportError, AttributeError) as exc:
+        print(f"vfish {name}: not available in this installation ({exc})", file=sys.stderr)
+        return 2
+    from rig.errors import VfishError
+
+    try:
+        return int(func(rest) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except VfishError as exc:
+        print(f"vfish {name}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

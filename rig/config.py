@@ -1,0 +1,310 @@
+"""The rig's configuration: one TOML file, one typed section per package.
+
+Each package owns its section as a dataclass in ``<pkg>/config.py``; ``rig`` owns ``[fish]``, ``[rig]``
+and ``[record]``. Sections are found by dotted name (:data:`SECTIONS`), imported only when needed, so
+``rig`` imports none of the other packages at import time.
+
+A section dataclass declares, for each field, a default and optionally in ``field(metadata=...)``:
+
+- ``help``: one line for ``vfish config show`` and the example config;
+- ``min`` / ``max``: an inclusive numeric range;
+- ``choices``: the allowed values.
+
+Every key has a default, so an empty file (or none) is a valid config. Unknown sections or keys, wrong
+types and out-of-range values raise :class:`ConfigError` naming the file, the key and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rig import body
+from rig.errors import VfishError
+
+#: section name -> "module:DataclassName"
+SECTIONS = {
+    "fish": "rig.config:FishConfig",
+    "rig": "rig.config:RigConfig",
+    "record": "rig.config:RecordConfig",
+    "capture": "capture.config:CaptureConfig",
+    "sim": "sim.config:SimConfig",
+    "tracker": "tracker.config:TrackerConfig",
+    "animator": "animator.config:AnimatorConfig",
+    "display": "display.config:DisplayConfig",
+}
+
+
+class ConfigError(VfishError, ValueError):
+    """A config file, section or key is wrong; the message names which and what was expected."""
+
+
+def _meta(help, **kw):
+    return dict(help=help, **kw)
+
+
+@dataclass
+class FishConfig:
+    """[fish]: the bone chain that tracker, sim truth, animator and display all share."""
+
+    length_mm: float = field(default=40.0, metadata=_meta("body length of the fish, snout to tail tip (mm)", min=1.0, max=1000.0))
+    n_bones: int = field(default=8, metadata=_meta("number of bones N in the chain", min=1, max=64))
+    bone_fractions: list[float] = field(
+        default_factory=list,
+        metadata=_meta("bone lengths as fractions of body length, head first (empty: N equal bones)"),
+    )
+
+    def __post_init__(self):
+        if self.bone_fractions:
+            if len(self.bone_fractions) != self.n_bones:
+                raise ValueError(
+                    f"bone_fractions: expected {self.n_bones} values (n_bones), got {len(self.bone_fractions)}"
+                )
+            if any(f <= 0 for f in self.bone_fractions):
+                raise ValueError("bone_fractions: expected positive values")
+
+    @property
+    def fractions(self) -> np.ndarray:
+        """Bone-length fractions, normalised to sum to 1, shape (N,)."""
+        return body.bone_fractions(self.n_bones, self.bone_fractions or None)
+
+
+@dataclass
+class RigConfig:
+    """[rig]: where the nodes meet. Endpoints left empty become ipc sockets in the runtime directory."""
+
+    runtime_dir: str = field(
+        default="", metadata=_meta("folder for the ipc sockets (empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
+    )
+    capture_endpoint: str = field(default="", metadata=_meta("where the capture node publishes frame and stats"))
+    tracker_endpoint: str = field(default="", metadata=_meta("where the tracker node publishes pose and stats"))
+    animator_endpoint: str = field(default="", metadata=_meta("where the animator node publishes stimulus and stats"))
+    display_endpoint: str = field(default="", metadata=_meta("where the display node publishes shown and stats"))
+    control_endpoint: str = field(default="", metadata=_meta("where `vfish control` publishes commands to the nodes"))
+    allow_remote: bool = field(
+        default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
+    )
+    hwm: int = field(default=4, metadata=_meta("send/receive high-water mark of data sockets (messages)", min=1, max=10000))
+    ready_timeout_s: float = field(
+        default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
+    )
+    stats_interval_s: float = field(default=1.0, metadata=_meta("how often each node publishes stats (s)", min=0.05, max=60.0))
+    log_level: str = field(default="info", metadata=_meta("log level of the nodes", choices=["debug", "info", "warning", "error"]))
+
+    def resolved_runtime_dir(self) -> Path:
+        if self.runtime_dir:
+            return Path(self.runtime_dir)
+        if os.environ.get("RUNTIME_DIRECTORY"):
+            return Path(os.environ["RUNTIME_DIRECTORY"].split(":")[0])
+        if os.environ.get("XDG_RUNTIME_DIR"):
+            return Path(os.environ["XDG_RUNTIME_DIR"]) / "vfish"
+        return Path(f"/tmp/vfish-{os.getuid()}")
+
+    def endpoint(self, node: str) -> str:
+        """The endpoint a node (``capture``, ``tracker``, ``animator``, ``display``, ``control``) binds."""
+        value = getattr(self, f"{node}_endpoint", None)
+        if value is None:
+            raise KeyError(f"no endpoint for node {node!r}")
+        if value:
+            return value
+        return f"ipc://{self.resolved_runtime_dir() / (node + '.sock')}"
+
+
+@dataclass
+class RecordConfig:
+    """[record]: lossless recording of the camera frames inside the capture process."""
+
+    enabled: bool = field(default=False, metadata=_meta("record the camera frames (also: --record DIR)"))
+    dir: str = field(default="", metadata=_meta("where recordings go (empty: inside the session folder)"))
+    codec: str = field(default="ffv1", metadata=_meta("video codec", choices=["ffv1", "raw"]))
+    rotate_mb: int = field(default=2000, metadata=_meta("start a new file after this many MB", min=1, max=10_000_000))
+    rotate_s: float = field(default=600.0, metadata=_meta("start a new file after this many seconds", min=1.0, max=86400.0))
+    queue_frames: int = field(default=256, metadata=_meta("frames the writer may hold before it drops", min=1, max=100000))
+    min_free_mb: int = field(default=500, metadata=_meta("stop recording when less disk than this is left (MB)", min=0, max=10_000_000))
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _type_name(tp) -> str:
+    origin = typing.get_origin(tp)
+    if origin is list:
+        (arg,) = typing.get_args(tp) or (object,)
+        return f"a list of {_type_name(arg)}s"
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp, str(tp))
+
+
+def _coerce(value, tp, where):
+    """Check a TOML value against a field type; ints are accepted for floats."""
+    origin = typing.get_origin(tp)
+    if origin is list:
+        (arg,) = typing.get_args(tp) or (object,)
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+        return [_coerce(v, arg, f"{where}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{where}: unsupported field type {tp!r}")
+
+
+def section_class(name: str):
+    """Import the dataclass of a config section by its dotted name in :data:`SECTIONS`."""
+    target = SECTIONS[name]
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def build_section(name: str, table: dict, source: str = "<config>"):
+    """Validate one TOML table against its section dataclass and build it."""
+    cls = section_class(name)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values = {}
+    for key, value in table.items():
+        where = f"{source}: [{name}] {key}"
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise ConfigError(f"{where}: unknown key (known keys: {known})")
+        meta = fields[key].metadata
+        v = _coerce(value, hints[key], where)
+        if "choices" in meta and v not in meta["choices"]:
+            raise ConfigError(f"{where}: expected one of {', '.join(map(repr, meta['choices']))}, got {v!r}")
+        lo, hi = meta.get("min"), meta.get("max")
+        for item in v if isinstance(v, list) else [v]:
+            if isinstance(item, (int, float)) and not isinstance(item, bool):
+                if (lo is not None and item < lo) or (hi is not None and item > hi):
+                    raise ConfigError(f"{where}: expected a value in [{lo}, {hi}], got {item!r}")
+        values[key] = v
+    try:
+        return cls(**values)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{source}: [{name}] {exc}") from None
+
+
+class Config:
+    """The effective rig configuration: one attribute per section (``config.fish``, ``config.tracker``)."""
+
+    def __init__(self, sections: dict, source: str = "<defaults>"):
+        self._sections = dict(sections)
+        self.source = source
+
+    def __getattr__(self, name):
+        sections = self.__dict__.get("_sections", {})
+        if name in sections:
+            return sections[name]
+        if name in SECTIONS:
+            sections[name] = section_class(name)()
+            return sections[name]
+        raise AttributeError(name)
+
+    def section_names(self):
+        return list(SECTIONS)
+
+    def to_dict(self) -> dict:
+        """Every section and key with its effective value (TOML-ready)."""
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+    def to_toml(self, with_help: bool = False) -> str:
+        return dumps_toml(self, with_help=with_help)
+
+
+def load_config(path=None, overrides: dict | None = None) -> Config:
+    """Load and validate a rig config.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A TOML file. ``None`` gives every default.
+    overrides : dict, optional
+        ``{section: {key: value}}`` applied on top of the file (e.g. from command-line flags).
+
+    Raises
+    ------
+    ConfigError
+        With the file, the key and what was expected.
+    """
+    tables: dict = {}
+    source = "<defaults>"
+    if path is not None:
+        source = str(path)
+        p = Path(path)
+        try:
+            raw = p.read_bytes()
+        except FileNotFoundError:
+            raise ConfigError(f"{source}: no such config file") from None
+        except OSError as exc:
+            raise ConfigError(f"{source}: cannot read ({exc.strerror})") from None
+        try:
+            tables = tomllib.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise ConfigError(f"{source}: not UTF-8 text") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+    for name, table in (overrides or {}).items():
+        tables.setdefault(name, {})
+        if not isinstance(tables[name], dict):
+            continue
+        tables[name] = {**tables[name], **table}
+    sections = {}
+    for name, table in tables.items():
+        if name not in SECTIONS:
+            raise ConfigError(f"{source}: [{name}]: unknown section (known: {', '.join(SECTIONS)})")
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: {name}: expected a [{name}] table, got {table!r}")
+        sections[name] = build_section(name, table, source)
+    return Config(sections, source)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def dumps_toml(config: Config, with_help: bool = False) -> str:
+    """The config as TOML text; with ``with_help``, every key preceded by its help line."""
+    lines = []
+    for name in SECTIONS:
+        section = getattr(config, name)
+        cls = type(section)
+        lines.append(f"[{name}]")
+        if with_help and cls.__doc__:
+            lines.append(f"# {cls.__doc__.strip().splitlines()[0]}")
+        for f in dataclasses.fields(cls):
+            if with_help and f.metadata.get("help"):
+                extra = ""
+                if "choices" in f.metadata:
+                    extra = f" (one of: {', '.join(map(str, f.metadata['choices']))})"
+                elif "min" in f.metadata or "max" in f.metadata:
+                    extra = f" (range {f.metadata.get('min')} to {f.metadata.get('max')})"
+                lines.append(f"# {f.metadata['help']}{extra}")
+            lines.append(f"{f.name} = {_toml_value(getattr(section, f.name))}")
+        lines.append("")
+    return "\n".join(lines)
