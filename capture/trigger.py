@@ -1,0 +1,850 @@
+"""The serial trigger box, host side: line protocol, clock fit, pulse log and frame-to-pulse pairing.
+
+The box (``capture/firmware/vfish_trigger``, protocol in ``capture/firmware/PROTOCOL.md``) fires the
+camera's trigger input at a rate the host sets and reports every pulse as ``P <index> <t_us>`` with its
+own microsecond clock. The host
+
+- maps box microseconds to CLOCK_MONOTONIC nanoseconds with a running linear fit (:class:`ClockFit`)
+  of ``PING``/``PONG`` round trips (offset, drift, residual and an error bound are reported);
+- keeps a log of pulses (:class:`PulseLog`): a gap in the reported indices is a *missed pulse* (a
+  report lost on the way; the box fires every index), whose box time is interpolated from its
+  neighbours and flagged;
+- pairs each camera frame with its pulse (:class:`PulsePairer`) by sequence and interval, so the frame's
+  ``t_exposure_ns`` is the pulse instant and its ``trigger`` the pulse index; a pulse that gets no frame
+  is a *dropped frame*, a frame that matches no pulse is *unpaired* (``trigger = -1``), never guessed;
+- reconnects with back-off when the port goes away (:class:`TriggerBox`). Each connection is an
+  *epoch*: the box restarts its index at 0 on ``START`` and may have rebooted, so the clock fit starts
+  again and pulse indices of the new epoch continue after the last one of the previous epoch (global
+  indices never repeat). Frames exposed while the box was unreachable match no pulse and stay unpaired.
+
+Only this module (and the serial port it opens) talks to pyserial.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rig.errors import VfishError
+
+log = logging.getLogger(__name__)
+
+PROTOCOL_VERSION = 1
+
+
+class TriggerError(VfishError):
+    """The trigger box cannot be opened, does not answer, or answered what it should not."""
+
+
+# ----------------------------------------------------------------------------------------------
+# protocol
+
+
+@dataclass(frozen=True)
+class Message:
+    """One parsed line from the box.
+
+    Attributes
+    ----------
+    kind : str
+        ``"P"`` pulse, ``"E"`` input edge, ``"PONG"``, ``"OK"``, ``"ERR"``, ``"VFT"`` (hello), ``"L"``
+        (lines lost by the box), ``"STATUS"``.
+    fields : tuple of str
+        The remaining space-separated fields.
+    """
+
+    kind: str
+    fields: tuple
+
+
+def parse_line(line: str) -> Message:
+    """Parse one protocol line (without its newline).
+
+    Raises
+    ------
+    ValueError
+        For an empty line, an unknown kind or a malformed pulse/edge/pong line (naming the line).
+    """
+    parts = line.strip().split()
+    if not parts:
+        raise ValueError("line: empty")
+    kind, rest = parts[0], tuple(parts[1:])
+    expected = {"P": 2, "E": 3, "PONG": 2, "L": 1}
+    if kind in expected:
+        if len(rest) != expected[kind] or not all(_is_int(f) for f in rest):
+            raise ValueError(f"line {line!r}: expected {kind} followed by {expected[kind]} integers")
+    elif kind not in ("OK", "ERR", "VFT", "STATUS"):
+        raise ValueError(f"line {line!r}: unknown message {kind!r}")
+    return Message(kind, rest)
+
+
+def _is_int(s: str) -> bool:
+    return s.lstrip("-").isdigit()
+
+
+def format_rate(rate_hz: float) -> str:
+    """The ``RATE`` command for a pulse rate in Hz (sent as integer millihertz)."""
+    if not (0.001 <= rate_hz <= 10_000.0):
+        raise ValueError(f"rate_hz: expected 0.001 to 10000 Hz, got {rate_hz!r}")
+    return f"RATE {int(round(rate_hz * 1000))}"
+
+
+# ----------------------------------------------------------------------------------------------
+# clock fit
+
+
+@dataclass
+class FitResult:
+    """A fit of box microseconds to host CLOCK_MONOTONIC nanoseconds: ``t_ns = t0_ns + slope * (box_us - x0_us)``.
+
+    Falsy when there was no usable fit; ``reason`` then says why.
+
+    Attributes
+    ----------
+    ok : bool
+    reason : str
+    x0_us, t0_ns : int
+        Reference point of the fit (box µs, host ns).
+    slope : float
+        Host ns per box µs (1000 for a perfect box clock).
+    drift_ppm : float
+        How fast the box clock runs, in parts per million (positive: the box clock runs fast).
+    offset_ns : int
+        Host time at box time 0 (``t_ns(0)``).
+    residual_ns : float
+        RMS of the fit residuals of the samples used.
+    bound_ns : float
+        Error bound of a mapped time: the largest residual plus the largest half round trip of the
+        samples used (each sample's box time lies within its round trip).
+    n : int
+        Samples used.
+    """
+
+    ok: bool
+    reason: str = ""
+    x0_us: int = 0
+    t0_ns: int = 0
+    slope: float = 1000.0
+    drift_ppm: float = 0.0
+    offset_ns: int = 0
+    residual_ns: float = float("nan")
+    bound_ns: float = float("nan")
+    n: int = 0
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def to_ns(self, box_us) -> int:
+        """Host CLOCK_MONOTONIC ns of a box time (µs)."""
+        return int(self.t0_ns + round(self.slope * (int(box_us) - self.x0_us)))
+
+    def as_dict(self) -> dict:
+        return {
+            "ok": self.ok, "reason": self.reason, "offset_ns": self.offset_ns, "drift_ppm": self.drift_ppm,
+            "residual_ns": self.residual_ns, "bound_ns": self.bound_ns, "n": self.n,
+        }
+
+
+class ClockFit:
+    """Running linear fit of box µs -> host CLOCK_MONOTONIC ns from round trips.
+
+    A sample is a ``PING`` sent at host ``t_send_ns`` answered by ``PONG`` with box time ``box_us``
+    received at ``t_recv_ns``: the box read its clock somewhere in between, estimated at the midpoint
+    with an error of at most half the round trip. The fit uses the last ``window`` samples, of which
+    the better half by round trip (the ones least delayed by the USB stack and the scheduler).
+
+    Parameters
+    ----------
+    window : int
+        Samples kept (>= 2).
+    """
+
+    def __init__(self, window: int = 200):
+        if window < 2:
+            raise ValueError(f"window: expected >= 2, got {window!r}")
+        self.window = int(window)
+        self._samples: deque = deque(maxlen=self.window)
+        self._fit = FitResult(False, "no round trips yet")
+        self._lock = threading.Lock()
+
+    def reset(self) -> None:
+        """Forget every sample (a new box epoch: it may have rebooted)."""
+        with self._lock:
+            self._samples.clear()
+            self._fit = FitResult(False, "no round trips yet")
+
+    def add(self, box_us: int, t_send_ns: int, t_recv_ns: int) -> FitResult:
+        """Add one round trip and refit; returns the new fit."""
+        if t_recv_ns < t_send_ns:
+            raise ValueError(f"t_recv_ns: expected >= t_send_ns, got {t_recv_ns} < {t_send_ns}")
+        with self._lock:
+            self._samples.append((int(box_us), (int(t_send_ns) + int(t_recv_ns)) // 2, (int(t_recv_ns) - int(t_send_ns)) / 2))
+            self._fit = fit_clock(np.array(self._samples, dtype=float).reshape(-1, 3))
+            return self._fit
+
+    @property
+    def result(self) -> FitResult:
+        with self._lock:
+            return self._fit
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+
+def fit_clock(samples: np.ndarray) -> FitResult:
+    """Least-squares line through round-trip samples.
+
+    Parameters
+    ----------
+    samples : ndarray, shape (n, 3), float
+        Columns box µs, host midpoint ns, half round trip ns.
+
+    Returns
+    -------
+    FitResult
+        Falsy with a reason for fewer than 2 samples or all samples at one box time.
+    """
+    samples = np.asarray(samples, dtype=float)
+    if samples.ndim != 2 or samples.shape[1] != 3:
+        raise ValueError(f"samples: expected shape (n, 3), got {samples.shape}")
+    if len(samples) < 2:
+        return FitResult(False, f"{len(samples)} round trip(s), need 2")
+    half = samples[:, 2]
+    keep = half <= np.median(half) if len(samples) >= 6 else np.ones(len(samples), bool)
+    s = samples[keep]
+    x0, t0 = s[0, 0], s[0, 1]
+    x = s[:, 0] - x0
+    y = s[:, 1] - t0
+    if np.ptp(x) <= 0:
+        return FitResult(False, "every round trip at the same box time")
+    if len(s) == 2:
+        slope = (y[1] - y[0]) / (x[1] - x[0])
+        intercept = y[0] - slope * x[0]
+    else:
+        slope, intercept = np.polyfit(x, y, 1)
+    res = y - (intercept + slope * x)
+    t0_ns = int(round(t0 + intercept))
+    fit = FitResult(
+        True,
+        x0_us=int(x0),
+        t0_ns=t0_ns,
+        slope=float(slope),
+        drift_ppm=float((1000.0 / slope - 1.0) * 1e6),
+        residual_ns=float(np.sqrt(np.mean(res**2))),
+        bound_ns=float(np.max(np.abs(res)) + np.max(s[:, 2])),
+        n=int(len(s)),
+    )
+    fit.offset_ns = fit.to_ns(0)
+    return fit
+
+
+# ----------------------------------------------------------------------------------------------
+# pulse log
+
+
+@dataclass
+class Pulse:
+    """One trigger pulse.
+
+    Attributes
+    ----------
+    index : int
+        Global pulse index: the box's index plus the base of its epoch (never repeats across reconnects).
+    box_us : int
+        The box's clock at the pulse (interpolated for a missed report).
+    epoch : int
+        Connection the pulse belongs to (0, 1, ...).
+    reported : bool
+        False for a pulse whose report was lost (inferred from an index gap).
+    t_arrival_ns : int
+        When its report reached the host (0 when inferred).
+    conn : int
+        Connection (serial port session) it was reported on: its box clock is mapped by that
+        connection's clock fit.
+    """
+
+    index: int
+    box_us: int
+    epoch: int
+    reported: bool = True
+    t_arrival_ns: int = 0
+    conn: int = 0
+
+
+class PulseLog:
+    """Thread-safe log of the pulses of all epochs, in index order, with missed reports filled in.
+
+    Parameters
+    ----------
+    period_us : float
+        Nominal pulse period in box µs (for interval checks).
+    keep : int
+        Pulses kept for pairing (older ones are forgotten; counts stay).
+    interval_tolerance : float
+        A reported interval differing from the nominal one by more than this fraction is logged.
+    """
+
+    def __init__(self, period_us: float = 0.0, keep: int = 20000, interval_tolerance: float = 0.25):
+        self.period_us = float(period_us)
+        self.keep = int(keep)
+        self.interval_tolerance = float(interval_tolerance)
+        self.pulses: deque = deque(maxlen=self.keep)
+        self.missed: list[int] = []  # global indices whose report never arrived
+        self.bad_intervals: list[tuple[int, float]] = []  # (global index, interval µs)
+        self.epoch = -1
+        self.base = 0  # global index of box index 0 in the current epoch
+        self.next_global = 0
+        self.reported = 0
+        self.cond = threading.Condition()
+
+    def new_epoch(self) -> int:
+        """Start a new epoch: box indices restart at 0 and continue the global count."""
+        with self.cond:
+            self.epoch += 1
+            self.base = self.next_global
+            self.cond.notify_all()
+            return self.epoch
+
+    def add(self, box_index: int, box_us: int, t_arrival_ns: int, conn: int = 0) -> list[int]:
+        """Log a reported pulse; returns the global indices of reports found missing before it."""
+        with self.cond:
+            g = self.base + int(box_index)
+            last = self.pulses[-1] if self.pulses and self.pulses[-1].epoch == self.epoch else None
+            missing: list[int] = []
+            if g < self.next_global:
+                log.warning("trigger box: pulse %d reported out of order (expected %d), ignored", g, self.next_global)
+                return missing
+            if last is not None and g > last.index + 1:
+                n = g - last.index
+                for k in range(1, n):
+                    bt = int(round(last.box_us + (box_us - last.box_us) * k / n))
+                    self.pulses.append(Pulse(last.index + k, bt, self.epoch, reported=False, conn=conn))
+                    missing.append(last.index + k)
+                self.missed.extend(missing)
+            elif last is None and g > self.base:
+                missing = list(range(self.base, g))  # the first reports of this epoch were lost; times unknown
+                self.missed.extend(missing)
+            if last is not None and self.period_us > 0:
+                interval = (box_us - last.box_us) / (g - last.index)
+                if abs(interval - self.period_us) > self.interval_tolerance * self.period_us:
+                    self.bad_intervals.append((g, float(interval)))
+            self.pulses.append(Pulse(g, int(box_us), self.epoch, True, int(t_arrival_ns), int(conn)))
+            self.next_global = g + 1
+            self.reported += 1
+            self.cond.notify_all()
+            return missing
+
+    def snapshot(self, after_index: int = -1) -> list[Pulse]:
+        """The pulses with a global index above ``after_index``, oldest first."""
+        with self.cond:
+            if not self.pulses or self.pulses[-1].index <= after_index:
+                return []
+            items = list(self.pulses)
+        start = bisect.bisect_right([p.index for p in items], after_index)
+        return items[start:]
+
+    def last(self) -> Pulse | None:
+        with self.cond:
+            return self.pulses[-1] if self.pulses else None
+
+
+# ----------------------------------------------------------------------------------------------
+# pairing
+
+
+@dataclass
+class Pairing:
+    """The pulse a frame was paired with: truthy when paired.
+
+    Attributes
+    ----------
+    trigger : int
+        Global pulse index, -1 when unpaired.
+    t_exposure_ns : int
+        The pulse instant (CLOCK_MONOTONIC ns) when paired, else the frame's own stamp.
+    reason : str
+        Why a frame was not paired (empty when it was).
+    inferred : bool
+        The pulse's report was lost; its time is interpolated.
+    skipped : list of int
+        Pulses passed over since the previous pairing (they got no frame: dropped frames).
+    """
+
+    trigger: int
+    t_exposure_ns: int
+    reason: str = ""
+    inferred: bool = False
+    skipped: list = field(default_factory=list)
+
+    def __bool__(self) -> bool:
+        return self.trigger >= 0
+
+
+class PulsePairer:
+    """Pair frames with trigger pulses by sequence and interval.
+
+    A frame carries its camera index and its own stamp ``t_frame_ns`` (driver timestamp or arrival),
+    which lags its exposure by a latency that the pairer learns (median of recent pairs). The frame's
+    exposure is expected at ``t_frame_ns - latency``. The candidate pulse is the one the camera index
+    predicts (previous pulse + camera index step) when it lies within ``sequence_tolerance`` periods of
+    the expected time, else the nearest later pulse within ``tolerance`` periods; without either the frame
+    is unpaired. The first frame (no latency known) pairs with the earliest pulse after the last one
+    paired that lies before it and within ``max_latency_ns``.
+
+    Parameters
+    ----------
+    period_ns : float
+        Nominal pulse period (ns), > 0.
+    tolerance, sequence_tolerance : float
+        Fractions of a period.
+    max_latency_ns : int
+        Longest plausible exposure-to-stamp latency.
+    latency_window : int
+        Pairs in the running latency median.
+    """
+
+    def __init__(self, period_ns: float, tolerance: float = 0.45, sequence_tolerance: float = 0.6,
+                 max_latency_ns: int = 200_000_000, latency_window: int = 31):
+        if not period_ns > 0:
+            raise ValueError(f"period_ns: expected > 0, got {period_ns!r}")
+        if not 0 < tolerance <= 0.5:
+            raise ValueError(f"tolerance: expected in (0, 0.5], got {tolerance!r}")
+        self.period_ns = float(period_ns)
+        self.tolerance = float(tolerance)
+        self.sequence_tolerance = float(sequence_tolerance)
+        self.max_latency_ns = int(max_latency_ns)
+        self._lat: deque = deque(maxlen=int(latency_window))
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_trigger = -1
+        self.last_camera = None
+        self._lat.clear()
+
+    @property
+    def latency_ns(self) -> float | None:
+        """Median exposure-to-stamp latency of recent pairs (None before the first pair)."""
+        return float(np.median(self._lat)) if self._lat else None
+
+    def expected_exposure_ns(self, t_frame_ns: int) -> int | None:
+        lat = self.latency_ns
+        return None if lat is None else int(t_frame_ns - lat)
+
+    def pair(self, camera_index: int, t_frame_ns: int, pulses: list[tuple[int, int, bool]]) -> Pairing:
+        """Pair one frame.
+
+        Parameters
+        ----------
+        camera_index : int
+            The frame's camera index (gaps are frames the driver dropped).
+        t_frame_ns : int
+            The frame's own stamp (CLOCK_MONOTONIC ns).
+        pulses : list of (index, t_ns, reported)
+            Known pulses after the last one paired, index order, times mapped to host ns.
+        """
+        pulses = [p for p in pulses if p[0] > self.last_trigger]
+        choice = None
+        lat = self.latency_ns
+        if lat is None:
+            for p in pulses:
+                if p[1] <= t_frame_ns and t_frame_ns - p[1] <= self.max_latency_ns:
+                    choice = p
+                    break
+            reason = "no pulse before the frame within max latency"
+        else:
+            t_exp = t_frame_ns - lat
+            if self.last_camera is not None and self.last_trigger >= 0:
+                predicted = self.last_trigger + max(1, camera_index - self.last_camera)
+                for p in pulses:
+                    if p[0] == predicted and abs(p[1] - t_exp) <= self.sequence_tolerance * self.period_ns:
+                        choice = p
+                        break
+            if choice is None and pulses:
+                best = min(pulses, key=lambda p: abs(p[1] - t_exp))
+                if abs(best[1] - t_exp) <= self.tolerance * self.period_ns:
+                    choice = best
+            reason = "no pulse within tolerance of the expected exposure"
+        if choice is None:
+            self.last_camera = camera_index
+            return Pairing(-1, int(t_frame_ns), reason)
+        skipped = [p[0] for p in pulses if p[0] < choice[0]]
+        self.last_trigger = choice[0]
+        self.last_camera = camera_index
+        self._lat.append(t_frame_ns - choice[1])
+        return Pairing(choice[0], int(choice[1]), "", inferred=not choice[2], skipped=skipped)
+
+
+# ----------------------------------------------------------------------------------------------
+# the box
+
+
+@dataclass
+class Edge:
+    """An input edge the box reported (photodiode on channel 0)."""
+
+    channel: int
+    level: int
+    box_us: int
+    epoch: int
+    t_ns: int = 0
+
+
+def _open_serial(port: str, baud: int):
+    import serial
+
+    return serial.Serial(port, baud, timeout=0.02, write_timeout=0.5)
+
+
+class TriggerBox:
+    """The trigger box on a serial port: set the rate, start, stop, and log pulses and edges.
+
+    One I/O thread owns the port: it reads lines, sends ``PING`` every ``ping_interval_s`` for the clock
+    fit, and, when the port goes away, reopens it with exponential back-off and restores the wanted state
+    (rate, running) in a new epoch.
+
+    Parameters
+    ----------
+    port : str
+        Serial device (``/dev/ttyACM0``, or the simulated box's pty link).
+    baud : int
+        Baud rate.
+    ping_interval_s : float
+        Round trips for the clock fit.
+    sync_pings : int
+        Round trips collected after (re)connecting before ``START`` is sent.
+    reconnect : bool
+        Reopen the port when it goes away.
+    backoff_s : (float, float)
+        First and longest wait between reopen attempts.
+    reply_timeout_s : float
+        How long ``open`` and ``start`` wait for the box.
+    serial_factory : callable, optional
+        ``(port, baud) -> serial-like`` (tests).
+    """
+
+    def __init__(self, port: str, baud: int = 115200, *, ping_interval_s: float = 0.05, sync_pings: int = 8,
+                 reconnect: bool = True, backoff_s: tuple = (0.05, 2.0), reply_timeout_s: float = 3.0,
+                 clock_window: int = 200, serial_factory=None):
+        if not port:
+            raise ValueError("port: expected a serial device path")
+        if ping_interval_s <= 0:
+            raise ValueError(f"ping_interval_s: expected > 0, got {ping_interval_s!r}")
+        self.port = str(port)
+        self.baud = int(baud)
+        self.ping_interval_s = float(ping_interval_s)
+        self.sync_pings = int(sync_pings)
+        self.reconnect = bool(reconnect)
+        self.backoff_s = (float(backoff_s[0]), float(backoff_s[1]))
+        self.reply_timeout_s = float(reply_timeout_s)
+        self.serial_factory = serial_factory or _open_serial
+        self.clock = ClockFit(clock_window)
+        self.pulses = PulseLog()
+        self.edges: deque = deque(maxlen=10000)
+        self.version = ""
+        self.rate_hz = 0.0
+        self.reconnects = 0
+        self.epoch_starts: list[int] = []  # global index of the first pulse of each started epoch
+        self.box_lost_lines = 0
+        self.bad_lines = 0
+        self.error = ""
+        self._want_running = False
+        self._started_epoch = -1
+        self._serial = None
+        self._connected = threading.Event()
+        self._hello = threading.Event()
+        self._started = threading.Event()
+        self._stopped = threading.Event()
+        self._stop_thread = threading.Event()
+        self._write_lock = threading.Lock()
+        self._pings: dict = {}
+        self._old_fits: dict = {}
+        self._conn = 0
+        self._start_lock = threading.Lock()
+        self._start_sent = -1
+        self._ping_token = 0
+        self._epoch_pongs = 0
+        self._thread = None
+
+    # -- public -----------------------------------------------------------------------------
+
+    def open(self) -> None:
+        """Open the port and check that a vfish trigger box answers ``HELLO``.
+
+        Raises
+        ------
+        TriggerError
+            One line: the port cannot be opened, or nothing answered in ``reply_timeout_s``.
+        """
+        self._connect_once(raise_errors=True)
+        self._stop_thread.clear()
+        self._thread = threading.Thread(target=self._run, name="trigger-box", daemon=True)
+        self._thread.start()
+        if not self._hello.wait(self.reply_timeout_s):
+            self.close()
+            raise TriggerError(f"trigger box {self.port}: no answer to HELLO within {self.reply_timeout_s:g} s "
+                               "(wrong port or baud, or not a vfish trigger box?)")
+
+    def start(self, rate_hz: float) -> None:
+        """Set the pulse rate and start pulses; waits until the box confirms."""
+        cmd = format_rate(rate_hz)
+        self.rate_hz = float(rate_hz)
+        self.pulses.period_us = 1e6 / self.rate_hz
+        with self._start_lock:
+            self._want_running = True
+            self._started.clear()
+            self._started_epoch = -1
+            self._start_sent = -1
+        if self._connected.is_set():
+            self._send(cmd)
+            self._maybe_start()
+        if not self._started.wait(self.reply_timeout_s + self.sync_pings * self.ping_interval_s):
+            raise TriggerError(f"trigger box {self.port}: START not confirmed within {self.reply_timeout_s:g} s")
+
+    def stop(self) -> None:
+        """Stop pulses (waits briefly for the box to confirm)."""
+        self._want_running = False
+        self._stopped.clear()
+        if self._connected.is_set():
+            self._send("STOP")
+            self._stopped.wait(self.reply_timeout_s)
+
+    def close(self) -> None:
+        """Stop pulses if running, end the I/O thread and close the port."""
+        if self._want_running and self._connected.is_set():
+            try:
+                self.stop()
+            except TriggerError:
+                pass
+        self._stop_thread.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(2.0)
+        self._thread = None
+        self._close_port()
+
+    @property
+    def connected(self) -> bool:
+        return self._connected.is_set()
+
+    @property
+    def running(self) -> bool:
+        """Pulses wanted and the current epoch started."""
+        return self._want_running and self._started.is_set() and self._connected.is_set()
+
+    def fit(self) -> FitResult:
+        return self.clock.result
+
+    def pulse_times(self, after_index: int = -1) -> list[tuple[int, int, bool]]:
+        """Known pulses after ``after_index`` as ``(index, t_ns, reported)``, mapped with the current fit.
+
+        Pulses of the current connection are mapped with the current fit; pulses of an earlier
+        connection (whose box clock may have restarted) with the last fit of that connection.
+        """
+        out = []
+        fit = self.clock.result
+        for p in self.pulses.snapshot(after_index):
+            f = fit if p.conn == self._conn else self._old_fits.get(p.conn)
+            if f:
+                out.append((p.index, f.to_ns(p.box_us), p.reported))
+        return out
+
+    def wait_for_pulse(self, t_ns: int, timeout_s: float) -> bool:
+        """Wait until a pulse at or after host time ``t_ns`` is known, or the box is not running.
+
+        Returns True when such a pulse is known.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self.pulses.cond:
+            while True:
+                last = self.pulses.pulses[-1] if self.pulses.pulses else None
+                fit = self.clock.result
+                if last is not None and last.conn == self._conn and fit and fit.to_ns(last.box_us) >= t_ns:
+                    return True
+                left = deadline - time.monotonic()
+                if left <= 0 or not self.running:
+                    return False
+                self.pulses.cond.wait(min(left, 0.05))
+
+    def stats(self) -> dict:
+        """Counts and the clock fit, for the node's stats."""
+        return {
+            "connected": self.connected,
+            "epoch": self.pulses.epoch,
+            "reconnects": self.reconnects,
+            "pulses_reported": self.pulses.reported,
+            "missed_pulses": len(self.pulses.missed),
+            "bad_intervals": len(self.pulses.bad_intervals),
+            "box_lost_lines": self.box_lost_lines,
+            "bad_lines": self.bad_lines,
+            "clock": self.clock.result.as_dict(),
+            "error": self.error,
+        }
+
+    # -- I/O thread --------------------------------------------------------------------------
+
+    def _connect_once(self, raise_errors: bool) -> bool:
+        try:
+            self._serial = self.serial_factory(self.port, self.baud)
+        except Exception as exc:  # pyserial raises SerialException (an OSError subclass on posix) or OSError
+            if raise_errors:
+                raise TriggerError(f"trigger box {self.port}: cannot open ({_short(exc)})") from None
+            return False
+        if self.clock.result:
+            self._old_fits[self._conn] = self.clock.result
+        self._conn += 1
+        self.clock.reset()
+        self.pulses.new_epoch()
+        self._epoch_pongs = 0
+        self._pings.clear()
+        self._buffer = b""
+        self._connected.set()
+        self._send("HELLO")
+        self._send("STOP")
+        if self.rate_hz > 0:
+            self._send(format_rate(self.rate_hz))
+        return True
+
+    def _close_port(self) -> None:
+        self._connected.clear()
+        s, self._serial = self._serial, None
+        if s is not None:
+            try:
+                s.close()
+            except Exception:  # closing a port that already went away
+                pass
+
+    def _run(self) -> None:
+        next_ping = 0.0
+        while not self._stop_thread.is_set():
+            if not self._connected.is_set():
+                if not self.reconnect:
+                    return
+                self._reconnect_loop()
+                next_ping = 0.0
+                continue
+            now = time.monotonic()
+            if now >= next_ping:
+                self._ping()
+                next_ping = now + (self.ping_interval_s if self._epoch_pongs >= self.sync_pings else 0.005)
+            try:
+                s = self._serial
+                data = s.read(max(1, s.in_waiting))
+            except Exception as exc:  # the port went away (SerialException / OSError: EIO)
+                self._lost(exc)
+                continue
+            t = time.monotonic_ns()
+            if data:
+                self._feed(data, t)
+
+    def _lost(self, exc) -> None:
+        if self._stop_thread.is_set():
+            return
+        log.warning("trigger box %s: port lost (%s); reconnecting", self.port, _short(exc))
+        self._started.clear()
+        self._close_port()
+        with self.pulses.cond:
+            self.pulses.cond.notify_all()
+
+    def _reconnect_loop(self) -> None:
+        wait = self.backoff_s[0]
+        while not self._stop_thread.is_set():
+            if self._connect_once(raise_errors=False):
+                self.reconnects += 1
+                log.warning("trigger box %s: reconnected (epoch %d)", self.port, self.pulses.epoch)
+                return
+            self._stop_thread.wait(wait)
+            wait = min(wait * 2, self.backoff_s[1])
+
+    def _feed(self, data: bytes, t_ns: int) -> None:
+        self._buffer += data
+        *lines, self._buffer = self._buffer.split(b"\n")
+        for raw in lines:
+            line = raw.decode("ascii", "replace").strip()
+            if not line:
+                continue
+            try:
+                msg = parse_line(line)
+            except ValueError as exc:
+                self.bad_lines += 1
+                log.warning("trigger box %s: %s", self.port, exc)
+                continue
+            self._dispatch(msg, t_ns)
+
+    def _dispatch(self, msg: Message, t_ns: int) -> None:
+        k, f = msg.kind, msg.fields
+        if k == "P":
+            if self._started.is_set():
+                self.pulses.add(int(f[0]), int(f[1]), t_ns, self._conn)
+        elif k == "PONG":
+            sent = self._pings.pop(int(f[0]), None)
+            if sent is not None:
+                self.clock.add(int(f[1]), sent, t_ns)
+                self._epoch_pongs += 1
+                self._maybe_start()
+        elif k == "E":
+            self.edges.append(Edge(int(f[0]), int(f[1]), int(f[2]), self.pulses.epoch))
+        elif k == "VFT":
+            self.version = " ".join(f)
+            if f and f[0] != str(PROTOCOL_VERSION):
+                self.error = f"protocol version {f[0]}, expected {PROTOCOL_VERSION}"
+                log.error("trigger box %s: %s", self.port, self.error)
+            self._hello.set()
+        elif k == "OK" and f:
+            if f[0] == "START":
+                self._started_epoch = self.pulses.epoch
+                self.epoch_starts.append(self.pulses.base)
+                self._started.set()
+                with self.pulses.cond:
+                    self.pulses.cond.notify_all()
+            elif f[0] == "STOP":
+                self._stopped.set()
+        elif k == "L":
+            self.box_lost_lines += int(f[0])
+        elif k == "ERR":
+            self.error = " ".join(f)
+            log.error("trigger box %s: %s", self.port, self.error)
+
+    def _maybe_start(self) -> None:
+        """Send START once per epoch, when pulses are wanted and the clock fit has its sync round trips.
+
+        Every START begins a new pulse epoch (the box restarts its index at 0), so global indices continue.
+        """
+        with self._start_lock:
+            if not (self._want_running and self._connected.is_set() and self._epoch_pongs >= self.sync_pings):
+                return
+            if self._start_sent == self._conn:
+                return
+            if self._started_epoch >= 0 or self.pulses.next_global > self.pulses.base:
+                self.pulses.new_epoch()
+            self._start_sent = self._conn
+        self._send(format_rate(self.rate_hz))
+        self._send("START")
+
+    def _ping(self) -> None:
+        self._ping_token = (self._ping_token + 1) % 1_000_000
+        if len(self._pings) > 64:  # unanswered pings (lost lines): forget the oldest
+            self._pings.clear()
+        self._pings[self._ping_token] = time.monotonic_ns()
+        self._send(f"PING {self._ping_token}")
+
+    def _send(self, line: str) -> None:
+        with self._write_lock:
+            s = self._serial
+            if s is None:
+                return
+            try:
+                s.write((line + "\n").encode("ascii"))
+            except Exception as exc:  # port gone while writing
+                self._lost(exc)
+
+    _buffer = b""
+
+
+def _short(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

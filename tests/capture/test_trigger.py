@@ -1,0 +1,336 @@
+"""The trigger box host side: protocol, clock fit, pulse log, pairing, and the whole path through the sim box."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from capture.source import CapturedFrame, FrameSource
+from capture.trigger import ClockFit, PulseLog, PulsePairer, TriggerBox, TriggerError, fit_clock, format_rate, parse_line
+from capture.triggered import TriggeredSource, index_ranges
+from sim.triggerbox import SimTriggerBox
+
+# ---------------------------------------------------------------------------------------------- protocol
+
+
+@pytest.mark.parametrize(
+    "line, kind, fields",
+    [
+        ("P 12 3456789", "P", ("12", "3456789")),
+        ("E 0 1 42\r", "E", ("0", "1", "42")),
+        ("PONG 7 100", "PONG", ("7", "100")),
+        ("OK START 5", "OK", ("START", "5")),
+        ("VFT 1 1.0.0", "VFT", ("1", "1.0.0")),
+        ("L 3", "L", ("3",)),
+    ],
+)
+def test_parse_line(line, kind, fields):
+    msg = parse_line(line)
+    assert (msg.kind, msg.fields) == (kind, fields)
+
+
+@pytest.mark.parametrize(
+    "line, match",
+    [("", "empty"), ("P 12", "P followed by 2 integers"), ("P a 1", "P followed by 2"), ("XYZ 1", "unknown message")],
+)
+def test_parse_line_rejects(line, match):
+    with pytest.raises(ValueError, match=match):
+        parse_line(line)
+
+
+def test_format_rate():
+    assert format_rate(200.0) == "RATE 200000"
+    assert format_rate(29.97) == "RATE 29970"
+    with pytest.raises(ValueError, match="rate_hz"):
+        format_rate(0.0)
+
+
+# ---------------------------------------------------------------------------------------------- clock fit
+
+
+def test_fit_clock_exact_line():
+    # box runs 1000 ppm fast: 1001 box µs per 1000 host µs; offset 5 s
+    box = np.array([0, 1001, 2002, 3003], dtype=float)
+    host = 5e9 + box * 1000.0 / 1.001
+    fit = fit_clock(np.column_stack([box, host, np.full(4, 500.0)]))
+    assert fit
+    assert fit.drift_ppm == pytest.approx(1000.0, abs=1e-6)
+    assert fit.offset_ns == 5_000_000_000
+    assert fit.to_ns(2002) == int(round(5e9 + 2002 * 1000.0 / 1.001))
+    assert fit.residual_ns == pytest.approx(0.0, abs=1e-3)
+    assert fit.bound_ns == pytest.approx(500.0, abs=1e-3)
+
+
+def test_fit_clock_says_why():
+    assert not fit_clock(np.zeros((1, 3)))
+    assert "need 2" in fit_clock(np.zeros((1, 3))).reason
+    same = fit_clock(np.array([[5.0, 1.0, 0.0], [5.0, 2.0, 0.0]]))
+    assert not same and "same box time" in same.reason
+
+
+def test_clockfit_keeps_the_better_half_by_round_trip():
+    cf = ClockFit(window=10)
+    for k in range(10):
+        # every odd sample had a slow reply (large round trip, midpoint 400 µs late)
+        slow = k % 2
+        cf.add(k * 1000, k * 1_000_000 - 100 + slow * 0, k * 1_000_000 + 100 + slow * 800_000)
+    fit = cf.result
+    assert fit.n == 5
+    assert fit.drift_ppm == pytest.approx(0.0, abs=1e-6)
+    assert fit.to_ns(3000) == 3_000_000
+
+
+def test_clockfit_validates():
+    with pytest.raises(ValueError, match="window"):
+        ClockFit(window=1)
+    with pytest.raises(ValueError, match="t_recv_ns"):
+        ClockFit().add(0, 10, 5)
+
+
+# ---------------------------------------------------------------------------------------------- pulse log
+
+
+def test_pulselog_fills_missed_reports_and_flags_intervals():
+    log = PulseLog(period_us=1000)
+    log.new_epoch()
+    assert log.add(0, 10_000, 1) == []
+    assert log.add(3, 13_000, 2) == [1, 2]  # reports 1 and 2 lost
+    log.add(4, 15_000, 3)  # a 2000 µs interval: twice the period
+    assert log.missed == [1, 2]
+    assert [(p.index, p.box_us, p.reported) for p in log.snapshot()] == [
+        (0, 10_000, True), (1, 11_000, False), (2, 12_000, False), (3, 13_000, True), (4, 15_000, True)]
+    assert log.bad_intervals == [(4, 2000.0)]
+    # a new epoch continues the global count
+    log.new_epoch()
+    log.add(0, 50, 4)
+    assert log.snapshot(4)[0].index == 5
+
+
+# ---------------------------------------------------------------------------------------------- pairing
+
+
+def _pulses(indices, period=1_000_000, t0=0):
+    return [(i, t0 + i * period, True) for i in indices]
+
+
+def test_pairer_by_sequence_and_interval():
+    p = PulsePairer(period_ns=1_000_000)
+    pulses = _pulses(range(10))
+    # frames stamped 3.2 ms after exposure; camera frame 2 lost in the driver; pulse 6 missed by the camera
+    first = p.pair(0, 3_200_000, pulses)
+    assert (first.trigger, first.t_exposure_ns) == (0, 0)
+    assert p.pair(1, 1_000_000 + 3_200_000, pulses).trigger == 1
+    r = p.pair(3, 3_000_000 + 3_200_000, pulses)  # camera index jumps by 2
+    assert (r.trigger, r.skipped) == (3, [2])
+    assert p.pair(4, 4_000_000 + 3_200_000, pulses).trigger == 4
+    assert p.pair(5, 5_000_000 + 3_200_000, pulses).trigger == 5
+    r = p.pair(6, 7_000_000 + 3_200_000, pulses)  # camera index +1 but its pulse is 7: timing wins
+    assert (r.trigger, r.skipped) == (7, [6])
+
+
+def test_pairer_leaves_a_frame_unpaired_rather_than_guess():
+    p = PulsePairer(period_ns=1_000_000)
+    pulses = _pulses(range(3))
+    assert p.pair(0, 200_000, pulses).trigger == 0
+    r = p.pair(1, 50_000_000, pulses)  # no pulse anywhere near its expected exposure
+    assert not r and r.trigger == -1 and "tolerance" in r.reason
+    assert r.t_exposure_ns == 50_000_000
+    assert not PulsePairer(1_000_000).pair(0, 5, _pulses([1]))  # first frame before any pulse
+
+
+def test_pairer_validates():
+    with pytest.raises(ValueError, match="period_ns"):
+        PulsePairer(0)
+    with pytest.raises(ValueError, match="tolerance"):
+        PulsePairer(1e6, tolerance=0.8)
+
+
+def test_index_ranges():
+    assert index_ranges([7, 1, 2, 3, 3]) == [[1, 3], [7, 7]]
+    assert index_ranges([]) == []
+
+
+# ---------------------------------------------------------------------------------------------- end to end
+
+
+class PulsedCamera(FrameSource):
+    """A camera exposing on the sim box's pulses; the frame's stamp is exposure + a fixed latency (a driver stamp).
+
+    The pixels hold the true pulse's serial number, so a test can tell which pulse a frame came from.
+    ``driver_drops``: camera indices that the camera takes but never delivers.
+    """
+
+    name = "pulsed"
+
+    def __init__(self, sim, latency_ns=3_000_000, driver_drops=(), timeout_s=5.0):
+        self.sim, self.latency_ns, self.driver_drops, self.timeout_s = sim, latency_ns, set(driver_drops), timeout_s
+        self.shape, self.dtype, self.fps = (2, 2), np.uint32, 0.0
+        self.index = 0
+
+    def open(self):
+        self.index = 0
+
+    def read(self):
+        while True:
+            truth = self.sim.next_exposure(self.timeout_s)
+            if truth is None:
+                raise TimeoutError("no exposure")
+            index = self.index
+            self.index += 1
+            if index not in self.driver_drops:
+                break
+        stamp = truth.t_ns + self.latency_ns
+        while time.monotonic_ns() < stamp:
+            time.sleep(max(0.0, (stamp - time.monotonic_ns()) / 1e9))
+        return CapturedFrame(np.full((2, 2), truth.serial, np.uint32), index, stamp, time.monotonic_ns())
+
+
+def run_triggered(sim, n_frames, **camera):
+    """Open box + camera through TriggeredSource, read n_frames; returns (frames, stats, source, fit bounds)."""
+    box = TriggerBox(sim.port, ping_interval_s=0.02, backoff_s=(0.02, 0.2))
+    src = TriggeredSource(PulsedCamera(sim, **camera), box, rate_hz=sim.rate_mhz / 1000)
+    frames, bounds = [], []
+    src.open()
+    try:
+        for _ in range(n_frames):
+            frames.append(src.read())
+            bounds.append(box.fit().bound_ns)
+    finally:
+        stats = src.stats()
+        src.close()
+    return frames, stats, box, bounds
+
+
+def truth_of(sim, frame):
+    return sim.fired[int(frame.pixels[0, 0])]
+
+
+def expected_trigger(box, truth):
+    return box.epoch_starts[truth.run] + truth.index
+
+
+def check_paired_exactly(sim, box, frames, bounds, skip_time=()):
+    for f, bound in zip(frames, bounds):
+        if f.trigger < 0:
+            continue
+        truth = truth_of(sim, f)
+        assert f.trigger == expected_trigger(box, truth), f"frame {f.index} labelled with the wrong pulse"
+        if truth.serial not in skip_time:
+            assert abs(f.t_exposure_ns - truth.t_ns) <= bound + 2_000, f"frame {f.index} exposure off"
+
+
+@pytest.fixture
+def simbox(request):
+    boxes = []
+
+    def make(**kw):
+        kw.setdefault("seed", 3)
+        b = SimTriggerBox(**kw).start()
+        boxes.append(b)
+        return b
+
+    yield make
+    for b in boxes:
+        b.close()
+
+
+def test_frames_paired_with_pulses_within_the_fit_bound(simbox):
+    sim = simbox(rate_hz=200.0, jitter_us=20.0)
+    frames, stats, box, bounds = run_triggered(sim, 200)
+    assert [f.trigger for f in frames] == list(range(200))
+    check_paired_exactly(sim, box, frames, bounds)
+    assert stats["paired"] == 200
+    assert (stats["dropped_frames"], stats["camera_gaps"], stats["missed_pulses"], stats["unpaired_frames"]) == (0, 0, 0, 0)
+    assert stats["clock"]["ok"] and stats["clock"]["residual_ns"] <= stats["clock"]["bound_ns"]
+    assert sim.commands[:2] == ["HELLO", "STOP"]
+
+
+def test_clock_drift_is_measured(simbox):
+    sim = simbox(rate_hz=200.0, drift_ppm=3000.0, boot_offset_us=123_456_789)
+    frames, stats, box, bounds = run_triggered(sim, 300)
+    assert stats["clock"]["drift_ppm"] == pytest.approx(3000.0, abs=150.0)
+    check_paired_exactly(sim, box, frames, bounds)
+
+
+def test_missed_pulse_reports_are_counted_and_the_frames_still_paired(simbox):
+    sim = simbox(rate_hz=200.0, drop_pulses=[20, 21, 50])
+    frames, stats, box, bounds = run_triggered(sim, 100)
+    assert stats["missed_pulse_indices"] == [[20, 21], [50, 50]]
+    assert stats["missed_pulses"] == 3 and stats["inferred"] == 3
+    assert [f.trigger for f in frames] == list(range(100))
+    # an interpolated time is only as good as the box's regularity: within the pairing tolerance
+    check_paired_exactly(sim, box, frames, bounds, skip_time={20, 21, 50})
+    for f in frames[20:22] + frames[50:51]:
+        assert abs(f.t_exposure_ns - truth_of(sim, f).t_ns) < 0.45 * 5_000_000
+
+
+def test_pulses_the_camera_missed_are_dropped_frames(simbox):
+    sim = simbox(rate_hz=200.0, miss_frames=[30, 31, 77])
+    frames, stats, box, bounds = run_triggered(sim, 100)
+    assert stats["dropped_frame_pulses"] == [[30, 31], [77, 77]]
+    assert stats["dropped_frames"] == 3 and stats["camera_gaps"] == 0
+    assert len(frames) == 100 and frames[-1].trigger == 102
+    check_paired_exactly(sim, box, frames, bounds)
+
+
+def test_frames_the_driver_dropped_are_camera_gaps(simbox):
+    sim = simbox(rate_hz=200.0)
+    frames, stats, box, bounds = run_triggered(sim, 100, driver_drops=[40, 41, 60])
+    assert stats["camera_gap_frames"] == [[40, 41], [60, 60]]
+    assert stats["dropped_frame_pulses"] == [[40, 41], [60, 60]]
+    assert 40 not in [f.trigger for f in frames]
+    check_paired_exactly(sim, box, frames, bounds)
+
+
+def test_reconnect_after_box_reset_labels_no_frame_wrongly(simbox):
+    sim = simbox(rate_hz=200.0, disconnect_at=[60], disconnect_s=0.2)
+    frames, stats, box, bounds = run_triggered(sim, 150)
+    assert stats["reconnects"] == 1 and len(sim.disconnects) == 1
+    check_paired_exactly(sim, box, frames, bounds)
+    triggers = [f.trigger for f in frames if f.trigger >= 0]
+    assert triggers == sorted(set(triggers))  # unique and increasing across the reconnect
+    assert triggers[:60] == list(range(60))
+    assert stats["unpaired_frames"] == 0
+    # after the reset the box restarts at index 0; global indices continue after the first run's
+    assert len(box.epoch_starts) == 2 and box.epoch_starts[1] >= 60
+
+
+def test_reconnect_while_box_keeps_pulsing_leaves_outage_frames_unpaired(simbox):
+    sim = simbox(rate_hz=200.0, disconnect_at=[60], disconnect_s=0.2, reset_on_disconnect=False)
+    frames, stats, box, bounds = run_triggered(sim, 200)
+    assert stats["reconnects"] == 1
+    check_paired_exactly(sim, box, frames, bounds)
+    t_down = sim.disconnects[0][1]
+    t_restart = sim.starts[1]
+    unheard = [f.index for f in frames if t_down <= truth_of(sim, f).t_ns < t_restart]
+    assert len(unheard) >= 30  # the box pulsed on through the outage and the camera took frames
+    assert [f.index for f in frames if f.trigger < 0] == unheard
+    assert stats["unpaired_frames"] == len(unheard)
+
+
+def test_input_edges_are_reported_with_box_time(simbox):
+    sim = simbox(rate_hz=100.0)
+    box = TriggerBox(sim.port, ping_interval_s=0.02)
+    box.open()
+    try:
+        box.start(100.0)
+        box_us = sim.edge(channel=0, level=1)
+        deadline = time.monotonic() + 5
+        while not box.edges and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert [(e.channel, e.level, e.box_us) for e in box.edges] == [(0, 1, box_us)]
+    finally:
+        box.close()
+
+
+def test_open_errors_are_one_line(tmp_path):
+    with pytest.raises(TriggerError, match="cannot open"):
+        TriggerBox(str(tmp_path / "nope")).open()
+
+
+def test_silent_port_is_an_error_not_a_hang(simbox):
+    sim = simbox(rate_hz=100.0)
+    sim._command = lambda line: None  # a device that answers nothing
+    with pytest.raises(TriggerError, match="no answer to HELLO"):
+        TriggerBox(sim.port, reply_timeout_s=0.3).open()
