@@ -1,10 +1,116 @@
-"""[animator]: settings of the animator."""
+"""[animator]: settings of the animator: learning the motion model, the generator, the camera-to-tank
+calibration, and the behaviours with their rules and limits."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "playback", "static", "hover"]
+
+
+def _meta(help, **kw):
+    return dict(help=help, **kw)
 
 
 @dataclass
 class AnimatorConfig:
     """[animator]: settings of the animator."""
+
+    # --- motion model and generator
+    motion_file: str = field(
+        default="", metadata=_meta("motion file from `vfish learn` (empty: the built-in travelling-wave motion)")
+    )
+    generator: str = field(
+        default="auto",
+        metadata=_meta(
+            "which fitted model `vfish learn` bakes into the motion file (auto: the better held-out R^2)",
+            choices=["auto", "standing", "travelling"],
+        ),
+    )
+    degree: int = field(
+        default=0, metadata=_meta("polynomial degree of P(x) and A(x) (0: chosen by cross-validation)", min=0, max=8)
+    )
+    max_degree: int = field(default=5, metadata=_meta("highest degree tried by cross-validation", min=1, max=8))
+    folds: int = field(default=5, metadata=_meta("cross-validation folds (held-out whole beats)", min=2, max=20))
+    phases: int = field(default=64, metadata=_meta("phases per beat in the motion file's table", min=8, max=1024))
+    transition: float = field(
+        default=0.08,
+        metadata=_meta("half-width of the phase transitions, averaged then mean values (beats)", min=0.0, max=0.12),
+    )
+    run_residual_bl: float = field(
+        default=0.05,
+        metadata=_meta("straight runs: max RMS distance of head positions from their line (body lengths)", min=0.0, max=10.0),
+    )
+    run_min_distance_bl: float = field(
+        default=0.0,
+        metadata=_meta("straight runs: min distance swum along the line (body lengths; 0 allows swimming in place)", min=0.0, max=100.0),
+    )
+    run_max_turn_rad: float = field(
+        default=0.35, metadata=_meta("straight runs: max deviation of the heading from the run's mean (rad)", min=0.0, max=3.2)
+    )
+    run_min_beats: float = field(default=2.0, metadata=_meta("straight runs: min length in tail beats", min=1.0, max=1000.0))
+    min_confidence: float = field(default=0.5, metadata=_meta("poses below this confidence are ignored", min=0.0, max=1.0))
+    stride_bl: float = field(
+        default=0.0,
+        metadata=_meta("distance swum per tail beat (body lengths; 0: learned, else 0.7): speed = f * stride * L", min=0.0, max=5.0),
+    )
+    min_freq_hz: float = field(default=0.5, metadata=_meta("lowest tail-beat frequency when swimming (Hz)", min=0.01, max=200.0))
+    max_freq_hz: float = field(default=60.0, metadata=_meta("highest tail-beat frequency (Hz)", min=0.1, max=500.0))
+    full_amplitude_bl_s: float = field(
+        default=0.0,
+        metadata=_meta("speed at which the beat reaches the model's full amplitude (body lengths/s; 0: the model's speed)", min=0.0, max=100.0),
+    )
+    idle_freq_hz: float = field(default=1.0, metadata=_meta("tail-beat frequency of the idle motion when hovering (Hz)", min=0.0, max=50.0))
+    idle_amplitude: float = field(default=0.15, metadata=_meta("amplitude of the idle motion, a fraction of the model's", min=0.0, max=1.0))
+    turn_gain_s: float = field(
+        default=0.3, metadata=_meta("total body curvature per turn rate (rad per rad/s), spread over the joints", min=0.0, max=10.0)
+    )
+    max_turn_bend_rad: float = field(default=1.2, metadata=_meta("limit of the total body curvature of a turn (rad)", min=0.0, max=6.3))
+    smooth_s: float = field(
+        default=0.15, metadata=_meta("time constant of frequency/amplitude changes (s)", min=0.0, max=10.0)
+    )
+
+    # --- calibration: camera pixels -> tank millimetres -> display
+    mm_per_px: float = field(default=0.1, metadata=_meta("camera scale (tank mm per pixel)", min=1e-6, max=1e6))
+    origin_x_px: float = field(default=0.0, metadata=_meta("camera pixel x of the tank origin", min=-1e6, max=1e6))
+    origin_y_px: float = field(default=0.0, metadata=_meta("camera pixel y of the tank origin", min=-1e6, max=1e6))
+    glass_x_mm: float = field(default=0.0, metadata=_meta("tank x of the point of the glass in front of the screen centre (mm)", min=-1e6, max=1e6))
+    glass_y_mm: float = field(default=0.0, metadata=_meta("tank y of the point of the glass in front of the screen centre (mm)", min=-1e6, max=1e6))
+    glass_angle_rad: float = field(
+        default=0.0,
+        metadata=_meta("tank direction of the display's +x (rad, atan2 in tank axes); the tank side is 90 deg clockwise of it on screen, i.e. +y when 0", min=-7.0, max=7.0),
+    )
+
+    # --- the virtual fish's world and limits
+    screen_width_mm: float = field(default=500.0, metadata=_meta("visible screen width (mm)", min=1.0, max=10000.0))
+    swim_y_mm: float = field(default=0.0, metadata=_meta("height of the virtual fish on the screen (mm, from the centre, up)", min=-5000.0, max=5000.0))
+    margin_mm: float = field(default=30.0, metadata=_meta("keep the virtual fish's centre this far from the screen edges (mm)", min=0.0, max=5000.0))
+    min_depth_mm: float = field(default=5.0, metadata=_meta("nearest depth behind the glass (mm)", min=0.0, max=5000.0))
+    max_depth_mm: float = field(default=150.0, metadata=_meta("farthest depth behind the glass (mm)", min=0.0, max=5000.0))
+    cruise_depth_mm: float = field(default=40.0, metadata=_meta("depth of cruise, follow and court (mm)", min=0.0, max=5000.0))
+    max_speed_bl_s: float = field(default=4.0, metadata=_meta("speed limit (body lengths/s)", min=0.0, max=100.0))
+    cruise_speed_bl_s: float = field(default=1.5, metadata=_meta("cruise speed (body lengths/s)", min=0.0, max=100.0))
+    max_accel_bl_s2: float = field(default=8.0, metadata=_meta("acceleration limit (body lengths/s^2)", min=0.01, max=1000.0))
+    max_turn_rate_rad_s: float = field(default=4.0, metadata=_meta("turn-rate limit (rad/s)", min=0.01, max=100.0))
+    arrive_mm: float = field(default=20.0, metadata=_meta("approach/follow slow down within this distance of the target (mm)", min=0.1, max=5000.0))
+    court_span_mm: float = field(default=40.0, metadata=_meta("court: half-width of the back-and-forth display in front of the live fish (mm)", min=0.0, max=5000.0))
+    court_amplitude: float = field(default=1.5, metadata=_meta("court: amplitude gain of the display motion", min=0.0, max=5.0))
+    avoid_distance_mm: float = field(default=150.0, metadata=_meta("avoid: keep at least this far along the glass from the live fish (mm)", min=0.0, max=10000.0))
+
+    # --- behaviours and rules
+    behaviour: str = field(default="cruise", metadata=_meta("behaviour at start", choices=BEHAVIOURS))
+    rules: bool = field(default=False, metadata=_meta("switch behaviours by the rules below (a manual switch turns them off)"))
+    near_mm: float = field(default=60.0, metadata=_meta("rules: the live fish is near when this close to the glass (mm)", min=0.0, max=10000.0))
+    near_behaviour: str = field(default="court", metadata=_meta("rules: behaviour while the live fish is near", choices=BEHAVIOURS))
+    far_behaviour: str = field(default="approach", metadata=_meta("rules: behaviour while the live fish is far", choices=BEHAVIOURS))
+    lost_behaviour: str = field(default="cruise", metadata=_meta("rules: behaviour while the live fish is lost", choices=BEHAVIOURS))
+    lost_after_s: float = field(default=1.0, metadata=_meta("the live fish counts as lost after this long without a good pose (s)", min=0.0, max=3600.0))
+    pose_smooth_s: float = field(default=0.1, metadata=_meta("time constant of the live fish's smoothed position (s)", min=0.0, max=10.0))
+    playback_session: str = field(default="", metadata=_meta("playback: session folder whose stimulus.csv is replayed"))
+    playback_loop: bool = field(default=True, metadata=_meta("playback: start again at the end"))
+
+    def __post_init__(self):
+        if self.min_depth_mm > self.max_depth_mm:
+            raise ValueError("min_depth_mm: expected <= max_depth_mm")
+        if self.min_freq_hz > self.max_freq_hz:
+            raise ValueError("min_freq_hz: expected <= max_freq_hz")

@@ -88,6 +88,10 @@ class RigConfig:
     animator_endpoint: str = field(default="", metadata=_meta("where the animator node publishes stimulus and stats"))
     display_endpoint: str = field(default="", metadata=_meta("where the display node publishes shown and stats"))
     control_endpoint: str = field(default="", metadata=_meta("where `vfish control` publishes commands to the nodes"))
+    nodes: list[str] = field(
+        default_factory=lambda: ["capture", "tracker", "animator", "display"],
+        metadata=_meta("the nodes of this rig, from: capture, tracker, animator, display"),
+    )
     allow_remote: bool = field(
         default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
     )
@@ -96,7 +100,15 @@ class RigConfig:
         default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
     )
     stats_interval_s: float = field(default=1.0, metadata=_meta("how often each node publishes stats (s)", min=0.05, max=60.0))
+    restart_limit: int = field(default=3, metadata=_meta("restarts of a node that dies before the launcher gives up", min=0, max=1000))
+    restart_backoff_s: float = field(default=0.5, metadata=_meta("first restart delay; doubles with each restart (s)", min=0.0, max=60.0))
     log_level: str = field(default="info", metadata=_meta("log level of the nodes", choices=["debug", "info", "warning", "error"]))
+
+    def __post_init__(self):
+        known = ("capture", "tracker", "animator", "display")
+        for n in self.nodes:
+            if n not in known:
+                raise ValueError(f"nodes: unknown node {n!r}, expected some of {', '.join(known)}")
 
     def resolved_runtime_dir(self) -> Path:
         if self.runtime_dir:

@@ -79,6 +79,33 @@ class Pose:
     def lost(cls, reason: str, confidence: float = 0.0) -> "Pose":
         return cls(found=False, confidence=confidence, reason=reason)
 
+    def to_fields(self) -> dict:
+        """The fields of a ``pose`` message (lists of floats; geometric fields null when not found)."""
+        if not self.found:
+            return {"found": False, "confidence": float(self.confidence), "reason": self.reason, "head": None, "tail": None,
+                    "heading": None, "midline": None, "bones": None, "length": None, "area": None}
+        return {
+            "found": True,
+            "confidence": float(self.confidence),
+            "reason": self.reason,
+            "head": [float(v) for v in self.head],
+            "tail": [float(v) for v in self.tail],
+            "heading": float(self.heading),
+            "midline": np.asarray(self.midline, dtype=float).round(3).tolist(),
+            "bones": [float(v) for v in self.bones],
+            "length": float(self.length),
+            "area": float(self.area),
+        }
+
+    @classmethod
+    def from_fields(cls, h: dict) -> "Pose":
+        """A Pose from the fields of a decoded ``pose`` message."""
+        if not h.get("found"):
+            return cls.lost(h.get("reason", ""), float(h.get("confidence", 0.0)))
+        return cls(found=True, confidence=float(h["confidence"]), reason=h.get("reason", ""), head=np.asarray(h["head"], float),
+                   tail=np.asarray(h["tail"], float), heading=float(h["heading"]), midline=np.asarray(h["midline"], float),
+                   bones=np.asarray(h["bones"], float), length=float(h["length"]), area=float(h["area"]))
+
 
 def _fmt(v) -> str:
     if v is None:

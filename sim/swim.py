@@ -158,11 +158,12 @@ class SwimPath:
         self.sim = sim
         self.tank = tank
         self.length = float(sim.fish_length_px)
-        self.margin = 0.6 * self.length
+        #: the reference point keeps this far from the walls (px): the tail stays in the tank
+        self.margin = 0.7 * self.length
         if tank.x1 - tank.x0 < 2 * self.margin + 1 or tank.y1 - tank.y0 < 2 * self.margin + 1:
             raise ValueError(
                 f"fish_length_px {self.length:g} is too long for a tank of "
-                f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.2 body lengths each way)"
+                f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.4 body lengths each way)"
             )
         self.rng = np.random.default_rng([int(seed), 0x5717])
         self.n_turns = 0
@@ -171,8 +172,8 @@ class SwimPath:
         self._rest_done = sim.rest_at_s < 0 or sim.rest_s <= 0
         self._cols: list[list[float]] = [[] for _ in range(7)]
         # initial state: a run starting somewhere inside, facing anywhere
-        x = self.rng.uniform(tank.x0 + 2 * self.margin, tank.x1 - 2 * self.margin) if tank.x1 - tank.x0 > 4 * self.margin else 0.5 * (tank.x0 + tank.x1)
-        y = self.rng.uniform(tank.y0 + 2 * self.margin, tank.y1 - 2 * self.margin) if tank.y1 - tank.y0 > 4 * self.margin else 0.5 * (tank.y0 + tank.y1)
+        x = self.rng.uniform(tank.x0 + self.margin, tank.x1 - self.margin)
+        y = self.rng.uniform(tank.y0 + self.margin, tank.y1 - self.margin)
         self._s = dict(t=0.0, x=x, y=y, heading=self.rng.uniform(-math.pi, math.pi), speed=0.5 * self._cruise(),
                        activity=1.0, bend=0.0, omega=0.0, mode=RUN)
         self._start_run()
@@ -210,10 +211,10 @@ class SwimPath:
 
     def _wall_ahead(self) -> bool:
         s = self._s
-        look = 0.5 * self.length + 0.6 * s["speed"]
+        look = 0.35 * self.length + 0.3 * s["speed"]  # the snout and where it is in 0.3 s
         px = s["x"] + look * math.cos(s["heading"])
         py = s["y"] + look * math.sin(s["heading"])
-        t, m = self.tank, self.margin
+        t, m = self.tank, 0.1 * self.length
         return not (t.x0 + m <= px <= t.x1 - m and t.y0 + m <= py <= t.y1 - m)
 
     def _away_from_walls(self) -> float:
@@ -276,7 +277,7 @@ class SwimPath:
         s["x"] += s["speed"] * math.cos(s["heading"]) * dt
         s["y"] += s["speed"] * math.sin(s["heading"]) * dt
         # hard limit: the body stays in the tank even if avoidance came too late
-        t, m = self.tank, 0.5 * self.length
+        t, m = self.tank, self.margin
         s["x"] = min(max(s["x"], t.x0 + m), t.x1 - m)
         s["y"] = min(max(s["y"], t.y0 + m), t.y1 - m)
         s["t"] += dt

@@ -1,10 +1,85 @@
-"""[tracker]: settings of the tracker."""
+"""[tracker]: settings of the tracker (fish area, contour, vertices, middle curve, head/tail, confidence).
+
+Every key has a default, so the tracker runs with none. Lengths are in camera pixels, intensities in
+grey levels of an 8-bit image (uint16 frames are scaled to 8 bits first).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+
+def _meta(help, **kw):
+    return dict(help=help, **kw)
 
 
 @dataclass
 class TrackerConfig:
     """[tracker]: settings of the tracker."""
+
+    # fish area
+    polarity: str = field(
+        default="dark", metadata=_meta("the fish is darker (dark) or brighter (bright) than the tank", choices=["dark", "bright"])
+    )
+    background: str = field(
+        default="running",
+        metadata=_meta(
+            "background model: running (brightest value over time for a dark fish, kept up a stripe per frame) "
+            "or mog2 (OpenCV MOG2, full frame, offline only: slow)",
+            choices=["running", "mog2"],
+        ),
+    )
+    background_frames: int = field(
+        default=30, metadata=_meta("frames sampled across a video to learn the background before tracking (vfish track)", min=1, max=1000)
+    )
+    background_close_px: int = field(
+        default=31,
+        metadata=_meta(
+            "grey closing (px) that removes a resting fish from the first frame when no background was learned (0: off)",
+            min=0,
+            max=255,
+        ),
+    )
+    stripe_rows: int = field(default=16, metadata=_meta("background rows refreshed per frame", min=1, max=4096))
+    decay_shift: int = field(
+        default=3, metadata=_meta("background follows darkening light by 1/2**shift of the difference per stripe visit", min=0, max=8)
+    )
+    threshold: float = field(
+        default=0.0, metadata=_meta("fixed threshold on the background difference (grey levels); 0: automatic", min=0.0, max=255.0)
+    )
+    noise_k: float = field(
+        default=6.0, metadata=_meta("automatic threshold: median + noise_k robust sigmas of the background difference", min=1.0, max=50.0)
+    )
+    min_threshold: float = field(default=8.0, metadata=_meta("lowest automatic threshold (grey levels)", min=1.0, max=255.0))
+    blur_px: int = field(default=5, metadata=_meta("Gaussian blur of the difference before thresholding (odd px; 0: off)", min=0, max=31))
+    open_px: int = field(default=0, metadata=_meta("morphological opening of the fish mask (px; 0: off)", min=0, max=31))
+    min_area_px: float = field(default=30.0, metadata=_meta("smallest fish blob (px^2)", min=1.0, max=1e8))
+    max_area_px: float = field(default=200000.0, metadata=_meta("largest fish blob (px^2)", min=1.0, max=1e9))
+    area_tolerance: float = field(
+        default=2.5, metadata=_meta("while tracking, accept blobs within this factor of the running median area", min=1.1, max=100.0)
+    )
+    roi_margin_px: float = field(
+        default=0.0, metadata=_meta("margin of the region of interest around the predicted fish (px; 0: 0.25 body length + 12)", min=0.0, max=10000.0)
+    )
+    # vertices and middle curve
+    vertex_estimate: str = field(
+        default="curvature",
+        metadata=_meta(
+            "vertex estimate: curvature (the two sharpest convex contour points; holds in C-bends) or rect "
+            "(the paper's extreme points along the bounding rectangle's long axis)",
+            choices=["curvature", "rect"],
+        ),
+    )
+    contour_points: int = field(
+        default=160, metadata=_meta("longer contours are thinned to about this many points for the sides (speed)", min=16, max=100000)
+    )
+    smooth_points: int = field(default=7, metadata=_meta("moving-average window of the middle curve (points)", min=1, max=101))
+    # head / tail
+    flip_frames: int = field(
+        default=8, metadata=_meta("frames of consistent evidence needed to overturn head/tail continuity (hysteresis)", min=1, max=10000)
+    )
+    lost_frames: int = field(
+        default=5, metadata=_meta("frames without the fish after which head/tail continuity is forgotten", min=1, max=100000)
+    )
+    # confidence
+    low_confidence: float = field(default=0.5, metadata=_meta("confidence below which a reason is given", min=0.0, max=1.0))

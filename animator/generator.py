@@ -1,0 +1,166 @@
+"""The generator: the virtual fish's N-1 bends at any time, for a given speed and turn rate.
+
+Speed, frequency and amplitude (documented relation)
+----------------------------------------------------
+Fish swim a roughly constant distance per tail beat (the stride, 0.6-0.8 body lengths for cruising
+zebrafish and larvae), so the tail-beat frequency grows in proportion to speed, while the amplitude
+quickly saturates near 0.2 body lengths peak to peak (Bainbridge 1958; Videler 1993). The Strouhal
+number St = f * A_pp / U = A_pp / stride then stays in the efficient band 0.2-0.4. The generator uses
+
+    f(U) = clip(U / (stride * L), min_freq_hz, max_freq_hz)        U > 0
+    a(U) = clip(U / U_full, idle_amplitude, 1)                      amplitude, a fraction of the model's
+
+with U in body lengths/s, the stride learned from the poses (speed / frequency over the straight runs,
+stored in the motion file), or ``stride_bl`` from the config, or 0.7 where neither is known; U_full is
+the model's own speed (f_model * stride) unless ``full_amplitude_bl_s`` is set. Below a hover speed the
+target is the slow idle motion (``idle_freq_hz``, ``idle_amplitude``). Frequency and amplitude follow
+their targets with a first-order lag (``smooth_s``), solved exactly for each time step, and the beat
+phase is the time integral of the frequency, so the bends are continuous at any display rate and for
+any change of speed.
+
+Turning adds a curvature: a total body bend of ``turn_gain_s * turn_rate`` (limited to
+``max_turn_bend_rad``), spread over the joints in proportion to the body length around each joint.
+
+Bends follow the display convention (ARCHITECTURE.md): positive bends turn the same way as positive
+heading. The motion file's body frame has image handedness, which the display mirrors, so its bends
+change sign here (a symmetric beat looks the same either way; the turn sign is what matters).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rig import body
+from rig.motion import MotionFile, bends_from_lateral
+
+DEFAULT_STRIDE_BL = 0.7
+HOVER_SPEED_BL_S = 0.05
+
+
+def default_motion() -> MotionFile:
+    """The built-in motion: a head-to-tail travelling wave at 3 Hz (rig.body defaults)."""
+    from rig.motion import motion_from_wave
+
+    return motion_from_wave(body.TravellingWave(), phases=64, source={"kind": "builtin", "wave": "TravellingWave"})
+
+
+def joint_weights(fractions):
+    """Share of a uniform body curvature at each of the N-1 joints: the mean length of the two bones
+    meeting there, normalised to sum to 1, shape (N-1,)."""
+    f = np.asarray(fractions, dtype=float)
+    if f.size < 2:
+        return np.zeros(0)
+    w = 0.5 * (f[:-1] + f[1:])
+    return w / w.sum()
+
+
+class Generator:
+    """Bends of the virtual fish over time.
+
+    Parameters
+    ----------
+    motion : rig.motion.MotionFile
+        The learned (or built-in) beat.
+    fractions : array_like (N,)
+        Bone-length fractions of the ``[fish]`` chain.
+    config : animator.config.AnimatorConfig
+        ``stride_bl``, ``min_freq_hz``, ``max_freq_hz``, ``full_amplitude_bl_s``, ``idle_freq_hz``,
+        ``idle_amplitude``, ``turn_gain_s``, ``max_turn_bend_rad``, ``smooth_s``.
+    """
+
+    def __init__(self, motion: MotionFile, fractions, config):
+        self.motion = motion
+        self.fractions = body.bone_fractions(len(fractions), fractions)
+        self.cfg = config
+        params = motion.raw.get("parameters", {}) or {}
+        learned = params.get("stride_bl")
+        if config.stride_bl > 0:
+            self.stride_bl = float(config.stride_bl)
+        elif isinstance(learned, (int, float)) and learned >= 0.05:
+            self.stride_bl = float(learned)
+        else:
+            self.stride_bl = DEFAULT_STRIDE_BL
+        self.full_speed_bl_s = float(config.full_amplitude_bl_s) or motion.freq_hz * self.stride_bl
+        self._weights = joint_weights(self.fractions)
+        self.reset()
+
+    def reset(self, t_s=None):
+        """Forget the state: the next call starts at phase 0 with the targets of its speed."""
+        self._t = None if t_s is None else float(t_s)
+        self._phase = 0.0
+        self._freq = None
+        self._amp = None
+
+    def targets(self, speed_bl_s):
+        """Target (frequency Hz, amplitude fraction) for a speed (body lengths/s), see the module doc."""
+        u = abs(float(speed_bl_s))
+        if u < HOVER_SPEED_BL_S:
+            return float(self.cfg.idle_freq_hz), float(self.cfg.idle_amplitude)
+        f = float(np.clip(u / self.stride_bl, self.cfg.min_freq_hz, self.cfg.max_freq_hz))
+        f = max(f, float(self.cfg.idle_freq_hz))
+        a = float(np.clip(u / self.full_speed_bl_s, self.cfg.idle_amplitude, 1.0))
+        return f, a
+
+    def _advance(self, t_s, speed_bl_s):
+        f_t, a_t = self.targets(speed_bl_s)
+        if self._t is None or self._freq is None:
+            self._t = float(t_s)
+            self._freq, self._amp = f_t, a_t
+            return
+        dt = float(t_s) - self._t
+        if dt <= 0:
+            return
+        tau = float(self.cfg.smooth_s)
+        k = 1.0 if tau <= 0 else 1.0 - math.exp(-dt / tau)
+        f0 = self._freq
+        self._freq = f0 + (f_t - f0) * k
+        self._amp += (a_t - self._amp) * k
+        # exact integral of the first-order frequency response over dt
+        if tau <= 0:
+            self._phase += f_t * dt
+        else:
+            self._phase += f_t * dt + (f0 - f_t) * tau * k
+        self._phase %= 1.0
+        self._t = float(t_s)
+
+    @property
+    def freq_hz(self):
+        """Current tail-beat frequency (Hz)."""
+        return float(self._freq or 0.0)
+
+    @property
+    def amplitude(self):
+        """Current amplitude (fraction of the model's)."""
+        return float(self._amp or 0.0)
+
+    def turn_bends(self, turn_rate_rad_s):
+        """Bends (N-1,) of the turn curvature for a turn rate (rad/s, positive like positive heading)."""
+        total = float(np.clip(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
+        return total * self._weights
+
+    def bends(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
+        """Bends of the N-bone chain at time ``t_s``.
+
+        Parameters
+        ----------
+        t_s : float
+            Time (s); calls should come in increasing time (an earlier time holds the state).
+        speed_bl_s : float
+            Swimming speed (body lengths/s).
+        turn_rate_rad_s : float
+            Heading change (rad/s), display convention.
+        amplitude_gain : float
+            Extra factor on the beat amplitude (e.g. a courtship display).
+
+        Returns
+        -------
+        ndarray (N-1,)
+            Bends (rad), display convention.
+        """
+        if not math.isfinite(float(t_s)):
+            raise ValueError(f"t_s must be finite, got {t_s}")
+        self._advance(t_s, speed_bl_s)
+        lateral = self.motion.lateral_at_phase(self._phase) * (self._amp * float(amplitude_gain))
+        return -bends_from_lateral(lateral, self.fractions) + self.turn_bends(turn_rate_rad_s)

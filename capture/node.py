@@ -1,0 +1,93 @@
+"""The capture node: reads the camera and publishes ``frame``.
+
+Subscribes: ``control.*`` (from ``vfish control``).
+Publishes: ``frame`` (grey pixels, zero-copy, with ``t.exposure`` and ``t.captured``) and ``stats.capture``.
+Config: ``[capture]`` (source, size, rate, trigger box), ``[record]`` (the recorder), ``[rig]``, ``[fish]``
+and ``[sim]`` for the sim camera.
+
+Whatever must be lossless is done here, before publishing: the recorder is fed every frame first.
+"""
+
+from __future__ import annotations
+
+from capture.source import EndOfStream, SourceError, source_class
+from rig.node import NodeFailure, NodeRuntime, run_node
+
+
+def make_source(config, realtime: bool | None = None):
+    """The configured camera source, not yet opened."""
+    cap = config.capture
+    cls = source_class(cap.source)
+    if cap.source == "sim":
+        return cls(cap, fish=config.fish, sim=config.sim, realtime=cap.realtime if realtime is None else realtime)
+    if cap.source == "file":
+        src = cls.from_config(cap)
+        if realtime is not None:
+            src.realtime = realtime
+        return src
+    return cls(cap)
+
+
+class CaptureNode:
+    """Capture node: camera frames to ``frame`` messages."""
+
+    name = "capture"
+
+    def __init__(self, config, stop=None, install_signals=True, source=None, max_frames: int = 0):
+        self.config = config
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
+        self.source = source or make_source(config)
+        self.max_frames = int(max_frames)
+        self.recorder = None
+        self._last_index = None
+        self.dropped = 0
+
+    def open(self) -> None:
+        try:
+            self.source.open()
+        except SourceError as exc:
+            raise NodeFailure(f"camera: {exc}") from None
+        self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps})
+
+    def step(self) -> None:
+        try:
+            captured = self.source.read()
+        except EndOfStream as exc:
+            self.runtime.log.info("%s", exc)
+            self.runtime.stop.set()
+            return
+        except SourceError as exc:
+            raise NodeFailure(f"camera: {exc}") from None
+        if self._last_index is not None and captured.index > self._last_index + 1:
+            self.dropped += captured.index - self._last_index - 1
+        self._last_index = captured.index
+        if self.recorder is not None:
+            self.recorder.submit(captured)
+        pixels = captured.pixels
+        t = {"exposure": int(captured.t_exposure_ns), "captured": int(captured.t_captured_ns)}
+        self.runtime.publish(
+            "frame",
+            {"shape": list(pixels.shape), "dtype": str(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name},
+            frame=captured.index, t=t, pixels=pixels,
+        )
+        self.runtime.counts["processed"] += 1
+        self.runtime.latency.add((captured.t_captured_ns - captured.t_exposure_ns) / 1e6)
+        self.runtime.figures["camera_dropped"] = self.dropped
+        if self.max_frames and self.runtime.counts["processed"] >= self.max_frames:
+            self.runtime.stop.set()
+
+    def run(self) -> None:
+        self.open()
+        self.runtime.wait_for_downstream()
+        self.runtime.ready()
+        self.runtime.run(self.step)
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+        self.source.close()
+        self.runtime.close()
+
+
+def main(argv=None) -> int:
+    return run_node(CaptureNode, argv)

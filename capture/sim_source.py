@@ -1,0 +1,85 @@
+"""The sim camera as a frame source: synthetic frames paced at the configured rate.
+
+Frame ``i`` is exposed at ``t0 + i / fps``. The exposure stamp is that scheduled instant, taken before the
+frame is rendered, so rendering counts against the capture stage. When rendering (or the consumer)
+falls behind by more than a frame period, the camera skips ahead as a real free-running camera drops
+frames: the skipped indices are gaps in ``CapturedFrame.index`` and counted in ``dropped``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from capture.source import CapturedFrame, FrameSource, SourceError
+
+
+class SimSource(FrameSource):
+    """Synthetic camera (``[capture] source = "sim"``), using :class:`sim.camera.SimCamera`.
+
+    Parameters
+    ----------
+    config : capture.config.CaptureConfig
+    fish : rig.config.FishConfig
+    sim : sim.config.SimConfig
+    realtime : bool
+        Pace frames at ``fps`` (False: render as fast as possible, for tests).
+    """
+
+    name = "sim"
+
+    def __init__(self, config, fish=None, sim=None, realtime: bool = True):
+        self.config = config
+        self.fish = fish
+        self.sim_config = sim
+        self.realtime = realtime
+        self.fps = float(config.fps)
+        self.shape = (int(config.height), int(config.width))
+        self.dtype = np.uint8
+        self.dropped = 0
+        self.camera = None
+        self._next = 0
+        self._t0 = 0
+
+    def open(self) -> None:
+        from sim.camera import SimCamera
+
+        try:
+            self.camera = SimCamera(
+                width=self.shape[1], height=self.shape[0], fps=self.fps, seed=self.config.seed,
+                fish=self.fish, sim=self.sim_config,
+            )
+        except ValueError as exc:
+            raise SourceError(f"sim camera: {exc}") from None
+        self._next = 0
+        self._t0 = time.monotonic_ns()
+
+    def exposure_ns(self, index: int) -> int:
+        return self._t0 + int(round(index * 1e9 / self.fps))
+
+    def read(self) -> CapturedFrame:
+        if self.camera is None:
+            raise SourceError("sim camera: read() before open()")
+        index = self._next
+        if self.realtime:
+            now = time.monotonic_ns()
+            behind = (now - self.exposure_ns(index)) * self.fps / 1e9
+            if behind >= 1.0:  # a free-running camera does not wait for us: those frames are gone
+                skip = int(behind)
+                self.dropped += skip
+                index += skip
+            wait = self.exposure_ns(index) - time.monotonic_ns()
+            if wait > 0:
+                time.sleep(wait / 1e9)
+        t_exposure = self.exposure_ns(index)
+        # a fresh buffer per frame: earlier frames may still sit in ZeroMQ's queue (sent zero-copy)
+        pixels = self.camera.render(index)
+        self._next = index + 1
+        return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=t_exposure, t_captured_ns=time.monotonic_ns())
+
+    def truth(self, index: int):
+        return self.camera.truth(index)
+
+    def close(self) -> None:
+        self.camera = None

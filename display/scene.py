@@ -1,0 +1,246 @@
+"""The virtual tank as the live fish sees it: a textured, skinned fish on the N-bone chain, a background.
+
+Small classes per GPU role, after moderngl's examples: :class:`BoneBlock` (the uniform block of bone
+matrices, explicit binding), :class:`FishMaterial` (program, texture, light), :class:`FishGeometry`
+(vertex and index buffers, explicit formats), :class:`Background` (a colour or an image) and
+:class:`FishScene`, which draws one stimulus. Frames and angles: :mod:`display.skinning`; the view:
+:mod:`display.camera`. GLSL lives in ``display/shaders/*.glsl``, loaded by package-relative path.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import numpy as np
+
+from display import camera, skinning
+from display.mesh import FishMesh, build_mesh
+from display.texture import read_image, texture_for
+
+#: the uniform block binding of the bone matrices (``layout(std140, binding = 0) uniform Bones``)
+BONES_BINDING = 0
+#: the vertex buffer format of :class:`FishGeometry`, matching the ``layout(location=N)`` inputs
+FISH_FORMAT = "3f 3f 2f 4i 4f 1f"
+FISH_ATTRIBUTES = ("in_position", "in_normal", "in_uv", "in_bones", "in_weights", "in_fin")
+_VERTEX_DTYPE = np.dtype(
+    [
+        ("position", "<f4", 3),
+        ("normal", "<f4", 3),
+        ("uv", "<f4", 2),
+        ("bones", "<i4", 4),
+        ("weights", "<f4", 4),
+        ("fin", "<f4"),
+    ]
+)
+
+
+def shader_source(name: str) -> str:
+    """Text of ``display/shaders/NAME`` (package-relative)."""
+    return (resources.files("display") / "shaders" / name).read_text(encoding="utf-8")
+
+
+def _texture(ctx, rgba: np.ndarray, mipmaps: bool = True):
+    """An RGBA8 texture from an image (row 0 at the top), so that v = 1 samples the top row."""
+    img = np.ascontiguousarray(rgba[::-1])
+    tex = ctx.texture((img.shape[1], img.shape[0]), 4, img.tobytes(), alignment=1)
+    tex.repeat_x = tex.repeat_y = False
+    if mipmaps:
+        tex.build_mipmaps()
+        tex.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
+    else:
+        tex.filter = (ctx.LINEAR, ctx.LINEAR)
+    return tex
+
+
+class BoneBlock:
+    """The uniform block ``Bones`` of ``MAX_BONES`` mat4, bound at :data:`BONES_BINDING`."""
+
+    def __init__(self, ctx, max_bones: int = skinning.MAX_BONES):
+        self.max_bones = int(max_bones)
+        self.buffer = ctx.buffer(reserve=self.max_bones * 64)
+        self.buffer.bind_to_uniform_block(BONES_BINDING)
+
+    def write(self, matrices: np.ndarray) -> None:
+        """Upload (N, 4, 4) world-from-rest matrices (column vectors) into the block's first N slots."""
+        m = np.asarray(matrices, dtype=np.float32)
+        if m.ndim != 3 or m.shape[1:] != (4, 4) or not 1 <= m.shape[0] <= self.max_bones:
+            raise ValueError(f"matrices must have shape (N, 4, 4) with 1 <= N <= {self.max_bones}, got {m.shape}")
+        # std140 mat4 is column-major: the transpose of numpy's row-major layout
+        self.buffer.write(np.ascontiguousarray(m.transpose(0, 2, 1)).tobytes())
+
+    def bind(self) -> None:
+        self.buffer.bind_to_uniform_block(BONES_BINDING)
+
+    def release(self) -> None:
+        self.buffer.release()
+
+
+class FishMaterial:
+    """The fish's program (``fish.vert.glsl``, ``fish.frag.glsl``), texture and lighting uniforms."""
+
+    def __init__(self, ctx, config, texture_rgba: np.ndarray):
+        self.program = ctx.program(
+            vertex_shader=shader_source("fish.vert.glsl"), fragment_shader=shader_source("fish.frag.glsl")
+        )
+        block = self.program["Bones"]
+        if block.binding != BONES_BINDING:
+            raise RuntimeError(f"fish.vert.glsl binds Bones at {block.binding}, expected {BONES_BINDING}")
+        self.texture = _texture(ctx, texture_rgba)
+        self.texture_size = (int(texture_rgba.shape[1]), int(texture_rgba.shape[0]))
+        p = self.program
+        p["u_texture"].value = 0
+        light = np.asarray(config.light_dir, dtype=float)
+        p["u_light_dir"].value = tuple(light / np.linalg.norm(light))
+        p["u_eye"].value = tuple(camera.eye_position(config))
+        p["u_ambient"].value = float(config.ambient)
+        p["u_diffuse"].value = float(config.diffuse)
+        p["u_specular"].value = float(config.specular)
+        p["u_water"].value = tuple(float(v) for v in config.water_color)
+        p["u_fade_per_mm"].value = float(config.water_fade_per_mm)
+        p["u_fin_alpha"].value = bool(config.fin_alpha)
+        p["u_view_proj"].write(np.ascontiguousarray(camera.view_projection(config).T, dtype=np.float32).tobytes())
+
+    def use(self) -> None:
+        self.texture.use(location=0)
+
+    def release(self) -> None:
+        self.texture.release()
+        self.program.release()
+
+
+def vertex_data(mesh: FishMesh) -> np.ndarray:
+    """The interleaved vertex records of a mesh in :data:`FISH_FORMAT`, a structured array of shape (V,)."""
+    data = np.zeros(mesh.n_vertices, dtype=_VERTEX_DTYPE)
+    data["position"] = mesh.positions
+    data["normal"] = mesh.normals
+    data["uv"] = mesh.uvs
+    data["bones"] = mesh.bone_ids
+    data["weights"] = mesh.weights
+    data["fin"] = mesh.fin
+    return data
+
+
+class FishGeometry:
+    """Vertex and index buffers of a fish mesh and the vertex array that feeds ``program``."""
+
+    def __init__(self, ctx, mesh: FishMesh, program):
+        self.vbo = ctx.buffer(vertex_data(mesh).tobytes())
+        self.ibo = ctx.buffer(np.ascontiguousarray(mesh.indices, dtype=np.uint32).tobytes())
+        self.vao = ctx.vertex_array(program, [(self.vbo, FISH_FORMAT, *FISH_ATTRIBUTES)], index_buffer=self.ibo, index_element_size=4)
+
+    def render(self) -> None:
+        self.vao.render()
+
+    def release(self) -> None:
+        for obj in (self.vao, self.ibo, self.vbo):
+            obj.release()
+
+
+class Background:
+    """The tank's back wall: a clear colour, or an image stretched over the visible screen."""
+
+    def __init__(self, ctx, config):
+        self.ctx = ctx
+        self.color = tuple(float(v) for v in config.background_color)
+        self.program = self.vao = self.texture = None
+        if config.background_image:
+            rgba = read_image(config.background_image, "background")
+            self.program = ctx.program(
+                vertex_shader=shader_source("background.vert.glsl"),
+                fragment_shader=shader_source("background.frag.glsl"),
+            )
+            self.program["u_image"].value = 1
+            self.texture = _texture(ctx, rgba, mipmaps=False)
+            self.vao = ctx.vertex_array(self.program, [])
+
+    def draw(self, fbo) -> None:
+        """Clear ``fbo`` (colour and depth) and paint the image, if any, behind everything."""
+        fbo.clear(*self.color, 1.0, depth=1.0)
+        if self.vao is not None:
+            self.ctx.disable(self.ctx.DEPTH_TEST)
+            self.texture.use(location=1)
+            self.vao.render(self.ctx.TRIANGLES, vertices=3)
+
+    def release(self) -> None:
+        for obj in (self.vao, self.texture, self.program):
+            if obj is not None:
+                obj.release()
+
+
+class FishScene:
+    """The virtual fish in its tank, drawn into a surface's framebuffer.
+
+    Parameters
+    ----------
+    surface : display.context.Surface
+        Where to draw (``surface.ctx``, ``surface.fbo``).
+    config : display.config.DisplayConfig
+        Monitor size (life-size), viewing distance, look, profile, mesh resolution.
+    fish : rig.config.FishConfig
+        Body length (mm) and the N bones.
+
+    Notes
+    -----
+    The stimulus (see :meth:`draw`) is in display coordinates (ARCHITECTURE.md): ``x_mm`` right and
+    ``y_mm`` up from the centre of the visible screen, ``depth_mm`` >= 0 behind the glass, at the middle
+    of the body axis; ``heading`` 0 swims toward +x, +pi/2 away from the viewer; ``bends`` N-1 rad.
+    """
+
+    def __init__(self, surface, config, fish):
+        self.surface = surface
+        self.ctx = surface.ctx
+        self.config = config
+        self.fish = fish
+        self.fractions = np.asarray(fish.fractions, dtype=float)
+        if self.fractions.size > skinning.MAX_BONES:
+            raise ValueError(f"fish.n_bones must be <= {skinning.MAX_BONES}, got {self.fractions.size}")
+        self.mesh = build_mesh(config, fish)
+        texture = texture_for(config)
+        self.bones = BoneBlock(self.ctx)
+        self.material = FishMaterial(self.ctx, config, texture)
+        self.geometry = FishGeometry(self.ctx, self.mesh, self.material.program)
+        self.background = Background(self.ctx, config)
+        self.texture_size = self.material.texture_size
+        self.last_matrices = None
+
+    def bone_matrices(self, stimulus: dict) -> np.ndarray:
+        """World-from-rest bone matrices (N, 4, 4) for a stimulus (:func:`display.skinning.bone_matrices`)."""
+        return skinning.bone_matrices(stimulus, self.fish.length_mm, self.fractions)
+
+    def draw(self, stimulus: dict) -> None:
+        """Render one stimulus into ``surface.fbo`` (no swap, no finish).
+
+        Parameters
+        ----------
+        stimulus : dict
+            ``x_mm``, ``y_mm``, ``depth_mm``, ``heading`` (rad), ``bends`` (N-1 rad); other keys ignored.
+
+        Raises
+        ------
+        ValueError
+            Naming the missing or bad stimulus key.
+        """
+        matrices = self.bone_matrices(stimulus)
+        self.last_matrices = matrices
+        fbo = self.surface.fbo
+        fbo.use()
+        self.background.draw(fbo)
+        self.bones.write(matrices)
+        self.bones.bind()
+        self.ctx.enable(self.ctx.DEPTH_TEST)
+        self.ctx.disable(self.ctx.CULL_FACE)
+        self.material.use()
+        self.geometry.render()
+
+    def info(self) -> dict:
+        """Mesh and texture sizes, for benchmark params and logs."""
+        return {
+            "vertices": self.mesh.n_vertices,
+            "triangles": self.mesh.n_triangles,
+            "bones": int(self.fractions.size),
+            "texture": f"{self.texture_size[0]}x{self.texture_size[1]}",
+        }
+
+    def release(self) -> None:
+        for obj in (self.geometry, self.material, self.bones, self.background):
+            obj.release()

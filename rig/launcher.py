@@ -1,0 +1,473 @@
+"""``vfish sim`` and ``vfish run``: start the rig's nodes as processes, watch them, stop them cleanly.
+
+The launcher
+
+1. writes the effective config into the session folder and starts every node that exists in this
+   installation (``[rig] nodes``) as its own process (``python -m rig.nodes NAME --config ...``), with
+   ``$NOTIFY_SOCKET`` pointing at its own datagram socket: nodes say READY exactly as they do to systemd;
+2. waits until each is ready (each node is ready once the next node downstream has subscribed, so the
+   camera starts only when the whole chain listens);
+3. prefixes and forwards their logs (and keeps them in ``logs/``), collects ``stats``, ``pose``,
+   ``stimulus``, ``shown`` and ``control`` into the session folder, and prints a one-line live summary;
+4. restarts a node that dies, with back-off, up to ``[rig] restart_limit`` times; past the limit it stops
+   the rig and exits non-zero naming the node;
+5. stops everything on Ctrl-C, SIGTERM or ``--seconds``: SIGTERM to every node, SIGKILL after 2 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rig import wire
+from rig.config import load_config
+from rig.errors import CommandError
+from rig.latency import ChainLatency, end_stage_for
+from rig.node import PIPELINE, PUBLISHES
+from rig.nodes import node_available
+from rig.session import SessionRecord, new_session_dir
+
+MONITOR_TOPICS = ("pose", "stimulus", "shown")
+
+
+class NodeProcess:
+    """One node's process under the launcher: start, forward its log lines, restart."""
+
+    def __init__(self, name: str, config_path: Path, env: dict, on_line):
+        self.name = name
+        self.config_path = config_path
+        self.env = env
+        self.on_line = on_line
+        self.proc: subprocess.Popen | None = None
+        self.ready = False
+        self.ready_at = None
+        self.started_at = None
+        self.restarts = 0
+        self.restart_due = None
+        self.down_since = None
+        self.last_lines = collections.deque(maxlen=5)
+        self._threads: list[threading.Thread] = []
+
+    def start(self) -> None:
+        cmd = [sys.executable, "-m", "rig.nodes", self.name, "--config", str(self.config_path)]
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     env=self.env, text=True, bufsize=1, start_new_session=True)
+        self.ready = False
+        self.started_at = time.monotonic()
+        self.restart_due = None
+        t = threading.Thread(target=self._forward, args=(self.proc,), daemon=True, name=f"log-{self.name}")
+        t.start()
+        self._threads.append(t)
+
+    def _forward(self, proc) -> None:
+        for line in proc.stdout:
+            line = line.rstrip("\n")
+            if not line:
+                continue
+            self.last_lines.append(line)
+            self.on_line(self.name, line)
+
+    @property
+    def pid(self):
+        return self.proc.pid if self.proc else None
+
+    def poll(self):
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, signum) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def reason(self) -> str:
+        for line in reversed(self.last_lines):
+            if "error" in line.lower() or "Error" in line:
+                return line
+        return self.last_lines[-1] if self.last_lines else ""
+
+
+class Launcher:
+    """Runs the rig's nodes as processes and records the session.
+
+    Parameters
+    ----------
+    config : rig.config.Config
+    session_dir : Path
+        The session folder.
+    seconds : float
+        Stop after this long from when the camera started (0: until Ctrl-C).
+    nodes : list of str, optional
+        Which nodes (default: ``[rig] nodes`` that exist in this installation).
+    live : bool
+        Print the live summary line.
+    """
+
+    def __init__(self, config, session_dir: Path, seconds: float = 0.0, nodes=None, live: bool = True, out=sys.stdout):
+        self.config = config
+        self.seconds = float(seconds)
+        self.live = live
+        self.out = out
+        wanted = nodes or [n for n in PIPELINE if n in config.rig.nodes]
+        missing = [n for n in wanted if not node_available(n)]
+        self.nodes = [n for n in wanted if n not in missing]
+        self.skipped_nodes = missing
+        if "capture" not in self.nodes:
+            raise CommandError("the capture node is not available: nothing would produce frames")
+        self.session = SessionRecord(session_dir, config)
+        self.session_dir = Path(session_dir)
+        self.config_path = self.session_dir / "config.toml"
+        self.latency = ChainLatency(end_stage_for(self.nodes))
+        self.stats: dict = {}
+        self.events: list[dict] = []
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.procs: dict[str, NodeProcess] = {}
+        self.failed_node = None
+        self.camera_started = None
+
+    # -- logging -----------------------------------------------------------------------------
+
+    def _on_line(self, node: str, line: str) -> None:
+        text = line if line.startswith(f"{node}:") else f"{node}: {line}"
+        self.session.log_line(node, line)
+        with self._lock:
+            if self.live and self.out.isatty():
+                self.out.write("\r\033[K")
+            print(text, file=self.out, flush=True)
+
+    def say(self, text: str) -> None:
+        self.session.log_line("launcher", text)
+        with self._lock:
+            if self.live and self.out.isatty():
+                self.out.write("\r\033[K")
+            print(f"vfish: {text}", file=self.out, flush=True)
+
+    def event(self, kind: str, node: str, **fields) -> None:
+        record = {"t_s": round(time.monotonic() - (self.camera_started or time.monotonic()), 3), "event": kind, "node": node, **fields}
+        self.events.append(record)
+
+    # -- start -------------------------------------------------------------------------------
+
+    def _notify_socket(self) -> tuple[socket.socket, str]:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+        path = os.path.join(tempfile.mkdtemp(prefix="vfish-notify-"), "notify.sock")
+        sock.bind(path)
+        sock.setblocking(False)
+        return sock, path
+
+    def _read_notifications(self) -> None:
+        while True:
+            try:
+                data = self._notify.recv(4096).decode("utf-8", "replace")
+            except BlockingIOError:
+                return
+            fields = dict(line.split("=", 1) for line in data.splitlines() if "=" in line)
+            pid = int(fields.get("MAINPID", "0") or 0)
+            for proc in self.procs.values():
+                if proc.pid == pid and fields.get("READY") == "1" and not proc.ready:
+                    proc.ready = True
+                    proc.ready_at = time.monotonic()
+                    if proc.down_since is not None:
+                        gap = proc.ready_at - proc.down_since
+                        self.say(f"{proc.name} is back after {gap:.2f} s")
+                        self.event("recovered", proc.name, gap_s=round(gap, 3))
+                        proc.down_since = None
+
+    def start(self) -> None:
+        self.config.rig.resolved_runtime_dir().mkdir(parents=True, exist_ok=True, mode=0o700)
+        self._notify, notify_path = self._notify_socket()
+        env = dict(os.environ)
+        env.update({
+            "NOTIFY_SOCKET": notify_path,
+            "PYTHONUNBUFFERED": "1",
+            "VFISH_MONITOR_TOPICS": ",".join(MONITOR_TOPICS),
+            "LP_NUM_THREADS": env.get("LP_NUM_THREADS", "1"),
+            "OMP_NUM_THREADS": "1",
+        })
+        rig = self.config.rig
+        endpoints = [rig.endpoint(n) for n in self.nodes]
+        self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
+        self.control = wire.Collector([rig.endpoint("control")], ["control."], allow_remote=rig.allow_remote)
+        if self.skipped_nodes:
+            self.say(f"not in this installation, running without: {', '.join(self.skipped_nodes)}")
+        for name in reversed(self.nodes):  # downstream first: each is ready once its downstream listens
+            self.procs[name] = NodeProcess(name, self.config_path, env, self._on_line)
+            self.procs[name].start()
+        deadline = time.monotonic() + rig.ready_timeout_s + 30.0
+        while not all(p.ready for p in self.procs.values()):
+            self._read_notifications()
+            self._collect(50)
+            for p in self.procs.values():
+                code = p.poll()
+                if code is not None:
+                    raise CommandError(f"node {p.name} exited with status {code} while starting: {p.reason()}")
+            if self._stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                late = [p.name for p in self.procs.values() if not p.ready]
+                raise CommandError(f"node(s) {', '.join(late)} not ready after {deadline - time.monotonic() + rig.ready_timeout_s + 30:.0f} s")
+        self.camera_started = time.monotonic()
+        self.say(f"rig up: {', '.join(self.nodes)} (session {self.session_dir})")
+
+    # -- run ---------------------------------------------------------------------------------
+
+    def _collect(self, timeout_ms: int) -> None:
+        for msg in self.collector.receive_all(timeout_ms=timeout_ms):
+            if msg.kind == "stats":
+                self.stats[msg.header["name"]] = msg.header
+            else:
+                self.latency.add(msg.t, msg.frame)
+            self.session.add(msg)
+        for msg in self.control.receive_all(timeout_ms=0):
+            self.session.add(msg)
+
+    def _supervise(self) -> None:
+        rig = self.config.rig
+        now = time.monotonic()
+        for p in self.procs.values():
+            code = p.poll()
+            if code is not None and p.restart_due is None:
+                if self._stop.is_set():
+                    continue
+                p.ready = False
+                p.down_since = p.down_since or now
+                reason = p.reason()
+                self.event("exit", p.name, status=code, reason=reason)
+                if p.restarts >= rig.restart_limit:
+                    self.failed_node = p.name
+                    self.say(f"node {p.name} exited with status {code} ({reason}); restart limit {rig.restart_limit} reached")
+                    self._stop.set()
+                    return
+                delay = rig.restart_backoff_s * (2 ** p.restarts)
+                p.restart_due = now + delay
+                self.say(f"node {p.name} exited with status {code}; restarting in {delay:.2f} s ({p.restarts + 1}/{rig.restart_limit})")
+            elif p.restart_due is not None and now >= p.restart_due:
+                p.restarts += 1
+                self.event("restart", p.name, attempt=p.restarts)
+                p.start()
+
+    def summary_line(self) -> str:
+        parts = []
+        for name in self.nodes:
+            s = self.stats.get(name)
+            p = self.procs[name]
+            if p.restart_due is not None or p.poll() is not None:
+                parts.append(f"{name} DOWN")
+                continue
+            if s is None:
+                parts.append(f"{name} -")
+                continue
+            rate = s["rates"].get("processed_hz", 0.0)
+            text = f"{name} {rate:.0f}/s"
+            skipped = s["counts"].get("skipped", 0)
+            if name != "capture":
+                text += f" skip {skipped}"
+            else:
+                text += f" drop {s['figures'].get('camera_dropped', 0)}"
+            lat = s["figures"].get("latency_ms", {})
+            if lat.get("n"):
+                text += f" {lat['p50']:.1f}ms"
+            parts.append(text)
+        e2e = self.latency.array("end_to_end")[-400:]
+        if e2e.size:
+            parts.append(f"end-to-end p50 {np.percentile(e2e, 50):.1f} ms p99 {np.percentile(e2e, 99):.1f} ms")
+        return " | ".join(parts)
+
+    def run(self) -> int:
+        """Supervise until ``--seconds`` pass, Ctrl-C, or a node fails past its restart limit."""
+        interactive = self.out.isatty()
+        last_print = 0.0
+        while not self._stop.is_set():
+            self._collect(50)
+            self._read_notifications()
+            self._supervise()
+            now = time.monotonic()
+            if self.live and now - last_print >= (1.0 if interactive else 5.0):
+                last_print = now
+                line = self.summary_line()
+                with self._lock:
+                    if interactive:
+                        self.out.write("\r\033[K" + line[: os.get_terminal_size().columns - 1])
+                        self.out.flush()
+                    else:
+                        print(f"vfish: {line}", file=self.out, flush=True)
+            if self.seconds and self.camera_started and now - self.camera_started >= self.seconds:
+                break
+        return 1 if self.failed_node else 0
+
+    def request_stop(self, *args) -> None:
+        self._stop.set()
+
+    def stop(self) -> dict:
+        """SIGTERM every node, SIGKILL after 2 s; returns how long each took to exit (s)."""
+        self._stop.set()
+        t0 = time.monotonic()
+        for p in self.procs.values():
+            p.signal(signal.SIGTERM)
+        exit_s = {}
+        deadline = t0 + 2.0
+        while time.monotonic() < deadline and any(p.poll() is None for p in self.procs.values()):
+            self._collect(20)
+        for p in self.procs.values():
+            if p.poll() is None:
+                self.say(f"node {p.name} did not stop within 2 s: killed")
+                p.signal(signal.SIGKILL)
+                p.proc.wait(5)
+            exit_s[p.name] = round(time.monotonic() - t0, 3)
+        self._collect(50)
+        for p in self.procs.values():
+            for t in p._threads:
+                t.join(1.0)
+        return exit_s
+
+    def finish(self, exit_s: dict) -> dict:
+        """Write summary.json and latency.json; return the summary."""
+        duration = time.monotonic() - (self.camera_started or time.monotonic())
+        summary = {"duration_s": round(duration, 3), "nodes": self.nodes, "stop_s": exit_s, "events": self.events, "stages": {}}
+        for name in self.nodes:
+            s = self.stats.get(name, {})
+            summary["stages"][name] = {"counts": s.get("counts", {}), "figures": s.get("figures", {}), "restarts": self.procs[name].restarts}
+        cap = summary["stages"].get("capture", {}).get("counts", {})
+        if duration > 0 and cap.get("processed"):
+            summary["camera_fps_achieved"] = round(cap["processed"] / duration, 2)
+        latency = {"end_stage": self.latency.end_stage, "figures": {}, "histograms": {}}
+        for name in self.latency.samples:
+            a = self.latency.array(name)
+            if a.size:
+                latency["figures"][name] = {"n": int(a.size), **dict(zip(("p50", "p95", "p99"), map(float, np.percentile(a, [50, 95, 99])))), "max": float(a.max())}
+                counts, edges = np.histogram(a, bins=60)
+                latency["histograms"][name] = {"counts": counts.tolist(), "edges_ms": edges.tolist()}
+        summary["latency_ms"] = latency["figures"]
+        self.session.write_json("latency.json", latency)
+        self.session.write_json("summary.json", summary)
+        return summary
+
+    def close(self) -> None:
+        for sock in (getattr(self, "collector", None), getattr(self, "control", None)):
+            if sock is not None:
+                sock.close()
+        self.session.close()
+        if getattr(self, "_notify", None) is not None:
+            path = self._notify.getsockname()
+            self._notify.close()
+            try:
+                os.unlink(path)
+                os.rmdir(os.path.dirname(path))
+            except OSError:
+                pass
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"ran {summary['duration_s']:.1f} s" + (f", camera at {summary['camera_fps_achieved']:.1f} fps" if "camera_fps_achieved" in summary else "")]
+    for name, st in summary["stages"].items():
+        c = st["counts"]
+        lat = st["figures"].get("latency_ms", {})
+        text = f"  {name:<9} published {c.get('published', 0):>7}  processed {c.get('processed', 0):>7}  skipped {c.get('skipped', 0):>5}  errors {c.get('errors', 0)}"
+        if name == "capture":
+            text += f"  camera drops {st['figures'].get('camera_dropped', 0)}"
+        if st.get("restarts"):
+            text += f"  restarts {st['restarts']}"
+        lines.append(text)
+    for name, f in summary["latency_ms"].items():
+        lines.append(f"  latency {name:<11} p50 {f['p50']:7.2f} ms  p99 {f['p99']:7.2f} ms  max {f['max']:7.2f} ms  (n={f['n']})")
+    return "\n".join(lines)
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = text.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1280x1024, got {text!r}") from None
+
+
+def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None) -> tuple[int, dict]:
+    """Start, run and stop the rig; returns (exit status, summary)."""
+    launcher = Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes)
+    previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    status, summary = 1, {}
+    try:
+        try:
+            launcher.start()
+            status = launcher.run()
+        finally:
+            exit_s = launcher.stop()
+            summary = launcher.finish(exit_s)
+        if launcher.live and launcher.out.isatty():
+            print(file=launcher.out)
+        print(format_summary(summary), file=launcher.out)
+        if launcher.failed_node:
+            raise CommandError(f"node {launcher.failed_node} failed: {launcher.procs[launcher.failed_node].reason()}")
+    finally:
+        launcher.close()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return status, summary
+
+
+def _common_args(parser) -> None:
+    parser.add_argument("--record", metavar="DIR", help="session folder for this run, with the camera recorded (default: ./sessions/<date-time>/, not recorded)")
+    parser.add_argument("--sessions", metavar="DIR", default="sessions", help="where session folders go (default ./sessions)")
+    parser.add_argument("--seconds", type=float, default=0.0, help="stop after this many seconds of camera frames (default: until Ctrl-C)")
+    parser.add_argument("--quiet", action="store_true", help="no live summary line")
+
+
+def sim_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="vfish sim", description="Run the whole loop on the simulated camera: "
+                                     "capture (sim) -> tracker -> animator -> display (headless), with a live summary.")
+    parser.add_argument("--config", help="rig config TOML (default: every default)")
+    parser.add_argument("--fps", type=float, help="camera rate (Hz), default [capture] fps (200)")
+    parser.add_argument("--size", type=_size, help="camera frame size WxH, default [capture] width x height (1280x1024)")
+    parser.add_argument("--trigger", choices=["none", "sim"], help="drive exposures from the simulated trigger box")
+    _common_args(parser)
+    args = parser.parse_args(argv)
+    overrides = {"capture": {"source": "sim"}, "display": {}}
+    if args.fps:
+        overrides["capture"]["fps"] = args.fps
+    if args.size:
+        overrides["capture"]["width"], overrides["capture"]["height"] = args.size
+    if args.trigger:
+        overrides["capture"]["trigger"] = args.trigger
+    if args.record:
+        overrides["record"] = {"enabled": True}
+    config = _load_with_display_headless(args.config, overrides)
+    session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
+    status, _ = launch(config, session_dir, args.seconds, live=not args.quiet)
+    return status
+
+
+def _load_with_display_headless(path, overrides):
+    """The config with sim overrides; the display runs headless under ``vfish sim``."""
+    import dataclasses
+
+    config = load_config(path, overrides)
+    if "mode" in {f.name for f in dataclasses.fields(config.display)}:
+        overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
+        config = load_config(path, overrides)
+    return config
+
+
+def run_main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="vfish run", description="Run the whole loop on the configured hardware "
+                                     "(camera, trigger box, monitor), recording a session folder.")
+    parser.add_argument("--config", required=True, help="rig config TOML")
+    _common_args(parser)
+    args = parser.parse_args(argv)
+    config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
+    session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
+    status, _ = launch(config, session_dir, args.seconds, live=not args.quiet)
+    return status

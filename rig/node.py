@@ -1,0 +1,292 @@
+"""The node runtime: what every node process shares.
+
+A node is one class per process (``capture``, ``tracker``, ``animator``, ``display``) whose ``__init__``
+only wires a :class:`NodeRuntime` and whose work is in named methods. The runtime gives it:
+
+- its publishing socket (bound to ``[rig] <name>_endpoint``) and subscribers to upstream nodes that keep
+  the newest message and count what they skipped;
+- a readiness handshake: :meth:`NodeRuntime.wait_for_downstream` waits until the next node in the run has
+  subscribed, then the node tells its supervisor (systemd or the launcher) READY through
+  ``$NOTIFY_SOCKET``; what it published before anyone listened is never silently lost;
+- ``stats`` at 1 Hz (counts received/processed/skipped/errors, rates, latency p50/p99 over the last
+  seconds, node-specific figures) and the systemd watchdog;
+- ``control`` commands from ``vfish control``;
+- clean exit: SIGTERM and SIGINT set :attr:`stop`, every loop polls with short timeouts, so a node is out
+  within a second; :class:`NodeFailure` ends it non-zero with one line;
+- logging tagged with the node name.
+
+The same node classes run apart under systemd, together under the launcher, or in threads of one process
+in tests (pass ``stop`` and ``install_signals=False``).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+
+import numpy as np
+
+from rig import wire
+from rig.errors import VfishError
+
+#: the order of the loop; each node's downstream is the next one present in the run
+PIPELINE = ("capture", "tracker", "animator", "display")
+#: the data topic each node publishes and the one it subscribes to
+PUBLISHES = {"capture": "frame", "tracker": "pose", "animator": "stimulus", "display": "shown"}
+SUBSCRIBES = {"tracker": ("capture", "frame"), "animator": ("tracker", "pose"), "display": ("animator", "stimulus")}
+
+
+class NodeFailure(VfishError):
+    """The node cannot work (no camera, no GL, bad input); the process exits non-zero with this line."""
+
+
+def sd_notify(state: str) -> bool:
+    """Send a state (``READY=1``, ``WATCHDOG=1``, ``STOPPING=1``, ``STATUS=...``) to ``$NOTIFY_SOCKET``.
+
+    The protocol of sd_notify(3): one datagram on a unix socket; an address starting with '@' is in the
+    abstract namespace. Returns False where there is no supervisor listening.
+    """
+    address = os.environ.get("NOTIFY_SOCKET")
+    if not address:
+        return False
+    if address.startswith("@"):
+        address = "\0" + address[1:]
+    try:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC) as sock:
+            sock.connect(address)
+            sock.sendall(state.encode("utf-8"))
+        return True
+    except OSError:
+        return False
+
+
+class LatencyWindow:
+    """Samples (ms) over the last ``seconds``, for p50/p99 in stats."""
+
+    def __init__(self, seconds: float = 5.0, maxlen: int = 20000):
+        self.seconds = seconds
+        self._samples = collections.deque(maxlen=maxlen)
+
+    def add(self, value_ms: float, now: float | None = None):
+        self._samples.append(((time.monotonic() if now is None else now), float(value_ms)))
+
+    def summary(self) -> dict:
+        cutoff = time.monotonic() - self.seconds
+        while self._samples and self._samples[0][0] < cutoff:
+            self._samples.popleft()
+        if not self._samples:
+            return {"n": 0}
+        values = np.fromiter((v for _, v in self._samples), dtype=float)
+        p50, p99 = np.percentile(values, [50, 99])
+        return {"n": int(values.size), "p50": round(float(p50), 3), "p99": round(float(p99), 3), "max": round(float(values.max()), 3)}
+
+
+def setup_logging(name: str, level: str = "info") -> logging.Logger:
+    """Log lines ``<node>: <level>: <message>`` on stderr (the journal under systemd)."""
+    root = logging.getLogger()
+    if not any(getattr(h, "_vfish", False) for h in root.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter(f"{name}: %(levelname)s: %(message)s"))
+        handler._vfish = True
+        root.addHandler(handler)
+    root.setLevel(getattr(logging, level.upper(), logging.INFO))
+    return logging.getLogger(f"vfish.{name}")
+
+
+def nodes_in_run(config) -> list[str]:
+    """The nodes of this run in pipeline order (``[rig] nodes``)."""
+    return [n for n in PIPELINE if n in config.rig.nodes]
+
+
+def downstream_of(name: str, config) -> str | None:
+    present = nodes_in_run(config)
+    if name not in present:
+        return None
+    i = present.index(name)
+    return present[i + 1] if i + 1 < len(present) else None
+
+
+class NodeRuntime:
+    """Sockets, stats, readiness, control and shutdown for one node.
+
+    Parameters
+    ----------
+    name : str
+        Node name (``capture``, ``tracker``, ``animator``, ``display``).
+    config : rig.config.Config
+        The effective rig config.
+    stop : threading.Event, optional
+        Set to stop the node; created if not given.
+    install_signals : bool
+        Install SIGTERM/SIGINT handlers that set ``stop`` (only in the main thread of a process).
+    """
+
+    def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True):
+        self.name = name
+        self.config = config
+        self.log = setup_logging(name, config.rig.log_level) if install_signals else logging.getLogger(f"vfish.{name}")
+        self.stop = stop or threading.Event()
+        if install_signals and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, self._on_signal)
+            signal.signal(signal.SIGINT, self._on_signal)
+        self.started = time.monotonic()
+        rig = config.rig
+        self.publisher = wire.Publisher(rig.endpoint(name), hwm=rig.hwm, allow_remote=rig.allow_remote)
+        self.input = None
+        if name in SUBSCRIBES:
+            upstream, topic = SUBSCRIBES[name]
+            self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=rig.hwm, allow_remote=rig.allow_remote)
+        self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote)
+        self.control_handlers = {}
+        self.counts = {"received": 0, "processed": 0, "published": 0, "skipped": 0, "errors": 0}
+        self.figures: dict = {}
+        self.latency = LatencyWindow()
+        self._last_stats = 0.0
+        self._rate_base = (time.monotonic(), dict(self.counts))
+        self.rates: dict = {}
+        watchdog_us = int(os.environ.get("WATCHDOG_USEC", "0") or 0)
+        self._watchdog_s = watchdog_us / 2e6 if watchdog_us else 0.0
+        self._last_watchdog = 0.0
+
+    def _on_signal(self, signum, frame):
+        self.stop.set()
+
+    # -- readiness ---------------------------------------------------------------------------
+
+    def wait_for_downstream(self) -> bool:
+        """Wait (up to ``[rig] ready_timeout_s``) until the next node of the run subscribes to our topic.
+
+        A supervisor that records the stream (the launcher) names its topics in
+        ``$VFISH_MONITOR_TOPICS``; it is waited for too. Returns True when all have subscribed; False
+        (with a warning naming who is missing) when they did not in time — the node then starts anyway,
+        and the missing start shows in the downstream node's ``first_seq``.
+        """
+        topic = PUBLISHES[self.name]
+        nxt = downstream_of(self.name, self.config)
+        monitored = topic in os.environ.get("VFISH_MONITOR_TOPICS", "").split(",")
+        needed = (1 if nxt else 0) + (1 if monitored else 0)
+        if needed == 0:
+            return True
+        ok = self.publisher.wait_for_subscribers(topic, needed, self.config.rig.ready_timeout_s, stop=self.stop)
+        if not ok and not self.stop.is_set():
+            self.log.warning("%d of %d %s subscribers after %.0f s (%s): starting anyway", self.publisher.subscribers(topic),
+                             needed, topic, self.config.rig.ready_timeout_s, nxt or "monitor")
+        return ok
+
+    def ready(self) -> None:
+        """Tell the supervisor this node is up (``READY=1``)."""
+        sd_notify(f"READY=1\nMAINPID={os.getpid()}\nSTATUS={self.name} running")
+        self.log.info("ready (publishing on %s)", self.publisher.endpoint)
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def receive(self, timeout_ms: int = 50):
+        """The newest upstream message (or None after ``timeout_ms``), counted."""
+        msg = self.input.receive_newest(timeout_ms)
+        if msg is not None:
+            self.counts["received"] += 1
+        return msg
+
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
+        header = self.publisher.publish(topic, fields, frame, t, pixels)
+        self.counts["published"] += 1
+        return header
+
+    def housekeeping(self) -> None:
+        """Stats at the configured interval, control commands, the watchdog. Call it every loop."""
+        now = time.monotonic()
+        if now - self._last_stats >= self.config.rig.stats_interval_s:
+            self._last_stats = now
+            self.publish_stats(now)
+        if self._watchdog_s and now - self._last_watchdog >= self._watchdog_s:
+            self._last_watchdog = now
+            sd_notify("WATCHDOG=1")
+        for msg in self.control.receive_all(timeout_ms=0, limit=10):
+            self.handle_control(msg)
+
+    def handle_control(self, msg) -> None:
+        command = msg.header["command"]
+        handler = self.control_handlers.get(command)
+        if handler is None:
+            return
+        try:
+            handler(**msg.header.get("args", {}))
+            self.log.info("control: %s %s", command, msg.header.get("args", {}))
+        except (TypeError, ValueError, VfishError) as exc:
+            self.counts["errors"] += 1
+            self.log.warning("control %s refused: %s", command, exc)
+
+    def publish_stats(self, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        if self.input is not None:
+            self.counts["skipped"] = self.input.skipped()
+            self.counts["errors_wire"] = self.input.errors
+            self.figures["first_seq"] = max((c.first_seq for c in self.input.counters.values()), default=-1)
+            self.figures["upstream_restarts"] = sum(c.restarts for c in self.input.counters.values())
+        t0, base = self._rate_base
+        dt = max(1e-6, now - t0)
+        self.rates = {f"{k}_hz": round((self.counts[k] - base.get(k, 0)) / dt, 2) for k in ("received", "processed", "published")}
+        self._rate_base = (now, dict(self.counts))
+        fields = {
+            "name": self.name,
+            "pid": os.getpid(),
+            "uptime_s": round(now - self.started, 3),
+            "rates": self.rates,
+            "counts": dict(self.counts),
+            "figures": {**self.figures, "latency_ms": self.latency.summary()},
+        }
+        self.publisher.publish(f"stats.{self.name}", fields, frame=-1, t={})
+
+    def run(self, step) -> None:
+        """Call ``step()`` and :meth:`housekeeping` until :attr:`stop` is set. ``step`` must return
+        within ~0.1 s (poll with timeouts) so the node stops within a second."""
+        while not self.stop.is_set():
+            step()
+            self.housekeeping()
+
+    def close(self) -> None:
+        sd_notify("STOPPING=1")
+        try:
+            self.publish_stats()
+        except wire.WireError:
+            pass
+        for sock in (self.input, self.control):
+            if sock is not None:
+                sock.close()
+        self.publisher.close()
+
+
+def run_node(node_cls, argv=None, prog=None) -> int:
+    """The ``main`` of every node: parse ``--config``, build the node, run it, exit cleanly.
+
+    Exit status 0 after SIGTERM/SIGINT, 1 with a one-line reason when the node cannot work.
+    """
+    import argparse
+
+    from rig.config import load_config
+
+    parser = argparse.ArgumentParser(prog=prog or f"vfish node {node_cls.name}", description=(node_cls.__doc__ or "").strip().splitlines()[0])
+    parser.add_argument("--config", help="rig config TOML (default: every default)")
+    args = parser.parse_args(argv)
+    name = node_cls.name
+    try:
+        config = load_config(args.config)
+        node = node_cls(config)
+    except VfishError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 1
+    try:
+        node.run()
+    except VfishError as exc:
+        node.runtime.log.error("%s", exc)
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        node.close()
+    return 0

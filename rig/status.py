@@ -1,0 +1,76 @@
+"""``vfish status``: live stats of a running rig, refreshed in place.
+
+Subscribes to every node's ``stats.*`` and shows, per node: up or down (no stats for 3 intervals),
+rate, skipped, errors, latency p50/p99 over the last seconds, the camera's drops, restarts of the
+upstream, and node-specific figures such as disk left for the recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from rig import wire
+from rig.config import load_config
+from rig.node import PIPELINE
+
+
+def format_table(stats: dict, seen: dict, now: float, interval: float, nodes) -> str:
+    lines = [f"{'node':<10}{'state':<7}{'rate/s':>8}{'skipped':>9}{'errors':>8}{'p50 ms':>9}{'p99 ms':>9}  other"]
+    for name in nodes:
+        s = stats.get(name)
+        up = s is not None and now - seen.get(name, 0) < 3 * interval
+        if s is None:
+            lines.append(f"{name:<10}{'down':<7}")
+            continue
+        c, f = s["counts"], s["figures"]
+        lat = f.get("latency_ms", {})
+        other = []
+        for key in ("camera_dropped", "lost", "missed", "disk_free_mb", "record_dropped", "behaviour"):
+            if key in f:
+                other.append(f"{key}={f[key]}")
+        p50 = f"{lat['p50']:9.2f}" if lat.get("n") else f"{'-':>9}"
+        p99 = f"{lat['p99']:9.2f}" if lat.get("n") else f"{'-':>9}"
+        lines.append(f"{name:<10}{'up' if up else 'down':<7}{s['rates'].get('processed_hz', 0):8.1f}{c.get('skipped', 0):9d}"
+                     f"{c.get('errors', 0) + c.get('errors_wire', 0):8d}{p50}{p99}  {' '.join(other)}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="vfish status", description="Live stats of a running rig, refreshed in place (Ctrl-C to quit).")
+    parser.add_argument("--config", help="the running rig's config TOML (for its endpoints)")
+    parser.add_argument("--once", action="store_true", help="print one table after --wait seconds and exit")
+    parser.add_argument("--wait", type=float, default=2.5, help="with --once: how long to listen first (s)")
+    args = parser.parse_args(argv)
+    config = load_config(args.config)
+    nodes = [n for n in PIPELINE if n in config.rig.nodes]
+    sub = wire.Collector([config.rig.endpoint(n) for n in nodes], ["stats."], allow_remote=config.rig.allow_remote)
+    stats, seen = {}, {}
+    interval = config.rig.stats_interval_s
+    interactive = sys.stdout.isatty() and not args.once
+    start = time.monotonic()
+    last = 0.0
+    try:
+        while True:
+            for msg in sub.receive_all(timeout_ms=100):
+                stats[msg.header["name"]] = msg.header
+                seen[msg.header["name"]] = time.monotonic()
+            now = time.monotonic()
+            if args.once:
+                if now - start >= args.wait:
+                    print(format_table(stats, seen, now, interval, nodes))
+                    return 0 if stats else 1
+                continue
+            if now - last >= interval:
+                last = now
+                table = format_table(stats, seen, now, interval, nodes)
+                if interactive:
+                    sys.stdout.write("\033[H\033[J" + table + "\n")
+                else:
+                    print(table + "\n")
+                sys.stdout.flush()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        sub.close()

@@ -1,0 +1,576 @@
+"""The wire: message format and every ZeroMQ socket of the rig. No other module imports zmq.
+
+Message format
+--------------
+Every message is a ZeroMQ multipart ``[topic][header][buffer ...]``:
+
+- ``topic``: UTF-8, dotted, so subscribers filter by prefix: ``frame``, ``pose``, ``stimulus``,
+  ``shown``, ``stats.<node>``, ``control.<command>``.
+- ``header``: a msgpack map. Every header has ``v`` (schema version, :data:`VERSION`), ``seq`` (per-topic
+  counter of the publisher), ``frame`` (the camera frame index the message descends from) and ``t``, a
+  map of stage timestamps in integer nanoseconds of CLOCK_MONOTONIC (``exposure``, ``captured``,
+  ``tracked``, ``animated``, ``shown``). Small arrays (midline, bones, bends) are msgpack lists.
+- ``buffer``: only ``frame`` has one, the raw pixels (C order, ``shape`` and ``dtype`` in the header),
+  sent and received zero-copy.
+
+No pickle anywhere. :func:`decode` checks everything (frame count, msgpack, field types, buffer size
+against shape x dtype, version) and raises :class:`WireError` with a reason, never anything else.
+
+Sockets
+-------
+- :class:`Publisher`: binds one endpoint per node (an XPUB, so it sees its subscribers arrive: a run
+  starts only when they are connected). Lossy on purpose: at the high-water mark ZeroMQ drops.
+- :class:`NewestSubscriber`: connects to upstream publishers and, for data topics, keeps only the
+  newest message (drained with NOBLOCK; ZMQ_CONFLATE does not support multipart), counting what it
+  skipped from ``seq`` gaps.
+- :class:`Collector`: a subscriber that keeps every message it can (stats, monitoring, benches).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import zmq
+
+from rig.errors import VfishError
+
+VERSION = 1
+TOPICS = ("frame", "pose", "stimulus", "shown", "stats", "control")
+STAGES = ("exposure", "captured", "tracked", "animated", "shown")
+DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
+_ITEMSIZE = {"uint8": 1, "uint16": 2}
+
+log = logging.getLogger("vfish.wire")
+
+
+class WireError(VfishError):
+    """A message could not be decoded or encoded; the message says why."""
+
+
+# --------------------------------------------------------------------------------------------
+# field checks
+
+
+def _is_int(v):
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_num(v):
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+
+
+def _check(cond, reason):
+    if not cond:
+        raise WireError(reason)
+
+
+def _num_list(v, name, length=None):
+    _check(isinstance(v, list), f"{name}: expected a list of numbers")
+    _check(all(_is_num(x) for x in v), f"{name}: expected finite numbers")
+    if length is not None:
+        _check(len(v) == length, f"{name}: expected {length} values, got {len(v)}")
+
+
+def _opt_num(h, key):
+    v = h.get(key)
+    _check(v is None or _is_num(v), f"{key}: expected a number or null")
+
+
+def _check_frame(h, buffers):
+    shape = h.get("shape")
+    _check(isinstance(shape, list) and len(shape) in (2, 3) and all(_is_int(s) and s > 0 for s in shape),
+           "shape: expected [height, width] or [height, width, channels] of positive integers")
+    _check(h.get("dtype") in DTYPES, f"dtype: expected one of {sorted(DTYPES)}")
+    _check(_is_int(h.get("trigger")), "trigger: expected an integer")
+    _check(isinstance(h.get("source"), str), "source: expected a string")
+    _check(len(buffers) == 1, f"frame: expected 1 pixel buffer, got {len(buffers)}")
+    expected = _ITEMSIZE[h["dtype"]]
+    for n in shape:
+        expected *= n
+    _check(len(buffers[0]) == expected, f"frame: buffer has {len(buffers[0])} bytes, shape x dtype needs {expected}")
+
+
+def _check_pose(h, buffers):
+    _check(isinstance(h.get("found"), bool), "found: expected true or false")
+    _check(_is_num(h.get("confidence")) and 0.0 <= h["confidence"] <= 1.0, "confidence: expected a number in [0, 1]")
+    _check(isinstance(h.get("reason", ""), str), "reason: expected a string")
+    geometric = ("head", "tail", "heading", "midline", "bones", "length", "area")
+    if not h["found"]:
+        for key in geometric:
+            _check(h.get(key) is None, f"{key}: expected null when found is false")
+        return
+    _num_list(h.get("head"), "head", 2)
+    _num_list(h.get("tail"), "tail", 2)
+    for key in ("heading", "length", "area"):
+        _check(_is_num(h.get(key)), f"{key}: expected a number")
+    mid = h.get("midline")
+    _check(isinstance(mid, list) and len(mid) >= 2, "midline: expected a list of [x, y] points")
+    for p in mid:
+        _num_list(p, "midline point", 2)
+    _num_list(h.get("bones"), "bones")
+    _check(len(h["bones"]) >= 1, "bones: expected at least one angle")
+
+
+def _check_stimulus(h, buffers):
+    for key in ("x_mm", "y_mm", "depth_mm", "heading"):
+        _check(_is_num(h.get(key)), f"{key}: expected a number")
+    _num_list(h.get("bends"), "bends")
+    _check(isinstance(h.get("behaviour"), str), "behaviour: expected a string")
+    _check(_is_int(h.get("t_show")), "t_show: expected integer nanoseconds")
+
+
+def _check_shown(h, buffers):
+    for key in ("stimulus_seq", "refresh", "missed"):
+        _check(_is_int(h.get(key)), f"{key}: expected an integer")
+
+
+def _check_stats(h, buffers):
+    _check(isinstance(h.get("name"), str), "name: expected a string")
+    _check(_is_int(h.get("pid")), "pid: expected an integer")
+    _check(_is_num(h.get("uptime_s")), "uptime_s: expected a number")
+    for key in ("rates", "counts", "figures"):
+        _check(isinstance(h.get(key), dict), f"{key}: expected a map")
+
+
+def _check_control(h, buffers):
+    _check(isinstance(h.get("command"), str), "command: expected a string")
+    _check(isinstance(h.get("args", {}), dict), "args: expected a map")
+
+
+_CHECKS = {
+    "frame": _check_frame,
+    "pose": _check_pose,
+    "stimulus": _check_stimulus,
+    "shown": _check_shown,
+    "stats": _check_stats,
+    "control": _check_control,
+}
+
+
+def topic_kind(topic: str) -> str:
+    """The message type of a dotted topic: ``stats.tracker`` -> ``stats``."""
+    return topic.split(".", 1)[0]
+
+
+def check_header(kind: str, header, buffers=()):
+    """Validate a header of message type ``kind``; raises :class:`WireError` with the reason."""
+    _check(isinstance(header, dict), "header: expected a map")
+    _check(all(isinstance(k, str) for k in header), "header: keys must be strings")
+    _check(header.get("v") == VERSION, f"v: unknown schema version {header.get('v')!r}, expected {VERSION}")
+    _check(_is_int(header.get("seq")) and header["seq"] >= 0, "seq: expected a non-negative integer")
+    _check(_is_int(header.get("frame")), "frame: expected an integer")
+    t = header.get("t")
+    _check(isinstance(t, dict), "t: expected a map of stage timestamps")
+    _check(all(isinstance(k, str) and _is_int(v) for k, v in t.items()), "t: expected integer nanoseconds per stage")
+    if kind != "frame":
+        _check(len(buffers) == 0, f"{kind}: expected no buffers, got {len(buffers)}")
+    _CHECKS[kind](header, buffers)
+
+
+# --------------------------------------------------------------------------------------------
+# encode / decode
+
+
+@dataclass
+class Message:
+    """A decoded message. ``pixels`` is a read-only array over the received buffer (frames only)."""
+
+    topic: str
+    header: dict
+    pixels: np.ndarray | None = None
+
+    @property
+    def kind(self) -> str:
+        return topic_kind(self.topic)
+
+    @property
+    def seq(self) -> int:
+        return self.header["seq"]
+
+    @property
+    def frame(self) -> int:
+        return self.header["frame"]
+
+    @property
+    def t(self) -> dict:
+        return self.header["t"]
+
+
+def _default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"cannot send {type(obj).__name__} on the wire")
+
+
+def encode(topic: str, header: dict, pixels: np.ndarray | None = None, check: bool = True) -> list:
+    """Encode a message to its multipart form.
+
+    Parameters
+    ----------
+    topic : str
+        Dotted topic (its first part is the message type).
+    header : dict
+        Header fields, including ``v``, ``seq``, ``frame``, ``t``; not modified. Numpy scalars and arrays
+        are sent as numbers and lists.
+    pixels : ndarray, optional
+        Frame pixels (C-contiguous uint8 or uint16); sent zero-copy as the one buffer.
+    check : bool
+        Validate the header before sending.
+
+    Returns
+    -------
+    list
+        ``[topic bytes, header bytes]`` plus the pixel buffer (a memoryview, not a copy).
+    """
+    kind = topic_kind(topic)
+    if kind not in _CHECKS:
+        raise WireError(f"unknown topic {topic!r} (known: {', '.join(TOPICS)})")
+    buffers = []
+    if pixels is not None:
+        if not pixels.flags.c_contiguous:
+            pixels = np.ascontiguousarray(pixels)
+        buffers = [pixels]
+    if check:
+        check_header(kind, header, [memoryview(b).cast("B") for b in buffers])
+    try:
+        packed = msgpack.packb(header, default=_default, use_bin_type=True)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise WireError(f"{topic}: header cannot be encoded ({exc})") from None
+    return [topic.encode("utf-8"), packed] + buffers
+
+
+def decode(parts) -> Message:
+    """Decode a multipart message (bytes, memoryviews or zmq.Frame objects).
+
+    Raises
+    ------
+    WireError
+        For anything malformed, with the reason; no other exception escapes.
+    """
+    try:
+        _check(isinstance(parts, (list, tuple)), "expected a list of message parts")
+        _check(len(parts) >= 2, f"expected at least 2 parts (topic, header), got {len(parts)}")
+        raw = []
+        for p in parts:
+            if isinstance(p, zmq.Frame):
+                p = p.buffer
+            if not isinstance(p, memoryview):
+                try:
+                    p = memoryview(p)
+                except TypeError:
+                    raise WireError(f"message part of type {type(p).__name__}: expected bytes") from None
+            raw.append(p)
+        try:
+            topic = bytes(raw[0]).decode("utf-8")
+        except UnicodeDecodeError:
+            raise WireError("topic: not UTF-8") from None
+        kind = topic_kind(topic)
+        _check(kind in _CHECKS, f"unknown topic {topic[:40]!r}")
+        try:
+            header = msgpack.unpackb(bytes(raw[1]), raw=False, strict_map_key=True)
+        except Exception as exc:  # msgpack raises several types for corrupt input
+            raise WireError(f"{topic}: header is not valid msgpack ({type(exc).__name__})") from None
+        buffers = [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in raw[2:]]
+        check_header(kind, header, buffers)
+        pixels = None
+        if kind == "frame":
+            pixels = np.frombuffer(buffers[0], dtype=DTYPES[header["dtype"]]).reshape(header["shape"])
+        return Message(topic, header, pixels)
+    except WireError:
+        raise
+    except Exception as exc:  # anything unforeseen in a malformed message is still a WireError
+        raise WireError(f"malformed message ({type(exc).__name__}: {exc})") from None
+
+
+def now_ns() -> int:
+    """CLOCK_MONOTONIC in integer nanoseconds, the one clock of every stage stamp."""
+    return time.monotonic_ns()
+
+
+# --------------------------------------------------------------------------------------------
+# endpoints
+
+
+def check_endpoint(endpoint: str, allow_remote: bool = False) -> str:
+    """Refuse a non-loopback endpoint unless ``allow_remote``; warn when allowed.
+
+    ``ipc://`` and ``inproc://`` endpoints and ``tcp://`` on 127.0.0.0/8, ::1 or localhost are local.
+    """
+    if endpoint.startswith(("ipc://", "inproc://")):
+        return endpoint
+    if not endpoint.startswith("tcp://"):
+        raise WireError(f"endpoint {endpoint!r}: expected ipc://PATH or tcp://HOST:PORT")
+    host = endpoint[len("tcp://") :].rsplit(":", 1)[0].strip("[]")
+    local = host == "localhost"
+    if not local:
+        try:
+            local = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            local = False
+    if not local:
+        if not allow_remote:
+            raise WireError(
+                f"endpoint {endpoint!r} is not on loopback; set [rig] allow_remote = true to use another interface"
+            )
+        log.warning("endpoint %s is reachable from other machines (allow_remote); use CURVE keys on a shared network", endpoint)
+    return endpoint
+
+
+def _prepare_ipc(endpoint: str):
+    if endpoint.startswith("ipc://"):
+        path = Path(endpoint[len("ipc://") :])
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+
+
+class Publisher:
+    """A node's one publishing socket (XPUB bound to its endpoint). Lossy at the high-water mark.
+
+    Parameters
+    ----------
+    endpoint : str
+        Where to bind (``ipc://...`` or ``tcp://127.0.0.1:PORT``).
+    hwm : int
+        Send high-water mark (messages); beyond it ZeroMQ drops, and the subscriber counts the gap.
+    allow_remote : bool
+        Allow a non-loopback endpoint.
+    context : zmq.Context, optional
+    """
+
+    def __init__(self, endpoint: str, hwm: int = 4, allow_remote: bool = False, context=None):
+        self.endpoint = check_endpoint(endpoint, allow_remote)
+        self._ctx = context or zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.XPUB)
+        self._sock.setsockopt(zmq.SNDHWM, int(hwm))
+        self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.setsockopt(zmq.XPUB_VERBOSER, 1)
+        _prepare_ipc(self.endpoint)
+        try:
+            self._sock.bind(self.endpoint)
+        except zmq.ZMQError as exc:
+            self._sock.close(0)
+            raise WireError(f"cannot bind {self.endpoint}: {exc}") from None
+        self.subscriptions: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        self.sent = 0
+
+    def poll_subscriptions(self, timeout_ms: int = 0) -> None:
+        """Read subscription events (a subscriber connected or left)."""
+        while self._sock.poll(timeout_ms, zmq.POLLIN):
+            timeout_ms = 0
+            event = self._sock.recv()
+            if not event:
+                continue
+            prefix = event[1:].decode("utf-8", "replace")
+            delta = 1 if event[0] == 1 else -1
+            self.subscriptions[prefix] = max(0, self.subscriptions.get(prefix, 0) + delta)
+
+    def subscribers(self, topic: str) -> int:
+        """How many subscriptions would receive ``topic`` (prefix match)."""
+        self.poll_subscriptions()
+        return sum(n for prefix, n in self.subscriptions.items() if topic.startswith(prefix))
+
+    def wait_for_subscribers(self, topic: str, count: int = 1, timeout_s: float = 10.0, stop=None) -> bool:
+        """Wait until ``count`` subscribers receive ``topic``; False on timeout or when ``stop`` is set."""
+        deadline = time.monotonic() + timeout_s
+        while self.subscribers(topic) < count:
+            if (stop is not None and stop.is_set()) or time.monotonic() >= deadline:
+                return False
+            self.poll_subscriptions(50)
+        return True
+
+    def next_seq(self, topic: str) -> int:
+        seq = self._seq.get(topic, 0)
+        self._seq[topic] = seq + 1
+        return seq
+
+    def send_parts(self, parts: list) -> None:
+        """Send an encoded multipart without blocking (dropped by ZeroMQ at the high-water mark)."""
+        try:
+            self._sock.send_multipart(parts, flags=zmq.NOBLOCK, copy=False)
+            self.sent += 1
+        except zmq.Again:
+            pass
+
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
+        """Stamp ``v`` and ``seq``, encode and send. Returns the header sent (a new dict)."""
+        header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "t": dict(t)}
+        self.send_parts(encode(topic, header, pixels))
+        return header
+
+    def close(self, linger_ms: int = 0) -> None:
+        self._sock.close(linger_ms)
+        if self.endpoint.startswith("ipc://"):
+            try:
+                os.unlink(self.endpoint[len("ipc://") :])
+            except OSError:
+                pass
+
+
+@dataclass
+class TopicCounter:
+    """Per-topic counts of a subscriber: received, skipped (``seq`` gaps), restarts of the publisher."""
+
+    received: int = 0
+    skipped: int = 0
+    restarts: int = 0
+    last_seq: int = -1
+    first_seq: int = -1
+
+    def count(self, seq: int) -> int:
+        """Account for a message with ``seq``; returns how many were skipped before it.
+
+        The first message sets ``first_seq``: a subscriber that joined late sees ``first_seq > 0``
+        (what it missed before it joined is not counted as skipped, but it is visible).
+        """
+        gap = 0
+        if self.first_seq < 0:
+            self.first_seq = seq
+        elif self.last_seq >= 0:
+            if seq <= self.last_seq:
+                self.restarts += 1
+            else:
+                gap = seq - self.last_seq - 1
+        self.skipped += gap
+        self.received += 1
+        self.last_seq = seq
+        return gap
+
+
+class NewestSubscriber:
+    """Subscriber for data topics: each receive returns the newest message, the rest are skipped.
+
+    Parameters
+    ----------
+    endpoints : list of str
+        Publisher endpoints to connect to.
+    topics : list of str
+        Topic prefixes to subscribe to.
+    hwm : int
+        Receive high-water mark (messages): memory never grows with backlog.
+    """
+
+    def __init__(self, endpoints, topics, hwm: int = 4, context=None, allow_remote: bool = False):
+        self._ctx = context or zmq.Context.instance()
+        self._sock = self._ctx.socket(zmq.SUB)
+        self._sock.setsockopt(zmq.RCVHWM, int(hwm))
+        self._sock.setsockopt(zmq.LINGER, 0)
+        for ep in endpoints:
+            _prepare_ipc(ep)
+            self._sock.connect(check_endpoint(ep, allow_remote))
+        for topic in topics:
+            self._sock.setsockopt(zmq.SUBSCRIBE, topic.encode("utf-8"))
+        self.counters: dict[str, TopicCounter] = {}
+        self.errors = 0
+        self.last_error = ""
+        self._last_error_log = 0.0
+
+    def _note_error(self, exc: WireError):
+        self.errors += 1
+        self.last_error = str(exc)
+        now = time.monotonic()
+        if now - self._last_error_log > 5.0:
+            self._last_error_log = now
+            log.warning("dropped a malformed message (%d so far): %s", self.errors, exc)
+
+    def receive_newest(self, timeout_ms: int = 100) -> Message | None:
+        """Wait up to ``timeout_ms`` for a message, then drain: return the newest decodable one.
+
+        Messages drained and discarded, and those ZeroMQ dropped, are counted as skipped from the
+        ``seq`` gaps. Malformed messages are counted in ``errors`` and dropped.
+        """
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return None
+        newest = None
+        drained = 0
+        while drained == 0 or self._sock.get(zmq.EVENTS) & zmq.POLLIN:
+            try:
+                parts = self._sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                break
+            newest = parts
+            drained += 1
+        if newest is None:
+            return None
+        try:
+            msg = decode(newest)
+        except WireError as exc:
+            self._note_error(exc)
+            return None
+        counter = self.counters.get(msg.topic)
+        if counter is None:
+            counter = self.counters[msg.topic] = TopicCounter()
+            counter.count(msg.seq)
+            # the ones drained before the first we keep were skipped by us: count them
+            counter.skipped += drained - 1
+            counter.first_seq = msg.seq - (drained - 1)
+        else:
+            counter.count(msg.seq)
+        return msg
+
+    def receive_all(self, timeout_ms: int = 100, limit: int = 10000) -> list[Message]:
+        """Every message waiting (after up to ``timeout_ms``), in order, up to ``limit``."""
+        out = []
+        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+            return out
+        while len(out) < limit:
+            try:
+                parts = self._sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                break
+            try:
+                msg = decode(parts)
+            except WireError as exc:
+                self._note_error(exc)
+                continue
+            self.counters.setdefault(msg.topic, TopicCounter()).count(msg.seq)
+            out.append(msg)
+        return out
+
+    def skipped(self, prefix: str = "") -> int:
+        return sum(c.skipped for t, c in self.counters.items() if t.startswith(prefix))
+
+    def received(self, prefix: str = "") -> int:
+        return sum(c.received for t, c in self.counters.items() if t.startswith(prefix))
+
+    def close(self) -> None:
+        self._sock.close(0)
+
+
+def Collector(endpoints, topics, hwm: int = 100000, context=None, allow_remote: bool = False) -> NewestSubscriber:
+    """A subscriber that keeps every message it can (large high-water mark); use ``receive_all``."""
+    return NewestSubscriber(endpoints, topics, hwm=hwm, context=context, allow_remote=allow_remote)
+
+
+def send_control(endpoint: str, command: str, args: dict, wait_s: float = 2.0, settle_s: float = 0.3,
+                 allow_remote: bool = False) -> int:
+    """Publish one ``control.<command>`` message to the nodes subscribed at ``endpoint``.
+
+    Binds the control endpoint briefly, waits up to ``wait_s`` for subscribers (and ``settle_s`` after
+    the last one arrived), sends, and returns how many subscribers it reached.
+    """
+    pub = Publisher(endpoint, hwm=100, allow_remote=allow_remote)
+    try:
+        deadline = time.monotonic() + wait_s
+        last_change, last_count = time.monotonic(), 0
+        while time.monotonic() < deadline:
+            pub.poll_subscriptions(20)
+            n = pub.subscribers(f"control.{command}")
+            if n != last_count:
+                last_change, last_count = time.monotonic(), n
+            if n > 0 and time.monotonic() - last_change >= settle_s:
+                break
+        if last_count:
+            pub.publish(f"control.{command}", {"command": command, "args": args}, frame=-1, t={"sent": now_ns()})
+        return last_count
+    finally:
+        pub.close(linger_ms=1000)

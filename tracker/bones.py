@@ -1,0 +1,51 @@
+"""Step 8 of the Virtual fish pipeline: the bone chain fitted to the middle curve.
+
+The middle curve is split by cumulative arc length into N pieces whose lengths follow the configured
+bone fractions; a line is fitted to each piece by singular value decomposition (total least squares:
+the direction of least perpendicular scatter, which holds for vertical bones where y = kx + b fails),
+oriented head to tail. The bone angles are ``atan2(dy, dx)`` of those directions in image coordinates
+(pixels, x right, y down), i.e. clockwise as seen from above the tank.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rig import body
+
+
+def fit_bones(midline, fractions, samples=9):
+    """Bone angles of a head-to-tail midline by an SVD line fit per piece.
+
+    Parameters
+    ----------
+    midline : ndarray (M, 2)
+        Snout to tail tip (x, y), M >= 2, non-zero length.
+    fractions : array_like (N,)
+        Bone lengths as fractions of body length (normalised here).
+    samples : int
+        Points sampled evenly by arc length along each piece (>= 2).
+
+    Returns
+    -------
+    angles : ndarray (N,)
+        Bone angles (rad) in (-pi, pi], each the fitted line's direction pointing head to tail.
+    joints : ndarray (N + 1, 2)
+        Joint positions on the midline (joint 0 the snout, joint N the tail tip).
+    """
+    if int(samples) < 2:
+        raise ValueError(f"samples must be >= 2, got {samples}")
+    f = body.bone_fractions(len(fractions), fractions)
+    jf = body.joint_fractions(f)
+    t = np.linspace(0.0, 1.0, int(samples))
+    where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
+    pts = body.points_at_arc_fractions(midline, np.clip(where, 0.0, 1.0)).reshape(f.size, int(samples), 2)
+    centred = pts - pts.mean(axis=1, keepdims=True)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    direction = vt[:, 0, :]
+    chord = pts[:, -1, :] - pts[:, 0, :]
+    sign = np.where((direction * chord).sum(axis=1) < 0, -1.0, 1.0)
+    direction = direction * sign[:, None]
+    angles = np.arctan2(direction[:, 1], direction[:, 0])
+    joints = np.concatenate([pts[:, 0, :], pts[-1:, -1, :]])
+    return angles, joints

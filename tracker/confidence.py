@@ -1,0 +1,89 @@
+"""Step 9 of the Virtual fish pipeline: a 0-1 confidence per frame and the reason when it is low.
+
+Each check that can go wrong gives a factor in [0, 1] with a reason; the confidence is their product and
+the reason is the weakest factor's (given only when the confidence is below a threshold).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+
+def ratio_factor(value, reference, tolerance=0.35):
+    """exp(-(|log(value / reference)| / tolerance)^2): 1 at the reference, ~0.37 at a factor e^tolerance.
+
+    Parameters
+    ----------
+    value, reference : float
+        Positive quantities (an area, a length); a non-positive reference gives 1 (nothing to compare).
+    tolerance : float
+        Log-ratio scale (> 0).
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    if tolerance <= 0:
+        raise ValueError(f"tolerance must be > 0, got {tolerance}")
+    if reference is None or reference <= 0 or not math.isfinite(reference):
+        return 1.0
+    if value is None or value <= 0:
+        return 0.0
+    return float(math.exp(-((abs(math.log(value / reference)) / tolerance) ** 2)))
+
+
+def combine(factors, low=0.5):
+    """Product of confidence factors and the reason of the weakest one when the product is below ``low``.
+
+    Parameters
+    ----------
+    factors : list of (float, str)
+        (factor in [0, 1], reason).
+    low : float
+        Below this confidence a reason is returned.
+
+    Returns
+    -------
+    (float, str)
+    """
+    score = 1.0
+    worst, why = 1.0, ""
+    for value, reason in factors:
+        v = min(1.0, max(0.0, float(value)))
+        score *= v
+        if v < worst:
+            worst, why = v, reason
+    return score, (why if score < low else "")
+
+
+class RunningMedian:
+    """Median of the last ``size`` accepted values (area, length) for the confidence checks."""
+
+    def __init__(self, size=101):
+        if int(size) < 1:
+            raise ValueError(f"size must be >= 1, got {size}")
+        self._values = deque(maxlen=int(size))
+        self._cache = None
+
+    def reset(self):
+        self._values.clear()
+        self._cache = None
+
+    def add(self, value):
+        self._values.append(float(value))
+        self._cache = None
+
+    def __len__(self):
+        return len(self._values)
+
+    @property
+    def value(self):
+        """The median, or None when empty."""
+        if not self._values:
+            return None
+        if self._cache is None:
+            self._cache = float(np.median(np.fromiter(self._values, float)))
+        return self._cache

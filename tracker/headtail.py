@@ -1,0 +1,182 @@
+"""Step 7 of the Virtual fish pipeline: which vertex is the snout.
+
+Evidence, each signed so that positive says "the first vertex is the head":
+
+- width profile: the head end of a fish is wider than the tail end (compared between 10-40 % and
+  60-90 % of the body, away from the fins at the very ends);
+- direction of motion: fish swim head first (only when the centroid moves fast enough);
+- continuity with the previous frame: the orientation whose midline lies closer to the previous one.
+
+While the fish is tracked, continuity decides, with hysteresis: the width and motion evidence must
+contradict it for ``flip_frames`` frames in a row to overturn it, so one bad frame cannot flip the fish.
+After the fish was lost, the evidence decides alone.
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def width_evidence(u, widths):
+    """(w_front - w_back) / (w_front + w_back) from a width profile: > 0 when the first end is wider.
+
+    Parameters
+    ----------
+    u : ndarray (M,)
+        Position along the body, 0 at the first vertex, 1 at the second.
+    widths : ndarray (M,)
+        Local body width (px).
+
+    Returns
+    -------
+    float in [-1, 1]; 0 without enough samples.
+    """
+    u = np.asarray(u, dtype=float)
+    w = np.asarray(widths, dtype=float)
+    if u.shape != w.shape:
+        raise ValueError(f"u and widths must have the same shape, got {u.shape} and {w.shape}")
+    front = w[(u >= 0.1) & (u <= 0.4)]
+    back = w[(u >= 0.6) & (u <= 0.9)]
+    if front.size == 0 or back.size == 0:
+        return 0.0
+    f, b = float(front.mean()), float(back.mean())
+    return (f - b) / (f + b) if f + b > 0 else 0.0
+
+
+def motion_evidence(velocity, first, second, min_speed):
+    """Cosine between the velocity and the body axis second -> first (> 0: moving toward the first vertex).
+
+    Parameters
+    ----------
+    velocity : array_like (2,)
+        Centroid velocity (px per frame).
+    first, second : array_like (2,)
+        The two vertices (x, y).
+    min_speed : float
+        Below this speed (px per frame) the evidence is 0.
+
+    Returns
+    -------
+    float in [-1, 1]
+    """
+    v = np.asarray(velocity, dtype=float)
+    axis = np.asarray(first, dtype=float) - np.asarray(second, dtype=float)
+    speed = float(np.hypot(*v))
+    n = float(np.hypot(*axis))
+    if speed < min_speed or n == 0:
+        return 0.0
+    return float(np.dot(v, axis) / (speed * n))
+
+
+@dataclass
+class Orientation:
+    """The decision of one frame.
+
+    Attributes
+    ----------
+    first_is_head : bool
+    evidence : float
+        Combined width and motion evidence for the chosen orientation (< 0 contradicts it).
+    by : str
+        What decided: ``continuity``, ``evidence`` or ``flip`` (hysteresis overturned continuity).
+    """
+
+    first_is_head: bool
+    evidence: float
+    by: str
+
+
+class HeadTail:
+    """Head/tail decision with hysteresis; state persists between frames (``reset()`` forgets it).
+
+    Parameters
+    ----------
+    flip_frames : int
+        Frames of contradicting evidence needed to overturn continuity.
+    lost_frames : int
+        Frames without a pose after which continuity is forgotten.
+    width_weight, motion_weight : float
+        Weights of the width and motion evidence.
+    margin : float
+        Evidence below ``-margin`` counts as contradicting.
+    """
+
+    def __init__(self, flip_frames=8, lost_frames=5, width_weight=1.0, motion_weight=0.5, margin=0.05):
+        if int(flip_frames) < 1:
+            raise ValueError(f"flip_frames must be >= 1, got {flip_frames}")
+        if int(lost_frames) < 1:
+            raise ValueError(f"lost_frames must be >= 1, got {lost_frames}")
+        self.flip_frames = int(flip_frames)
+        self.lost_frames = int(lost_frames)
+        self.width_weight = float(width_weight)
+        self.motion_weight = float(motion_weight)
+        self.margin = float(margin)
+        self.reset()
+
+    def reset(self):
+        self._prev = None
+        self._missing = 0
+        self._doubt = 0
+        self._prev_centroid = None
+        self._velocity = np.zeros(2)
+
+    def lost(self):
+        """Call for a frame without a pose."""
+        self._missing += 1
+        if self._missing >= self.lost_frames:
+            self._prev = None
+            self._prev_centroid = None
+            self._velocity = np.zeros(2)
+            self._doubt = 0
+
+    def decide(self, midline, u, widths, centroid):
+        """Decide whether the midline's first point is the head, and remember the result.
+
+        Parameters
+        ----------
+        midline : ndarray (K, 2)
+            Resampled middle curve from the first vertex to the second (x, y).
+        u, widths : ndarray (M,)
+            Width profile (see :func:`width_evidence`), u from the first vertex.
+        centroid : array_like (2,)
+            Blob centroid (x, y).
+
+        Returns
+        -------
+        Orientation
+        """
+        mid = np.asarray(midline, dtype=float)
+        cen = np.asarray(centroid, dtype=float)
+        length = float(np.hypot(*np.diff(mid, axis=0).T).sum())
+        if self._prev_centroid is not None:
+            step = cen - self._prev_centroid
+            self._velocity = 0.7 * self._velocity + 0.3 * step
+        self._prev_centroid = cen
+        ew = width_evidence(u, widths)
+        em = motion_evidence(self._velocity, mid[0], mid[-1], min_speed=max(0.5, 0.01 * length))
+        evidence = self.width_weight * np.tanh(ew / 0.05) + self.motion_weight * em
+        if self._prev is not None:
+            d_same = float(np.hypot(*(mid - self._prev).T).mean())
+            d_flip = float(np.hypot(*(mid[::-1] - self._prev).T).mean())
+            first = d_same <= d_flip
+            signed = evidence if first else -evidence
+            if signed < -self.margin:
+                self._doubt += 1
+            else:
+                self._doubt = 0
+            by = "continuity"
+            if self._doubt >= self.flip_frames:
+                first, signed, by = not first, -signed, "flip"
+                self._doubt = 0
+        else:
+            first = bool(evidence >= 0)
+            signed = abs(evidence)
+            by = "evidence"
+            self._doubt = 0
+        self._prev = mid if first else mid[::-1]
+        self._missing = 0
+        return Orientation(bool(first), float(signed), by)

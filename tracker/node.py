@@ -1,0 +1,54 @@
+"""The tracker node: finds the fish in each camera frame and publishes its pose.
+
+Subscribes: ``frame`` (newest only; what it skips is counted from ``seq`` gaps).
+Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
+frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
+Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
+"""
+
+from __future__ import annotations
+
+import cv2
+
+from rig.node import NodeRuntime, run_node
+from rig.wire import now_ns
+from tracker.pipeline import Tracker
+
+
+class TrackerNode:
+    """Tracker node: ``frame`` messages to ``pose`` messages."""
+
+    name = "tracker"
+
+    def __init__(self, config, stop=None, install_signals=True):
+        cv2.setNumThreads(1)
+        self.config = config
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
+        self.tracker = Tracker(config.tracker, config.fish)
+        self.lost = 0
+
+    def step(self) -> None:
+        msg = self.runtime.receive(timeout_ms=50)
+        if msg is None:
+            return
+        pose = self.tracker.track(msg.pixels)
+        t = {**msg.t, "tracked": now_ns()}
+        self.runtime.publish("pose", pose.to_fields(), frame=msg.frame, t=t)
+        self.runtime.counts["processed"] += 1
+        if not pose.found:
+            self.lost += 1
+        self.runtime.figures["lost"] = self.lost
+        if "captured" in msg.t:
+            self.runtime.latency.add((t["tracked"] - msg.t["captured"]) / 1e6)
+
+    def run(self) -> None:
+        self.runtime.wait_for_downstream()
+        self.runtime.ready()
+        self.runtime.run(self.step)
+
+    def close(self) -> None:
+        self.runtime.close()
+
+
+def main(argv=None) -> int:
+    return run_node(TrackerNode, argv)

@@ -1,0 +1,376 @@
+"""The tracker: the Virtual fish paper's steps, one frame at a time, with no sockets.
+
+fish area (background difference, threshold, blob) -> contour (Suzuki & Abe) -> vertex estimate ->
+vertex refinement -> fin filtering -> middle curve -> head or tail -> bones -> confidence.
+
+:class:`Tracker` holds what persists between frames (the background model, the previous pose, the
+head/tail state, running medians of area and length) and does everything the tracker node does per
+frame: background upkeep (one stripe), the region of interest around the predicted position, and the
+fall-back to the whole frame when the fish is lost or leaves the region.
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel;
+angles in radians, ``atan2(dy, dx)`` in image coordinates.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from rig import body
+from rig.config import FishConfig
+from rig.poses import Pose
+from tracker import segment as seg
+from tracker.background import Mog2Background, RunningBackground, learn_background
+from tracker.bones import fit_bones
+from tracker.confidence import RunningMedian, combine, ratio_factor
+from tracker.config import TrackerConfig
+from tracker.headtail import HeadTail
+from tracker.midcurve import fin_filter, middle_curve
+from tracker.vertices import VertexPair, estimate_curvature, estimate_rect, refine_vertex, split_sides
+
+#: step names of :attr:`Tracker.last_timings`, in order
+STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
+
+
+def to_uint8(frame, bits=None):
+    """A grey frame as uint8: uint8 as is, uint16 shifted right by ``bits - 8``.
+
+    Parameters
+    ----------
+    frame : ndarray (h, w) uint8 or uint16
+    bits : int, optional
+        Significant bits of a uint16 frame (9..16; default 16).
+
+    Returns
+    -------
+    ndarray (h, w) uint8
+    """
+    if not isinstance(frame, np.ndarray) or frame.ndim != 2:
+        raise ValueError(f"frame must be a 2-D grey array, got {getattr(frame, 'shape', type(frame).__name__)}")
+    if frame.dtype == np.uint8:
+        return frame
+    if frame.dtype == np.uint16:
+        b = 16 if bits is None else int(bits)
+        if not 9 <= b <= 16:
+            raise ValueError(f"bits must be in [9, 16], got {bits}")
+        return cv2.convertScaleAbs(frame, alpha=1.0 / (1 << (b - 8)))
+    raise ValueError(f"frame must be uint8 or uint16, got {frame.dtype}")
+
+
+def decimate(points, step):
+    """Every ``step``-th point of a polyline, keeping its last point, shape (ceil(M / step) [+ 1], 2)."""
+    if int(step) < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    out = points[:: int(step)]
+    if (points.shape[0] - 1) % int(step):
+        out = np.concatenate([out, points[-1:]])
+    return out
+
+
+class Tracker:
+    """Track one fish, frame by frame.
+
+    Parameters
+    ----------
+    config : TrackerConfig
+        The ``[tracker]`` section.
+    fish : FishConfig
+        The ``[fish]`` section (number of bones and their fractions).
+    frame_shape : tuple (h, w), optional
+        Expected frame shape; frames of another shape raise ValueError. Default: the first frame's.
+
+    Attributes
+    ----------
+    last_timings : dict
+        Step name (:data:`STEPS`) -> seconds spent on it in the last frame.
+    last_fallback : bool
+        Whether the last frame needed a full-frame search.
+    last_blob : tracker.segment.Blob
+        The last frame's blob (contour for previews).
+    """
+
+    def __init__(self, config: TrackerConfig | None = None, fish: FishConfig | None = None, frame_shape: tuple | None = None):
+        self.config = config if config is not None else TrackerConfig()
+        self.fish = fish if fish is not None else FishConfig()
+        if frame_shape is not None:
+            if len(frame_shape) != 2 or min(frame_shape) < 8:
+                raise ValueError(f"frame_shape must be (h, w) with both >= 8, got {frame_shape}")
+            frame_shape = (int(frame_shape[0]), int(frame_shape[1]))
+        self.frame_shape = frame_shape
+        self.fractions = self.fish.fractions
+        c = self.config
+        if c.background == "mog2":
+            self.background = Mog2Background()
+        else:
+            self.background = RunningBackground(c.polarity, c.stripe_rows, c.decay_shift, c.background_close_px)
+        self.headtail = HeadTail(c.flip_frames, c.lost_frames)
+        self.area_median = RunningMedian(101)
+        self.length_median = RunningMedian(101)
+        self.last_timings = {s: 0.0 for s in STEPS}
+        self.last_fallback = False
+        self.last_blob = seg.Blob(False, reason="no frame yet")
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Forget everything learned from frames: background, previous pose, head/tail, medians."""
+        self.background.reset()
+        self.headtail.reset()
+        self.area_median.reset()
+        self.length_median.reset()
+        self._prev_blob = None
+        self._velocity = np.zeros(2)
+        self._missing = 0
+        self._roi_threshold = None
+        self._bits = None
+        self.frames = 0
+        self.fallbacks = 0
+
+    def learn_background(self, frames) -> None:
+        """Learn the background from frames sampled across a video (brightest value, dark fish).
+
+        Parameters
+        ----------
+        frames : sequence of ndarray (h, w) uint8 or uint16
+        """
+        frames = [self._as8(f) for f in frames]
+        self.background.set(learn_background(frames, self.config.polarity))
+
+    def _as8(self, frame):
+        if isinstance(frame, np.ndarray) and frame.dtype == np.uint16 and self._bits is None:
+            top = int(frame.max())
+            self._bits = min(16, max(9, top.bit_length()))
+        return to_uint8(frame, self._bits)
+
+    # ------------------------------------------------------------------ steps
+
+    def _thresholds(self, samples):
+        c = self.config
+        if c.background == "mog2":
+            return 127.0
+        if c.threshold > 0:
+            return float(c.threshold)
+        return seg.auto_threshold(samples, c.noise_k, c.min_threshold)
+
+    def _area_range(self):
+        c = self.config
+        lo, hi = c.min_area_px, c.max_area_px
+        med = self.area_median.value
+        if med is not None and self._prev_blob is not None:
+            lo = max(lo, med / c.area_tolerance)
+            hi = min(hi, med * c.area_tolerance)
+        return lo, hi
+
+    def _segment_roi(self, frame, roi, near):
+        """Blob in a region of interest (blurred difference, automatic threshold from the region's border)."""
+        c = self.config
+        diff = self.background.difference(frame, roi)
+        if c.blur_px > 1:
+            diff = cv2.GaussianBlur(diff, (c.blur_px | 1, c.blur_px | 1), 0)
+        if c.threshold > 0 or c.background == "mog2":
+            thr = self._thresholds(None)
+        else:
+            thr = self._thresholds(seg.border_samples(diff))
+            if self._roi_threshold is not None:
+                thr = 0.8 * self._roi_threshold + 0.2 * thr
+            self._roi_threshold = thr
+        mask, _ = seg.fish_mask(diff, thr, 0, c.open_px)
+        contours = seg.find_contours(mask, (roi[0], roi[1]))
+        lo, hi = self._area_range()
+        return seg.select_blob(contours, lo, hi, frame.shape, roi, near=near)
+
+    def _detect_full(self, frame):
+        """Full-frame search (fallback): the floor pipeline, then the blob's box."""
+        h, w = frame.shape
+        diff = self.background.difference(frame, (0, 0, w, h))
+        thr = self._thresholds(diff[::8, ::8])
+        _, mask = cv2.threshold(diff, thr, 255, cv2.THRESH_BINARY)
+        contours = seg.find_contours(mask)
+        lo, hi = self.config.min_area_px, self.config.max_area_px
+        near = None
+        if self._prev_blob is not None and self._missing < self.config.lost_frames:
+            near = self._prev_blob.centroid
+        return seg.select_blob(contours, lo * 0.5, hi, frame.shape, None, near=near, prefer_area=self.area_median.value)
+
+    def _margin(self):
+        if self.config.roi_margin_px > 0:
+            return self.config.roi_margin_px
+        length = self.length_median.value
+        if length is None:
+            return 24.0
+        return 0.25 * length + 12.0
+
+    def _find_blob(self, frame):
+        """The fish's blob: in the ROI around the prediction, else by a full-frame search."""
+        self.last_fallback = False
+        if self._prev_blob is not None and self._missing < self.config.lost_frames:
+            dx, dy = self._velocity
+            x0, y0, x1, y1 = self._prev_blob.box
+            box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
+            roi = seg.expand_box(box, self._margin(), frame.shape)
+            near = self._prev_blob.centroid + self._velocity
+            blob = self._segment_roi(frame, roi, near)
+            if blob and not blob.touches_roi:
+                return blob
+        self.last_fallback = True
+        self.fallbacks += 1
+        found = self._detect_full(frame)
+        if not found:
+            return found
+        roi = seg.expand_box(found.box, max(self._margin(), 0.5 * max(found.box[2] - found.box[0], found.box[3] - found.box[1])), frame.shape)
+        blob = self._segment_roi(frame, roi, found.centroid)
+        if not blob:
+            return blob
+        if blob.touches_roi:
+            roi = seg.expand_box(blob.box, 3 * self._margin(), frame.shape)
+            blob = self._segment_roi(frame, roi, found.centroid)
+        return blob
+
+    # ------------------------------------------------------------------ per frame
+
+    def track(self, frame: np.ndarray) -> Pose:
+        """Track the fish in one frame.
+
+        Parameters
+        ----------
+        frame : ndarray (h, w) uint8 or uint16
+            Grey camera frame.
+
+        Returns
+        -------
+        rig.poses.Pose
+            ``found`` False with a reason when there is no fish; otherwise head/tail (x, y), heading
+            (rad), midline (21 x 2, snout to tail tip by arc length), bones (N angles, rad), length (px),
+            area (px^2), confidence 0-1 and a reason when low.
+        """
+        timings = self.last_timings
+        for s in STEPS:
+            timings[s] = 0.0
+        t0 = time.perf_counter()
+        if self.frame_shape is None:
+            if isinstance(frame, np.ndarray) and frame.ndim == 2:
+                self.frame_shape = frame.shape
+        if not isinstance(frame, np.ndarray) or frame.shape != self.frame_shape:
+            raise ValueError(f"frame must have shape {self.frame_shape}, got {getattr(frame, 'shape', None)}")
+        f8 = self._as8(frame)
+        self.frames += 1
+        if self.background.model is None:
+            self.background.start(f8)
+        t1 = time.perf_counter()
+        timings["background"] += t1 - t0
+
+        blob = self._find_blob(f8)
+        t2 = time.perf_counter()
+        timings["segment"] += t2 - t1
+        self.last_blob = blob
+        pose = self._pose(blob, t2)
+
+        t3 = time.perf_counter()
+        keep = None
+        if blob:
+            keep = seg.expand_box(blob.box, self._margin(), f8.shape)
+        self.background.update(f8, keep)
+        timings["background"] += time.perf_counter() - t3
+        return pose
+
+    def _lost(self, reason):
+        self._missing += 1
+        self.headtail.lost()
+        if self._missing >= self.config.lost_frames:
+            self._velocity = np.zeros(2)
+        return Pose.lost(reason)
+
+    def _pose(self, blob, t_start):
+        timings = self.last_timings
+        c = self.config
+        if not blob:
+            return self._lost(blob.reason)
+        pts = blob.contour.astype(float)
+        if pts.shape[0] < 12:
+            return self._lost(f"contour too short ({pts.shape[0]} points)")
+        self._step = step = max(1, pts.shape[0] // c.contour_points)
+        t = time.perf_counter()
+        timings["contour"] += t - t_start
+        if c.vertex_estimate == "rect":
+            pair = estimate_rect(pts)
+        else:
+            pair = estimate_curvature(pts[::step])
+            if pair:
+                pair = VertexPair(True, pair.i * step, pair.j * step)
+        if not pair:
+            return self._lost(pair.reason)
+        t_ = time.perf_counter()
+        timings["vertices"] += t_ - t
+        t = t_
+        span = max(4, min(pts.shape[0] // 5, 60))
+        v1 = refine_vertex(pts, pair.i, span)
+        v2 = refine_vertex(pts, pair.j, span)
+        if v1.index == v2.index:
+            return self._lost("vertices collapsed into one")
+        a, b = split_sides(pts, v1.index, v2.index)
+        step = self._step
+        if step > 1:
+            a, b = decimate(a, step), decimate(b, step)
+        t_ = time.perf_counter()
+        timings["refine"] += t_ - t
+        t = t_
+        fins = fin_filter(a, b)
+        t_ = time.perf_counter()
+        timings["fins"] += t_ - t
+        t = t_
+        caps = tuple(-(-n // step) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
+        curve = middle_curve(a, b, fins, caps, c.smooth_points)
+        if not curve:
+            return self._lost(curve.reason)
+        mid = body.resample_by_arc_length(curve.points, body.K_MIDLINE)
+        t_ = time.perf_counter()
+        timings["midcurve"] += t_ - t
+        t = t_
+        orient = self.headtail.decide(mid, curve.u, curve.widths, blob.centroid)
+        poly = curve.points if orient.first_is_head else curve.points[::-1]
+        if not orient.first_is_head:
+            mid = mid[::-1].copy()
+        t_ = time.perf_counter()
+        timings["headtail"] += t_ - t
+        t = t_
+        bones, _ = fit_bones(poly, self.fractions)
+        length = float(body.cumulative_arc_length(poly)[-1])
+        t_ = time.perf_counter()
+        timings["bones"] += t_ - t
+        t = t_
+        factors = [
+            (ratio_factor(blob.area, self.area_median.value, 0.35), f"area {blob.area:.0f} px^2 far from its running median"),
+            (ratio_factor(length, self.length_median.value, 0.25), f"length {length:.0f} px far from its running median"),
+            (min(1.0, min(fins.kept_fraction_a, fins.kept_fraction_b) / 0.2), "sides barely match"),
+            (1.0 if v1.ok else 0.6, "a vertex did not refine"),
+            (1.0 if v2.ok else 0.6, "a vertex did not refine"),
+            (0.4 if blob.touches_edge else 1.0, "blob touches the frame edge"),
+            (1.0 if orient.by != "flip" else 0.7, "head/tail overturned by hysteresis"),
+        ]
+        confidence, reason = combine(factors, c.low_confidence)
+        if confidence >= c.low_confidence or len(self.area_median) < 5:
+            self.area_median.add(blob.area)
+            self.length_median.add(length)
+        if self._prev_blob is not None and self._missing == 0:
+            self._velocity = 0.5 * self._velocity + 0.5 * (blob.centroid - self._prev_blob.centroid)
+        self._prev_blob = blob
+        self._missing = 0
+        bones_arr = np.asarray(bones, dtype=float)
+        pose = Pose(
+            found=True,
+            confidence=float(confidence),
+            reason=reason,
+            head=mid[0].copy(),
+            tail=mid[-1].copy(),
+            heading=body.heading_from_bones(bones_arr),
+            midline=mid,
+            bones=bones_arr,
+            length=length,
+            area=float(blob.area),
+        )
+        timings["confidence"] += time.perf_counter() - t
+        return pose

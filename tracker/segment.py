@@ -1,0 +1,234 @@
+"""Steps 1b and 2 of the Virtual fish pipeline: threshold, fish mask, contour and the fish's blob.
+
+The background difference is thresholded (automatically by default: the median plus ``noise_k``
+robust standard deviations of the difference, estimated from pixels that are background), cleaned by a
+small blur (and optionally an opening), and its outer contours are traced with Suzuki & Abe's border
+following (Suzuki & Abe 1985, ``cv2.findContours``, ``RETR_EXTERNAL``, ``CHAIN_APPROX_NONE``: every
+boundary pixel kept). The fish is the blob within an area range nearest the predicted position.
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left
+pixel. Contour points are the centres of the outermost foreground pixels. Boxes are (x0, y0, x1, y1)
+with x1/y1 exclusive.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+MAD_TO_SIGMA = 1.4826
+
+
+def robust_level(samples):
+    """Median and robust standard deviation (1.4826 MAD) of difference samples.
+
+    Parameters
+    ----------
+    samples : ndarray, any shape, numeric
+        Background-difference values, mostly from background pixels.
+
+    Returns
+    -------
+    (float, float)
+        Median and sigma (grey levels).
+    """
+    a = np.asarray(samples, dtype=np.float32).ravel()
+    if a.size == 0:
+        raise ValueError("samples must not be empty")
+    med = float(np.median(a))
+    mad = float(np.median(np.abs(a - med)))
+    return med, MAD_TO_SIGMA * mad
+
+
+def auto_threshold(samples, noise_k=6.0, min_threshold=8.0):
+    """Automatic threshold: median + ``noise_k`` robust sigmas of background samples, at least ``min_threshold``.
+
+    Parameters
+    ----------
+    samples : ndarray
+        Background-difference values (uint8), mostly background.
+    noise_k : float
+        How many robust sigmas above the median (> 0).
+    min_threshold : float
+        Lower bound (grey levels).
+
+    Returns
+    -------
+    float
+        Threshold in grey levels; pixels strictly above it are foreground.
+    """
+    if noise_k <= 0:
+        raise ValueError(f"noise_k must be > 0, got {noise_k}")
+    med, sigma = robust_level(samples)
+    return max(float(min_threshold), med + float(noise_k) * sigma)
+
+
+def border_samples(image):
+    """The one-pixel frame of an image (its four edges), shape (2h + 2w - 4,) at most."""
+    if image.ndim != 2 or min(image.shape) < 1:
+        raise ValueError(f"image must be a non-empty 2-D array, got shape {image.shape}")
+    return np.concatenate([image[0], image[-1], image[1:-1, 0], image[1:-1, -1]])
+
+
+def fish_mask(diff, threshold, blur_px=0, open_px=0):
+    """Binary fish mask from a background difference.
+
+    Parameters
+    ----------
+    diff : ndarray (h, w) uint8
+        Background difference (fish positive).
+    threshold : float
+        Pixels whose (blurred) difference is above it become 255.
+    blur_px : int
+        Odd Gaussian kernel size (0 or 1: no blur).
+    open_px : int
+        Opening kernel size (0: none).
+
+    Returns
+    -------
+    mask : ndarray (h, w) uint8 (0 or 255)
+    smoothed : ndarray (h, w) uint8
+        The difference after the blur (the input itself without one).
+    """
+    if diff.ndim != 2 or diff.dtype != np.uint8:
+        raise ValueError(f"diff must be a 2-D uint8 array, got {diff.shape} {diff.dtype}")
+    if blur_px and blur_px > 1:
+        k = int(blur_px) | 1
+        diff = cv2.GaussianBlur(diff, (k, k), 0)
+    _, mask = cv2.threshold(diff, float(threshold), 255, cv2.THRESH_BINARY)
+    if open_px and open_px > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+    return mask, diff
+
+
+def find_contours(mask, offset=(0, 0)):
+    """Outer contours of a binary mask, every boundary pixel kept (Suzuki & Abe 1985).
+
+    Parameters
+    ----------
+    mask : ndarray (h, w) uint8
+    offset : (int, int)
+        (x, y) added to every point (the mask's position in the frame).
+
+    Returns
+    -------
+    list of ndarray (P, 1, 2) int32
+        OpenCV contours, points (x, y) in frame pixels.
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE, offset=tuple(int(v) for v in offset))
+    return contours
+
+
+@dataclass
+class Blob:
+    """The fish's blob, or why there is none (falsy, with ``reason``).
+
+    Attributes
+    ----------
+    ok : bool
+    reason : str
+    contour : ndarray (P, 2) int32
+        Contour points (x, y) in frame pixels, Suzuki-Abe order.
+    area : float
+        Pixel area (px^2): contour area plus half the perimeter (the boundary pixels' outer halves).
+    centroid : ndarray (2,)
+        (x, y) of the contour's area centroid.
+    box : tuple (x0, y0, x1, y1)
+        Bounding box of the contour, x1/y1 exclusive.
+    touches_edge : bool
+        The blob reaches the frame edge.
+    touches_roi : bool
+        The blob reaches an edge of the region it was searched in that is not a frame edge.
+    candidates : int
+        Contours within the area range.
+    """
+
+    ok: bool
+    reason: str = ""
+    contour: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
+    area: float = 0.0
+    centroid: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    box: tuple = (0, 0, 0, 0)
+    touches_edge: bool = False
+    touches_roi: bool = False
+    candidates: int = 0
+
+    def __bool__(self):
+        return self.ok
+
+
+def select_blob(contours, min_area, max_area, frame_shape, region=None, near=None, prefer_area=None):
+    """The fish among contours: within [min_area, max_area], nearest ``near`` (else the largest).
+
+    Parameters
+    ----------
+    contours : list of ndarray (P, 1, 2) int32
+        From :func:`find_contours`, in frame pixels.
+    min_area, max_area : float
+        Accepted pixel areas (px^2).
+    frame_shape : tuple (h, w)
+    region : tuple (x0, y0, x1, y1), optional
+        Where the contours were searched (default: the whole frame).
+    near : array_like (2,), optional
+        Predicted position (x, y); the nearest centroid wins.
+    prefer_area : float, optional
+        Without ``near``, the blob whose area is closest to this (in log ratio) wins instead of the
+        largest.
+
+    Returns
+    -------
+    Blob
+        Falsy with a reason when no contour fits.
+    """
+    if min_area > max_area:
+        raise ValueError(f"min_area {min_area} > max_area {max_area}")
+    h, w = frame_shape[:2]
+    if region is None:
+        region = (0, 0, w, h)
+    min_len = max(3, int(2.0 * np.sqrt(np.pi * max(min_area, 1.0)) * 0.5))
+    best = None
+    best_key = None
+    n = 0
+    for c in contours:
+        if len(c) < min_len:
+            continue
+        area = cv2.contourArea(c) + 0.5 * len(c)
+        if area < min_area or area > max_area:
+            continue
+        n += 1
+        m = cv2.moments(c)
+        if m["m00"] > 0:
+            cen = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        else:
+            cen = c.reshape(-1, 2).mean(axis=0).astype(float)
+        if near is not None:
+            key = float(np.hypot(*(cen - np.asarray(near, dtype=float))))
+        elif prefer_area:
+            key = abs(np.log(area / prefer_area))
+        else:
+            key = -area
+        if best_key is None or key < best_key:
+            best, best_key = (c, area, cen), key
+    if best is None:
+        return Blob(False, reason=f"no blob with area in [{min_area:.0f}, {max_area:.0f}] px^2", candidates=0)
+    c, area, cen = best
+    pts = c.reshape(-1, 2)
+    x, y, bw, bh = cv2.boundingRect(c)
+    box = (x, y, x + bw, y + bh)
+    touches_edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+    rx0, ry0, rx1, ry1 = region
+    touches_roi = (x <= rx0 and rx0 > 0) or (y <= ry0 and ry0 > 0) or (x + bw >= rx1 and rx1 < w) or (y + bh >= ry1 and ry1 < h)
+    return Blob(True, contour=pts, area=float(area), centroid=cen, box=box, touches_edge=bool(touches_edge),
+                touches_roi=bool(touches_roi), candidates=n)
+
+
+def expand_box(box, margin, frame_shape):
+    """A box grown by ``margin`` px on every side and clipped to the frame, (x0, y0, x1, y1) ints."""
+    h, w = frame_shape[:2]
+    x0, y0, x1, y1 = box
+    m = float(margin)
+    return (max(0, int(np.floor(x0 - m))), max(0, int(np.floor(y0 - m))),
+            min(w, int(np.ceil(x1 + m))), min(h, int(np.ceil(y1 + m))))

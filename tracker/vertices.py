@@ -1,0 +1,266 @@
+"""Steps 3 and 4 of the Virtual fish pipeline: the two vertices (snout and tail tip) on the contour.
+
+The contour C (P points, closed, Suzuki-Abe order) is split at its two vertices h < t into the sides
+A = C(h..t) and B = C(t..h) (both then run from vertex h to vertex t).
+
+Vertex estimate. The paper fits the fish into a bounding rectangle along its long axis and takes the
+extreme points (:func:`estimate_rect`). That breaks when the fish bends into a C (head and tail come
+close, the long axis runs across the body), so the default (:func:`estimate_curvature`) takes the two
+sharpest convex points of the contour, at least a quarter of the perimeter apart.
+
+Vertex refinement (the paper). Near a vertex the contour is a parabola and, walking away from the vertex
+along one side, the closest point of the other side is its first point; where the sides run parallel it
+is not. The first index where that happens is r; the same from the other side gives l; the vertex is
+moved to (l + r) / 2 (:func:`refine_vertex`).
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+def _check_points(points):
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"points must have shape (P, 2), got {pts.shape}")
+    if pts.shape[0] < 8:
+        raise ValueError(f"points needs at least 8 contour points, got {pts.shape[0]}")
+    return pts
+
+
+@dataclass
+class VertexPair:
+    """Two vertex indices on a closed contour, or why there are none (falsy with ``reason``).
+
+    Attributes
+    ----------
+    ok : bool
+    i, j : int
+        Contour indices of the two vertices (unordered).
+    reason : str
+    """
+
+    ok: bool
+    i: int = -1
+    j: int = -1
+    reason: str = ""
+
+    def __bool__(self):
+        return self.ok
+
+
+def signed_area(points):
+    """Signed area of a closed polygon (shoelace; positive for counter-clockwise in x-right/y-up axes)."""
+    p = np.asarray(points, dtype=float)
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def tip_sharpness(points, k):
+    """k-cosine sharpness of every contour point, negative on concave points.
+
+    For point i with a = C[i-k] - C[i] and b = C[i+k] - C[i], the sharpness is cos(angle(a, b)): 1 at
+    a needle tip, -1 on a straight side. Concave points (turning against the contour's orientation)
+    get -2 - cos (at most -1) so they never win.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    k : int
+        Offset along the contour (points), 1 <= k < P / 2.
+
+    Returns
+    -------
+    ndarray (P,)
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    k = int(k)
+    if not 1 <= k < p / 2:
+        raise ValueError(f"k must be in [1, {p // 2}), got {k}")
+    a = np.roll(pts, k, axis=0) - pts
+    b = np.roll(pts, -k, axis=0) - pts
+    na = np.hypot(a[:, 0], a[:, 1])
+    nb = np.hypot(b[:, 0], b[:, 1])
+    cos = (a * b).sum(axis=1) / np.maximum(na * nb, 1e-12)
+    turn = (-a[:, 0]) * b[:, 1] - (-a[:, 1]) * b[:, 0]
+    convex = np.sign(turn) == np.sign(signed_area(pts))
+    return np.where(convex, cos, -2.0 - cos)
+
+
+def estimate_curvature(points, k=None):
+    """Vertex estimate: the two sharpest convex contour points, at least P/4 apart along the contour.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    k : int, optional
+        Offset of :func:`tip_sharpness` (default: 6 % of P, at least 2).
+
+    Returns
+    -------
+    VertexPair
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    if k is None:
+        k = max(2, int(round(0.06 * p)))
+    k = min(int(k), (p - 1) // 2)
+    s = tip_sharpness(pts, k)
+    # smooth a little so a one-pixel notch does not win over a broad tip
+    s = (np.roll(s, 1) + 2.0 * s + np.roll(s, -1)) / 4.0
+    i = int(np.argmax(s))
+    idx = np.arange(p)
+    d = np.abs(idx - i)
+    d = np.minimum(d, p - d)
+    s2 = np.where(d > p // 4, s, -np.inf)
+    j = int(np.argmax(s2))
+    if not np.isfinite(s2[j]):
+        return VertexPair(False, reason="contour too short for two vertices")
+    return VertexPair(True, i, j)
+
+
+def estimate_rect(points):
+    """The paper's vertex estimate: extreme contour points along the minimum-area rectangle's long axis.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+
+    Returns
+    -------
+    VertexPair
+    """
+    pts = _check_points(points)
+    (_, _), (rw, rh), angle = cv2.minAreaRect(pts.astype(np.float32))
+    theta = np.deg2rad(angle) + (0.0 if rw >= rh else np.pi / 2)
+    u = np.array([np.cos(theta), np.sin(theta)])
+    proj = pts @ u
+    i, j = int(np.argmin(proj)), int(np.argmax(proj))
+    if i == j:
+        return VertexPair(False, reason="degenerate contour (no long axis)")
+    return VertexPair(True, i, j)
+
+
+@dataclass
+class RefinedVertex:
+    """A refined vertex: contour index, cap extents l (backward) and r (forward), and whether it refined.
+
+    Attributes
+    ----------
+    ok : bool
+        False when the sides never went parallel within the search span (the estimate is kept).
+    index : int
+        Contour index of the vertex.
+    forward, backward : int
+        How many contour points forward (index + 1, ...) and backward the vertex cap reaches (the paper's
+        r and l measured from the refined vertex).
+    reason : str
+    """
+
+    ok: bool
+    index: int
+    forward: int = 0
+    backward: int = 0
+    reason: str = ""
+
+    def __bool__(self):
+        return self.ok
+
+
+def _cap_extents(fwd, bwd, tol):
+    """The paper's r and l: first index (>= 1) on each side whose nearest point on the other side has index > tol.
+
+    ``fwd`` and ``bwd`` both start at the vertex; one distance matrix serves both directions. -1 where
+    it never happens.
+    """
+    d2 = ((fwd[:, None, :] - bwd[None, :, :]) ** 2).sum(axis=2)
+    hit_r = np.nonzero(np.argmin(d2[1:, :], axis=1) > tol)[0]
+    hit_l = np.nonzero(np.argmin(d2[:, 1:], axis=0) > tol)[0]
+    r = int(hit_r[0]) + 1 if hit_r.size else -1
+    lft = int(hit_l[0]) + 1 if hit_l.size else -1
+    return r, lft
+
+
+def refine_vertex(points, index, span=None, tol=1, iterations=3):
+    """The paper's vertex refinement: centre the vertex in the parabolic cap of the contour.
+
+    Walking forward from the vertex (side A), r is the first point whose nearest point on the backward
+    side (B, starting at the vertex) is not one of B's first ``tol`` + 1 points: there the sides run
+    parallel. The same walking backward gives l, and the vertex moves to index + (r - l) / 2.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    index : int
+        Estimated vertex (contour index).
+    span : int, optional
+        Points searched on each side (default P / 5).
+    tol : int
+        How many of the other side's first points still count as "the first one" (pixel steps).
+    iterations : int
+        Repeats while the vertex still moves.
+
+    Returns
+    -------
+    RefinedVertex
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    if span is None:
+        span = max(4, p // 5)
+    span = int(min(span, (p - 1) // 2))
+    if span < 3:
+        raise ValueError(f"span must be >= 3, got {span}")
+    idx = int(index) % p
+    steps = np.arange(span + 1)
+    r = lft = -1
+    for _ in range(max(1, int(iterations))):
+        fwd = pts[(idx + steps) % p]
+        bwd = pts[(idx - steps) % p]
+        r, lft = _cap_extents(fwd, bwd, tol)
+        if r < 0 or lft < 0:
+            return RefinedVertex(False, idx, max(r, 0), max(lft, 0), reason="vertex did not refine (sides never parallel)")
+        shift = int(round((r - lft) / 2.0))
+        if shift == 0:
+            break
+        idx = (idx + shift) % p
+    half = int(round((r + lft) / 2.0))
+    return RefinedVertex(True, idx, half, half)
+
+
+def split_sides(points, h, t):
+    """Split a closed contour at vertices h and t into two sides that both run from vertex h to vertex t.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    h, t : int
+        Distinct contour indices.
+
+    Returns
+    -------
+    a : ndarray (Na, 2)
+        C(h), C(h+1), ..., C(t) (forward, wrapping).
+    b : ndarray (Nb, 2)
+        C(h), C(h-1), ..., C(t) (backward, wrapping).
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    h, t = int(h) % p, int(t) % p
+    if h == t:
+        raise ValueError("h and t must be different contour indices")
+    na = (t - h) % p
+    a = pts[(h + np.arange(na + 1)) % p]
+    b = pts[(h - np.arange(p - na + 1)) % p]
+    return a, b
