@@ -271,24 +271,27 @@ def outgoing_weight(phi, half_width):
     return np.where(dist_to_pi < w, down, up)
 
 
-def phase_means(lateral, phase, phases):
-    """Mean measured curve in each of M phase bins over one beat (the bins centred on m / M beats).
+def phase_means(lateral, phase, phases, width=0.75):
+    """Mean measured curve at each of M phases over one beat (m / M beats): a Gaussian-weighted
+    (kernel) mean over the curves' beat phases, circular, standard deviation ``width / M`` beats.
 
     Returns
     -------
     means : ndarray (M, 21)
-        NaN rows where a bin is empty.
-    counts : ndarray (M,) int
+        NaN rows where no curve lies within three standard deviations.
+    counts : ndarray (M,)
+        Effective number of curves (sum of weights) at each phase.
     """
     m = int(phases)
     u = np.mod(np.asarray(phase, dtype=float) / (2 * math.pi), 1.0)
-    idx = np.mod(np.floor(u * m + 0.5).astype(int), m)
-    counts = np.bincount(idx, minlength=m)
-    sums = np.zeros((m, X.size))
-    np.add.at(sums, idx, np.asarray(lateral, dtype=float))
+    du = np.mod(u[None, :] - (np.arange(m) / m)[:, None] + 0.5, 1.0) - 0.5
+    sig = float(width) / m
+    wts = np.exp(-0.5 * (du / sig) ** 2)
+    wts[np.abs(du) > 3 * sig] = 0.0
+    counts = wts.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        means = sums / counts[:, None]
-    means[counts == 0] = np.nan
+        means = (wts @ np.asarray(lateral, dtype=float)) / counts[:, None]
+    means[counts <= 0] = np.nan
     return means, counts
 
 
@@ -307,7 +310,7 @@ def fill_periodic(table):
     return tab
 
 
-def standing_table(params, phases, transition, mode="mean", means=None, counts=None, min_count=3):
+def standing_table(params, phases, transition, mode="mean", means=None, counts=None, min_count=2.0):
     """One beat of the standing model at M phases, with its transitions.
 
     Parameters
@@ -320,9 +323,10 @@ def standing_table(params, phases, transition, mode="mean", means=None, counts=N
         Half-width of each transition window (beats).
     mode : {'averaged', 'mean'}
         ``'averaged'``: the paper's averaged polynomial, the phase polynomials blended linearly through
-        (P_out + P_ret) / 2 across each switch. ``'mean'``: inside the transition windows, the mean
-        measured curves of those phases (``means``, from :func:`phase_means`) where a bin holds at least
-        ``min_count`` curves, the averaged blend elsewhere.
+        (P_out + P_ret) / 2 across each switch. ``'mean'``: inside the transition windows, the averaged
+        blend is mixed with the mean measured curves of those phases (``means``, from
+        :func:`phase_means`, where a bin holds at least ``min_count`` curves), their weight rising
+        linearly from 0 at a window's edge to 1 at the switch, so the table has no jumps.
 
     Returns
     -------
@@ -341,16 +345,11 @@ def standing_table(params, phases, transition, mode="mean", means=None, counts=N
         raise ValueError(f"mode must be 'averaged' or 'mean', got {mode!r}")
     if means is None or counts is None:
         raise ValueError("means and counts are needed for mode='mean'")
-    in_window = (w > 0) & (w < 1)
-    use = in_window & (np.asarray(counts) >= min_count)
-    tab[use] = smooth_periodic(means)[use]
-    return tab
-
-
-def smooth_periodic(table):
-    """A (1, 2, 1) / 4 moving mean over the rows of a periodic (M, X) table (NaN rows are filled first)."""
-    tab = fill_periodic(table)
-    return 0.25 * np.roll(tab, 1, axis=0) + 0.5 * tab + 0.25 * np.roll(tab, -1, axis=0)
+    # the mean values take over toward each switch: weight 1 at the switch, 0 at the window's edges,
+    # so the table stays continuous where the polynomials and the measured means disagree
+    beta = np.where(np.asarray(counts) >= min_count, 1.0 - 2.0 * np.abs(w - 0.5), 0.0)
+    beta = np.clip(beta, 0.0, 1.0)[:, None]
+    return (1.0 - beta) * tab + beta * fill_periodic(means)
 
 
 def fit_travelling(lateral, phase, degree):
