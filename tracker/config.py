@@ -73,6 +73,12 @@ class TrackerConfig:
     contour_points: int = field(
         default=160, metadata=_meta("longer contours are thinned to about this many points for the sides (speed)", min=16, max=100000)
     )
+    axis_vertices: bool = field(
+        default=True, metadata=_meta("put each vertex where the middle curve's axis leaves the contour (else the contour vertex)")
+    )
+    subpixel_vertices: bool = field(
+        default=True, metadata=_meta("move each vertex to the half-contrast edge along the axis (sub-pixel)")
+    )
     smooth_points: int = field(default=7, metadata=_meta("moving-average window of the middle curve (points)", min=1, max=101))
     # head / tail
     flip_frames: int = field(

@@ -8,6 +8,12 @@ Middle curve (the paper). The midpoints (A_m + B_k) / 2 of the minimum-distance 
 the body, smoothed, extended to both vertices. Pairs inside the vertex caps (where every point's
 nearest partner is the vertex itself) are left out, since their midpoints leave the body axis.
 
+Vertices on the axis (an improvement on the paper for real and rendered pixels). A contour vertex is a
+boundary pixel: on a broad, straight caudal-fin edge it lands on a corner, and a low threshold puts it
+a pixel or so outside the fish. So the middle curve's end is extended along its own direction until it
+leaves the contour (:func:`ray_exit`), and that point is moved to the half-contrast level of the
+background difference along the same ray (:func:`half_level_crossing`), a sub-pixel edge.
+
 Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
 Both sides run from the first vertex to the second.
 """
@@ -127,7 +133,15 @@ class MiddleCurve:
         return self.ok
 
 
-def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7):
+def _tangents(p, k=2):
+    """Unit tangents of an open polyline by central differences over +-k points (one-sided at the ends)."""
+    n = p.shape[0]
+    i = np.arange(n)
+    d = p[np.minimum(i + k, n - 1)] - p[np.maximum(i - k, 0)]
+    return d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
+
+
+def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     """Midpoints of the minimum-distance pairs, ordered along the body, smoothed, vertex to vertex.
 
     Parameters
@@ -140,6 +154,10 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7):
         Points of A and of B within the first vertex's cap, then of A and of B within the second's.
     smooth : int
         Moving-average window (points).
+    max_cos : float
+        A pair is kept only when the segment between its points is within acos(max_cos) of
+        perpendicular to both sides there (a pair across the body; pairs along a fin edge or a cap are
+        not).
 
     Returns
     -------
@@ -153,6 +171,10 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7):
     ca0, cb0, ca1, cb1 = (int(c) for c in caps)
     inside = (ia >= ca0) & (ib >= cb0) & (ia <= na - 1 - ca1) & (ib <= nb - 1 - cb1)
     ia, ib = ia[inside], ib[inside]
+    v = a[ia] - b[ib]
+    v = v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-12)[:, None]
+    across = (np.abs((v * _tangents(a)[ia]).sum(axis=1)) <= max_cos) & (np.abs((v * _tangents(b)[ib]).sum(axis=1)) <= max_cos)
+    ia, ib = ia[across], ib[across]
     if ia.size < 2:
         return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
     u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
@@ -166,3 +188,109 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7):
     inner = moving_average(np.concatenate([a[:1], mids, a[-1:]]), smooth)[1:-1]
     pts = np.concatenate([a[:1], inner, a[-1:]])
     return MiddleCurve(True, points=pts, u=u, widths=widths, pairs=int(ia.size))
+
+
+def ray_exit(origin, direction, contour):
+    """Where a ray from inside a closed contour first crosses it (the body axis leaving the fish).
+
+    Parameters
+    ----------
+    origin : array_like (2,)
+        Start (x, y), inside the contour.
+    direction : array_like (2,)
+        Ray direction (need not be unit length, must be non-zero).
+    contour : ndarray (P, 2)
+        Closed contour (x, y); its polygon is the chain of segments between consecutive points.
+
+    Returns
+    -------
+    ndarray (2,) or None
+        The nearest crossing at a positive distance, None when the ray crosses no segment.
+    """
+    o = np.asarray(origin, dtype=float)
+    d = np.asarray(direction, dtype=float)
+    c = np.asarray(contour, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 2 or c.shape[0] < 3:
+        raise ValueError(f"contour must have shape (P >= 3, 2), got {c.shape}")
+    if not np.any(d):
+        raise ValueError("direction must be non-zero")
+    e = np.roll(c, -1, axis=0) - c
+    w = c - o
+    denom = d[0] * e[:, 1] - d[1] * e[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / denom
+        u = (w[:, 0] * d[1] - w[:, 1] * d[0]) / denom
+    ok = (denom != 0) & (s > 1e-9) & (u >= 0.0) & (u <= 1.0)
+    if not ok.any():
+        return None
+    return o + d * float(s[ok].min())
+
+
+def end_direction(points, back_px):
+    """Unit direction of a polyline at its last point, from the point about ``back_px`` of arc before it.
+
+    Parameters
+    ----------
+    points : ndarray (M, 2)
+        Polyline (x, y), M >= 2.
+    back_px : float
+        Arc length over which the direction is taken (px, > 0).
+
+    Returns
+    -------
+    ndarray (2,) or None
+        None when the polyline has no length.
+    """
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2:
+        raise ValueError(f"points must have shape (M >= 2, 2), got {p.shape}")
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    back = np.cumsum(seg[::-1])
+    j = int(np.searchsorted(back, float(back_px)))
+    j = min(j, back.size - 1)
+    d = p[-1] - p[-2 - j]
+    n = float(np.hypot(*d))
+    return d / n if n > 0 else None
+
+
+def half_level_crossing(image, point, direction, inside_px=4.0, outside_px=3.0, step=0.5, background=0.0):
+    """Sub-pixel edge along a ray: where the image falls to half-way between its inside level and ``background``.
+
+    Samples ``image`` (bilinear) along ``point + s * direction`` for s in [-inside_px, outside_px]; the
+    inside level is the largest sample with s <= -1. Returns the last downward crossing of the half level.
+
+    Parameters
+    ----------
+    image : ndarray (h, w)
+        Difference image (fish positive), pixel (i, j) at (x, y) = (j, i) in its own coordinates.
+    point : array_like (2,)
+        A point near the edge (x, y), in the image's coordinates.
+    direction : array_like (2,)
+        Unit vector pointing out of the fish.
+
+    Returns
+    -------
+    ndarray (2,) or None
+        The edge point, None when the samples leave the image or show no crossing.
+    """
+    img = np.asarray(image)
+    h, w = img.shape
+    s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
+    pts = np.asarray(point, dtype=float)[None, :] + s[:, None] * np.asarray(direction, dtype=float)[None, :]
+    x, y = pts[:, 0], pts[:, 1]
+    if x.min() < 0 or y.min() < 0 or x.max() > w - 1 or y.max() > h - 1:
+        return None
+    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2)
+    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2)
+    fx, fy = x - x0, y - y0
+    v = (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
+         + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+    inside = v[s <= -1.0]
+    level = 0.5 * (float(inside.max()) + float(background))
+    above = v >= level
+    down = np.nonzero(above[:-1] & ~above[1:])[0]
+    if down.size == 0:
+        return None
+    i = int(down[-1])
+    t = (v[i] - level) / max(v[i] - v[i + 1], 1e-9)
+    return pts[i] + t * (pts[i + 1] - pts[i])

@@ -28,7 +28,7 @@ from tracker.bones import fit_bones
 from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
-from tracker.midcurve import fin_filter, middle_curve
+from tracker.midcurve import end_direction, fin_filter, half_level_crossing, middle_curve, ray_exit
 from tracker.vertices import VertexPair, estimate_curvature, estimate_rect, refine_vertex, split_sides
 
 #: step names of :attr:`Tracker.last_timings`, in order
@@ -126,6 +126,8 @@ class Tracker:
         self._velocity = np.zeros(2)
         self._missing = 0
         self._roi_threshold = None
+        self._bg_level = 0.0
+        self._diff, self._roi = None, (0, 0, 0, 0)
         self._bits = None
         self.frames = 0
         self.fallbacks = 0
@@ -173,11 +175,16 @@ class Tracker:
             diff = cv2.GaussianBlur(diff, (c.blur_px | 1, c.blur_px | 1), 0)
         if c.threshold > 0 or c.background == "mog2":
             thr = self._thresholds(None)
+        elif self._roi_threshold is not None and self.frames % 4:
+            thr = self._roi_threshold
         else:
-            thr = self._thresholds(seg.border_samples(diff))
+            med, sigma = seg.robust_level(seg.border_samples(diff))
+            thr = max(c.min_threshold, med + c.noise_k * sigma)
             if self._roi_threshold is not None:
-                thr = 0.8 * self._roi_threshold + 0.2 * thr
-            self._roi_threshold = thr
+                thr = 0.7 * self._roi_threshold + 0.3 * thr
+                med = 0.7 * self._bg_level + 0.3 * med
+            self._roi_threshold, self._bg_level = thr, med
+        self._diff, self._roi = diff, roi
         mask, _ = seg.fish_mask(diff, thr, 0, c.open_px)
         contours = seg.find_contours(mask, (roi[0], roi[1]))
         lo, hi = self._area_range()
@@ -277,6 +284,28 @@ class Tracker:
         timings["background"] += time.perf_counter() - t3
         return pose
 
+    def _axis_vertices(self, curve, contour):
+        """Move both ends of the middle curve to where its axis leaves the fish (sub-pixel, in place)."""
+        pts = curve.points
+        inner = pts[1:-1]
+        if inner.shape[0] < 3:
+            return
+        length = float(body.cumulative_arc_length(pts)[-1])
+        back = max(4.0, 0.08 * length)
+        x0, y0 = self._roi[0], self._roi[1]
+        for end, run in ((0, inner[::-1]), (-1, inner)):
+            d = end_direction(run, back)
+            if d is None:
+                continue
+            hit = ray_exit(run[-1], d, contour)
+            if hit is None or np.hypot(*(hit - pts[end])) > 0.15 * length + 3.0:
+                continue
+            if self.config.subpixel_vertices and self._diff is not None:
+                edge = half_level_crossing(self._diff, hit - (x0, y0), d, background=self._bg_level)
+                if edge is not None and np.hypot(*(edge + (x0, y0) - hit)) < 3.0:
+                    hit = edge + (x0, y0)
+            pts[end] = hit
+
     def _lost(self, reason):
         self._missing += 1
         self.headtail.lost()
@@ -326,6 +355,8 @@ class Tracker:
         curve = middle_curve(a, b, fins, caps, c.smooth_points)
         if not curve:
             return self._lost(curve.reason)
+        if c.axis_vertices:
+            self._axis_vertices(curve, blob.contour)
         mid = body.resample_by_arc_length(curve.points, body.K_MIDLINE)
         t_ = time.perf_counter()
         timings["midcurve"] += t_ - t

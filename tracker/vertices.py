@@ -102,7 +102,8 @@ def estimate_curvature(points, k=None):
     points : ndarray (P, 2)
         Closed contour (x, y).
     k : int, optional
-        Offset of :func:`tip_sharpness` (default: 6 % of P, at least 2).
+        Offset of :func:`tip_sharpness` (default: 10 % of P, at least 2: longer than a broad caudal-fin
+        edge, so the middle of the edge is sharper than its corners).
 
     Returns
     -------
@@ -111,7 +112,7 @@ def estimate_curvature(points, k=None):
     pts = _check_points(points)
     p = pts.shape[0]
     if k is None:
-        k = max(2, int(round(0.06 * p)))
+        k = max(2, int(round(0.10 * p)))
     k = min(int(k), (p - 1) // 2)
     s = tip_sharpness(pts, k)
     # smooth a little so a one-pixel notch does not win over a broad tip
