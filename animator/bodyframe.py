@@ -1,7 +1,9 @@
 """The fish's own frame for the midlines of a straight run (the Virtual fish paper's second step).
 
-The frame of a run has its x axis along the run's body axis, pointing from snout to tail, and its origin
-on the line the snout travels along; y is the signed perpendicular distance from that line, with the
+The frame has its x axis along the body axis, pointing from snout to tail, and its origin on the line
+the snout travels along: either one frame for the whole run (:func:`run_axis`), or, for runs that
+drift slowly, a frame per instant from one-beat moving means of the snout position and the
+snout-to-tail direction (:func:`local_frames`; a mean over a whole beat cancels the beat itself); y is the signed perpendicular distance from that line, with the
 handedness of image coordinates (a rotation, no reflection: for a fish lying along image +x, body y is
 image y, i.e. down). Positions along the body are the midline's arc-length fractions (the 21 midline
 points are evenly spaced by arc length, so point i sits at x = i / 20) and lateral displacements are in
@@ -54,6 +56,56 @@ def run_axis(head, midlines, travelled=False):
     return origin, mean_dir
 
 
+def _moving_mean(a, window):
+    """Centred moving mean over ``window`` rows ('valid' part only), shape (T - window + 1, ...)."""
+    c = np.cumsum(np.concatenate([np.zeros((1,) + a.shape[1:]), a], axis=0), axis=0)
+    return (c[window:] - c[:-window]) / window
+
+
+def local_frames(head, midlines, window):
+    """A body frame per instant: one-beat moving means of the snout position and the snout-to-tail
+    unit vector.
+
+    Parameters
+    ----------
+    head : ndarray (T, 2)
+        Snout positions, image pixels (x right, y down).
+    midlines : ndarray (T, K, 2)
+        Midlines, snout first, image pixels.
+    window : int
+        Frames in one tail beat (>= 1).
+
+    Returns
+    -------
+    origins : ndarray (T, 2)
+    axes : ndarray (T, 2)
+        Unit vectors, snout to tail.
+    inside : ndarray (T,) bool
+        Frames whose window lies wholly inside the run (the others are NaN).
+    """
+    head = np.asarray(head, dtype=float)
+    mid = np.asarray(midlines, dtype=float)
+    t = head.shape[0]
+    w = int(window)
+    if w < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    origins = np.full((t, 2), np.nan)
+    axes = np.full((t, 2), np.nan)
+    inside = np.zeros(t, dtype=bool)
+    if w > t:
+        return origins, axes, inside
+    chord = mid[:, -1] - mid[:, 0]
+    unit = chord / np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
+    o = _moving_mean(head, w)
+    a = _moving_mean(unit, w)
+    a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    lo = (w - 1) // 2
+    origins[lo : lo + o.shape[0]] = o
+    axes[lo : lo + o.shape[0]] = a
+    inside[lo : lo + o.shape[0]] = True
+    return origins, axes, inside
+
+
 def to_body_frame(midlines, origin, axis, length=None):
     """Lateral displacements of midlines in a run's body frame.
 
@@ -61,8 +113,8 @@ def to_body_frame(midlines, origin, axis, length=None):
     ----------
     midlines : ndarray (T, K, 2)
         Midlines, snout first, K points evenly spaced by arc length, image pixels.
-    origin, axis : ndarray (2,)
-        From :func:`run_axis`.
+    origin, axis : ndarray (2,) or (T, 2)
+        From :func:`run_axis` (one frame) or :func:`local_frames` (one per midline).
     length : float, optional
         Body length (px). Default: the median arc length of the midlines.
 
@@ -75,14 +127,17 @@ def to_body_frame(midlines, origin, axis, length=None):
     if mid.ndim != 3 or mid.shape[2] != 2:
         raise ValueError(f"midlines must have shape (T, K, 2), got {mid.shape}")
     a = np.asarray(axis, dtype=float)
-    a = a / np.linalg.norm(a)
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    if a.ndim == 2:
+        a = a[:, None, :]
     if length is None:
         seg = np.linalg.norm(np.diff(mid, axis=1), axis=2).sum(axis=1)
         length = float(np.median(seg))
     if not length > 0:
         raise ValueError(f"length must be > 0, got {length}")
-    d = mid - np.asarray(origin, dtype=float)
-    lateral = a[0] * d[..., 1] - a[1] * d[..., 0]
+    o = np.asarray(origin, dtype=float)
+    d = mid - (o[:, None, :] if o.ndim == 2 else o)
+    lateral = a[..., 0] * d[..., 1] - a[..., 1] * d[..., 0]
     return lateral / length
 
 

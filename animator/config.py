@@ -37,6 +37,10 @@ class AnimatorConfig:
         default=0.08,
         metadata=_meta("half-width of the phase transitions, averaged then mean values (beats)", min=0.0, max=0.12),
     )
+    body_frame: str = field(
+        default="local",
+        metadata=_meta("body frame of a run: one per instant from one-beat moving means (local) or one per run (run)", choices=["local", "run"]),
+    )
     run_residual_bl: float = field(
         default=0.05,
         metadata=_meta("straight runs: max RMS distance of head positions from their line (body lengths)", min=0.0, max=10.0),

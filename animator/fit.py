@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from animator.bodyframe import body_positions, run_axis, to_body_frame
+from animator.bodyframe import body_positions, local_frames, run_axis, to_body_frame
 from animator.phases import OUTGOING, RETURNING, BeatPhase, beat_phase, phase_kind, pooled_frequency, zero_crossings
 from animator.runs import Run, find_straight_runs
 from rig import body
@@ -160,8 +160,15 @@ def extract(table, cfg) -> LearnData:
     for run in runs:
         sl = slice(run.start, run.stop)
         head, mid, tt = table.head[sl], table.midline[sl], t[sl]
-        origin, axis = run_axis(head, mid, travelled=run.distance > 0.5 * length_px)
-        y = to_body_frame(mid, origin, axis, length_px)
+        if cfg.body_frame == "local":
+            origin, axis, ok = local_frames(head, mid, max(1, int(round(frames_per_beat))))
+            if ok.sum() < 4:
+                continue
+            head, mid, tt = head[ok], mid[ok], tt[ok]
+            y = to_body_frame(mid, origin[ok], axis[ok], length_px)
+        else:
+            origin, axis = run_axis(head, mid, travelled=run.distance > 0.5 * length_px)
+            y = to_body_frame(mid, origin, axis, length_px)
         y = y - y.mean(axis=0)
         bp = beat_phase(tt, y[:, -1])
         if not bp:

@@ -23,10 +23,11 @@ def wave_midline(wave, t, snout, facing, length_px):
 
 
 def wave_poses(wave, seconds=4.0, fps=100.0, length_px=100.0, speed_bl_s=1.0, facing=0.3, start=(300.0, 300.0),
-               noise_px=0.0, seed=0, n_bones=8, lost=()):
-    """(frame, t_s, Pose) for a fish swimming straight at ``speed_bl_s`` while its body follows ``wave``.
+               noise_px=0.0, seed=0, n_bones=8, lost=(), turn_rate=0.0):
+    """(frame, t_s, Pose) for a fish swimming at ``speed_bl_s`` while its body follows ``wave``.
 
-    ``lost``: frame indices reported as not found.
+    ``facing`` (rad) changes at ``turn_rate`` (rad/s; 0: a straight line). ``lost``: frame indices
+    reported as not found.
     """
     rng = np.random.default_rng(seed)
     fr = body.bone_fractions(n_bones)
@@ -37,8 +38,14 @@ def wave_poses(wave, seconds=4.0, fps=100.0, length_px=100.0, speed_bl_s=1.0, fa
         if i in lost:
             out.append((i, t, Pose.lost("test gap")))
             continue
-        snout = np.asarray(start, float) + speed_bl_s * length_px * t * d
-        mid = wave_midline(wave, t, snout, facing, length_px)
+        v = speed_bl_s * length_px
+        if turn_rate:
+            th = facing + turn_rate * t
+            snout = np.asarray(start, float) + v / turn_rate * np.array([math.sin(th) - math.sin(facing), math.cos(facing) - math.cos(th)])
+        else:
+            th = facing
+            snout = np.asarray(start, float) + v * t * d
+        mid = wave_midline(wave, t, snout, th, length_px)
         if noise_px:
             mid = mid + rng.normal(0, noise_px, mid.shape)
         bones = body.bone_angles_from_midline(mid, fr)
