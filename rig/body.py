@@ -224,8 +224,10 @@ def chain_from_bone_angles(snout, angles, length, fractions):
 def midline_from_bone_angles(snout, angles, length, fractions, k=K_MIDLINE):
     """A K-point midline along the straight bones of a chain (the inverse of the bone fit).
 
-    The polyline through the joints is resampled by arc length; its bone angles, measured with
-    :func:`bone_angles_from_midline` and the same fractions, are exactly ``angles``.
+    The polyline through the joints is resampled by arc length. Every output point lies on the chain,
+    but the K-point polyline cuts the corners at the joints, so measuring it again with
+    :func:`bone_angles_from_midline` gives ``angles`` back only approximately (within a few degrees for
+    fish-like bends; exactly for a straight chain).
 
     Returns
     -------

@@ -149,7 +149,7 @@ def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
     if origin is list:
         (arg,) = typing.get_args(tp) or (object,)
-        return f"a list of {_type_name(arg)}s"
+        return "a list of " + {int: "integers", float: "numbers", str: "strings", bool: "booleans"}.get(arg, str(arg))
     return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 

@@ -433,9 +433,11 @@ def sim_main(argv=None) -> int:
     parser.add_argument("--fps", type=float, help="camera rate (Hz), default [capture] fps (200)")
     parser.add_argument("--size", type=_size, help="camera frame size WxH, default [capture] width x height (1280x1024)")
     parser.add_argument("--trigger", choices=["none", "sim"], help="drive exposures from the simulated trigger box")
+    parser.add_argument("--display-size", type=_size, default=(960, 540),
+                        help="pixels of the headless display (default 960x540; the monitor's mm from [display] are kept)")
     _common_args(parser)
     args = parser.parse_args(argv)
-    overrides = {"capture": {"source": "sim"}, "display": {}}
+    overrides = {"capture": {"source": "sim"}}
     if args.fps:
         overrides["capture"]["fps"] = args.fps
     if args.size:
@@ -444,21 +446,19 @@ def sim_main(argv=None) -> int:
         overrides["capture"]["trigger"] = args.trigger
     if args.record:
         overrides["record"] = {"enabled": True}
-    config = _load_with_display_headless(args.config, overrides)
+    config = _load_sim_config(args.config, overrides, args.display_size)
     session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
     status, _ = launch(config, session_dir, args.seconds, live=not args.quiet)
     return status
 
 
-def _load_with_display_headless(path, overrides):
-    """The config with sim overrides; the display runs headless under ``vfish sim``."""
-    import dataclasses
-
-    config = load_config(path, overrides)
-    if "mode" in {f.name for f in dataclasses.fields(config.display)}:
-        overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
-        config = load_config(path, overrides)
-    return config
+def _load_sim_config(path, overrides, display_size):
+    """The config with the sim's overrides: the display runs headless, at a modest size (life-size is
+    kept: only the pixel count changes, the monitor's millimetres stay)."""
+    overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
+    if display_size:
+        overrides["display"]["width_px"], overrides["display"]["height_px"] = display_size
+    return load_config(path, overrides)
 
 
 def run_main(argv=None) -> int:

@@ -235,7 +235,8 @@ def read_poses(path) -> PoseTable:
     """
     path = Path(path)
     try:
-        text = path.read_text(newline="")
+        with open(path, newline="") as f:
+            text = f.read()
     except FileNotFoundError:
         raise PosesError(f"{path}: no such file") from None
     except UnicodeDecodeError:

@@ -73,6 +73,8 @@ def _check(cond, reason):
 
 
 def _num_list(v, name, length=None):
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
     _check(isinstance(v, list), f"{name}: expected a list of numbers")
     _check(all(_is_num(x) for x in v), f"{name}: expected finite numbers")
     if length is not None:
@@ -112,6 +114,8 @@ def _check_pose(h, buffers):
     for key in ("heading", "length", "area"):
         _check(_is_num(h.get(key)), f"{key}: expected a number")
     mid = h.get("midline")
+    if isinstance(mid, np.ndarray):
+        mid = mid.tolist()
     _check(isinstance(mid, list) and len(mid) >= 2, "midline: expected a list of [x, y] points")
     for p in mid:
         _num_list(p, "midline point", 2)

@@ -1,0 +1,127 @@
+"""Publisher and newest-only subscriber over real ipc sockets."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from rig import wire
+
+
+@pytest.fixture
+def endpoint(tmp_path):
+    return f"ipc://{tmp_path}/pub.sock"
+
+
+def _frame_fields(shape):
+    return {"shape": list(shape), "dtype": "uint8", "trigger": -1, "source": "test"}
+
+
+def wait_for(predicate, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def test_publisher_sees_subscriber_arrive_and_leave(endpoint):
+    pub = wire.Publisher(endpoint)
+    sub = wire.NewestSubscriber([endpoint], ["frame"])
+    try:
+        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert pub.subscribers("pose") == 0
+        sub.close()
+        assert wait_for(lambda: pub.subscribers("frame") == 0)
+    finally:
+        pub.close()
+
+
+def test_newest_subscriber_keeps_newest_and_counts_skips_exactly(endpoint):
+    pub = wire.Publisher(endpoint, hwm=1000)
+    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=1000)
+    try:
+        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+        pixels = np.zeros((8, 8), np.uint8)
+        for i in range(10):
+            pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={"captured": i}, pixels=pixels)
+        got = []
+        assert wait_for(lambda: (m := sub.receive_newest(10)) is not None and got.append(m) is None and m.frame == 9)
+        # each receive returned the newest waiting; every one before it is counted as skipped
+        c = sub.counters["frame"]
+        assert (c.first_seq, c.last_seq) == (0, 9)
+        assert c.received == len(got) and c.received + c.skipped == 10
+        assert len(got) < 10 or c.skipped == 0
+        for i in range(10, 13):
+            pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
+        assert wait_for(lambda: sub.receive_newest(10) is not None)
+        assert c.received + c.skipped == c.last_seq - c.first_seq + 1 == 13
+    finally:
+        sub.close()
+        pub.close()
+
+
+def test_malformed_message_is_counted_and_dropped(endpoint):
+    pub = wire.Publisher(endpoint)
+    sub = wire.NewestSubscriber([endpoint], ["pose"])
+    try:
+        assert pub.wait_for_subscribers("pose", 1, timeout_s=10)
+        pub.send_parts([b"pose", b"\xc1 not msgpack"])
+        assert wait_for(lambda: sub.receive_newest(10) is None and sub.errors == 1)
+        assert "not valid msgpack" in sub.last_error
+    finally:
+        sub.close()
+        pub.close()
+
+
+def test_slowed_subscriber_has_bounded_queue_and_exact_accounting(endpoint):
+    """A subscriber that is deliberately slow: the publisher never blocks, memory stays bounded by the
+    high-water marks, and received + skipped equals the span of sequence numbers it saw."""
+    pub = wire.Publisher(endpoint, hwm=4)
+    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=4)
+    pixels = np.zeros((256, 256), np.uint8)
+    try:
+        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+        stop = threading.Event()
+
+        def produce():
+            for i in range(300):
+                pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
+                time.sleep(0.001)
+            stop.set()
+
+        t = threading.Thread(target=produce)
+        t0 = time.monotonic()
+        t.start()
+        processed = 0
+        while not (stop.is_set() and sub.receive_newest(200) is None):
+            if sub.receive_newest(20) is not None:
+                processed += 1
+                time.sleep(0.02)  # the slow consumer
+        t.join()
+        c = sub.counters["frame"]
+        assert c.received + c.skipped == c.last_seq - c.first_seq + 1
+        assert c.skipped > 100  # it could not have kept up
+        assert pub.sent == 300  # the publisher never blocked on the slow subscriber
+        assert time.monotonic() - t0 < 30
+    finally:
+        sub.close()
+        pub.close()
+
+
+def test_control_message_reaches_subscribers(tmp_path):
+    endpoint = f"ipc://{tmp_path}/control.sock"
+    sub = wire.NewestSubscriber([endpoint], ["control."], hwm=100)
+    try:
+        assert wire.send_control(endpoint, "behaviour", {"name": "court"}, wait_s=10, settle_s=0.05) == 1
+        msgs = []
+        assert wait_for(lambda: msgs.extend(sub.receive_all(10)) or msgs)
+        assert msgs[0].header["command"] == "behaviour" and msgs[0].header["args"] == {"name": "court"}
+    finally:
+        sub.close()
+
+
+def test_send_control_without_rig_reaches_nobody(tmp_path):
+    assert wire.send_control(f"ipc://{tmp_path}/none.sock", "behaviour", {"name": "x"}, wait_s=0.2) == 0
