@@ -73,8 +73,17 @@ class TrackerConfig:
     contour_points: int = field(
         default=160, metadata=_meta("longer contours are thinned to about this many points for the sides (speed)", min=16, max=100000)
     )
+    centre_broad_ends: bool = field(
+        default=True, metadata=_meta("put a vertex half-way between the two corners of a broad end (caudal-fin edge, blunt snout)")
+    )
+    snout_tip: bool = field(
+        default=True, metadata=_meta("put the head vertex on the contour's extreme point along the head's axis (the snout tip)")
+    )
+    cap_exclusion: float = field(
+        default=0.5, metadata=_meta("share of each refined vertex cap whose pairs are left out of the middle curve", min=0.0, max=1.0)
+    )
     axis_vertices: bool = field(
-        default=True, metadata=_meta("put each vertex where the middle curve's axis leaves the contour (else the contour vertex)")
+        default=False, metadata=_meta("put each vertex where the middle curve's axis leaves the contour (else the contour vertex)")
     )
     subpixel_vertices: bool = field(
         default=True, metadata=_meta("move each vertex to the half-contrast edge along the axis (sub-pixel)")

@@ -185,7 +185,7 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     ia, ib, u = ia[order], ib[order], u[order]
     mids = 0.5 * (a[ia] + b[ib])
     widths = np.hypot(*(a[ia] - b[ib]).T)
-    inner = moving_average(np.concatenate([a[:1], mids, a[-1:]]), smooth)[1:-1]
+    inner = moving_average(mids, smooth)
     pts = np.concatenate([a[:1], inner, a[-1:]])
     return MiddleCurve(True, points=pts, u=u, widths=widths, pairs=int(ia.size))
 

@@ -29,7 +29,7 @@ from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
 from tracker.midcurve import end_direction, fin_filter, half_level_crossing, middle_curve, ray_exit
-from tracker.vertices import VertexPair, estimate_curvature, estimate_rect, refine_vertex, split_sides
+from tracker.vertices import VertexPair, centre_between_corners, extreme_point, estimate_curvature, estimate_rect, refine_vertex, split_sides
 
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
@@ -297,14 +297,40 @@ class Tracker:
             d = end_direction(run, back)
             if d is None:
                 continue
-            hit = ray_exit(run[-1], d, contour)
-            if hit is None or np.hypot(*(hit - pts[end])) > 0.15 * length + 3.0:
-                continue
+            hit = pts[end]
+            if self.config.axis_vertices:
+                exit_ = ray_exit(run[-1], d, contour)
+                if exit_ is not None and np.hypot(*(exit_ - pts[end])) <= 0.15 * length + 3.0:
+                    hit = exit_
             if self.config.subpixel_vertices and self._diff is not None:
                 edge = half_level_crossing(self._diff, hit - (x0, y0), d, background=self._bg_level)
                 if edge is not None and np.hypot(*(edge + (x0, y0) - hit)) < 3.0:
                     hit = edge + (x0, y0)
             pts[end] = hit
+
+    def _snout_tip(self, poly, contour, index):
+        """Move the head end of a head-first middle curve to the snout tip (in place); False if it stays.
+
+        The snout tip is the contour's extreme point along the head's axis near the head vertex (a
+        vertex between the eyes' bulges can sit on an eye), then the half-contrast edge along that axis.
+        """
+        if poly.shape[0] < 5:
+            return False
+        length = float(body.cumulative_arc_length(poly)[-1])
+        d = end_direction(poly[1:][::-1], max(4.0, 0.1 * length))
+        if d is None:
+            return False
+        window = max(3, int(0.06 * contour.shape[0]))
+        tip = extreme_point(contour, index, d, window)
+        if self.config.subpixel_vertices and self._diff is not None:
+            x0, y0 = self._roi[0], self._roi[1]
+            edge = half_level_crossing(self._diff, tip - (x0, y0), d, background=self._bg_level)
+            if edge is not None and np.hypot(*(edge + (x0, y0) - tip)) < 3.0:
+                tip = edge + (x0, y0)
+        if np.hypot(*(tip - poly[0])) > 0.1 * length + 3.0:
+            return False
+        poly[0] = tip
+        return True
 
     def _lost(self, reason):
         self._missing += 1
@@ -327,7 +353,10 @@ class Tracker:
         if c.vertex_estimate == "rect":
             pair = estimate_rect(pts)
         else:
-            pair = estimate_curvature(pts[::step])
+            dec = pts[::step]
+            pair = estimate_curvature(dec)
+            if pair and c.centre_broad_ends:
+                pair = VertexPair(True, centre_between_corners(dec, pair.i), centre_between_corners(dec, pair.j))
             if pair:
                 pair = VertexPair(True, pair.i * step, pair.j * step)
         if not pair:
@@ -351,19 +380,25 @@ class Tracker:
         t_ = time.perf_counter()
         timings["fins"] += t_ - t
         t = t_
-        caps = tuple(-(-n // step) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
+        caps = tuple(int(c.cap_exclusion * n / step) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
         curve = middle_curve(a, b, fins, caps, c.smooth_points)
         if not curve:
             return self._lost(curve.reason)
-        if c.axis_vertices:
+        if c.axis_vertices or c.subpixel_vertices:
             self._axis_vertices(curve, blob.contour)
         mid = body.resample_by_arc_length(curve.points, body.K_MIDLINE)
         t_ = time.perf_counter()
         timings["midcurve"] += t_ - t
         t = t_
         orient = self.headtail.decide(mid, curve.u, curve.widths, blob.centroid)
-        poly = curve.points if orient.first_is_head else curve.points[::-1]
-        if not orient.first_is_head:
+        poly = curve.points if orient.first_is_head else curve.points[::-1].copy()
+        if c.snout_tip:
+            head_index = v1.index if orient.first_is_head else v2.index
+            if self._snout_tip(poly, pts, head_index):
+                mid = body.resample_by_arc_length(poly, body.K_MIDLINE)
+            elif not orient.first_is_head:
+                mid = mid[::-1].copy()
+        elif not orient.first_is_head:
             mid = mid[::-1].copy()
         t_ = time.perf_counter()
         timings["headtail"] += t_ - t

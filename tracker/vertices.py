@@ -128,6 +128,85 @@ def estimate_curvature(points, k=None):
     return VertexPair(True, i, j)
 
 
+def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.35):
+    """Move a vertex estimate to the middle of a broad end between two corners (a caudal-fin edge, a blunt snout).
+
+    Around ``index``, the local maxima of a short-range :func:`tip_sharpness` that are sharper than
+    ``min_sharpness`` are corners; when one lies on each side of the estimate, the vertex becomes the
+    contour point half-way (by index) between the nearest two. Otherwise the estimate is kept.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    index : int
+        Vertex estimate (contour index).
+    window : int, optional
+        Points searched on each side (default 8 % of P).
+    k : int, optional
+        Sharpness offset (default 3 % of P, at least 2).
+    min_sharpness : float
+        Cosine above which a local maximum counts as a corner (-0.35: sharper than about 110 degrees).
+
+    Returns
+    -------
+    int
+        The (possibly moved) vertex index.
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    if window is None:
+        window = max(3, int(round(0.08 * p)))
+    if k is None:
+        k = max(2, int(round(0.03 * p)))
+    k = min(int(k), (p - 1) // 2)
+    i0 = int(index) % p
+    s = tip_sharpness(pts, k)
+    offs = np.arange(-int(window), int(window) + 1)
+    vals = s[(i0 + offs) % p]
+    left, right = np.roll(s, 1)[(i0 + offs) % p], np.roll(s, -1)[(i0 + offs) % p]
+    peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
+    before = offs[peak & (offs < 0)]
+    after = offs[peak & (offs > 0)]
+    at = peak[int(window)]
+    if before.size and after.size and not (at and vals[int(window)] >= max(s[(i0 + before[-1]) % p], s[(i0 + after[0]) % p])):
+        return (i0 + int(round(0.5 * (before[-1] + after[0])))) % p
+    return i0
+
+
+def extreme_point(points, index, direction, window, tol=0.5):
+    """The contour's extreme point along ``direction`` near a vertex: a snout tip, sub-pixel.
+
+    Among the contour points within ``window`` indices of ``index``, those whose projection on
+    ``direction`` is within ``tol`` px of the largest are averaged.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2)
+        Closed contour (x, y).
+    index : int
+        Vertex index.
+    direction : array_like (2,)
+        Unit vector pointing out of the fish along its axis.
+    window : int
+        Points searched on each side (>= 0).
+    tol : float
+        Projection tolerance (px).
+
+    Returns
+    -------
+    ndarray (2,)
+    """
+    pts = _check_points(points)
+    p = pts.shape[0]
+    w = min(int(window), (p - 1) // 2)
+    if w < 0:
+        raise ValueError(f"window must be >= 0, got {window}")
+    near = pts[(int(index) + np.arange(-w, w + 1)) % p]
+    proj = near @ np.asarray(direction, dtype=float)
+    return near[proj >= proj.max() - float(tol)].mean(axis=0)
+
+
 def estimate_rect(points):
     """The paper's vertex estimate: extreme contour points along the minimum-area rectangle's long axis.
 
