@@ -254,3 +254,20 @@ def test_ioctl_structs_parse():
 
 def test_list_devices_on_a_machine_without_cameras(tmp_path):
     assert list_devices(str(tmp_path)) == []
+
+
+def test_capture_list_output(capsys, tmp_path):
+    from capture.cli import format_devices, main
+    from capture.v4l2 import DeviceInfo
+
+    assert main(["list", "--dev", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.strip() == "no V4L2 devices (no /dev/video* on this machine)"
+    cam = DeviceInfo("/dev/video0", "Lab Cam", "uvcvideo", True, [("GREY", "8-bit Greyscale", ["640x480", "1280x1024"])])
+    meta = DeviceInfo("/dev/video1", "Lab Cam", "uvcvideo", False)
+    busy = DeviceInfo("/dev/video2", error="Permission denied")
+    assert format_devices([cam, meta, busy]).splitlines() == [
+        "/dev/video0: Lab Cam [uvcvideo] capture",
+        "    GREY  8-bit Greyscale: 640x480, 1280x1024",
+        "/dev/video1: Lab Cam [uvcvideo] not a capture device (metadata or output node)",
+        "/dev/video2: Permission denied",
+    ]
