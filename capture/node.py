@@ -85,6 +85,7 @@ class CaptureNode:
     def close(self) -> None:
         if self.recorder is not None:
             self.recorder.close()
+            self.recorder = None
         self.source.close()
         self.runtime.close()
 

@@ -37,6 +37,7 @@ from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
 from rig.node import PIPELINE, PUBLISHES
 from rig.nodes import node_available
+from rig.procstat import cpu_seconds, rss_mb
 from rig.session import SessionRecord, new_session_dir
 
 MONITOR_TOPICS = ("pose", "stimulus", "shown")
@@ -138,6 +139,9 @@ class Launcher:
         self.procs: dict[str, NodeProcess] = {}
         self.failed_node = None
         self.camera_started = None
+        self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
+        self.status = 1
+        self.summary: dict = {}
 
     # -- logging -----------------------------------------------------------------------------
 
@@ -221,6 +225,7 @@ class Launcher:
                 late = [p.name for p in self.procs.values() if not p.ready]
                 raise CommandError(f"node(s) {', '.join(late)} not ready after {deadline - time.monotonic() + rig.ready_timeout_s + 30:.0f} s")
         self.camera_started = time.monotonic()
+        self.cpu_start = {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
         self.say(f"rig up: {', '.join(self.nodes)} (session {self.session_dir})")
 
     # -- run ---------------------------------------------------------------------------------
@@ -316,6 +321,8 @@ class Launcher:
         """SIGTERM every node, SIGKILL after 2 s; returns how long each took to exit (s)."""
         self._stop.set()
         t0 = time.monotonic()
+        self.cpu_end = {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
+        self.rss_end = {n: rss_mb(p.pid) for n, p in self.procs.items()}
         for p in self.procs.values():
             p.signal(signal.SIGTERM)
         exit_s = {}
@@ -341,6 +348,11 @@ class Launcher:
         for name in self.nodes:
             s = self.stats.get(name, {})
             summary["stages"][name] = {"counts": s.get("counts", {}), "figures": s.get("figures", {}), "restarts": self.procs[name].restarts}
+            c0, c1 = self.cpu_start.get(name), self.cpu_end.get(name)
+            if c0 is not None and c1 is not None and duration > 0 and not self.procs[name].restarts:
+                summary["stages"][name]["cpu_percent"] = round(100.0 * (c1 - c0) / duration, 1)
+            if self.rss_end.get(name) is not None:
+                summary["stages"][name]["rss_mb"] = round(self.rss_end[name], 1)
         cap = summary["stages"].get("capture", {}).get("counts", {})
         if duration > 0 and cap.get("processed"):
             summary["camera_fps_achieved"] = round(cap["processed"] / duration, 2)
@@ -379,6 +391,8 @@ def format_summary(summary: dict) -> str:
         text = f"  {name:<9} published {c.get('published', 0):>7}  processed {c.get('processed', 0):>7}  skipped {c.get('skipped', 0):>5}  errors {c.get('errors', 0)}"
         if name == "capture":
             text += f"  camera drops {st['figures'].get('camera_dropped', 0)}"
+        if "cpu_percent" in st:
+            text += f"  cpu {st['cpu_percent']:.0f}%"
         if st.get("restarts"):
             text += f"  restarts {st['restarts']}"
         lines.append(text)
@@ -395,9 +409,9 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1280x1024, got {text!r}") from None
 
 
-def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None) -> tuple[int, dict]:
-    """Start, run and stop the rig; returns (exit status, summary)."""
-    launcher = Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes)
+def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout) -> "Launcher":
+    """Start, run and stop the rig; returns the launcher (``.status``, ``.summary``, ``.latency``)."""
+    launcher = Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out)
     previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     status, summary = 1, {}
     try:
@@ -416,7 +430,8 @@ def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=N
         launcher.close()
         for s, h in previous.items():
             signal.signal(s, h)
-    return status, summary
+    launcher.status, launcher.summary = status, summary
+    return launcher
 
 
 def _common_args(parser) -> None:
@@ -448,8 +463,7 @@ def sim_main(argv=None) -> int:
         overrides["record"] = {"enabled": True}
     config = _load_sim_config(args.config, overrides, args.display_size)
     session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
-    status, _ = launch(config, session_dir, args.seconds, live=not args.quiet)
-    return status
+    return launch(config, session_dir, args.seconds, live=not args.quiet).status
 
 
 def _load_sim_config(path, overrides, display_size):
@@ -458,7 +472,14 @@ def _load_sim_config(path, overrides, display_size):
     overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
     if display_size:
         overrides["display"]["width_px"], overrides["display"]["height_px"] = display_size
-    return load_config(path, overrides)
+    config = load_config(path, overrides)
+    # another camera size keeps the fish the same fraction of the frame, unless the config sets its length
+    default_length = type(config.sim)().fish_length_px
+    width = overrides.get("capture", {}).get("width")
+    if width and config.sim.fish_length_px == default_length and width != 1280:
+        overrides["sim"] = {**overrides.get("sim", {}), "fish_length_px": round(default_length * width / 1280, 1)}
+        config = load_config(path, overrides)
+    return config
 
 
 def run_main(argv=None) -> int:
@@ -469,5 +490,4 @@ def run_main(argv=None) -> int:
     args = parser.parse_args(argv)
     config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
     session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
-    status, _ = launch(config, session_dir, args.seconds, live=not args.quiet)
-    return status
+    return launch(config, session_dir, args.seconds, live=not args.quiet).status

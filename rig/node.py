@@ -251,6 +251,10 @@ class NodeRuntime:
             self.housekeeping()
 
     def close(self) -> None:
+        """Publish the last stats and close every socket (safe to call twice)."""
+        if getattr(self, "_closed", False):
+            return
+        self._closed = True
         sd_notify("STOPPING=1")
         try:
             self.publish_stats()
@@ -259,7 +263,7 @@ class NodeRuntime:
         for sock in (self.input, self.control):
             if sock is not None:
                 sock.close()
-        self.publisher.close()
+        self.publisher.close(linger_ms=200)
 
 
 def run_node(node_cls, argv=None, prog=None) -> int:

@@ -1,0 +1,91 @@
+"""``vfish bench latency``: the whole loop on the sim camera, latency per stage and end to end.
+
+Runs ``vfish sim`` (every node as its own process, the display headless) for ``--seconds`` and reports,
+from the ``t`` chains of the pose, stimulus and shown messages, p50/p95/p99/max of each stage
+(``capture``, ``tracker``, ``animator``, ``display``) and ``end_to_end`` (exposure -> shown of the first
+stimulus descending from each camera frame), frames published/processed/skipped per stage, and CPU per
+process. It covers the stages that exist in this installation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from rig.benchreport import BenchReport
+from rig.launcher import _load_sim_config, _size, launch
+
+STAGES = ("capture", "tracker", "animator", "display", "end_to_end")
+
+
+def plot_latency(report: BenchReport, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n in (*STAGES, "staleness") if n in report.samples and report.samples[n].size]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for name in names:
+        a = report.samples[name]
+        axes[0].hist(a, bins=80, histtype="step", label=f"{name} (p50 {report.figures[name]['p50']:.2f} ms)")
+    axes[0].set_xlabel("latency (ms)")
+    axes[0].set_ylabel("messages")
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("latency per stage")
+    if "end_to_end" in names:
+        a = report.samples["end_to_end"]
+        axes[1].plot(a, ".", ms=2)
+        axes[1].set_xlabel("shown camera frame (count)")
+        axes[1].set_ylabel("end to end (ms)")
+        axes[1].set_title("exposure -> shown, over the run")
+    fig.suptitle(f"vfish bench latency: {report.params.get('size')} at {report.params.get('fps')} fps, {report.params.get('seconds')} s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="vfish bench latency", description="Latency of the whole loop on the sim camera, per stage and end to end.")
+    parser.add_argument("--seconds", type=float, default=20.0, help="how long to run (default 20)")
+    parser.add_argument("--fps", type=float, default=200.0, help="camera rate (default 200)")
+    parser.add_argument("--size", type=_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
+    parser.add_argument("--trigger", choices=["none", "sim"], default="none", help="exposures from the simulated trigger box")
+    parser.add_argument("--config", help="rig config TOML (default: every default)")
+    parser.add_argument("--display-size", type=_size, default=(960, 540), help="headless display pixels (default 960x540)")
+    parser.add_argument("--session", help="session folder (default: a temporary one)")
+    parser.add_argument("-o", "--output", help="write the JSON report here")
+    parser.add_argument("--plot", help="write a PNG of the latency histograms and the end-to-end trace")
+    args = parser.parse_args(argv)
+    overrides = {"capture": {"source": "sim", "fps": args.fps, "width": args.size[0], "height": args.size[1], "trigger": args.trigger}}
+    config = _load_sim_config(args.config, overrides, args.display_size)
+    session = Path(args.session) if args.session else Path(tempfile.mkdtemp(prefix="vfish-bench-latency-"))
+    launcher = launch(config, session, args.seconds, live=False)
+    summary = launcher.summary
+    report = BenchReport("latency", {"seconds": args.seconds, "fps": args.fps, "size": f"{args.size[0]}x{args.size[1]}",
+                                     "trigger": args.trigger, "display_size": f"{args.display_size[0]}x{args.display_size[1]}",
+                                     "nodes": launcher.nodes, "end_stage": launcher.latency.end_stage, "session": str(session)})
+    for name in (*STAGES, "staleness"):
+        a = launcher.latency.array(name)
+        if a.size:
+            report.add_figure(name, a)
+    for name, st in summary["stages"].items():
+        c = st["counts"]
+        report.counts[name] = {"published": c.get("published", 0), "processed": c.get("processed", 0), "skipped": c.get("skipped", 0),
+                               "errors": c.get("errors", 0), "cpu_percent": st.get("cpu_percent"), "rss_mb": st.get("rss_mb")}
+    cap = summary["stages"].get("capture", {})
+    report.counts["camera_fps_achieved"] = summary.get("camera_fps_achieved")
+    report.counts["camera_dropped"] = cap.get("figures", {}).get("camera_dropped", 0)
+    trk = report.counts.get("tracker")
+    if trk and cap.get("counts", {}).get("published"):
+        report.ratios["tracker_processed/capture_published"] = trk["processed"] / cap["counts"]["published"]
+    print(report.table())
+    if args.output:
+        report.write(args.output)
+        print(f"wrote {args.output}")
+    if args.plot:
+        plot_latency(report, args.plot)
+        print(f"wrote {args.plot}")
+    return launcher.status

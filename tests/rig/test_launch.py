@@ -1,0 +1,96 @@
+"""Launch tests: real node processes on the sim camera; every topic that exists arrives."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.config import load_config
+from rig.launcher import _load_sim_config, launch
+from rig.nodes import node_available
+from rig.poses import read_poses
+
+pytestmark = pytest.mark.slow
+
+
+def sim_config(tmp_path, **capture):
+    overrides = {"capture": {"source": "sim", "fps": 100.0, "width": 640, "height": 480, **capture},
+                 "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.2}}
+    return _load_sim_config(None, overrides, (320, 180))
+
+
+class Capture:
+    def __init__(self):
+        self.text = ""
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return False
+
+
+def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):
+    config = sim_config(tmp_path)
+    out = Capture()
+    launcher = launch(config, tmp_path / "session", seconds=4.0, live=True, out=out)
+    assert launcher.status == 0, out.text
+    s = launcher.summary
+    nodes = [n for n in ("capture", "tracker", "animator", "display") if node_available(n)]
+    assert s["nodes"] == nodes
+    for name in nodes:
+        assert s["stages"][name]["counts"]["published"] > 0, name
+    session = tmp_path / "session"
+    for name in ("config.toml", "version.txt", "summary.json", "latency.json", "stats.jsonl", "logs/capture.log"):
+        assert (session / name).exists(), name
+    if "tracker" in nodes:
+        poses = read_poses(session / "poses.csv")
+        assert len(poses) > 100 and poses.found.any()
+        # the run started only when the tracker listened: the first frame it received was frame 0
+        # (it may skip some while it warms up, but those are counted, not lost before it joined)
+        assert s["stages"]["tracker"]["figures"]["first_seq"] == 0
+    if "display" in nodes:
+        assert "end_to_end" in s["latency_ms"] and s["latency_ms"]["end_to_end"]["n"] > 50
+        assert len((session / "shown.csv").read_text().splitlines()) > 50
+    stop_s = s["stop_s"]
+    assert max(stop_s.values()) < 2.0  # every node out within 2 s of SIGTERM
+    assert "end-to-end" in out.text or "display" not in nodes
+
+
+def test_sim_command_line_exits_cleanly_on_sigint(tmp_path):
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)}
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sim", "--size", "320x240", "--fps", "50", "--sessions", str(tmp_path / "s"),
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    lines = []
+    deadline = time.monotonic() + 90
+    for line in proc.stdout:
+        lines.append(line)
+        if "rig up" in line or time.monotonic() > deadline:
+            break
+    assert any("rig up" in l for l in lines), "".join(lines)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    rest, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert time.monotonic() - t0 < 5
+    assert "latency" in rest and "published" in rest
+    summary = json.loads(next((tmp_path / "s").iterdir()).joinpath("summary.json").read_text())
+    assert summary["stages"]["capture"]["counts"]["published"] > 0
+
+
+def test_dead_node_past_restart_limit_stops_the_rig_naming_it(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[capture]\nsource = "file"\nfile = "/nonexistent/clip.mkv"\n'
+                   f'[rig]\nnodes = ["capture"]\nrestart_limit = 0\nruntime_dir = "{tmp_path / "run"}"\n')
+    proc = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--config", str(bad), "--sessions", str(tmp_path / "s"), "--quiet"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0
+    assert "capture" in proc.stderr and "/nonexistent/clip.mkv" in proc.stderr + proc.stdout

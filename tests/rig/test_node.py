@@ -1,0 +1,138 @@
+"""The node runtime and the capture node, run in threads of this process."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from capture.node import CaptureNode
+from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
+from rig import wire
+from rig.config import load_config
+from rig.node import NodeFailure, NodeRuntime, sd_notify
+
+
+def cfg(tmp_path, **rig):
+    return load_config(None, {"rig": {"runtime_dir": str(tmp_path), "ready_timeout_s": 5.0, "stats_interval_s": 0.1, **rig}})
+
+
+class CountingSource(FrameSource):
+    name = "counting"
+
+    def __init__(self, n=50, fail_at=None):
+        self.n, self.fail_at, self.i = n, fail_at, 0
+        self.shape = (16, 20)
+
+    def open(self):
+        pass
+
+    def read(self):
+        if self.fail_at is not None and self.i == self.fail_at:
+            raise SourceError("/dev/video9 stopped delivering frames")
+        if self.i >= self.n:
+            raise EndOfStream("done")
+        px = np.full(self.shape, self.i % 256, np.uint8)
+        t = time.monotonic_ns()
+        f = CapturedFrame(px, self.i, t, t)
+        self.i += 1
+        time.sleep(0.002)
+        return f
+
+
+def wait_for(pred, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_path):
+    config = cfg(tmp_path, nodes=["capture", "tracker"])
+    stop = threading.Event()
+    node = CaptureNode(config, stop=stop, install_signals=False, source=CountingSource(50))
+    sub = wire.Collector([config.rig.endpoint("capture")], ["frame", "stats."])
+    got = []
+    t = threading.Thread(target=node.run)
+    t.start()
+    try:
+        assert wait_for(lambda: got.extend(sub.receive_all(20)) or any(m.kind == "frame" and m.frame == 49 for m in got))
+        frames = [m for m in got if m.kind == "frame"]
+        # the node waited for us: the run starts at frame 0 and nothing was lost
+        assert [m.frame for m in frames] == list(range(50))
+        assert frames[7].pixels[0, 0] == 7
+        assert all("exposure" in m.t and "captured" in m.t for m in frames)
+        assert wait_for(lambda: not t.is_alive())  # end of stream stops the node
+        node.close()  # publishes the last stats
+        assert wait_for(lambda: got.extend(sub.receive_all(20)) or any(m.kind == "stats" and m.header["counts"]["published"] >= 50 for m in got))
+        stats = [m for m in got if m.kind == "stats"]
+        assert stats and stats[-1].header["name"] == "capture" and stats[-1].header["counts"]["published"] >= 50
+    finally:
+        stop.set()
+        t.join(5)
+        node.close()
+        sub.close()
+
+
+def test_source_failure_ends_the_node_with_one_line(tmp_path):
+    config = cfg(tmp_path, nodes=["capture"])
+    node = CaptureNode(config, install_signals=False, source=CountingSource(50, fail_at=3))
+    try:
+        with pytest.raises(NodeFailure, match="camera: /dev/video9 stopped delivering frames"):
+            node.run()
+    finally:
+        node.close()
+
+
+def test_node_stops_within_a_second_of_stop(tmp_path):
+    config = cfg(tmp_path, nodes=["capture"])
+    stop = threading.Event()
+    node = CaptureNode(config, stop=stop, install_signals=False, source=CountingSource(10**9))
+    t = threading.Thread(target=node.run)
+    t.start()
+    try:
+        assert wait_for(lambda: node.runtime.counts["published"] > 5)
+        t0 = time.monotonic()
+        stop.set()
+        t.join(5)
+        assert not t.is_alive() and time.monotonic() - t0 < 1.0
+    finally:
+        node.close()
+
+
+def test_runtime_stats_count_skips_and_handle_control(tmp_path):
+    config = cfg(tmp_path, nodes=["capture", "tracker"])
+    upstream = wire.Publisher(config.rig.endpoint("capture"), hwm=1000)
+    rt = NodeRuntime("tracker", config, install_signals=False)
+    calls = []
+    rt.control_handlers["behaviour"] = lambda name: calls.append(name)
+    try:
+        assert upstream.wait_for_subscribers("frame", 1, 5)
+        px = np.zeros((4, 4), np.uint8)
+        fields = {"shape": [4, 4], "dtype": "uint8", "trigger": -1, "source": "t"}
+        for i in range(20):
+            upstream.publish("frame", fields, i, {}, px)
+        assert wait_for(lambda: (m := rt.receive(20)) is not None and m.frame == 19)
+        rt.publish_stats()
+        assert rt.counts["received"] + rt.counts["skipped"] == 20
+        assert wire.send_control(config.rig.endpoint("control"), "behaviour", {"name": "court"}, wait_s=5, settle_s=0.05) == 1
+        assert wait_for(lambda: rt.housekeeping() or calls == ["court"])
+    finally:
+        rt.close()
+        upstream.close()
+
+
+def test_sd_notify_reaches_a_listening_socket(tmp_path, monkeypatch):
+    import socket
+
+    path = str(tmp_path / "notify.sock")
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    s.bind(path)
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    assert sd_notify("READY=1")
+    assert s.recv(100) == b"READY=1"
+    s.close()
+    monkeypatch.delenv("NOTIFY_SOCKET")
+    assert not sd_notify("READY=1")
