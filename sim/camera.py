@@ -106,16 +106,14 @@ def make_noise_bank(width: int, height: int, sigma: float, seed: int):
     return bank, offset
 
 
-def extra_blur(blur_sigma: float):
-    """The Gaussian (kernel size, sigma) to apply after the 2x anti-aliasing reduction, or (0, 0).
+def blur_kernel(blur_sigma: float):
+    """The Gaussian (kernel size, sigma) of the optical blur, or (0, 0) for none.
 
-    ``cv2.pyrDown``'s 5-tap kernel and the 2x pixel footprint already blur by ~0.52 px (at 1x);
-    the rest of ``blur_sigma`` is added in quadrature.
+    The pixel's own footprint (exact box coverage) comes on top, as in a real camera.
     """
-    rest = float(blur_sigma) ** 2 - 0.52**2
-    if rest <= 0.01:
+    s = float(blur_sigma)
+    if s < 0.05:
         return 0, 0.0
-    s = math.sqrt(rest)
     return 2 * int(math.ceil(3.0 * s)) + 1, s
 
 
@@ -162,7 +160,7 @@ class SimCamera:
         self.background = make_background(self.width, self.height, sim, self.tank, self.seed)
         self._noise, self._noise_offset = make_noise_bank(self.width, self.height, sim.noise_sigma, self.seed)
         self._bg_offset = cv2.subtract(self.background, self._noise_offset) if self._noise_offset else self.background
-        self._blur_k, self._blur_s = extra_blur(sim.blur_sigma)
+        self._blur_k, self._blur_s = blur_kernel(sim.blur_sigma)
         self._pad = 3 + self._blur_k // 2
         self.distractor = None
         if sim.distractor and sim.distractor_contrast > 0:
@@ -171,7 +169,7 @@ class SimCamera:
             self.distractor = dict(
                 path=DriftPath(self.tank, radius=size, seed=self.seed),
                 length=size,
-                lumps=rng.uniform(-0.12, 0.12, 3),
+                shape=fishmod.blob_shape(rng.uniform(-0.12, 0.12, 3)),
                 density=int(round(min(1.0, sim.distractor_contrast * sim.fish_contrast) * 255)),
             )
         self._ti = None
@@ -241,17 +239,29 @@ class SimCamera:
             density = cv2.GaussianBlur(density, (self._blur_k, self._blur_k), self._blur_s)
         if keep is not None:
             keep(density, roi)
+        self._darken(out, density, roi)
+
+    def _darken(self, out, density, roi):
+        """``out -= background * density / 255`` in a window (density uint8, already blurred)."""
         x0, y0, x1, y1 = roi
         dark = cv2.multiply(self.background[y0:y1, x0:x1], density, scale=1.0 / 255.0)
         window = out[y0:y1, x0:x1]
         cv2.subtract(window, dark, dst=window)
 
     def _draw_distractor(self, out, t_s):
+        """The drifting blob: no truth depends on it, so OpenCV's quicker anti-aliased fill will do."""
         d = self.distractor
         cx, cy, angle = d["path"].at(t_s)
-        poly = fishmod.blob_polygon(cx, cy, d["length"], angle, d["lumps"])
-        bbox = (poly[:, 0].min(), poly[:, 1].min(), poly[:, 0].max(), poly[:, 1].max())
-        self._composite(out, [([poly], d["density"])], bbox)
+        poly = fishmod.place(d["shape"], cx, cy, d["length"], angle)
+        roi = fishmod.roi_of((poly[:, 0].min(), poly[:, 1].min(), poly[:, 0].max(), poly[:, 1].max()),
+                             self._pad, self.width, self.height)
+        if roi is None:
+            return
+        x0, y0, x1, y1 = roi
+        density = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        pts = np.rint((poly - (x0, y0)) * 256.0).astype(np.int32)
+        cv2.fillPoly(density, [pts], d["density"], cv2.LINE_AA, 8)
+        self._darken(out, density, roi)
 
     def _draw_reflections(self, out, shapes: fishmod.FishShapes):
         """Faint mirror images of the body and caudal fin in the walls, seen only beyond the walls."""
@@ -377,5 +387,5 @@ class SimCamera:
             "pectoral_hz": fishmod.PECTORAL_HZ,
             "swim_dt_s": 0.01,
             "noise_bank": {"pad": NOISE_BANK_PAD, "offset": self._noise_offset},
-            "antialias": {"supersample": 2, "reduce": "cv2.pyrDown", "extra_blur_sigma": self._blur_s},
+            "antialias": "exact pixel coverage (sim.raster), then Gaussian blur",
         }

@@ -43,7 +43,7 @@ class SimConfig:
     noise_sigma: float = field(default=4.0, metadata=_meta("sensor noise, standard deviation (grey levels)", min=0.0, max=40.0))
     blur_sigma: float = field(
         default=0.8,
-        metadata=_meta("optical blur of the fish, Gaussian sigma (px); 0.5 is the anti-aliasing floor", min=0.5, max=5.0),
+        metadata=_meta("optical blur of the fish, Gaussian sigma (px), on top of the pixel footprint", min=0.0, max=5.0),
     )
     background_level: float = field(
         default=190.0, metadata=_meta("grey level of the backlit tank at the image centre", min=20.0, max=255.0)

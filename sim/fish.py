@@ -10,9 +10,10 @@ body-wave model scaled by the fish's activity plus the C-bend of a turn. Around 
 - two semi-transparent pectoral fins that beat, and two dark eyes.
 
 Everything is drawn as an absorption ("density") map, 0 = clear, 255 = black, which the camera turns
-into grey levels (backlit: image = light x (1 - density)). Polygons are filled anti-aliased at twice
-the resolution and reduced with ``cv2.pyrDown`` (a 5-tap Gaussian), which makes the edges sub-pixel
-accurate; the dilation of OpenCV's anti-aliased fill is compensated by insetting the outlines.
+into grey levels (backlit: image = light x (1 - density)). Densities of overlapping parts add (a fin
+over the body is darker), clipped at black. Polygons are rasterised with their exact pixel coverage
+(:func:`sim.raster.coverage`), so the rendering is sub-pixel accurate: the truth lines up with the
+pixels, and a fish moved by a fraction of a pixel moves its pixels' centroid by that fraction.
 
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel. Angles in
 radians, ``atan2(dy, dx)`` in image coordinates.
@@ -23,65 +24,62 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from rig import body
 from rig.poses import Pose
+from sim import raster
 from sim.config import SimConfig
-from sim.swim import SwimState
+from sim.swim import S_AHEAD, SwimState
 
 #: points of the rendering midline (the truth's 21 are resampled from it)
 K_RENDER = 61
 #: reference point of the body on its axis (body lengths from the snout), where SwimState.x, y is
-S_REF = 0.35
-#: dilation of OpenCV's anti-aliased polygon fill after the 2x -> 1x reduction (px), measured
-AA_DILATION = 0.32
+S_REF = S_AHEAD
+#: half-width of the caudal peduncle (s = 0.8) relative to the widest body half-width
+PEDUNCLE = 0.28
 #: pectoral-fin beat (Hz) and half-angle of its sweep (rad)
 PECTORAL_HZ = 2.5
 PECTORAL_SWEEP = 0.25
 
-_FIX = 8  # fixed-point bits of polygon vertices for cv2.fillPoly
-_SCALE = 2  # supersampling factor before pyrDown
 
 
 def body_half_width(s, width: float):
     """Half-width of the body (body lengths) at arc-length positions ``s`` (body lengths from the snout).
 
-    An elliptical snout up to the widest point at s = 0.2, a cosine taper to the caudal peduncle at
-    s = 0.8 (28 % of the widest), closing in a short rounded end at s = 0.86, under the caudal fin.
+    An elliptical snout up to the widest point at s = 0.2, then a cosine taper to the caudal peduncle
+    at s = 0.8 (28 % of the widest), where the caudal fin takes over.
 
     Parameters
     ----------
     s : ndarray
-        Positions in [0, 0.86].
+        Positions in [0, 0.8].
     width : float
         Widest body width as a fraction of body length.
     """
     s = np.asarray(s, dtype=float)
     h = 0.5 * width
-    pk = 0.28
     head = h * np.sqrt(np.clip(1.0 - (1.0 - s / 0.2) ** 2, 0.0, 1.0))
-    taper = h * (pk + (1.0 - pk) * 0.5 * (1.0 + np.cos(np.pi * np.clip((s - 0.2) / 0.6, 0.0, 1.0))))
-    tail = h * pk * np.sqrt(np.clip(1.0 - ((s - 0.8) / 0.06) ** 2, 0.0, 1.0))
-    return np.where(s <= 0.2, head, np.where(s <= 0.8, taper, tail))
+    taper = h * (PEDUNCLE + (1.0 - PEDUNCLE) * 0.5 * (1.0 + np.cos(np.pi * np.clip((s - 0.2) / 0.6, 0.0, 1.0))))
+    return np.where(s <= 0.2, head, taper)
 
 
 def caudal_half_width(s, width: float):
-    """Half-width of the caudal fin (body lengths) at ``s`` in [0.76, 1]: from the peduncle to a wide edge."""
+    """Half-width of the caudal fin (body lengths) at ``s`` in [0.8, 1]: from the peduncle to a wide edge.
+
+    At s = 0.8 it is the body's width there, so body and fin abut without a seam or an overlap.
+    """
     s = np.asarray(s, dtype=float)
     h = 0.5 * width
-    u = np.clip((s - 0.76) / 0.24, 0.0, 1.0)
-    return h * (0.24 + (0.9 - 0.24) * u**1.4)
+    u = np.clip((s - 0.8) / 0.2, 0.0, 1.0)
+    return h * (PEDUNCLE + (0.9 - PEDUNCLE) * u**1.5)
 
 
 # outline samples along the body: dense near the round snout and the rounded end
-_S_BODY = np.concatenate(
-    [0.2 * (1.0 - np.cos(np.linspace(0.0, 0.5 * np.pi, 14))), np.linspace(0.2, 0.8, 14)[1:],
-     0.8 + 0.06 * np.sin(np.linspace(0.0, 0.5 * np.pi, 8))[1:]]
-)
-_S_CAUDAL = np.linspace(0.76, 1.0, 10)
-_SHADE = ((1.0, 0.72), (0.75, 0.86), (0.5, 0.95), (0.25, 1.0))  # (width scale, density relative to the body)
+_S_BODY = np.concatenate([0.2 * (1.0 - np.cos(np.linspace(0.0, 0.5 * np.pi, 14))), np.linspace(0.2, 0.8, 16)[1:]])
+_S_CAUDAL = np.linspace(0.8, 1.0, 9)
+#: body shading: nested outlines (width scale, density added, relative to the body's core density)
+_SHADE = ((1.0, 0.72), (0.68, 0.17), (0.36, 0.11))
 
 
 def _unit_circle(n):
@@ -93,34 +91,6 @@ _CIRCLE12 = _unit_circle(12)
 _CIRCLE16 = _unit_circle(16)
 
 
-def inset_polygon(poly, d: float):
-    """Move every vertex of a closed polygon inward by ``d`` (px), along the mitred vertex normal.
-
-    Parameters
-    ----------
-    poly : ndarray, shape (M, 2)
-        Closed polygon (x, y), either orientation, image coordinates.
-    d : float
-        Inset distance (px); negative grows the polygon.
-
-    Returns
-    -------
-    ndarray, shape (M, 2)
-    """
-    p = np.asarray(poly, dtype=float)
-    e = np.roll(p, -1, axis=0) - p
-    n = np.stack([e[:, 1], -e[:, 0]], axis=-1)
-    n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-12)[:, None]
-    area2 = np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])
-    if area2 < 0:  # make n point inward
-        n = -n
-    vn = n + np.roll(n, 1, axis=0)
-    vlen = np.maximum(np.hypot(vn[:, 0], vn[:, 1]), 1e-12)
-    vn /= vlen[:, None]
-    cos_half = np.clip(np.sum(vn * n, axis=1), 0.5, 1.0)
-    return p + (d / cos_half)[:, None] * vn
-
-
 @dataclass
 class FishShapes:
     """One instant of the fish as polygons (image px) and its ground-truth midline.
@@ -129,8 +99,8 @@ class FishShapes:
     ----------
     midline : ndarray, shape (K_RENDER, 2)
         Snout to tail tip, image px.
-    layers : list of (list of ndarray (M, 2), int)
-        Polygons and their density (0-255), in drawing order (increasing density).
+    layers : list of (list of ndarray (M, 2), float)
+        Polygons and the density (0-255) each adds where it covers (densities add).
     solid : list of ndarray (M, 2)
         The polygons drawn at >= 50 % opacity (body and such fins), for the truth area.
     bbox : tuple of float
@@ -145,34 +115,6 @@ class FishShapes:
     bbox: tuple
     outline: np.ndarray
     caudal: np.ndarray
-
-
-def inset_profile(s, hw, d: float, length: float):
-    """Inset the outline of a straight body, given as a half-width profile, by ``d`` px.
-
-    The upper outline (s * length, hw * length) moves by ``d`` along its inward normal: the sides come
-    in by ``d`` and the ends (where hw is 0) move inward along the axis. Used once per model to
-    pre-compensate the dilation of the anti-aliased fill (:data:`AA_DILATION`).
-
-    Parameters
-    ----------
-    s, hw : ndarray, shape (M,)
-        Positions along the body and half-widths there (body lengths), s increasing.
-    d : float
-        Inset (px).
-    length : float
-        Body length (px).
-
-    Returns
-    -------
-    s_in, hw_in : ndarray, shape (M,)
-        The inset profile (body lengths); hw_in >= 0.
-    """
-    x, y = np.asarray(s, float) * length, np.asarray(hw, float) * length
-    tx, ty = np.gradient(x), np.gradient(y)
-    norm = np.maximum(np.hypot(tx, ty), 1e-12)
-    nx, ny = ty / norm, -tx / norm
-    return (x + d * nx) / length, np.maximum(y + d * ny, 0.0) / length
 
 
 def _interp_weights(s, k):
@@ -200,12 +142,8 @@ class FishModel:
         self.wave = wave
         self.length = L = float(sim.fish_length_px)
         self.d_body = float(sim.fish_contrast) * 255.0
-        d = AA_DILATION
-        # outlines inset once, in the body's own frame, so that the dilated fill lands on the profile
-        sb, hb = inset_profile(_S_BODY, body_half_width(_S_BODY, sim.body_width), d, L)
-        sc = _S_CAUDAL.copy()
-        sc, hc = inset_profile(sc, caudal_half_width(sc, sim.body_width), d, L)
-        sc[-1], hc[-1] = 1.0 - d / L, max(float(caudal_half_width(1.0, sim.body_width)) - d / L, 0.0)
+        sb, hb = _S_BODY, body_half_width(_S_BODY, sim.body_width)
+        sc, hc = _S_CAUDAL, caudal_half_width(_S_CAUDAL, sim.body_width)
         self._nb, self._nc = sb.size, sc.size
         s_all = np.concatenate([sb, sc, [0.2, 0.075]])
         self._wi, self._ww = _interp_weights(s_all, K_RENDER)
@@ -214,8 +152,8 @@ class FishModel:
         self._scales = np.array([sc_ for sc_, _ in _SHADE])[:, None, None]
         self._shade_d = [rel * self.d_body for _, rel in _SHADE]
         self._hw_fin_base = 0.7 * float(body_half_width(0.2, sim.body_width)) * L
-        self._fin = (max(0.05 * L - d, 0.1), max(0.0175 * L - d, 0.1))
-        self._eye = (max(0.03 * L - d, 0.1), max(0.022 * L - d, 0.1), 0.3 * sim.body_width * L)
+        self._fin = (0.05 * L, 0.0175 * L)
+        self._eye = (0.03 * L, 0.022 * L, 0.3 * sim.body_width * L)
 
     # ------------------------------------------------------------------ midline
     def body_frame_midline(self, state: SwimState, t_s: float) -> np.ndarray:
@@ -265,19 +203,22 @@ class FishModel:
         mid = np.asarray(midline, dtype=float)
         if mid.shape != (K_RENDER, 2):
             raise ValueError(f"midline must have shape ({K_RENDER}, 2), got {mid.shape}")
-        tang = np.gradient(mid, axis=0)
+        tang = np.empty_like(mid)
+        tang[1:-1] = mid[2:] - mid[:-2]
+        tang[0] = mid[1] - mid[0]
+        tang[-1] = mid[-1] - mid[-2]
         i, w = self._wi, self._ww
         p = mid[i] * (1.0 - w) + mid[i + 1] * w
         t = tang[i] * (1.0 - w) + tang[i + 1] * w
         t /= np.hypot(t[:, 0], t[:, 1])[:, None]
-        n = np.stack([-t[:, 1], t[:, 0]], axis=-1)
+        n = t[:, ::-1] * (-1.0, 1.0)
         nb, nc = self._nb, self._nc
         pb, ntb = p[:nb], n[:nb]
         pc, ntc = p[nb : nb + nc], n[nb : nb + nc]
         # body outline and its shading: nested outlines, darker toward the spine
         off = ntb[None] * (self._hb[None, :, None] * self._scales)
         left, right = pb[None] + off, pb[None] - off
-        rings = np.concatenate([left, right[:, ::-1][:, 1:-1]], axis=1)
+        rings = np.concatenate([left, right[:, ::-1][:, :-1]], axis=1)  # snout tip once, straight end
         caudal = np.concatenate([pc + ntc * self._hc[:, None], (pc - ntc * self._hc[:, None])[::-1]])
         # pectoral fins: paddles from the body's sides at s = 0.2, sweeping back and forth
         pf, nf, tf = p[nb + nc], n[nb + nc], t[nb + nc]
@@ -296,16 +237,13 @@ class FishModel:
         eyes = [pe + eo * ne + ell, pe - eo * ne + ell]
         sim = self.sim
         db = self.d_body
-        items = [(fins, sim.fin_opacity * db), ([caudal], sim.caudal_opacity * db)]
-        items += [([rings[j]], self._shade_d[j]) for j in range(len(self._shade_d))]
-        items.append((eyes, min(255.0, 1.35 * db)))
-        items.sort(key=lambda it: it[1])
-        layers = [(polys, int(round(min(v, 255.0)))) for polys, v in items if v > 0.5]
+        layers = [(fins, sim.fin_opacity * db), ([caudal], sim.caudal_opacity * db)]
+        layers += [([rings[j]], self._shade_d[j]) for j in range(len(self._shade_d))]
+        layers.append((eyes, 0.5 * db))
+        layers = [(polys, float(v)) for polys, v in layers if v > 0.0]
         solid = [rings[0]] + ([caudal] if sim.caudal_opacity >= 0.5 else []) + (fins if sim.fin_opacity >= 0.5 else [])
-        lo = np.minimum(np.minimum(rings[0].min(axis=0), caudal.min(axis=0)), np.minimum(fins[0].min(axis=0), fins[1].min(axis=0)))
-        hi = np.maximum(np.maximum(rings[0].max(axis=0), caudal.max(axis=0)), np.maximum(fins[0].max(axis=0), fins[1].max(axis=0)))
-        lo = np.minimum(lo, np.minimum(eyes[0].min(axis=0), eyes[1].min(axis=0)))
-        hi = np.maximum(hi, np.maximum(eyes[0].max(axis=0), eyes[1].max(axis=0)))
+        allp = np.concatenate([rings[0], caudal, fins[0], fins[1], eyes[0], eyes[1]])
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
         bbox = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
         return FishShapes(midline=mid, layers=layers, solid=solid, bbox=bbox, outline=rings[0], caudal=caudal)
 
@@ -350,64 +288,57 @@ def roi_of(bbox, pad: int, width: int, height: int):
     return x0, y0, x1, y1
 
 
-def _fixed(poly, x0, y0):
-    return np.rint((poly - (x0, y0)) * (_SCALE << _FIX)).astype(np.int32)
-
-
 def rasterise(layers, roi) -> np.ndarray:
-    """Draw density layers into a window, anti-aliased at 2x and reduced with ``cv2.pyrDown``.
+    """Density of layered polygons in a window, from their exact pixel coverage.
 
     Parameters
     ----------
-    layers : list of (list of ndarray (M, 2), int)
-        Polygons in image px and their density 0-255, drawn in order (each over the previous).
+    layers : list of (list of ndarray (M, 2), float)
+        Polygons in image px and the density (0-255) each adds where it covers a pixel.
     roi : tuple of int
-        (x0, y0, x1, y1) window in image px, end-exclusive.
+        (x0, y0, x1, y1) window in image px, end-exclusive; the polygons must lie inside it.
 
     Returns
     -------
     ndarray, shape (y1 - y0, x1 - x0), uint8
-        Density; pixel (i, j) of the window is image pixel (y0 + i, x0 + j).
+        Density, clipped to 255; pixel (i, j) of the window is image pixel (y0 + i, x0 + j).
     """
-    x0, y0, x1, y1 = roi
-    buf = np.zeros(((y1 - y0) * _SCALE, (x1 - x0) * _SCALE), np.uint8)
-    for polys, value in layers:
-        cv2.fillPoly(buf, [_fixed(p, x0, y0) for p in polys], int(value), cv2.LINE_AA, _FIX)
-    return cv2.pyrDown(buf)
+    polys = [p for ps, _ in layers for p in ps]
+    weights = [v for ps, v in layers for _ in ps]
+    d = raster.coverage(polys, weights, roi)
+    return np.clip(np.rint(d), 0, 255).astype(np.uint8)
 
 
 def solid_area(polys) -> float:
-    """Area (px^2) of the union of polygons (image px), from their anti-aliased coverage.
-
-    The polygons are expected inset by :data:`AA_DILATION` (as :meth:`FishModel.shapes` makes them),
-    so the coverage is the area of the outlines before the inset.
-    """
+    """Area (px^2) of the union of polygons (image px), from their exact coverage (overlaps once)."""
     if not polys:
         return 0.0
     allp = np.concatenate(polys)
-    roi = roi_of((allp[:, 0].min(), allp[:, 1].min(), allp[:, 0].max(), allp[:, 1].max()), 3, 1 << 30, 1 << 30)
-    x0, y0, x1, y1 = roi
-    buf = np.zeros(((y1 - y0) * _SCALE, (x1 - x0) * _SCALE), np.uint8)
-    cv2.fillPoly(buf, [_fixed(p, x0, y0) for p in polys], 255, cv2.LINE_AA, _FIX)
-    return float(buf.sum(dtype=np.int64)) / 255.0 / (_SCALE * _SCALE)
+    roi = roi_of((allp[:, 0].min(), allp[:, 1].min(), allp[:, 0].max(), allp[:, 1].max()), 2, 1 << 30, 1 << 30)
+    return float(np.clip(raster.coverage(polys, [1.0] * len(polys), roi), 0.0, 1.0).sum())
 
 
-def blob_polygon(cx: float, cy: float, length: float, angle: float, lumps: np.ndarray) -> np.ndarray:
-    """An irregular elongated blob (the distractor), image px.
+def blob_shape(lumps, n: int = 24) -> np.ndarray:
+    """An irregular elongated blob (the distractor) of unit length, centred on (0, 0), long axis x.
 
     Parameters
     ----------
-    cx, cy : float
-        Centre (px).
-    length : float
-        Long axis (px); the short axis is 0.6 of it.
-    angle : float
-        Orientation of the long axis (rad).
     lumps : ndarray, shape (3,)
         Amplitudes of radial lumps (fractions of the radius).
+    n : int
+        Vertices.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Short axis 0.6 of the long one.
     """
-    a = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+    a = np.linspace(0.0, 2 * np.pi, int(n), endpoint=False)
     r = 1.0 + lumps[0] * np.sin(2 * a + 0.7) + lumps[1] * np.sin(3 * a + 1.9) + lumps[2] * np.sin(5 * a)
-    ex, ey = 0.5 * length * r * np.cos(a), 0.3 * length * r * np.sin(a)
-    ca, sa = math.cos(angle), math.sin(angle)
-    return np.stack([cx + ca * ex - sa * ey, cy + sa * ex + ca * ey], axis=-1)
+    return np.stack([0.5 * r * np.cos(a), 0.3 * r * np.sin(a)], axis=-1)
+
+
+def place(shape, cx: float, cy: float, scale: float, angle: float) -> np.ndarray:
+    """A shape (M, 2) scaled, rotated by ``angle`` (rad) and moved to (cx, cy), image px."""
+    ca, sa = math.cos(angle) * scale, math.sin(angle) * scale
+    return shape @ np.array([[ca, sa], [-sa, ca]]) + (cx, cy)

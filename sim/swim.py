@@ -22,6 +22,8 @@ from sim.config import SimConfig
 
 #: integration step of the swim path (s); states in between are interpolated linearly
 SWIM_DT = 0.01
+#: the reference point's distance behind the snout and ahead of the tail tip (body lengths)
+S_AHEAD, S_BEHIND = 0.35, 0.65
 #: bout kinds, as stored in :attr:`SwimState.mode`
 RUN, TURN, PAUSE, REST = 0, 1, 2, 3
 MODE_NAMES = {RUN: "run", TURN: "turn", PAUSE: "pause", REST: "rest"}
@@ -158,17 +160,19 @@ class SwimPath:
         self.sim = sim
         self.tank = tank
         self.length = float(sim.fish_length_px)
-        #: the reference point keeps this far from the walls (px): the tail stays in the tank
-        self.margin = 0.7 * self.length
-        if tank.x1 - tank.x0 < 2 * self.margin + 1 or tank.y1 - tank.y0 < 2 * self.margin + 1:
+        #: where the fish may start: this far from the walls (px), so it fits whichever way it faces
+        self.margin = 0.8 * self.length
+        if tank.x1 - tank.x0 < 2 * self.margin or tank.y1 - tank.y0 < 2 * self.margin:
             raise ValueError(
                 f"fish_length_px {self.length:g} is too long for a tank of "
-                f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.4 body lengths each way)"
+                f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.6 body lengths each way)"
             )
         self.rng = np.random.default_rng([int(seed), 0x5717])
         self.n_turns = 0
         self.n_pauses = 0
         self.n_wall_turns = 0
+        #: integration steps at which the hard wall limit had to stop the fish
+        self.n_clamped = 0
         self._rest_done = sim.rest_at_s < 0 or sim.rest_s <= 0
         self._cols: list[list[float]] = [[] for _ in range(7)]
         # initial state: a run starting somewhere inside, facing anywhere
@@ -192,11 +196,13 @@ class SwimPath:
         s.update(mode=RUN, end=s["t"] + float(np.clip(dur, 0.4, 6.0)),
                  v_target=self._cruise() * self.rng.uniform(0.75, 1.25), a_target=1.0, wander=0.0)
 
-    def _start_turn(self, angle: float):
+    def _start_turn(self, angle: float, wall: bool = False):
         s = self._s
         dur = 0.18 + 0.25 * abs(angle) / math.pi
         s.update(mode=TURN, turn_t0=s["t"], turn_dur=dur, turn_angle=angle, end=s["t"] + dur,
-                 v_target=0.7 * self._cruise(), a_target=1.0)
+                 v_target=0.7 * self._cruise(), a_target=1.0, wall_turn=wall)
+        if wall:
+            self.n_wall_turns += 1
         self.n_turns += 1
 
     def _start_pause(self, dur: float, mode: int = PAUSE):
@@ -211,11 +217,22 @@ class SwimPath:
 
     def _wall_ahead(self) -> bool:
         s = self._s
-        look = 0.35 * self.length + 0.3 * s["speed"]  # the snout and where it is in 0.3 s
+        look = 0.35 * self.length + 0.5 * s["speed"]  # the snout and where it is in 0.5 s
         px = s["x"] + look * math.cos(s["heading"])
         py = s["y"] + look * math.sin(s["heading"])
         t, m = self.tank, 0.1 * self.length
         return not (t.x0 + m <= px <= t.x1 - m and t.y0 + m <= py <= t.y1 - m)
+
+    def _overshoot(self, x: float, y: float, heading: float):
+        """How far (px, per axis) the snout or tail tip of a straight fish at (x, y) is beyond the
+        tank shrunk by 0.12 body lengths (0, 0 when inside)."""
+        t, m = self.tank, 0.12 * self.length
+        c, s = math.cos(heading), math.sin(heading)
+        xs = (x + S_AHEAD * self.length * c, x - S_BEHIND * self.length * c)
+        ys = (y + S_AHEAD * self.length * s, y - S_BEHIND * self.length * s)
+        dx = max(0.0, max(xs) - (t.x1 - m)) - max(0.0, (t.x0 + m) - min(xs))
+        dy = max(0.0, max(ys) - (t.y1 - m)) - max(0.0, (t.y0 + m) - min(ys))
+        return dx, dy
 
     def _away_from_walls(self) -> float:
         """A turn angle that points the fish back toward the middle of the tank."""
@@ -241,8 +258,7 @@ class SwimPath:
                 self._start_turn(self._random_turn_angle())
         elif s["mode"] in (PAUSE, REST):
             if self._wall_ahead():
-                self.n_wall_turns += 1
-                self._start_turn(self._away_from_walls())
+                self._start_turn(self._away_from_walls(), wall=True)
             elif self.rng.uniform() < 0.5:
                 self._start_turn(self._random_turn_angle())
             else:
@@ -254,9 +270,8 @@ class SwimPath:
     def _step(self):
         s = self._s
         dt = SWIM_DT
-        if s["mode"] == RUN and self._wall_ahead():
-            self.n_wall_turns += 1
-            self._start_turn(self._away_from_walls())
+        if (s["mode"] == RUN or (s["mode"] == TURN and not s["wall_turn"])) and self._wall_ahead():
+            self._start_turn(self._away_from_walls(), wall=True)
         if s["t"] >= s["end"] - 1e-9 or (not self._rest_done and s["t"] >= self.sim.rest_at_s and s["mode"] == RUN):
             self._next_bout()
         if s["mode"] == TURN:
@@ -276,10 +291,12 @@ class SwimPath:
         s["heading"] += omega * dt
         s["x"] += s["speed"] * math.cos(s["heading"]) * dt
         s["y"] += s["speed"] * math.sin(s["heading"]) * dt
-        # hard limit: the body stays in the tank even if avoidance came too late
-        t, m = self.tank, self.margin
-        s["x"] = min(max(s["x"], t.x0 + m), t.x1 - m)
-        s["y"] = min(max(s["y"], t.y0 + m), t.y1 - m)
+        # hard limit: snout and tail tip stay in the tank even if avoidance came too late
+        dx, dy = self._overshoot(s["x"], s["y"], s["heading"])
+        if dx or dy:
+            self.n_clamped += 1
+            s["x"] -= dx
+            s["y"] -= dy
         s["t"] += dt
 
     def _record(self):
