@@ -270,7 +270,8 @@ class Animator:
             rate = err / dt
         self.heading = wrap_angle(self.heading + rate * dt)
         self.turn_rate = rate
-        target_speed = float(np.clip(target_speed, 0.0, c.max_speed_bl_s * bl))
+        # turn before going: no speed while facing away from the target (no orbiting a near target)
+        target_speed = float(np.clip(target_speed * max(0.0, math.cos(err)), 0.0, c.max_speed_bl_s * bl))
         dv = float(np.clip(target_speed - self.speed_mm_s, -c.max_accel_bl_s2 * bl * dt, c.max_accel_bl_s2 * bl * dt))
         self.speed_mm_s += dv
         self.x_mm += self.speed_mm_s * math.cos(self.heading) * dt

@@ -21,9 +21,13 @@ any change of speed.
 Turning adds a curvature: a total body bend of ``turn_gain_s * turn_rate`` (limited to
 ``max_turn_bend_rad``), spread over the joints in proportion to the body length around each joint.
 
-Bends follow the display convention (ARCHITECTURE.md): positive bends turn the same way as positive
-heading. The motion file's body frame has image handedness, which the display mirrors, so its bends
-change sign here (a symmetric beat looks the same either way; the turn sign is what matters).
+Signs. Bends compose as in :func:`rig.body.bones_from_bends`: a positive bend rotates every bone behind
+it in the positive angle sense (the sense of a positive heading change). A fish turning toward positive
+heading curls its body toward the turn (C-bend: snout and tail both on the inside), and along its chain,
+from the snout back, that curl rotates each bone *against* the turn: the turn's bends are
+``-turn_gain_s * turn_rate`` (the same holds for the sim's truth: ``sim.fish`` curls its turns this way).
+The motion file's body frame has image handedness, which the display mirrors, so the beat's bends change
+sign here (:func:`animator.calibration.tank_bends_to_display`; a symmetric beat looks the same either way).
 """
 
 from __future__ import annotations
@@ -136,9 +140,10 @@ class Generator:
         return float(self._amp or 0.0)
 
     def turn_bends(self, turn_rate_rad_s):
-        """Bends (N-1,) of the turn curvature for a turn rate (rad/s, positive like positive heading)."""
+        """Bends (N-1,) of the turn curvature for a turn rate (rad/s, heading change): the body curls
+        toward the turn, which is bends of the opposite sign (see the module docstring)."""
         total = float(np.clip(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
-        return total * self._weights
+        return -total * self._weights
 
     def bends(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
         """Bends of the N-bone chain at time ``t_s``.
@@ -150,7 +155,7 @@ class Generator:
         speed_bl_s : float
             Swimming speed (body lengths/s).
         turn_rate_rad_s : float
-            Heading change (rad/s), display convention.
+            Heading change (rad/s), display convention; the body curls toward the turn.
         amplitude_gain : float
             Extra factor on the beat amplitude (e.g. a courtship display).
 
