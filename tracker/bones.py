@@ -49,3 +49,48 @@ def fit_bones(midline, fractions, samples=9):
     angles = np.arctan2(direction[:, 1], direction[:, 0])
     joints = np.concatenate([pts[:, 0, :], pts[-1:, -1, :]])
     return angles, joints
+
+
+#: (fractions, samples, k) -> (arc-length fractions to sample, N), for fit_chain
+_QUERIES: dict = {}
+
+
+def fit_chain(midline, fractions, samples=9, k=body.K_MIDLINE):
+    """The K-point midline and the bone angles of a head-to-tail middle curve, from one arc-length sampling.
+
+    Parameters
+    ----------
+    midline : ndarray (M, 2)
+        Snout to tail tip (x, y), M >= 2, non-zero length.
+    fractions : array_like (N,)
+        Bone-length fractions.
+    samples : int
+        Points per bone for the SVD line fit (>= 2).
+    k : int
+        Points of the resampled midline (evenly spaced by arc length, both ends kept).
+
+    Returns
+    -------
+    resampled : ndarray (k, 2)
+        :func:`rig.body.resample_by_arc_length` of the midline.
+    angles : ndarray (N,)
+        Bone angles (rad), as :func:`fit_bones`.
+    """
+    if int(samples) < 2:
+        raise ValueError(f"samples must be >= 2, got {samples}")
+    key = (tuple(float(v) for v in np.asarray(fractions, dtype=float).ravel()), int(samples), int(k))
+    query = _QUERIES.get(key)
+    if query is None:
+        f = body.bone_fractions(len(fractions), fractions)
+        jf = body.joint_fractions(f)
+        t = np.linspace(0.0, 1.0, int(samples))
+        where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
+        query = _QUERIES[key] = (np.concatenate([np.linspace(0.0, 1.0, int(k)), np.clip(where, 0.0, 1.0)]), f.size)
+    every = body.points_at_arc_fractions(midline, query[0])
+    pts = every[int(k):].reshape(query[1], int(samples), 2)
+    centred = pts - pts.mean(axis=1, keepdims=True)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    direction = vt[:, 0, :]
+    chord = pts[:, -1, :] - pts[:, 0, :]
+    direction = np.where(((direction * chord).sum(axis=1) < 0)[:, None], -direction, direction)
+    return every[: int(k)], np.arctan2(direction[:, 1], direction[:, 0])

@@ -5,7 +5,7 @@ Evidence, each signed so that positive says "the first vertex is the head":
 - width profile: the head end of a fish is wider than the tail end (compared between 10-40 % and
   60-90 % of the body, away from the fins at the very ends);
 - direction of motion: fish swim head first (only when the centroid moves fast enough);
-- continuity with the previous frame: the orientation whose midline lies closer to the previous one.
+- continuity with the previous frame: the orientation whose ends lie closer to the previous head and tail.
 
 While the fish is tracked, continuity decides, with hysteresis: the width and motion evidence must
 contradict it for ``flip_frames`` frames in a row to overturn it, so one bad frame cannot flip the fish.
@@ -133,13 +133,15 @@ class HeadTail:
             self._velocity = np.zeros(2)
             self._doubt = 0
 
-    def decide(self, midline, u, widths, centroid):
-        """Decide whether the midline's first point is the head, and remember the result.
+    def decide(self, first, second, u, widths, centroid):
+        """Decide whether the first vertex is the head.
+
+        Call :meth:`remember` with the final head and tail afterwards (continuity for the next frame).
 
         Parameters
         ----------
-        midline : ndarray (K, 2)
-            Resampled middle curve from the first vertex to the second (x, y).
+        first, second : array_like (2,)
+            The two ends of the middle curve (x, y).
         u, widths : ndarray (M,)
             Width profile (see :func:`width_evidence`), u from the first vertex.
         centroid : array_like (2,)
@@ -149,34 +151,38 @@ class HeadTail:
         -------
         Orientation
         """
-        mid = np.asarray(midline, dtype=float)
+        p0 = np.asarray(first, dtype=float)
+        p1 = np.asarray(second, dtype=float)
         cen = np.asarray(centroid, dtype=float)
-        length = float(np.hypot(*np.diff(mid, axis=0).T).sum())
+        length = float(np.hypot(*(p1 - p0)))
         if self._prev_centroid is not None:
-            step = cen - self._prev_centroid
-            self._velocity = 0.7 * self._velocity + 0.3 * step
+            self._velocity = 0.7 * self._velocity + 0.3 * (cen - self._prev_centroid)
         self._prev_centroid = cen
         ew = width_evidence(u, widths)
-        em = motion_evidence(self._velocity, mid[0], mid[-1], min_speed=max(0.5, 0.01 * length))
-        evidence = self.width_weight * np.tanh(ew / 0.05) + self.motion_weight * em
+        em = motion_evidence(self._velocity, p0, p1, min_speed=max(0.5, 0.01 * length))
+        evidence = self.width_weight * float(np.tanh(ew / 0.05)) + self.motion_weight * em
         if self._prev is not None:
-            d_same = float(np.hypot(*(mid - self._prev).T).mean())
-            d_flip = float(np.hypot(*(mid[::-1] - self._prev).T).mean())
-            first = d_same <= d_flip
-            signed = evidence if first else -evidence
+            h, t = self._prev
+            d_same = float(np.hypot(*(p0 - h)) + np.hypot(*(p1 - t)))
+            d_flip = float(np.hypot(*(p0 - t)) + np.hypot(*(p1 - h)))
+            is_first = d_same <= d_flip
+            signed = evidence if is_first else -evidence
             if signed < -self.margin:
                 self._doubt += 1
             else:
                 self._doubt = 0
             by = "continuity"
             if self._doubt >= self.flip_frames:
-                first, signed, by = not first, -signed, "flip"
+                is_first, signed, by = not is_first, -signed, "flip"
                 self._doubt = 0
         else:
-            first = bool(evidence >= 0)
+            is_first = bool(evidence >= 0)
             signed = abs(evidence)
             by = "evidence"
             self._doubt = 0
-        self._prev = mid if first else mid[::-1]
         self._missing = 0
-        return Orientation(bool(first), float(signed), by)
+        return Orientation(bool(is_first), float(signed), by)
+
+    def remember(self, head, tail):
+        """The final head and tail (x, y) of this frame, for continuity in the next."""
+        self._prev = (np.asarray(head, dtype=float).copy(), np.asarray(tail, dtype=float).copy())

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -277,14 +278,10 @@ def half_level_crossing(image, point, direction, inside_px=4.0, outside_px=3.0, 
     h, w = img.shape
     s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
     pts = np.asarray(point, dtype=float)[None, :] + s[:, None] * np.asarray(direction, dtype=float)[None, :]
-    x, y = pts[:, 0], pts[:, 1]
-    if x.min() < 0 or y.min() < 0 or x.max() > w - 1 or y.max() > h - 1:
+    xy = pts.astype(np.float32)
+    if xy.min() < 0 or xy[:, 0].max() > w - 1 or xy[:, 1].max() > h - 1:
         return None
-    x0 = np.minimum(np.floor(x).astype(np.intp), w - 2)
-    y0 = np.minimum(np.floor(y).astype(np.intp), h - 2)
-    fx, fy = x - x0, y - y0
-    v = (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
-         + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+    v = cv2.remap(img, xy[None, :, 0], xy[None, :, 1], cv2.INTER_LINEAR).ravel().astype(float)
     inside = v[s <= -1.0]
     level = 0.5 * (float(inside.max()) + float(background))
     above = v >= level

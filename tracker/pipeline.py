@@ -24,12 +24,12 @@ from rig.config import FishConfig
 from rig.poses import Pose
 from tracker import segment as seg
 from tracker.background import Mog2Background, RunningBackground, learn_background
-from tracker.bones import fit_bones
+from tracker.bones import fit_chain
 from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
 from tracker.midcurve import end_direction, fin_filter, half_level_crossing, middle_curve, ray_exit
-from tracker.vertices import VertexPair, centre_between_corners, extreme_point, estimate_curvature, estimate_rect, refine_vertex, split_sides
+from tracker.vertices import VertexPair, centre_between_corners, extreme_point, signed_area, estimate_curvature, estimate_rect, refine_vertex, split_sides
 
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
@@ -284,53 +284,43 @@ class Tracker:
         timings["background"] += time.perf_counter() - t3
         return pose
 
-    def _axis_vertices(self, curve, contour):
-        """Move both ends of the middle curve to where its axis leaves the fish (sub-pixel, in place)."""
-        pts = curve.points
-        inner = pts[1:-1]
-        if inner.shape[0] < 3:
-            return
-        length = float(body.cumulative_arc_length(pts)[-1])
-        back = max(4.0, 0.08 * length)
-        x0, y0 = self._roi[0], self._roi[1]
-        for end, run in ((0, inner[::-1]), (-1, inner)):
-            d = end_direction(run, back)
-            if d is None:
-                continue
-            hit = pts[end]
-            if self.config.axis_vertices:
-                exit_ = ray_exit(run[-1], d, contour)
-                if exit_ is not None and np.hypot(*(exit_ - pts[end])) <= 0.15 * length + 3.0:
-                    hit = exit_
-            if self.config.subpixel_vertices and self._diff is not None:
-                edge = half_level_crossing(self._diff, hit - (x0, y0), d, background=self._bg_level)
-                if edge is not None and np.hypot(*(edge + (x0, y0) - hit)) < 3.0:
-                    hit = edge + (x0, y0)
-            pts[end] = hit
+    def _end_vertex(self, poly, contour, index, end, length):
+        """Place one end of a middle curve (in place): axis exit / snout tip, then the sub-pixel edge.
 
-    def _snout_tip(self, poly, contour, index):
-        """Move the head end of a head-first middle curve to the snout tip (in place); False if it stays.
-
-        The snout tip is the contour's extreme point along the head's axis near the head vertex (a
-        vertex between the eyes' bulges can sit on an eye), then the half-contrast edge along that axis.
+        Parameters
+        ----------
+        poly : ndarray (M, 2)
+            Middle curve, vertices included; ``end`` 0 or -1 selects the end.
+        contour : ndarray (P, 2)
+            The blob's full contour (x, y).
+        index : int
+            Contour index of that end's vertex.
+        end : int
+            0 (the head after orientation) or -1 (the tail).
+        length : float
+            Arc length of ``poly`` (px).
         """
-        if poly.shape[0] < 5:
-            return False
-        length = float(body.cumulative_arc_length(poly)[-1])
-        d = end_direction(poly[1:][::-1], max(4.0, 0.1 * length))
+        c = self.config
+        run = poly[1:][::-1] if end == 0 else poly[:-1]
+        if run.shape[0] < 3:
+            return
+        d = end_direction(run, max(4.0, 0.1 * length))
         if d is None:
-            return False
-        window = max(3, int(0.06 * contour.shape[0]))
-        tip = extreme_point(contour, index, d, window)
-        if self.config.subpixel_vertices and self._diff is not None:
+            return
+        point = poly[end]
+        if end == 0 and c.snout_tip:
+            point = extreme_point(contour, index, d, max(3, int(0.06 * contour.shape[0])))
+        elif c.axis_vertices:
+            exit_ = ray_exit(run[-1], d, contour)
+            if exit_ is not None:
+                point = exit_
+        if c.subpixel_vertices and self._diff is not None:
             x0, y0 = self._roi[0], self._roi[1]
-            edge = half_level_crossing(self._diff, tip - (x0, y0), d, background=self._bg_level)
-            if edge is not None and np.hypot(*(edge + (x0, y0) - tip)) < 3.0:
-                tip = edge + (x0, y0)
-        if np.hypot(*(tip - poly[0])) > 0.1 * length + 3.0:
-            return False
-        poly[0] = tip
-        return True
+            edge = half_level_crossing(self._diff, point - (x0, y0), d, background=self._bg_level)
+            if edge is not None and np.hypot(*(edge + (x0, y0) - point)) < 3.0:
+                point = edge + (x0, y0)
+        if np.hypot(*(point - poly[end])) <= 0.1 * length + 3.0:
+            poly[end] = point
 
     def _lost(self, reason):
         self._missing += 1
@@ -350,29 +340,26 @@ class Tracker:
         self._step = step = max(1, pts.shape[0] // c.contour_points)
         t = time.perf_counter()
         timings["contour"] += t - t_start
+        dec = pts[::step] if step > 1 else pts
         if c.vertex_estimate == "rect":
-            pair = estimate_rect(pts)
+            pair = estimate_rect(dec)
         else:
-            dec = pts[::step]
-            pair = estimate_curvature(dec)
+            orientation = signed_area(dec)
+            pair = estimate_curvature(dec, orientation=orientation)
             if pair and c.centre_broad_ends:
-                pair = VertexPair(True, centre_between_corners(dec, pair.i), centre_between_corners(dec, pair.j))
-            if pair:
-                pair = VertexPair(True, pair.i * step, pair.j * step)
+                pair = VertexPair(True, centre_between_corners(dec, pair.i, orientation=orientation),
+                                  centre_between_corners(dec, pair.j, orientation=orientation))
         if not pair:
             return self._lost(pair.reason)
         t_ = time.perf_counter()
         timings["vertices"] += t_ - t
         t = t_
-        span = max(4, min(pts.shape[0] // 5, 60))
-        v1 = refine_vertex(pts, pair.i, span)
-        v2 = refine_vertex(pts, pair.j, span)
+        span = max(4, min(dec.shape[0] // 5, 40))
+        v1 = refine_vertex(dec, pair.i, span)
+        v2 = refine_vertex(dec, pair.j, span)
         if v1.index == v2.index:
             return self._lost("vertices collapsed into one")
-        a, b = split_sides(pts, v1.index, v2.index)
-        step = self._step
-        if step > 1:
-            a, b = decimate(a, step), decimate(b, step)
+        a, b = split_sides(dec, v1.index, v2.index)
         t_ = time.perf_counter()
         timings["refine"] += t_ - t
         t = t_
@@ -380,31 +367,27 @@ class Tracker:
         t_ = time.perf_counter()
         timings["fins"] += t_ - t
         t = t_
-        caps = tuple(int(c.cap_exclusion * n / step) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
+        caps = tuple(int(c.cap_exclusion * n) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
         curve = middle_curve(a, b, fins, caps, c.smooth_points)
         if not curve:
             return self._lost(curve.reason)
-        if c.axis_vertices or c.subpixel_vertices:
-            self._axis_vertices(curve, blob.contour)
-        mid = body.resample_by_arc_length(curve.points, body.K_MIDLINE)
         t_ = time.perf_counter()
         timings["midcurve"] += t_ - t
         t = t_
-        orient = self.headtail.decide(mid, curve.u, curve.widths, blob.centroid)
-        poly = curve.points if orient.first_is_head else curve.points[::-1].copy()
-        if c.snout_tip:
-            head_index = v1.index if orient.first_is_head else v2.index
-            if self._snout_tip(poly, pts, head_index):
-                mid = body.resample_by_arc_length(poly, body.K_MIDLINE)
-            elif not orient.first_is_head:
-                mid = mid[::-1].copy()
-        elif not orient.first_is_head:
-            mid = mid[::-1].copy()
+        orient = self.headtail.decide(curve.points[0], curve.points[-1], curve.u, curve.widths, blob.centroid)
+        if orient.first_is_head:
+            poly, head_i, tail_i = curve.points, v1.index * step, v2.index * step
+        else:
+            poly, head_i, tail_i = curve.points[::-1].copy(), v2.index * step, v1.index * step
+        length = float(body.cumulative_arc_length(poly)[-1])
+        if c.snout_tip or c.axis_vertices or c.subpixel_vertices:
+            self._end_vertex(poly, pts, head_i, 0, length)
+            self._end_vertex(poly, pts, tail_i, -1, length)
+            length = float(body.cumulative_arc_length(poly)[-1])
         t_ = time.perf_counter()
         timings["headtail"] += t_ - t
         t = t_
-        bones, _ = fit_bones(poly, self.fractions)
-        length = float(body.cumulative_arc_length(poly)[-1])
+        mid, bones = fit_chain(poly, self.fractions)
         t_ = time.perf_counter()
         timings["bones"] += t_ - t
         t = t_
@@ -425,6 +408,7 @@ class Tracker:
             self._velocity = 0.5 * self._velocity + 0.5 * (blob.centroid - self._prev_blob.centroid)
         self._prev_blob = blob
         self._missing = 0
+        self.headtail.remember(mid[0], mid[-1])
         bones_arr = np.asarray(bones, dtype=float)
         pose = Pose(
             found=True,

@@ -58,11 +58,11 @@ def signed_area(points):
     """Signed area of a closed polygon (shoelace; positive for counter-clockwise in x-right/y-up axes)."""
     p = np.asarray(points, dtype=float)
     x, y = p[:, 0], p[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(x[:-1] @ y[1:] - x[1:] @ y[:-1] + x[-1] * y[0] - x[0] * y[-1])
 
 
-def tip_sharpness(points, k):
-    """k-cosine sharpness of every contour point, negative on concave points.
+def tip_sharpness(points, k, at=None, orientation=None):
+    """k-cosine sharpness of contour points, negative on concave points.
 
     For point i with a = C[i-k] - C[i] and b = C[i+k] - C[i], the sharpness is cos(angle(a, b)): 1 at
     a needle tip, -1 on a straight side. Concave points (turning against the contour's orientation)
@@ -74,27 +74,35 @@ def tip_sharpness(points, k):
         Closed contour (x, y).
     k : int
         Offset along the contour (points), 1 <= k < P / 2.
+    at : ndarray of int, optional
+        Only these contour indices (taken modulo P); default all.
+    orientation : float, optional
+        Sign of the contour's :func:`signed_area` (computed when not given).
 
     Returns
     -------
-    ndarray (P,)
+    ndarray, shape (P,) or at.shape
     """
     pts = _check_points(points)
     p = pts.shape[0]
     k = int(k)
     if not 1 <= k < p / 2:
         raise ValueError(f"k must be in [1, {p // 2}), got {k}")
-    a = np.roll(pts, k, axis=0) - pts
-    b = np.roll(pts, -k, axis=0) - pts
+    i = np.arange(p) if at is None else np.asarray(at, dtype=np.intp) % p
+    c = pts[i]
+    a = pts[(i - k) % p] - c
+    b = pts[(i + k) % p] - c
     na = np.hypot(a[:, 0], a[:, 1])
     nb = np.hypot(b[:, 0], b[:, 1])
-    cos = (a * b).sum(axis=1) / np.maximum(na * nb, 1e-12)
-    turn = (-a[:, 0]) * b[:, 1] - (-a[:, 1]) * b[:, 0]
-    convex = np.sign(turn) == np.sign(signed_area(pts))
+    cos = (a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]) / np.maximum(na * nb, 1e-12)
+    turn = a[:, 1] * b[:, 0] - a[:, 0] * b[:, 1]
+    if orientation is None:
+        orientation = signed_area(pts)
+    convex = np.sign(turn) == np.sign(orientation)
     return np.where(convex, cos, -2.0 - cos)
 
 
-def estimate_curvature(points, k=None):
+def estimate_curvature(points, k=None, orientation=None):
     """Vertex estimate: the two sharpest convex contour points, at least P/4 apart along the contour.
 
     Parameters
@@ -104,6 +112,8 @@ def estimate_curvature(points, k=None):
     k : int, optional
         Offset of :func:`tip_sharpness` (default: 10 % of P, at least 2: longer than a broad caudal-fin
         edge, so the middle of the edge is sharper than its corners).
+    orientation : float, optional
+        Sign of the contour's :func:`signed_area` (computed when not given).
 
     Returns
     -------
@@ -114,9 +124,7 @@ def estimate_curvature(points, k=None):
     if k is None:
         k = max(2, int(round(0.10 * p)))
     k = min(int(k), (p - 1) // 2)
-    s = tip_sharpness(pts, k)
-    # smooth a little so a one-pixel notch does not win over a broad tip
-    s = (np.roll(s, 1) + 2.0 * s + np.roll(s, -1)) / 4.0
+    s = tip_sharpness(pts, k, orientation=orientation)
     i = int(np.argmax(s))
     idx = np.arange(p)
     d = np.abs(idx - i)
@@ -128,7 +136,7 @@ def estimate_curvature(points, k=None):
     return VertexPair(True, i, j)
 
 
-def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.35):
+def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.35, orientation=None):
     """Move a vertex estimate to the middle of a broad end between two corners (a caudal-fin edge, a blunt snout).
 
     Around ``index``, the local maxima of a short-range :func:`tip_sharpness` that are sharper than
@@ -147,6 +155,8 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
         Sharpness offset (default 3 % of P, at least 2).
     min_sharpness : float
         Cosine above which a local maximum counts as a corner (-0.35: sharper than about 110 degrees).
+    orientation : float, optional
+        Sign of the contour's :func:`signed_area` (computed when not given).
 
     Returns
     -------
@@ -161,15 +171,16 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
         k = max(2, int(round(0.03 * p)))
     k = min(int(k), (p - 1) // 2)
     i0 = int(index) % p
-    s = tip_sharpness(pts, k)
-    offs = np.arange(-int(window), int(window) + 1)
-    vals = s[(i0 + offs) % p]
-    left, right = np.roll(s, 1)[(i0 + offs) % p], np.roll(s, -1)[(i0 + offs) % p]
+    w = int(window)
+    offs = np.arange(-w - 1, w + 2)
+    ext = tip_sharpness(pts, k, at=i0 + offs, orientation=orientation)
+    vals, left, right = ext[1:-1], ext[:-2], ext[2:]
+    offs = offs[1:-1]
     peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
     before = offs[peak & (offs < 0)]
     after = offs[peak & (offs > 0)]
-    at = peak[int(window)]
-    if before.size and after.size and not (at and vals[int(window)] >= max(s[(i0 + before[-1]) % p], s[(i0 + after[0]) % p])):
+    at = peak[w]
+    if before.size and after.size and not (at and vals[w] >= max(vals[w + before[-1]], vals[w + after[0]])):
         return (i0 + int(round(0.5 * (before[-1] + after[0])))) % p
     return i0
 

@@ -1,0 +1,161 @@
+"""``vfish bench track [-o report.json] [--frames N]``: time per frame of the tracker, step by step.
+
+Frames of one fish at 1280x1024 are rendered beforehand (the sim camera at its default difficulty; a
+hand-built moving fish where the sim is not installed), so decoding and rendering are excluded. The
+tracker runs single-threaded (``cv2.setNumThreads(1)``) on every frame and does all it does in the node:
+background upkeep, region of interest, full-frame fallbacks. On the same frames, interleaved so both
+see the same machine load, runs the floor pipeline: ``cv2.absdiff`` against a fixed background,
+``cv2.threshold`` and ``cv2.findContours(RETR_EXTERNAL, CHAIN_APPROX_NONE)`` on the full frame.
+
+Figures (ms per frame): ``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`);
+counts: frames, found, full-frame fallbacks and their share, the p99 ratio; ratios: ``tracker/floor`` (p50).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from rig.benchreport import BenchReport
+from rig.config import FishConfig
+from tracker.config import TrackerConfig
+from tracker.pipeline import STEPS, Tracker
+
+
+def synthetic_frames(n, width, height, seed=1, fish_length_px=200.0):
+    """``n`` grey frames (uint8, (height, width)) of one swimming fish, and where they came from.
+
+    Uses the sim camera (default difficulty, 200 fps) when available; otherwise a dark tapered fish
+    drawn by hand that swims in a circle over a noisy bright background.
+
+    Returns
+    -------
+    frames : list of ndarray (height, width) uint8
+    source : str
+    """
+    try:
+        from sim.camera import SimCamera
+        from sim.config import SimConfig
+    except ImportError:
+        SimCamera = None
+    if SimCamera is not None:
+        cam = SimCamera(width, height, 200.0, seed, FishConfig(), SimConfig(fish_length_px=float(fish_length_px)))
+        return [cam.render(i).copy() for i in range(n)], "sim"
+    rng = np.random.default_rng(seed)
+    bg = np.full((height, width), 190, np.uint8)
+    noise = rng.normal(0.0, 4.0, (height + 64, width + 64)).astype(np.int16)
+    frames = []
+    for i in range(n):
+        f = bg.copy()
+        a = 2 * np.pi * i / 400.0
+        cx, cy = width / 2 + 0.3 * width * np.cos(a), height / 2 + 0.3 * height * np.sin(a)
+        heading = a + np.pi / 2
+        s = np.linspace(0.0, 1.0, 60)
+        lat = 0.08 * fish_length_px * np.sin(2 * np.pi * (s - i / 50.0)) * s
+        x = cx - np.cos(heading) * (s - 0.5) * fish_length_px - np.sin(heading) * lat
+        y = cy - np.sin(heading) * (s - 0.5) * fish_length_px + np.cos(heading) * lat
+        for xi, yi, si in zip(x, y, s):
+            cv2.circle(f, (int(xi * 16), int(yi * 16)), int((0.07 * fish_length_px * (1 - si) + 2) * 16), 70, -1, cv2.LINE_AA, 4)
+        o = i % 64
+        f = np.clip(f.astype(np.int16) + noise[o : o + height, o : o + width], 0, 255).astype(np.uint8)
+        frames.append(f)
+    return frames, "hand-built"
+
+
+def floor_pipeline(background, frame, threshold):
+    """The floor: absdiff against a fixed background, threshold, outer contours on the full frame."""
+    diff = cv2.absdiff(background, frame)
+    _, mask = cv2.threshold(diff, threshold, 255, cv2.THRESH_BINARY)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return contours
+
+
+def run(frames, config=None, fish=None, warmup=10, background_frames=30):
+    """Time the tracker and the floor on pre-decoded frames.
+
+    Parameters
+    ----------
+    frames : list of ndarray (h, w) uint8
+    config : TrackerConfig, optional
+    fish : FishConfig, optional
+    warmup : int
+        Frames tracked before timing starts (also counted in nothing).
+    background_frames : int
+        Frames sampled across the clip to learn the background (as ``vfish track`` does).
+
+    Returns
+    -------
+    dict
+        ``tracker`` and ``floor`` (lists of ms), ``steps`` (step -> list of ms), ``found``, ``fallbacks``.
+    """
+    if not frames:
+        raise ValueError("frames must not be empty")
+    tracker = Tracker(config or TrackerConfig(), fish or FishConfig(), frames[0].shape)
+    pick = np.linspace(0, len(frames) - 1, min(background_frames, len(frames))).astype(int)
+    tracker.learn_background([frames[i] for i in pick])
+    background = tracker.background.model.copy()
+    for f in frames[: int(warmup)]:
+        tracker.track(f)
+    tracker.fallbacks = 0
+    out = {"tracker": [], "floor": [], "steps": {s: [] for s in STEPS}, "found": 0, "fallbacks": 0}
+    clock = time.perf_counter
+    for f in frames:
+        t0 = clock()
+        floor_pipeline(background, f, 25)
+        t1 = clock()
+        pose = tracker.track(f)
+        t2 = clock()
+        out["floor"].append((t1 - t0) * 1e3)
+        out["tracker"].append((t2 - t1) * 1e3)
+        for s in STEPS:
+            out["steps"][s].append(tracker.last_timings[s] * 1e3)
+        out["found"] += int(pose.found)
+        out["fallbacks"] += int(tracker.last_fallback)
+    return out
+
+
+def main(argv=None) -> int:
+    """``vfish bench track``: print the table and optionally write the JSON report."""
+    parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.")
+    parser.add_argument("-o", "--output", help="write the JSON report here")
+    parser.add_argument("--frames", type=int, default=600, help="frames to time (rendered beforehand; default 600)")
+    parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
+    parser.add_argument("--length", type=float, default=200.0, help="fish length in the image (px, default 200)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic frames (default 1)")
+    args = parser.parse_args(argv)
+    if args.frames < 1:
+        parser.error("--frames must be >= 1")
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        parser.error(f"--size must be WxH, got {args.size!r}")
+    cv2.setNumThreads(1)
+    print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
+    frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
+    result = run(frames)
+    n = len(frames)
+    report = BenchReport("track", {"width": width, "height": height, "frames": n, "fish_length_px": args.length,
+                                   "source": source, "seed": args.seed, "threads": 1, "decode": "excluded (frames rendered beforehand)"})
+    report.add_figure("tracker", result["tracker"])
+    report.add_figure("floor", result["floor"])
+    for s in STEPS:
+        report.add_figure(s, result["steps"][s])
+    report.counts = {"frames": n, "found": result["found"], "fallback_frames": result["fallbacks"],
+                     "fallback_share": result["fallbacks"] / n}
+    report.add_ratio("tracker", "floor", "p50")
+    p99 = report.figures["floor"]["p99"]
+    report.counts["tracker_over_floor_p99"] = report.figures["tracker"]["p99"] / p99 if p99 else None
+    total = sum(report.figures[s]["mean"] or 0.0 for s in STEPS)
+    report.params["step_share"] = {s: round((report.figures[s]["mean"] or 0.0) / total, 4) if total else None for s in STEPS}
+    print(report.table())
+    if args.output:
+        report.write(args.output)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
