@@ -81,6 +81,13 @@ class Surface:
         self.ctx.finish()
         return time.monotonic_ns()
 
+    def make_current(self) -> None:
+        """Make this surface's context the current one of the thread (after another was used or closed)."""
+        if self._window is not None:
+            self._glfw.make_context_current(self._window)
+        else:
+            self.ctx.__enter__()  # moderngl: make current; left current on purpose (no __exit__)
+
     @property
     def should_close(self) -> bool:
         """True once the window was asked to close (Escape or the window manager); always False headless."""
