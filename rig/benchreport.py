@@ -110,7 +110,7 @@ class BenchReport:
         for name, v in self.counts.items():
             lines.append(f"count {name}: {v}")
         for name, v in self.ratios.items():
-            lines.append(f"ratio {name} (p50): {v:.3f}" if v is not None else f"ratio {name}: -")
+            lines.append(f"ratio {name}: {v:.3f}" if v is not None else f"ratio {name}: -")
         return "\n".join(lines)
 
     def write(self, path) -> None:

@@ -140,6 +140,8 @@ class Launcher:
         self.failed_node = None
         self.camera_started = None
         self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
+        self._last_frame: dict = {}
+        self._gaps: dict = {}
         self.status = 1
         self.summary: dict = {}
 
@@ -236,9 +238,22 @@ class Launcher:
                 self.stats[msg.header["name"]] = msg.header
             else:
                 self.latency.add(msg.t, msg.frame)
+                self._account_gap(msg.kind, msg.frame)
             self.session.add(msg)
         for msg in self.control.receive_all(timeout_ms=0):
             self.session.add(msg)
+
+    def _account_gap(self, topic: str, frame: int) -> None:
+        """After a node came back, log how many camera frames its stream is missing."""
+        pending = self._gaps.get(topic)
+        if pending is not None and frame > pending["last_frame"]:
+            lost = frame - pending["last_frame"] - 1
+            del self._gaps[topic]
+            self.say(f"{pending['node']}: {topic} resumed at camera frame {frame}; frames {pending['last_frame'] + 1}..{frame - 1} "
+                     f"({lost}) were not processed while it was down")
+            self.event("gap", pending["node"], topic=topic, frames_lost=lost, first=pending["last_frame"] + 1, last=frame - 1)
+        if frame >= 0:
+            self._last_frame[topic] = frame
 
     def _supervise(self) -> None:
         rig = self.config.rig
@@ -252,6 +267,9 @@ class Launcher:
                 p.down_since = p.down_since or now
                 reason = p.reason()
                 self.event("exit", p.name, status=code, reason=reason)
+                topic = PUBLISHES.get(p.name)
+                if topic in self._last_frame and topic not in self._gaps:
+                    self._gaps[topic] = {"node": p.name, "last_frame": self._last_frame[topic]}
                 if p.restarts >= rig.restart_limit:
                     self.failed_node = p.name
                     self.say(f"node {p.name} exited with status {code} ({reason}); restart limit {rig.restart_limit} reached")
@@ -292,14 +310,20 @@ class Launcher:
             parts.append(f"end-to-end p50 {np.percentile(e2e, 50):.1f} ms p99 {np.percentile(e2e, 99):.1f} ms")
         return " | ".join(parts)
 
-    def run(self) -> int:
-        """Supervise until ``--seconds`` pass, Ctrl-C, or a node fails past its restart limit."""
+    def run(self, on_tick=None) -> int:
+        """Supervise until ``--seconds`` pass, Ctrl-C, or a node fails past its restart limit.
+
+        ``on_tick(launcher)``, if given, is called every loop (about 20 times a second), e.g. to sample
+        memory and CPU for the soak benchmark.
+        """
         interactive = self.out.isatty()
         last_print = 0.0
         while not self._stop.is_set():
             self._collect(50)
             self._read_notifications()
             self._supervise()
+            if on_tick is not None:
+                on_tick(self)
             now = time.monotonic()
             if self.live and now - last_print >= (1.0 if interactive else 5.0):
                 last_print = now
@@ -409,7 +433,7 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1280x1024, got {text!r}") from None
 
 
-def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout) -> "Launcher":
+def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout, on_tick=None) -> "Launcher":
     """Start, run and stop the rig; returns the launcher (``.status``, ``.summary``, ``.latency``)."""
     launcher = Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out)
     previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -417,7 +441,7 @@ def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=N
     try:
         try:
             launcher.start()
-            status = launcher.run()
+            status = launcher.run(on_tick)
         finally:
             exit_s = launcher.stop()
             summary = launcher.finish(exit_s)
