@@ -278,9 +278,16 @@ def outgoing_weight(phi, half_width):
     return np.where(dist_to_pi < w, down, up)
 
 
-def phase_means(lateral, phase, phases, width=0.75):
+#: phase means weigh about this many curves at each phase, at least (sparse data: wider kernels)
+MIN_EFFECTIVE_CURVES = 8.0
+
+
+def phase_means(lateral, phase, phases, width=None):
     """Mean measured curve at each of M phases over one beat (m / M beats): a Gaussian-weighted
     (kernel) mean over the curves' beat phases, circular, standard deviation ``width / M`` beats.
+
+    ``width`` defaults to 0.75, widened where the data are sparse so that each phase weighs about
+    :data:`MIN_EFFECTIVE_CURVES` curves (S curves spread over a beat give S * sigma * sqrt(2 pi)).
 
     Returns
     -------
@@ -292,7 +299,10 @@ def phase_means(lateral, phase, phases, width=0.75):
     m = int(phases)
     u = np.mod(np.asarray(phase, dtype=float) / (2 * math.pi), 1.0)
     du = np.mod(u[None, :] - (np.arange(m) / m)[:, None] + 0.5, 1.0) - 0.5
-    sig = float(width) / m
+    if width is None:
+        sig = max(0.75 / m, MIN_EFFECTIVE_CURVES / (max(u.size, 1) * math.sqrt(2 * math.pi)))
+    else:
+        sig = float(width) / m
     wts = np.exp(-0.5 * (du / sig) ** 2)
     wts[np.abs(du) > 3 * sig] = 0.0
     counts = wts.sum(axis=1)
