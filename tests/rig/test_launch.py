@@ -62,7 +62,7 @@ def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):
         assert len((session / "shown.csv").read_text().splitlines()) > 50
     stop_s = s["stop_s"]
     assert max(stop_s.values()) < 2.0  # every node out within 2 s of SIGTERM
-    assert "end-to-end" in out.text or "display" not in nodes
+    assert "latency end_to_end" in out.text or "display" not in nodes
 
 
 def test_sim_command_line_exits_cleanly_on_sigint(tmp_path):
