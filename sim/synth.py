@@ -166,8 +166,6 @@ def main(argv=None) -> int:
         raise CommandError(f"-o {clip}: expected a .mkv or .avi file name (lossless FFV1)")
     if truth.suffix.lower() != ".csv":
         raise CommandError(f"--truth {truth}: expected a .csv file name")
-    if clip.resolve() == truth.resolve():
-        raise CommandError("-o and --truth name the same file")
     _check_writable(clip, "-o")
     _check_writable(truth, "--truth")
     kwargs, seconds = _settings(args)
