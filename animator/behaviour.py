@@ -44,6 +44,11 @@ MAX_GAP_S = 1.0
 HEADING_TAU_S = 0.2
 
 
+def _clamp(v, lo, hi):
+    """Scalar clip (np.clip costs microseconds on scalars)."""
+    return lo if v < lo else hi if v > hi else v
+
+
 class BehaviourError(VfishError, ValueError):
     """An unknown behaviour name or a behaviour that cannot run (e.g. playback without a session)."""
 
@@ -134,7 +139,7 @@ class Animator:
     def reset(self):
         """Start again: the virtual fish at the screen centre, cruise depth, heading 0, at rest."""
         self.x_mm = 0.0
-        self.depth_mm = float(np.clip(self.cfg.cruise_depth_mm, self.cfg.min_depth_mm, self.cfg.max_depth_mm))
+        self.depth_mm = float(_clamp(self.cfg.cruise_depth_mm, self.cfg.min_depth_mm, self.cfg.max_depth_mm))
         self.heading = 0.0
         self.speed_mm_s = 0.0
         self.turn_rate = 0.0
@@ -217,7 +222,7 @@ class Animator:
         """(target speed mm/s, target heading rad, amplitude gain) of the current behaviour."""
         c, bl = self.cfg, self.length_mm
         lim = self.x_limit_mm
-        live_x = float(np.clip(self.live.x_mm, -lim, lim))
+        live_x = float(_clamp(self.live.x_mm, -lim, lim))
         vmax = c.max_speed_bl_s * bl
         b = self.behaviour
         if b in ("hover", "static"):
@@ -227,14 +232,14 @@ class Animator:
                 self._cruise_dir = -1.0
             elif self.x_mm <= -lim + c.arrive_mm and self._cruise_dir < 0:
                 self._cruise_dir = 1.0
-            depth = float(np.clip(c.cruise_depth_mm, c.min_depth_mm, c.max_depth_mm))
+            depth = float(_clamp(c.cruise_depth_mm, c.min_depth_mm, c.max_depth_mm))
             dz = depth - self.depth_mm
-            return c.cruise_speed_bl_s * bl, math.atan2(np.clip(dz, -c.arrive_mm, c.arrive_mm), self._cruise_dir * 3 * c.arrive_mm), 1.0
+            return c.cruise_speed_bl_s * bl, math.atan2(_clamp(dz, -c.arrive_mm, c.arrive_mm), self._cruise_dir * 3 * c.arrive_mm), 1.0
         if b == "approach":
             s, h = self._seek(live_x, c.min_depth_mm, vmax, stop_heading=-0.5 * math.pi)
             return s, h, 1.0
         if b == "follow":
-            depth = float(np.clip(c.cruise_depth_mm, c.min_depth_mm, c.max_depth_mm))
+            depth = float(_clamp(c.cruise_depth_mm, c.min_depth_mm, c.max_depth_mm))
             facing = 0.0 if self.live.vx_mm_s >= 0 else math.pi
             s, h = self._seek(live_x, depth, vmax, stop_heading=facing if abs(self.live.vx_mm_s) > 1.0 else None)
             return s, h, 1.0
@@ -248,7 +253,7 @@ class Animator:
             elif self.x_mm <= live_x - c.court_span_mm and self._court_dir < 0:
                 self._court_dir = 1.0
             dz = c.min_depth_mm - self.depth_mm
-            h = math.atan2(np.clip(dz, -c.arrive_mm, c.arrive_mm), self._court_dir * 3 * c.arrive_mm)
+            h = math.atan2(_clamp(dz, -c.arrive_mm, c.arrive_mm), self._court_dir * 3 * c.arrive_mm)
             return c.cruise_speed_bl_s * bl, h, c.court_amplitude
         if b == "avoid":
             d = c.avoid_distance_mm
@@ -265,20 +270,20 @@ class Animator:
     def _step(self, dt, target_speed, target_heading):
         c, bl = self.cfg, self.length_mm
         err = wrap_angle(target_heading - self.heading)
-        rate = float(np.clip(err / HEADING_TAU_S, -c.max_turn_rate_rad_s, c.max_turn_rate_rad_s))
+        rate = float(_clamp(err / HEADING_TAU_S, -c.max_turn_rate_rad_s, c.max_turn_rate_rad_s))
         if abs(rate * dt) > abs(err):
             rate = err / dt
         self.heading = wrap_angle(self.heading + rate * dt)
         self.turn_rate = rate
         # turn before going: no speed while facing away from the target (no orbiting a near target)
-        target_speed = float(np.clip(target_speed * max(0.0, math.cos(err)), 0.0, c.max_speed_bl_s * bl))
-        dv = float(np.clip(target_speed - self.speed_mm_s, -c.max_accel_bl_s2 * bl * dt, c.max_accel_bl_s2 * bl * dt))
+        target_speed = float(_clamp(target_speed * max(0.0, math.cos(err)), 0.0, c.max_speed_bl_s * bl))
+        dv = float(_clamp(target_speed - self.speed_mm_s, -c.max_accel_bl_s2 * bl * dt, c.max_accel_bl_s2 * bl * dt))
         self.speed_mm_s += dv
         self.x_mm += self.speed_mm_s * math.cos(self.heading) * dt
         self.depth_mm += self.speed_mm_s * math.sin(self.heading) * dt
         lim = self.x_limit_mm
-        self.x_mm = float(np.clip(self.x_mm, -lim, lim))
-        self.depth_mm = float(np.clip(self.depth_mm, c.min_depth_mm, c.max_depth_mm))
+        self.x_mm = float(_clamp(self.x_mm, -lim, lim))
+        self.depth_mm = float(_clamp(self.depth_mm, c.min_depth_mm, c.max_depth_mm))
 
     def _advance(self, t_ns):
         if self._t_ns is None:

@@ -40,6 +40,10 @@ from rig import body
 from rig.motion import MotionFile, bends_from_lateral
 
 DEFAULT_STRIDE_BL = 0.7
+
+
+def _clamp(v, lo, hi):
+    return lo if v < lo else hi if v > hi else v
 HOVER_SPEED_BL_S = 0.05
 
 
@@ -102,9 +106,9 @@ class Generator:
         u = abs(float(speed_bl_s))
         if u < HOVER_SPEED_BL_S:
             return float(self.cfg.idle_freq_hz), float(self.cfg.idle_amplitude)
-        f = float(np.clip(u / self.stride_bl, self.cfg.min_freq_hz, self.cfg.max_freq_hz))
+        f = float(_clamp(u / self.stride_bl, self.cfg.min_freq_hz, self.cfg.max_freq_hz))
         f = max(f, float(self.cfg.idle_freq_hz))
-        a = float(np.clip(u / self.full_speed_bl_s, self.cfg.idle_amplitude, 1.0))
+        a = float(_clamp(u / self.full_speed_bl_s, self.cfg.idle_amplitude, 1.0))
         return f, a
 
     def _advance(self, t_s, speed_bl_s):
@@ -142,7 +146,7 @@ class Generator:
     def turn_bends(self, turn_rate_rad_s):
         """Bends (N-1,) of the turn curvature for a turn rate (rad/s, heading change): the body curls
         toward the turn, which is bends of the opposite sign (see the module docstring)."""
-        total = float(np.clip(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
+        total = float(_clamp(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
         return -total * self._weights
 
     def bends(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
