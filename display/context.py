@@ -150,6 +150,13 @@ def _headless(size) -> Surface:
     return Surface(ctx, fbo, size, "headless", owned=[color, depth, fbo])
 
 
+def _escape_closes(window, key, scancode, action, mods):
+    import glfw
+
+    if key == glfw.KEY_ESCAPE and action == glfw.PRESS:
+        glfw.set_window_should_close(window, True)
+
+
 def _window(size, monitor, vsync, fullscreen) -> Surface:
     try:
         import glfw
@@ -184,6 +191,7 @@ def _window(size, monitor, vsync, fullscreen) -> Surface:
         glfw.make_context_current(window)
         glfw.swap_interval(1 if vsync else 0)
         glfw.set_input_mode(window, glfw.CURSOR, glfw.CURSOR_HIDDEN)
+        glfw.set_key_callback(window, _escape_closes)
         import moderngl
 
         try:

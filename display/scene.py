@@ -227,10 +227,13 @@ class FishScene:
         self.background.draw(fbo)
         self.bones.write(matrices)
         self.bones.bind()
-        self.ctx.enable(self.ctx.DEPTH_TEST)
-        self.ctx.disable(self.ctx.CULL_FACE)
+        ctx = self.ctx
+        ctx.enable(ctx.DEPTH_TEST | ctx.BLEND)
+        ctx.disable(ctx.CULL_FACE)
+        ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ONE, ctx.ONE  # the picture stays opaque
         self.material.use()
-        self.geometry.render()
+        self.geometry.render()  # body first, fins after, pectorals last (mesh order): blending needs it
+        ctx.disable(ctx.BLEND)
 
     def info(self) -> dict:
         """Mesh and texture sizes, for benchmark params and logs."""

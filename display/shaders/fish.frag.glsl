@@ -34,10 +34,13 @@ void main() {
     float diffuse = max(dot(n, l), 0.0);
     float spec = pow(max(dot(n, normalize(l + to_eye)), 0.0), 24.0);
     vec3 base = tex.rgb;
+    float alpha = 1.0;
     if (v_fin > 1.5) {
-        base = mix(base, vec3(0.85, 0.80, 0.68), 0.3);  // pectorals: pale, translucent-looking
+        // pectorals: pale and half transparent (drawn last, blended over the flank behind them)
+        base = mix(base, vec3(0.85, 0.80, 0.68), 0.3);
+        alpha = 0.45;
     }
     vec3 color = base * (u_ambient + u_diffuse * diffuse) + u_specular * spec * (fin ? 0.3 : 1.0);
     float keep = exp(-u_fade_per_mm * max(-v_world.z, 0.0));
-    frag_color = vec4(mix(u_water, color, keep), 1.0);
+    frag_color = vec4(mix(u_water, color, keep), alpha);
 }
