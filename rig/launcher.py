@@ -43,6 +43,22 @@ from rig.session import SessionRecord, new_session_dir
 MONITOR_TOPICS = ("pose", "stimulus", "shown")
 
 
+def calibration_of(config) -> dict:
+    """What maps camera pixels to tank millimetres and the tank to the screen, for the session record."""
+    import dataclasses
+
+    def pick(section, keys):
+        values = dataclasses.asdict(section)
+        return {k: v for k, v in values.items() if any(key in k for key in keys)}
+
+    return {
+        "camera_to_tank": pick(config.animator, ("mm_per_px", "origin_", "glass_")),
+        "monitor": pick(config.display, ("width_", "height_", "viewing_distance", "refresh_hz")),
+        "camera": {"width": config.capture.width, "height": config.capture.height, "fps": config.capture.fps, "source": config.capture.source},
+        "fish": {"length_mm": config.fish.length_mm, "bone_fractions": config.fish.fractions.tolist()},
+    }
+
+
 class NodeProcess:
     """One node's process under the launcher: start, forward its log lines, restart."""
 
@@ -129,6 +145,7 @@ class Launcher:
         if "capture" not in self.nodes:
             raise CommandError("the capture node is not available: nothing would produce frames")
         self.session = SessionRecord(session_dir, config)
+        self.session.write_calibration(calibration_of(config))
         self.session_dir = Path(session_dir)
         self.config_path = self.session_dir / "config.toml"
         self.latency = ChainLatency(end_stage_for(self.nodes))
