@@ -94,3 +94,37 @@ def test_dead_node_past_restart_limit_stops_the_rig_naming_it(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     assert "capture" in proc.stderr and "/nonexistent/clip.mkv" in proc.stderr + proc.stdout
+
+
+def test_status_and_control_reach_a_running_rig(tmp_path, capsys):
+    """`vfish status --once` shows every node up; `vfish control behaviour` lands in the session's control.csv."""
+    import threading
+
+    from rig.cli import main as vfish
+    from rig.launcher import Launcher
+
+    config = sim_config(tmp_path)
+    cfg_file = tmp_path / "rig.toml"
+    cfg_file.write_text(config.to_toml())
+    launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=Capture())
+    launcher.start()
+    runner = threading.Thread(target=launcher.run)
+    runner.start()
+    try:
+        assert vfish(["status", "--config", str(cfg_file), "--once", "--wait", "3"]) == 0
+        table = capsys.readouterr().out
+        for name in launcher.nodes:
+            assert any(line.startswith(name) and " up " in line for line in table.splitlines()), table
+        if "animator" in launcher.nodes:
+            assert vfish(["control", "behaviour", "hover", "--config", str(cfg_file)]) == 0
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and launcher.stats.get("animator", {}).get("figures", {}).get("behaviour") != "hover":
+                time.sleep(0.05)
+            assert launcher.stats["animator"]["figures"]["behaviour"] == "hover"
+    finally:
+        launcher.request_stop()
+        runner.join(10)
+        launcher.finish(launcher.stop())
+        launcher.close()
+    if "animator" in launcher.nodes:
+        assert "behaviour" in (tmp_path / "session" / "control.csv").read_text()
