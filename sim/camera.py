@@ -114,7 +114,7 @@ def blur_kernel(blur_sigma: float):
     s = float(blur_sigma)
     if s < 0.05:
         return 0, 0.0
-    return 2 * int(math.ceil(3.0 * s)) + 1, s
+    return 2 * int(math.ceil(2.5 * s)) + 1, s
 
 
 class SimCamera:

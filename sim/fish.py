@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from rig import body
@@ -34,6 +35,8 @@ from sim.swim import S_AHEAD, SwimState
 
 #: points of the rendering midline (the truth's 21 are resampled from it)
 K_RENDER = 61
+#: integration samples of the body curve (rig.body.body_curve's ``samples``)
+BODY_SAMPLES = 121
 #: reference point of the body on its axis (body lengths from the snout), where SwimState.x, y is
 S_REF = S_AHEAD
 #: half-width of the caudal peduncle (s = 0.8) relative to the widest body half-width
@@ -79,7 +82,7 @@ def caudal_half_width(s, width: float):
 _S_BODY = np.concatenate([0.2 * (1.0 - np.cos(np.linspace(0.0, 0.5 * np.pi, 14))), np.linspace(0.2, 0.8, 16)[1:]])
 _S_CAUDAL = np.linspace(0.8, 1.0, 9)
 #: body shading: nested outlines (width scale, density added, relative to the body's core density)
-_SHADE = ((1.0, 0.72), (0.68, 0.17), (0.36, 0.11))
+_SHADE = ((1.0, 0.74), (0.5, 0.26))
 
 
 def _unit_circle(n):
@@ -88,7 +91,7 @@ def _unit_circle(n):
 
 
 _CIRCLE12 = _unit_circle(12)
-_CIRCLE16 = _unit_circle(16)
+_CIRCLE14 = _unit_circle(14)
 
 
 @dataclass
@@ -153,20 +156,19 @@ class FishModel:
         self._shade_d = [rel * self.d_body for _, rel in _SHADE]
         self._hw_fin_base = 0.7 * float(body_half_width(0.2, sim.body_width)) * L
         self._fin = (0.05 * L, 0.0175 * L)
+        # the body curve's samples and the wave's two spatial modes: lateral = f cos(wt) + g sin(wt)
+        self._s = np.linspace(0.0, 1.0, BODY_SAMPLES)
+        self._ds = 1.0 / (BODY_SAMPLES - 1)
+        self._mode_cos = np.asarray(wave.lateral(self._s, 0.0), dtype=float)
+        self._mode_sin = np.asarray(wave.lateral(self._s, 0.25 / wave.freq_hz), dtype=float)
+        self._bend_shape = (self._s - S_REF) ** 2
+        self._u_out = np.linspace(0.0, 1.0, K_RENDER)
         self._eye = (0.03 * L, 0.022 * L, 0.3 * sim.body_width * L)
 
     # ------------------------------------------------------------------ midline
-    def body_frame_midline(self, state: SwimState, t_s: float) -> np.ndarray:
-        """Midline in the fish's own frame (body lengths): x from the snout toward the tail, y lateral.
-
-        Returns
-        -------
-        ndarray, shape (K_RENDER, 2)
-            Evenly spaced by arc length, snout first.
-        """
-        amp = float(state.activity)
-        bend = float(state.bend)
-        wave = self.wave
+    def lateral(self, state: SwimState, t_s: float):
+        """The body's lateral displacement as a function of s (body lengths): wave x activity + C-bend."""
+        amp, bend, wave = float(state.activity), float(state.bend), self.wave
 
         def lateral(s):
             y = -bend * (s - S_REF) ** 2
@@ -174,7 +176,40 @@ class FishModel:
                 y = y + amp * wave.lateral(s, t_s)
             return y
 
-        return body.body_curve(lateral, k=K_RENDER, samples=121)
+        return lateral
+
+    def body_frame_midline(self, state: SwimState, t_s: float) -> np.ndarray:
+        """Midline in the fish's own frame (body lengths): x from the snout toward the tail, y lateral.
+
+        Equal (to rounding) to ``rig.body.body_curve(self.lateral(state, t_s), K_RENDER, BODY_SAMPLES)``
+        — the same steps with the wave's two spatial modes precomputed (both models are
+        ``f(s) cos(wt) + g(s) sin(wt)``), about five times faster, as the live camera needs.
+
+        Returns
+        -------
+        ndarray, shape (K_RENDER, 2)
+            Evenly spaced by arc length, snout first.
+        """
+        wt = 2.0 * math.pi * self.wave.freq_hz * float(t_s)
+        amp = float(state.activity)
+        y = (amp * math.cos(wt)) * self._mode_cos + (amp * math.sin(wt)) * self._mode_sin - float(state.bend) * self._bend_shape
+        h = self._ds
+        dy = np.empty_like(y)
+        dy[1:-1] = (y[2:] - y[:-2]) * (0.5 / h)
+        dy[0] = (y[1] - y[0]) / h
+        dy[-1] = (y[-1] - y[-2]) / h
+        dx = np.sqrt(np.clip(1.0 - dy * dy, 0.05, 1.0))
+        x = np.empty_like(y)
+        x[0] = 0.0
+        np.cumsum((dx[1:] + dx[:-1]) * (0.5 * h), out=x[1:])
+        arc = np.empty_like(y)
+        arc[0] = 0.0
+        np.cumsum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]), out=arc[1:])
+        target = self._u_out * arc[-1]
+        out = np.empty((K_RENDER, 2))
+        out[:, 0] = np.interp(target, arc, x)
+        out[:, 1] = np.interp(target, arc, y)
+        return out
 
     def midline(self, state: SwimState, t_s: float) -> np.ndarray:
         """Midline in image px, snout first, shape (K_RENDER, 2), evenly spaced by arc length.
@@ -233,7 +268,7 @@ class FishModel:
         # eyes: dark ovals either side of the head
         pe, ne, te = p[-1], n[-1], t[-1]
         ea, eb, eo = self._eye
-        ell = np.outer(_CIRCLE16[:, 0] * ea, te) + np.outer(_CIRCLE16[:, 1] * eb, ne)
+        ell = np.outer(_CIRCLE14[:, 0] * ea, te) + np.outer(_CIRCLE14[:, 1] * eb, ne)
         eyes = [pe + eo * ne + ell, pe - eo * ne + ell]
         sim = self.sim
         db = self.d_body
@@ -305,8 +340,7 @@ def rasterise(layers, roi) -> np.ndarray:
     """
     polys = [p for ps, _ in layers for p in ps]
     weights = [v for ps, v in layers for _ in ps]
-    d = raster.coverage(polys, weights, roi)
-    return np.clip(np.rint(d), 0, 255).astype(np.uint8)
+    return cv2.convertScaleAbs(raster.coverage(polys, weights, roi))  # rounds and saturates to 0-255
 
 
 def solid_area(polys) -> float:

@@ -115,3 +115,14 @@ def test_blob_is_placed_scaled_and_rotated():
     shape = blob_shape(np.zeros(3), n=4)  # an ellipse's 4 extreme points
     p = place(shape, 10.0, 20.0, 30.0, np.pi / 2)
     np.testing.assert_allclose(p, [[10, 35], [1, 20], [10, 5], [19, 20]], atol=1e-9)
+
+
+@pytest.mark.parametrize("wave", ["standing", "travelling"])
+@pytest.mark.parametrize("activity, bend, t", [(1.0, 0.0, 0.0), (0.7, 0.3, 0.137), (0.0, -0.5, 2.0), (1.0, 0.45, 11.3)])
+def test_fast_body_curve_equals_rig_body_curve(wave, activity, bend, t):
+    from sim.fish import BODY_SAMPLES
+
+    m = model(wave=wave, travelling_r=0.6, wavelength=0.8)
+    st = state(activity=activity, bend=bend)
+    expected = body.body_curve(m.lateral(st, t), k=K_RENDER, samples=BODY_SAMPLES)
+    np.testing.assert_allclose(m.body_frame_midline(st, t), expected, atol=1e-12)
