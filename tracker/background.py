@@ -198,8 +198,9 @@ class Mog2Background:
     0 elsewhere (shadows off), so any threshold in (0, 255) selects the foreground.
     """
 
-    def __init__(self, history=500, var_threshold=16.0):
+    def __init__(self, history=500, var_threshold=16.0, learning_rate=0.002):
         self._args = (int(history), float(var_threshold))
+        self.learning_rate = float(learning_rate)
         self.reset()
 
     def reset(self):
@@ -211,8 +212,8 @@ class Mog2Background:
     def set(self, background):
         """Prime the model with a learned background, shape (h, w) uint8."""
         bg = _check_grey(background, "background")
-        for _ in range(5):
-            self._mog.apply(bg, learningRate=0.2)
+        for i in range(20):
+            self._mog.apply(bg, learningRate=1.0 / (i + 1))
         self.model = bg
 
     def start(self, frame):
@@ -220,7 +221,7 @@ class Mog2Background:
 
     def _apply(self, frame):
         if self._last is not frame:
-            self._mask = self._mog.apply(_check_grey(frame))
+            self._mask = self._mog.apply(_check_grey(frame), learningRate=self.learning_rate if self.model is not None else -1)
             self._last = frame
             self.model = frame
 

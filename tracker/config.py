@@ -88,6 +88,9 @@ class TrackerConfig:
     subpixel_vertices: bool = field(
         default=True, metadata=_meta("move each vertex to the half-contrast edge along the axis (sub-pixel)")
     )
+    contour_smooth: int = field(
+        default=3, metadata=_meta("circular moving average of the thinned contour before the vertex steps (points; 1: off)", min=1, max=31)
+    )
     smooth_points: int = field(default=7, metadata=_meta("moving-average window of the middle curve (points)", min=1, max=101))
     # head / tail
     flip_frames: int = field(

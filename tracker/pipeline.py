@@ -70,6 +70,19 @@ def decimate(points, step):
     return out
 
 
+def smooth_closed(points, window):
+    """Circular moving average of a closed contour (x, y), shape kept; takes the edge off pixel staircases."""
+    w = int(window)
+    if w < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    half = w // 2
+    if half < 1 or points.shape[0] < w:
+        return points
+    ext = np.concatenate([points[-half:], points, points[:half]])
+    c = np.concatenate([np.zeros((1, 2)), np.cumsum(ext, axis=0)])
+    return (c[w:] - c[:-w]) / w
+
+
 class Tracker:
     """Track one fish, frame by frame.
 
@@ -341,6 +354,8 @@ class Tracker:
         t = time.perf_counter()
         timings["contour"] += t - t_start
         dec = pts[::step] if step > 1 else pts
+        if c.contour_smooth > 1:
+            dec = smooth_closed(dec, c.contour_smooth)
         if c.vertex_estimate == "rect":
             pair = estimate_rect(dec)
         else:

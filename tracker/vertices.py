@@ -136,12 +136,14 @@ def estimate_curvature(points, k=None, orientation=None):
     return VertexPair(True, i, j)
 
 
-def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.35, orientation=None):
+def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.35, min_dip=0.2, orientation=None):
     """Move a vertex estimate to the middle of a broad end between two corners (a caudal-fin edge, a blunt snout).
 
     Around ``index``, the local maxima of a short-range :func:`tip_sharpness` that are sharper than
     ``min_sharpness`` are corners; when one lies on each side of the estimate, the vertex becomes the
-    contour point half-way (by index) between the nearest two. Otherwise the estimate is kept.
+    contour point half-way (by index) between the nearest two, provided the contour between them is
+    clearly blunter (a dip of ``min_dip`` in sharpness: a broad end, not the noise of a round one).
+    Otherwise the estimate is kept.
 
     Parameters
     ----------
@@ -155,6 +157,8 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
         Sharpness offset (default 3 % of P, at least 2).
     min_sharpness : float
         Cosine above which a local maximum counts as a corner (-0.35: sharper than about 110 degrees).
+    min_dip : float
+        How much blunter than both corners the contour between them must get.
     orientation : float, optional
         Sign of the contour's :func:`signed_area` (computed when not given).
 
@@ -179,9 +183,10 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
     peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
     before = offs[peak & (offs < 0)]
     after = offs[peak & (offs > 0)]
-    at = peak[w]
-    if before.size and after.size and not (at and vals[w] >= max(vals[w + before[-1]], vals[w + after[0]])):
-        return (i0 + int(round(0.5 * (before[-1] + after[0])))) % p
+    if before.size and after.size:
+        lo, hi = w + before[-1], w + after[0]
+        if vals[lo : hi + 1].min() < min(vals[lo], vals[hi]) - float(min_dip):
+            return (i0 + int(round(0.5 * (before[-1] + after[0])))) % p
     return i0
 
 
@@ -286,7 +291,8 @@ def refine_vertex(points, index, span=None, tol=1, iterations=3):
 
     Walking forward from the vertex (side A), r is the first point whose nearest point on the backward
     side (B, starting at the vertex) is not one of B's first ``tol`` + 1 points: there the sides run
-    parallel. The same walking backward gives l, and the vertex moves to index + (r - l) / 2.
+    parallel. The same walking backward gives l, and the vertex moves half-way between them, measured
+    in arc length along the contour (the paper's (l + r) / 2 in indices is biased on pixel chains).
 
     Parameters
     ----------
@@ -321,7 +327,15 @@ def refine_vertex(points, index, span=None, tol=1, iterations=3):
         r, lft = _cap_extents(fwd, bwd, tol)
         if r < 0 or lft < 0:
             return RefinedVertex(False, idx, max(r, 0), max(lft, 0), reason="vertex did not refine (sides never parallel)")
-        shift = int(round((r - lft) / 2.0))
+        # (l + r) / 2 measured in arc length, not in points: pixel chains are denser along axis-parallel
+        # runs than along diagonals, which would bias an index midpoint toward the denser side
+        arc_f = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(fwd[: r + 1], axis=0).T))))
+        arc_b = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(bwd[: lft + 1], axis=0).T))))
+        half_arc = 0.5 * (arc_f[-1] - arc_b[-1])
+        if half_arc >= 0:
+            shift = int(np.argmin(np.abs(arc_f - half_arc)))
+        else:
+            shift = -int(np.argmin(np.abs(arc_b + half_arc)))
         if shift == 0:
             break
         idx = (idx + shift) % p

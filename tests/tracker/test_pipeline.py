@@ -1,0 +1,217 @@
+"""The whole tracker on hand-built shapes: an ellipse, a bent capsule, side fins, a vertical fish, a fish
+touching the edge, an empty frame; and its per-frame behaviour (ROI, fallback, reset, dtypes)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rig import body
+from rig.config import FishConfig
+from tests.tracker import shapes
+from tracker.config import TrackerConfig
+from tracker.pipeline import STEPS, Tracker, decimate, to_uint8
+
+
+def make_tracker(frame_shape=(240, 320), **kw):
+    tr = Tracker(TrackerConfig(**kw), FishConfig(), frame_shape)
+    tr.learn_background([shapes.blank(*frame_shape)])
+    return tr
+
+
+def angle_diff(a, b):
+    return abs(body.wrap_angle(a - b))
+
+
+def check_pose_fields(pose, n_bones=8):
+    assert pose.found
+    assert pose.midline.shape == (21, 2)
+    assert pose.bones.shape == (n_bones,)
+    np.testing.assert_allclose(pose.head, pose.midline[0])
+    np.testing.assert_allclose(pose.tail, pose.midline[-1])
+    assert pose.heading == pytest.approx(body.wrap_angle(pose.bones[0] + math.pi))
+    assert pose.length == pytest.approx(body.cumulative_arc_length(pose.midline)[-1], rel=0.02)
+    steps = np.diff(body.cumulative_arc_length(pose.midline))
+    np.testing.assert_allclose(steps, steps.mean(), rtol=0.02)  # evenly spaced by arc length
+    assert 0.0 <= pose.confidence <= 1.0
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0, 90.0, 145.0])
+def test_ellipse_midline_on_major_axis(angle_deg):
+    img = shapes.blank()
+    shapes.ellipse(img, (160, 120), (70, 12), angle_deg)
+    pose = make_tracker().track(img)
+    check_pose_fields(pose)
+    a = math.radians(angle_deg)
+    u = np.array([math.cos(a), math.sin(a)])
+    n = np.array([-u[1], u[0]])
+    rel = pose.midline - (160, 120)
+    assert np.abs(rel @ n).max() < 1.0  # on the major axis
+    ends = sorted([pose.head @ u - 160 * u[0] - 120 * u[1], pose.tail @ u - 160 * u[0] - 120 * u[1]])
+    assert ends[0] == pytest.approx(-70, abs=1.5) and ends[1] == pytest.approx(70, abs=1.5)
+    assert pose.length == pytest.approx(140, abs=3)
+    for b in pose.bones:  # every bone along the axis, one way or the other
+        assert min(angle_diff(b, a), angle_diff(b, a + math.pi)) < math.radians(3)
+
+
+def test_bent_capsule_midline_follows_the_arc():
+    img = shapes.blank()
+    axis = shapes.capsule_arc(img, (160, 40), 130, math.radians(50), math.radians(130), 18)
+    pose = make_tracker().track(img)
+    check_pose_fields(pose)
+    r = np.hypot(*(pose.midline - (160, 40)).T)
+    assert np.abs(r[1:-1] - 130).max() < 1.0
+    assert np.abs(r - 130).max() < 3.0  # the round caps end a little off the circle
+    arc = 130 * math.radians(80)
+    assert pose.length == pytest.approx(arc + 18, abs=4)  # the axis plus the two round caps
+    ends = [pose.head, pose.tail]
+    ends_true = [axis[0], axis[-1]]
+    d = min(np.hypot(*(ends[0] - ends_true[0])) + np.hypot(*(ends[1] - ends_true[1])),
+            np.hypot(*(ends[0] - ends_true[1])) + np.hypot(*(ends[1] - ends_true[0])))
+    assert d < 2 * (9 + 2)  # each end within a cap radius (+2 px) of the axis end
+    bends = body.bends_from_bones(pose.bones)
+    assert np.all(np.sign(bends) == np.sign(bends[len(bends) // 2]))  # one steady curl
+    t0 = (axis[0] - axis[1]) / np.hypot(*(axis[0] - axis[1]))
+    t1 = (axis[-1] - axis[-2]) / np.hypot(*(axis[-1] - axis[-2]))
+    truth = np.concatenate([[axis[0] + 9 * t0], axis, [axis[-1] + 9 * t1]])  # the axis with its caps
+    if np.hypot(*(pose.head - truth[0])) > np.hypot(*(pose.head - truth[-1])):
+        truth = truth[::-1]
+    expected = body.bone_angles_from_midline(truth, FishConfig().fractions)
+    err = np.abs(body.wrap_angle(pose.bones - expected))
+    assert err[1:-1].max() < math.radians(2)
+    assert err.max() < math.radians(7)  # the end bones lean with the vertices on the round caps (~2 px)
+
+
+def test_side_fins_are_filtered_out():
+    img = shapes.blank()
+    axis = shapes.tapered_fish(img, (70, 120), 0.0, 180, head_radius=14)
+    for side in (-1, 1):  # two pectoral fins sticking out sideways at 25 % of the body
+        shapes.ellipse(img, (70 + 45, 120 + side * 18), (6, 12), 0.0)
+    pose = make_tracker().track(img)
+    check_pose_fields(pose)
+    assert np.abs(pose.midline[:, 1] - 120).max() < 1.0  # the fins do not pull the midline aside
+    assert pose.head[0] == pytest.approx(70 - 14, abs=1.5)  # snout tip at the wide end
+    assert pose.tail[0] == pytest.approx(axis[-1, 0] + 2, abs=2.0)
+    np.testing.assert_allclose(pose.bones, 0.0, atol=math.radians(2))
+    assert pose.heading == pytest.approx(math.pi, abs=math.radians(2)) or pose.heading == pytest.approx(-math.pi, abs=math.radians(2))
+
+
+def test_vertical_fish_bones_point_down():
+    img = shapes.blank(320, 240)
+    shapes.tapered_fish(img, (120, 50), math.pi / 2, 200, head_radius=13)
+    pose = make_tracker((320, 240)).track(img)
+    check_pose_fields(pose)
+    assert np.abs(pose.midline[:, 0] - 120).max() < 0.8
+    assert pose.head[1] == pytest.approx(50 - 13, abs=1.5)
+    np.testing.assert_allclose(pose.bones, math.pi / 2, atol=math.radians(2))
+    assert pose.heading == pytest.approx(-math.pi / 2, abs=math.radians(2))
+
+
+def test_fish_touching_the_edge_is_found_with_low_confidence():
+    img = shapes.blank()
+    shapes.tapered_fish(img, (120, 120), math.pi, 160, head_radius=12)  # the tail runs off the left edge
+    pose = make_tracker().track(img)
+    assert pose.found
+    assert pose.confidence < 0.5
+    assert "edge" in pose.reason
+
+
+def test_empty_frame_is_not_found():
+    tr = make_tracker()
+    pose = tr.track(shapes.add_noise(shapes.blank(), 3.0, seed=1))
+    assert not pose.found
+    assert pose.reason.startswith("no blob")
+    assert pose.midline is None and pose.bones is None
+    assert tr.last_fallback
+
+
+def test_tracks_a_moving_fish_in_its_roi_without_flips():
+    tr = make_tracker()
+    heads = []
+    for i in range(30):
+        img = shapes.add_noise(shapes.blank(), 3.0, seed=i)
+        shapes.tapered_fish(img, (60 + 3 * i, 120), 0.0, 150, head_radius=12)
+        pose = tr.track(img)
+        assert pose.found
+        heads.append(pose.head[0] - (60 + 3 * i - 12))
+        assert set(tr.last_timings) == set(STEPS)
+    assert np.abs(heads).max() < 1.5  # the head is always the snout tip, never the tail
+    assert tr.fallbacks == 1  # only the first frame searched the whole frame
+
+
+def test_resting_fish_does_not_melt_into_the_background():
+    # no learned background: the first frame (fish in it) starts the model through a grey closing
+    cfg = TrackerConfig(background_close_px=41, stripe_rows=64)
+    tr = Tracker(cfg, FishConfig())
+    img = shapes.add_noise(shapes.blank(), 2.0, seed=3)
+    shapes.tapered_fish(img, (80, 120), 0.0, 150, head_radius=12)
+    for i in range(200):  # the model is visited ~50 times; the fish never moves
+        pose = tr.track(img)
+        assert pose.found, f"lost the resting fish at frame {i}: {pose.reason}"
+    assert pose.head[0] == pytest.approx(80 - 12, abs=1.5)
+
+
+def test_uint16_frames_track_like_uint8():
+    img8 = shapes.blank()
+    shapes.tapered_fish(img8, (70, 120), 0.2, 170, head_radius=12)
+    p8 = make_tracker().track(img8)
+    tr16 = Tracker(TrackerConfig(), FishConfig())
+    tr16.learn_background([shapes.blank().astype(np.uint16) << 8])
+    p16 = tr16.track(img8.astype(np.uint16) << 8)
+    np.testing.assert_allclose(p16.midline, p8.midline, atol=0.6)
+
+
+def test_reset_forgets_the_fish():
+    tr = make_tracker()
+    img = shapes.blank()
+    shapes.tapered_fish(img, (70, 120), 0.0, 150, head_radius=12)
+    tr.track(img)
+    tr.reset()
+    assert tr.background.model is None
+    assert tr.frames == 0
+    pose = tr.track(shapes.blank())  # the empty frame becomes the new background
+    assert not pose.found
+
+
+@pytest.mark.parametrize("bad", [np.zeros((240, 321), np.uint8), np.zeros((240, 320), np.float32), np.zeros((240, 320, 3), np.uint8)])
+def test_bad_frames_raise(bad):
+    tr = make_tracker()
+    with pytest.raises(ValueError, match="frame"):
+        tr.track(bad)
+
+
+def test_constructor_checks_frame_shape():
+    with pytest.raises(ValueError, match="frame_shape"):
+        Tracker(TrackerConfig(), FishConfig(), (4, 4))
+
+
+@pytest.mark.parametrize("n_bones", [1, 3, 12])
+def test_number_of_bones_follows_fish_config(n_bones):
+    img = shapes.blank()
+    shapes.tapered_fish(img, (70, 120), 0.0, 170, head_radius=12)
+    tr = Tracker(TrackerConfig(), FishConfig(n_bones=n_bones), (240, 320))
+    tr.learn_background([shapes.blank()])
+    assert tr.track(img).bones.shape == (n_bones,)
+
+
+def test_to_uint8_and_decimate():
+    np.testing.assert_array_equal(to_uint8(np.array([[0, 256, 65535]], np.uint16)), [[0, 1, 255]])
+    np.testing.assert_array_equal(to_uint8(np.array([[0, 256, 4095]], np.uint16), bits=12), [[0, 16, 255]])
+    with pytest.raises(ValueError, match="bits"):
+        to_uint8(np.zeros((2, 2), np.uint16), bits=8)
+    pts = np.arange(14, dtype=float).reshape(7, 2)
+    np.testing.assert_array_equal(decimate(pts, 2), pts[[0, 2, 4, 6]])
+    np.testing.assert_array_equal(decimate(pts, 4), pts[[0, 4, 6]])
+    with pytest.raises(ValueError, match="step"):
+        decimate(pts, 0)
+
+
+def test_mog2_option_tracks_a_moving_fish():
+    tr = Tracker(TrackerConfig(background="mog2"), FishConfig(), (240, 320))
+    tr.learn_background([shapes.blank()])
+    found = 0
+    for i in range(10):
+        img = shapes.add_noise(shapes.blank(), 2.0, seed=i)
+        shapes.tapered_fish(img, (60 + 4 * i, 120), 0.0, 150, head_radius=12)
+        found += tr.track(img).found
+    assert found >= 8
