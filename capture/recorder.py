@@ -588,13 +588,15 @@ def sim_frames(width: int, height: int, n: int = 16, seed: int = 1) -> list[np.n
 
 
 def bench(width: int = 640, height: int = 512, fps: float = 200.0, seconds: float = 20.0, codec: str = "ffv1",
-          directory=None, queue_frames: int = 256, keep_files: bool = False, frames=None):
+          directory=None, queue_frames: int = 256, keep_files: bool = False, frames=None, verify: bool = False):
     """Record sim frames paced in real time at ``fps`` for ``seconds``; returns a BenchReport.
 
     A bank of 16 sim frames is rendered first (so the producer costs nothing during the run) and submitted
     at the frame schedule. Figures: ``write`` (ms per frame in the writer); counts: submitted, written,
     dropped (queue full) and the dropped ranges; params and counts give MB/s written, process CPU (% of one
     core, the producer's share negligible), and disk use per hour, measured and estimated up front.
+    With ``verify``, every frame in the files is compared bit for bit, and every CSV row with the frame's
+    stamps, after the run (``verified_frames``, ``mismatches``).
     """
     from rig.benchreport import BenchReport
     from rig.config import RecordConfig
@@ -636,6 +638,19 @@ def bench(width: int = 640, height: int = 512, fps: float = 200.0, seconds: floa
         "gb_per_hour": stats["gb_per_hour"], "estimate_gb_per_hour": stats["estimate_gb_per_hour"],
         "error": stats["error"],
     })
+    if verify:
+        ok = bad = 0
+        for video in rec.segments:
+            rows = read_csv(video.with_suffix(".csv"))
+            px = read_raw(video).pixels if video.suffix == ".raw" else read_video(video)
+            for row, img in zip(rows, px):
+                i = int(row[0])
+                expect = (i, -1, t0 + int(i * period))
+                if np.array_equal(img, bank[i % len(bank)]) and tuple(int(v) for v in row[:3]) == expect:
+                    ok += 1
+                else:
+                    bad += 1
+        report.counts.update({"verified_frames": ok, "mismatches": bad + (stats["written"] - ok - bad)})
     if not keep_files and tmp is not None:
         tmp.cleanup()
     return report
@@ -650,6 +665,7 @@ def bench_main(argv=None) -> int:
     p.add_argument("--codec", choices=sorted(SUFFIX), default="ffv1", help="video codec (default ffv1)")
     p.add_argument("--dir", default=None, help="where to write (default a temporary folder, removed after)")
     p.add_argument("--queue", type=int, default=256, help="recorder queue length in frames (default 256)")
+    p.add_argument("--verify", action="store_true", help="read every frame back after the run and compare bit for bit")
     p.add_argument("-o", "--output", default=None, help="write the JSON report here")
     a = p.parse_args(argv)
     try:
@@ -659,7 +675,7 @@ def bench_main(argv=None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
-    report = bench(w, h, a.fps, a.seconds, a.codec, a.dir, a.queue, keep_files=a.dir is not None)
+    report = bench(w, h, a.fps, a.seconds, a.codec, a.dir, a.queue, keep_files=a.dir is not None, verify=a.verify)
     print(report.table())
     if a.output:
         report.write(a.output)

@@ -22,7 +22,6 @@ Only this module (and the serial port it opens) talks to pyserial.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import threading
 import time
@@ -340,14 +339,19 @@ class PulseLog:
             self.cond.notify_all()
             return missing
 
-    def snapshot(self, after_index: int = -1) -> list[Pulse]:
-        """The pulses with a global index above ``after_index``, oldest first."""
+    def snapshot(self, after_index: int = -1, limit: int = 1024) -> list[Pulse]:
+        """The pulses with a global index above ``after_index``, oldest first; at most the newest ``limit``.
+
+        Walks back from the newest pulse, so the usual call (a few pulses since the last pairing) is cheap.
+        """
+        out = []
         with self.cond:
-            if not self.pulses or self.pulses[-1].index <= after_index:
-                return []
-            items = list(self.pulses)
-        start = bisect.bisect_right([p.index for p in items], after_index)
-        return items[start:]
+            for p in reversed(self.pulses):
+                if p.index <= after_index or len(out) >= limit:
+                    break
+                out.append(p)
+        out.reverse()
+        return out
 
     def last(self) -> Pulse | None:
         with self.cond:

@@ -48,7 +48,9 @@ class TriggeredSource(FrameSource):
     rate_hz : float
         Pulse rate.
     max_wait_s : float, optional
-        Longest wait for a frame's pulse report (default: two periods + 50 ms).
+        Longest wait for a frame's pulse report (default: two periods + 0.5 s). Only a box that is connected
+        but silent makes a frame wait that long: a lost report is resolved by the next one, a period later,
+        and while the port is away frames do not wait at all.
     pairer : PulsePairer, optional
     """
 
@@ -60,7 +62,7 @@ class TriggeredSource(FrameSource):
         self.box = box
         self.rate_hz = float(rate_hz)
         self.period_ns = 1e9 / self.rate_hz
-        self.max_wait_s = float(max_wait_s) if max_wait_s is not None else 2.0 / self.rate_hz + 0.05
+        self.max_wait_s = float(max_wait_s) if max_wait_s is not None else 2.0 / self.rate_hz + 0.5
         self.pairer = pairer or PulsePairer(self.period_ns)
         self.name = f"{getattr(inner, 'name', 'source')}+trigger"
         self.paired = 0
@@ -129,3 +131,23 @@ class TriggeredSource(FrameSource):
             "clock": box["clock"],
             "box": box,
         }
+
+
+def trigger_for(config, sim_options: dict | None = None):
+    """The trigger box ``[capture] trigger`` names, unopened: ``(TriggerBox, SimTriggerBox or None)``.
+
+    ``"serial"``: the box on ``serial_port`` at ``serial_baud``. ``"sim"``: a :class:`sim.triggerbox.SimTriggerBox`
+    at ``fps``, started, and a TriggerBox on its pty; the sim camera takes its exposures from
+    ``sim_box.next_exposure()`` and renders at each pulse's true time. ``"none"``: ``(None, None)``.
+    ``sim_options`` go to SimTriggerBox (drift_ppm, jitter_us, faults, seed).
+    """
+    if config.trigger == "none":
+        return None, None
+    if config.trigger == "serial":
+        return TriggerBox(config.serial_port, config.serial_baud), None
+    if config.trigger == "sim":
+        from sim.triggerbox import SimTriggerBox
+
+        sim_box = SimTriggerBox(rate_hz=float(config.fps), **(sim_options or {})).start()
+        return TriggerBox(sim_box.port, config.serial_baud), sim_box
+    raise ValueError(f"config.trigger: expected none, serial or sim, got {config.trigger!r}")

@@ -334,3 +334,21 @@ def test_silent_port_is_an_error_not_a_hang(simbox):
     sim._command = lambda line: None  # a device that answers nothing
     with pytest.raises(TriggerError, match="no answer to HELLO"):
         TriggerBox(sim.port, reply_timeout_s=0.3).open()
+
+
+def test_trigger_for_config():
+    from capture.config import CaptureConfig
+    from capture.triggered import trigger_for
+
+    assert trigger_for(CaptureConfig(trigger="none")) == (None, None)
+    box, sim = trigger_for(CaptureConfig(trigger="serial", serial_port="/dev/ttyACM7", serial_baud=230400))
+    assert (box.port, box.baud, sim) == ("/dev/ttyACM7", 230400, None)
+    box, sim = trigger_for(CaptureConfig(trigger="sim", fps=100.0), {"seed": 5})
+    try:
+        assert box.port == sim.port and sim.rate_mhz == 100_000
+        src = TriggeredSource(PulsedCamera(sim), box, rate_hz=100.0)
+        src.open()
+        assert [src.read().trigger for _ in range(5)] == [0, 1, 2, 3, 4]
+        src.close()
+    finally:
+        sim.close()
