@@ -1,0 +1,423 @@
+"""Each step of the tracker on small hand-built inputs with exact expected outputs."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rig import body
+from tracker import background as bgm
+from tracker import bones as bonesm
+from tracker import confidence as conf
+from tracker import headtail as ht
+from tracker import midcurve as mc
+from tracker import segment as seg
+from tracker import vertices as vx
+
+
+def rect_contour(x0, y0, x1, y1):
+    """Closed pixel chain around a rectangle, counter-clockwise in image axes (every pixel kept)."""
+    top = [(x, y0) for x in range(x0, x1)]
+    right = [(x1, y) for y in range(y0, y1)]
+    bottom = [(x, y1) for x in range(x1, x0, -1)]
+    left = [(x0, y) for y in range(y1, y0, -1)]
+    return np.array(top + right + bottom + left, dtype=float)
+
+
+def ellipse_contour(a, b, n=200, centre=(0.0, 0.0), angle=0.0):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    x, y = a * np.cos(t), b * np.sin(t)
+    c, s = math.cos(angle), math.sin(angle)
+    return np.stack([centre[0] + c * x - s * y, centre[1] + s * x + c * y], axis=-1)
+
+
+# ---------------------------------------------------------------------------------- background
+
+
+def test_learn_background_takes_the_brightest_value_for_a_dark_fish():
+    f1 = np.array([[10, 200], [30, 40]], np.uint8)
+    f2 = np.array([[50, 100], [20, 90]], np.uint8)
+    np.testing.assert_array_equal(bgm.learn_background([f1, f2]), [[50, 200], [30, 90]])
+    np.testing.assert_array_equal(bgm.learn_background([f1, f2], "bright"), [[10, 100], [20, 40]])
+
+
+@pytest.mark.parametrize(
+    "frames, match",
+    [([], "at least one"), ([np.zeros((2, 2), np.uint8), np.zeros((3, 2), np.uint8)], "shape"),
+     ([np.zeros((2, 2), np.float32)], "uint8")],
+)
+def test_learn_background_checks_its_input(frames, match):
+    with pytest.raises(ValueError, match=match):
+        bgm.learn_background(frames)
+
+
+def test_learn_background_checks_polarity():
+    with pytest.raises(ValueError, match="polarity"):
+        bgm.learn_background([np.zeros((2, 2), np.uint8)], "grey")
+
+
+def test_running_background_refreshes_one_stripe_per_frame_and_decays():
+    rb = bgm.RunningBackground("dark", stripe_rows=2, decay_shift=2, close_px=0)
+    rb.set(np.full((4, 3), 100, np.uint8))
+    frame = np.full((4, 3), 60, np.uint8)
+    frame[0, 0] = 120  # brighter than the model: taken at once
+    rb.update(frame)
+    # rows 0-1 visited: 100 - ceil(40 / 4) = 90, the bright pixel 120; rows 2-3 untouched
+    np.testing.assert_array_equal(rb.model[:2], [[120, 90, 90], [90, 90, 90]])
+    np.testing.assert_array_equal(rb.model[2:], 100)
+    rb.update(frame)
+    np.testing.assert_array_equal(rb.model[2:], 90)
+    rb.update(frame, keep_box=(1, 0, 3, 1))  # the fish's box is left alone
+    np.testing.assert_array_equal(rb.model[0], [120, 90, 90])
+    np.testing.assert_array_equal(rb.model[1], [82, 82, 82])  # 90 - ceil(30 / 4)
+
+
+def test_running_background_bright_polarity_is_the_mirror():
+    rb = bgm.RunningBackground("bright", stripe_rows=4, decay_shift=1, close_px=0)
+    rb.set(np.full((4, 2), 50, np.uint8))
+    rb.update(np.full((4, 2), 70, np.uint8))
+    np.testing.assert_array_equal(rb.model, 60)
+    np.testing.assert_array_equal(rb.difference(np.full((4, 2), 65, np.uint8), (0, 0, 2, 4)), 5)
+
+
+def test_grey_closing_removes_a_thin_dark_fish_from_the_first_frame():
+    img = np.full((40, 60), 200, np.uint8)
+    img[18:23, 5:55] = 50
+    rb = bgm.RunningBackground(close_px=9)
+    rb.update(img)  # no model yet: starts from the closing
+    np.testing.assert_array_equal(rb.model, 200)
+
+
+@pytest.mark.parametrize("kw, match", [(dict(polarity="x"), "polarity"), (dict(stripe_rows=0), "stripe_rows"),
+                                        (dict(decay_shift=9), "decay_shift"), (dict(close_px=-1), "close_px")])
+def test_running_background_checks_parameters(kw, match):
+    with pytest.raises(ValueError, match=match):
+        bgm.RunningBackground(**kw)
+
+
+def test_difference_saturates_at_zero():
+    b = np.array([[100, 100]], np.uint8)
+    f = np.array([[40, 130]], np.uint8)
+    np.testing.assert_array_equal(bgm.difference(b, f, (0, 0, 2, 1)), [[60, 0]])
+    np.testing.assert_array_equal(bgm.difference(b, f, (0, 0, 2, 1), "bright"), [[0, 30]])
+
+
+# ---------------------------------------------------------------------------------- segment
+
+
+def test_robust_level_and_auto_threshold():
+    samples = np.array([1, 2, 3, 4, 100], np.uint8)
+    med, sigma = seg.robust_level(samples)
+    assert med == 3.0 and sigma == pytest.approx(1.4826)
+    assert seg.auto_threshold(samples, noise_k=2.0, min_threshold=1.0) == pytest.approx(3 + 2 * 1.4826)
+    assert seg.auto_threshold(samples, noise_k=2.0, min_threshold=20.0) == 20.0
+    with pytest.raises(ValueError, match="noise_k"):
+        seg.auto_threshold(samples, noise_k=0)
+    with pytest.raises(ValueError, match="empty"):
+        seg.robust_level(np.zeros(0))
+
+
+def test_border_samples_are_the_frame_of_the_image():
+    img = np.arange(12).reshape(3, 4)
+    np.testing.assert_array_equal(np.sort(seg.border_samples(img)), [0, 1, 2, 3, 4, 7, 8, 9, 10, 11])
+
+
+def test_fish_mask_and_contours_keep_every_boundary_pixel():
+    diff = np.zeros((10, 12), np.uint8)
+    diff[2:6, 3:9] = 50
+    mask, _ = seg.fish_mask(diff, 20)
+    assert mask.sum() == 24 * 255
+    contours = seg.find_contours(mask, offset=(100, 200))
+    assert len(contours) == 1
+    pts = contours[0].reshape(-1, 2)
+    assert len(pts) == 2 * (6 - 1) + 2 * (4 - 1)  # CHAIN_APPROX_NONE: every border pixel
+    assert pts[:, 0].min() == 103 and pts[:, 1].max() == 205
+
+
+def test_select_blob_by_area_and_nearest_position():
+    mask = np.zeros((60, 80), np.uint8)
+    mask[10:20, 10:20] = 255  # 100 px^2 at (14.5, 14.5)
+    mask[30:50, 40:60] = 255  # 400 px^2 at (49.5, 39.5)
+    mask[5:7, 70:72] = 255  # speck
+    contours = seg.find_contours(mask)
+    big = seg.select_blob(contours, 50, 1000, mask.shape)
+    assert big and big.area == pytest.approx(400, abs=1) and big.box == (40, 30, 60, 50)
+    np.testing.assert_allclose(big.centroid, (49.5, 39.5), atol=0.1)
+    near = seg.select_blob(contours, 50, 1000, mask.shape, near=(10, 10))
+    assert near.box == (10, 10, 20, 20) and near.candidates == 2
+    none = seg.select_blob(contours, 1000, 5000, mask.shape)
+    assert not none and "no blob" in none.reason
+
+
+def test_select_blob_flags_frame_and_region_edges():
+    mask = np.zeros((40, 40), np.uint8)
+    mask[0:10, 5:20] = 255
+    blob = seg.select_blob(seg.find_contours(mask), 10, 1000, mask.shape)
+    assert blob.touches_edge and not blob.touches_roi
+    mask2 = np.zeros((40, 40), np.uint8)
+    mask2[10:20, 10:20] = 255
+    roi_blob = seg.select_blob(seg.find_contours(mask2[10:30, 10:30], offset=(10, 10)), 10, 1000, mask2.shape, region=(10, 10, 30, 30))
+    assert roi_blob.touches_roi and not roi_blob.touches_edge
+
+
+def test_expand_box_clips_to_the_frame():
+    assert seg.expand_box((10, 10, 20, 20), 5, (100, 100)) == (5, 5, 25, 25)
+    assert seg.expand_box((2, 3, 98, 99), 5.5, (100, 100)) == (0, 0, 100, 100)
+
+
+# ---------------------------------------------------------------------------------- vertices
+
+
+def test_signed_area_of_a_square():
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    assert vx.signed_area(sq) == pytest.approx(1.0)
+    assert vx.signed_area(sq[::-1]) == pytest.approx(-1.0)
+
+
+def test_tip_sharpness_is_highest_at_the_ends_of_an_ellipse():
+    c = ellipse_contour(40, 8, 200)
+    s = vx.tip_sharpness(c, 10)
+    assert {int(np.argmax(s[:100])), int(np.argmax(s[100:])) + 100} == {0, 100}
+    np.testing.assert_allclose(vx.tip_sharpness(c, 10, at=[0, 100]), s[[0, 100]])
+    with pytest.raises(ValueError, match="k must be"):
+        vx.tip_sharpness(c, 100)
+
+
+def test_tip_sharpness_marks_concave_points():
+    # an L shape: the inner corner at index 3 is concave
+    ell = np.array([[0, 0], [4, 0], [4, 2], [2, 2], [2, 4], [0, 4], [0, 2], [0, 1]], float)
+    s = vx.tip_sharpness(ell, 1)
+    assert s[3] < -1.0 and s[1] > -1.0
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.7, math.pi / 2, 2.5])
+@pytest.mark.parametrize("method", ["curvature", "rect"])
+def test_vertex_estimates_find_the_ends_of_an_ellipse(angle, method):
+    c = ellipse_contour(50, 9, 240, centre=(100, 80), angle=angle)
+    pair = vx.estimate_curvature(c) if method == "curvature" else vx.estimate_rect(c)
+    assert pair
+    assert {pair.i, pair.j} == {0, 120}
+
+
+def test_curvature_estimate_holds_in_a_c_bend_where_the_rectangle_fails():
+    # a thin C: the two tips are close together, the long axis of the box runs across the body
+    a = np.linspace(-0.9 * np.pi, 0.9 * np.pi, 120)
+    outer = np.stack([40 * np.cos(a), 40 * np.sin(a)], axis=-1)
+    inner = np.stack([32 * np.cos(a[::-1]), 32 * np.sin(a[::-1])], axis=-1)
+    c = np.concatenate([outer, inner])
+    pair = vx.estimate_curvature(c)
+    tips = {0, 119, 120, 239}
+    assert min(abs(pair.i - t) for t in tips) <= 12 and min(abs(pair.j - t) for t in tips) <= 12
+    assert np.sign(c[pair.i, 1]) != np.sign(c[pair.j, 1])  # one on each end of the C
+    rect = vx.estimate_rect(c)
+    assert min(abs(rect.i - t) for t in tips) > 5 or min(abs(rect.j - t) for t in tips) > 5  # the paper's estimate misses
+
+
+def test_refine_vertex_centres_an_off_centre_estimate_in_the_cap():
+    # a capsule with round caps of radius 5: right cap from (50, 0) over (55, 5) to (50, 10)
+    t = np.linspace(-np.pi / 2, np.pi / 2, 31)
+    cap_r = np.stack([50 + 5 * np.cos(t), 5 + 5 * np.sin(t)], axis=-1)
+    bottom = np.stack([np.linspace(50, 10, 41)[1:-1], np.full(39, 10.0)], axis=-1)
+    cap_l = np.stack([10 - 5 * np.cos(t), 5 - 5 * np.sin(t)], axis=-1)
+    top = np.stack([np.linspace(10, 50, 41)[1:-1], np.zeros(39)], axis=-1)
+    c = np.concatenate([cap_r, bottom, cap_l, top])
+    apex = 15  # (55, 5)
+    for start in (apex - 5, apex + 4):
+        r = vx.refine_vertex(c, start, span=40)
+        assert r.ok and abs(r.index - apex) <= 1
+
+
+def test_refine_vertex_says_why_when_the_sides_never_go_parallel():
+    circle = ellipse_contour(20, 20, 100)
+    r = vx.refine_vertex(circle, 0, span=10)
+    assert not r and "did not refine" in r.reason and r.index == 0
+
+
+def test_centre_between_corners_moves_to_the_middle_of_a_broad_end():
+    c = rect_contour(0, 0, 80, 20)  # the right end x = 80 runs from index 80 (top) to 100 (bottom)
+    assert vx.centre_between_corners(c, 86, window=15, k=4) == 90
+    ellipse = ellipse_contour(50, 9, 240)
+    assert vx.centre_between_corners(ellipse, 0) == 0  # a pointed end stays
+
+
+def test_extreme_point_averages_the_flat_top():
+    c = rect_contour(0, 0, 10, 4)
+    np.testing.assert_allclose(vx.extreme_point(c, 2, (0.0, -1.0), 20), (5.0, 0.0))
+
+
+def test_split_sides_runs_both_sides_from_h_to_t():
+    c = np.arange(20, dtype=float).reshape(10, 2)
+    a, b = vx.split_sides(c, 2, 6)
+    np.testing.assert_array_equal(a[:, 0], [4, 6, 8, 10, 12])
+    np.testing.assert_array_equal(b[:, 0], [4, 2, 0, 18, 16, 14, 12])
+    with pytest.raises(ValueError, match="different"):
+        vx.split_sides(c, 3, 13)
+
+
+# ---------------------------------------------------------------------------------- middle curve
+
+
+def test_fin_filter_drops_a_bump_on_one_side():
+    x = np.arange(0, 41, dtype=float)
+    a = np.stack([x, np.zeros_like(x)], axis=-1)
+    b = np.stack([x, np.full_like(x, 10.0)], axis=-1)
+    b[18:23, 1] = [14, 18, 20, 18, 14]  # a fin sticking out of side B
+    f = mc.fin_filter(a, b)
+    assert not set(range(19, 22)) & set(f.keep_b.tolist())
+    assert f.keep_a.size == 41
+    assert f.nearest_in_b.shape == (41,) and f.nearest_in_a.shape == (41,)
+
+
+def test_middle_curve_of_two_parallel_sides_is_the_centre_line():
+    x = np.arange(0, 41, dtype=float)
+    a = np.stack([x, np.zeros_like(x)], axis=-1)
+    b = np.stack([x, np.full_like(x, 10.0)], axis=-1)
+    a[0] = b[0] = (-5.0, 5.0)
+    a[-1] = b[-1] = (45.0, 5.0)
+    f = mc.fin_filter(a, b)
+    curve = mc.middle_curve(a, b, f, caps=(2, 2, 2, 2), smooth=5)
+    assert curve
+    np.testing.assert_allclose(curve.points[1:-1, 1], 5.0)
+    np.testing.assert_allclose(curve.points[[0, -1]], [(-5, 5), (45, 5)])
+    assert np.all(np.diff(curve.points[:, 0]) > 0)
+    np.testing.assert_allclose(curve.widths, 10.0)
+
+
+def test_middle_curve_says_why_when_the_sides_do_not_match():
+    a = np.array([[0.0, 0.0], [1.0, 0.0]])
+    curve = mc.middle_curve(a, a.copy(), mc.fin_filter(a, a.copy()), caps=(1, 1, 1, 1))
+    assert not curve and "do not match" in curve.reason
+
+
+def test_moving_average_keeps_the_ends():
+    p = np.array([[0, 0], [1, 3], [2, 0], [3, 3], [4, 0]], float)
+    out = mc.moving_average(p, 3)
+    np.testing.assert_allclose(out[:, 0], [0, 1, 2, 3, 4])
+    np.testing.assert_allclose(out[:, 1], [0, 1, 2, 1, 0])
+    with pytest.raises(ValueError, match="window"):
+        mc.moving_average(p, 0)
+
+
+def test_ray_exit_and_end_direction():
+    sq = rect_contour(0, 0, 10, 10)
+    np.testing.assert_allclose(mc.ray_exit((5, 5), (1, 0), sq), (10, 5))
+    np.testing.assert_allclose(mc.ray_exit((5, 5), (0, -2), sq), (5, 0))
+    assert mc.ray_exit((50, 50), (1, 0), sq) is None
+    line = np.array([[0, 0], [1, 0], [2, 0], [3, 1]], float)
+    d = mc.end_direction(line, 1.0)
+    np.testing.assert_allclose(d, np.array([1, 1]) / math.sqrt(2))
+    np.testing.assert_allclose(mc.end_direction(line, 10.0), np.array([3, 1]) / math.sqrt(10))
+
+
+def test_half_level_crossing_finds_the_edge_of_a_ramp():
+    img = np.zeros((5, 20), np.uint8)
+    img[:, :10] = 100
+    img[:, 10] = 50  # edge at x = 10 (half-way between 100 and 0)
+    edge = mc.half_level_crossing(img, (9.0, 2.0), (1.0, 0.0), background=0.0)
+    np.testing.assert_allclose(edge, (10.0, 2.0), atol=1e-6)
+    assert mc.half_level_crossing(img, (1.0, 2.0), (-1.0, 0.0)) is None  # leaves the image
+
+
+# ---------------------------------------------------------------------------------- bones
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.5, math.pi / 2, -math.pi / 2, 3.0])
+def test_fit_bones_of_a_straight_midline_give_its_direction(angle):
+    t = np.linspace(0, 100, 30)
+    mid = np.stack([20 + t * math.cos(angle), 30 + t * math.sin(angle)], axis=-1)
+    angles, joints = bonesm.fit_bones(mid, body.bone_fractions(4))
+    np.testing.assert_allclose(body.wrap_angle(angles - angle), 0.0, atol=1e-9)
+    np.testing.assert_allclose(joints[[0, -1]], mid[[0, -1]], atol=1e-9)
+
+
+def test_fit_chain_recovers_the_angles_of_a_bone_chain():
+    fr = body.bone_fractions(5, [1, 2, 2, 2, 1])
+    angles = np.array([0.2, 0.1, -0.1, -0.3, -0.2])
+    mid = body.midline_from_bone_angles((10, 10), angles, 160, fr, k=401)
+    resampled, fitted = bonesm.fit_chain(mid, fr)
+    np.testing.assert_allclose(fitted, angles, atol=2e-3)
+    np.testing.assert_allclose(resampled, body.resample_by_arc_length(mid, 21), atol=1e-9)
+
+
+def test_fit_bones_checks_samples():
+    with pytest.raises(ValueError, match="samples"):
+        bonesm.fit_bones(np.array([[0, 0], [1, 0]], float), [1.0], samples=1)
+
+
+# ---------------------------------------------------------------------------------- head / tail
+
+
+def test_width_and_motion_evidence():
+    u = np.linspace(0, 1, 11)
+    w = 10 - 8 * u  # wide at the first end
+    # front (u 0.1-0.4): 9.2, 8.4, 7.6, 6.8 -> 8; back (u 0.6-0.9): 5.2, 4.4, 3.6, 2.8 -> 4
+    assert ht.width_evidence(u, w) == pytest.approx((8.0 - 4.0) / (8.0 + 4.0))
+    assert ht.width_evidence(u, w[::-1]) < 0
+    assert ht.width_evidence(np.array([0.5]), np.array([3.0])) == 0.0
+    assert ht.motion_evidence((2, 0), (10, 0), (0, 0), 0.5) == pytest.approx(1.0)
+    assert ht.motion_evidence((0, -2), (10, 0), (0, 0), 0.5) == pytest.approx(0.0)
+    assert ht.motion_evidence((0.1, 0), (10, 0), (0, 0), 0.5) == 0.0
+
+
+def test_head_tail_hysteresis_needs_flip_frames_of_contrary_evidence():
+    h = ht.HeadTail(flip_frames=3, lost_frames=2)
+    u = np.linspace(0, 1, 11)
+    wide_first = 10 - 8 * u
+    wide_second = wide_first[::-1]
+    first, second = np.array([0.0, 0.0]), np.array([100.0, 0.0])
+    o = h.decide(first, second, u, wide_first, (50, 0))
+    assert o.first_is_head and o.by == "evidence"
+    h.remember(first, second)
+    # the width evidence turns against continuity: 2 frames are not enough, the 3rd flips
+    for _ in range(2):
+        o = h.decide(first, second, u, wide_second, (50, 0))
+        assert o.first_is_head and o.by == "continuity"
+        h.remember(first, second)
+    o = h.decide(first, second, u, wide_second, (50, 0))
+    assert not o.first_is_head and o.by == "flip"
+
+
+def test_head_tail_continuity_follows_swapped_vertices_and_forgets_when_lost():
+    h = ht.HeadTail(flip_frames=5, lost_frames=2)
+    u = np.linspace(0, 1, 11)
+    w = 10 - 8 * u
+    h.decide((0, 0), (100, 0), u, w, (50, 0))
+    h.remember((0, 0), (100, 0))
+    o = h.decide((101, 0), (1, 0), u, w[::-1], (51, 0))  # same fish, vertices listed the other way round
+    assert not o.first_is_head and o.by == "continuity"
+    h.lost()
+    h.lost()
+    o = h.decide((101, 0), (1, 0), u, w, (51, 0))
+    assert o.by == "evidence" and o.first_is_head
+
+
+def test_head_tail_checks_parameters():
+    with pytest.raises(ValueError, match="flip_frames"):
+        ht.HeadTail(flip_frames=0)
+    with pytest.raises(ValueError, match="lost_frames"):
+        ht.HeadTail(lost_frames=0)
+
+
+# ---------------------------------------------------------------------------------- confidence
+
+
+def test_ratio_factor_and_combine():
+    assert conf.ratio_factor(100, 100) == 1.0
+    assert conf.ratio_factor(100 * math.e**0.35, 100, 0.35) == pytest.approx(math.exp(-1))
+    assert conf.ratio_factor(5, None) == 1.0
+    assert conf.ratio_factor(0, 10) == 0.0
+    with pytest.raises(ValueError, match="tolerance"):
+        conf.ratio_factor(1, 1, 0)
+    score, why = conf.combine([(0.9, "a"), (0.3, "b"), (1.0, "c")], low=0.5)
+    assert score == pytest.approx(0.27) and why == "b"
+    assert conf.combine([(0.9, "a")], low=0.5) == (0.9, "")
+
+
+def test_running_median():
+    m = conf.RunningMedian(3)
+    assert m.value is None
+    for v in (5, 1, 3, 100):
+        m.add(v)
+    assert m.value == 3.0 and len(m) == 3
+    m.reset()
+    assert m.value is None
