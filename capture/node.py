@@ -10,6 +10,9 @@ Whatever must be lossless is done here, before publishing: the recorder is fed e
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 from capture.source import EndOfStream, SourceError, source_class
 from rig.node import NodeFailure, NodeRuntime, run_node
 
@@ -48,6 +51,34 @@ class CaptureNode:
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
         self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps})
+        if self.config.record.enabled:
+            self.open_recorder()
+
+    def open_recorder(self) -> None:
+        """Start the recorder ([record]); every frame is handed to it before it is published."""
+        from capture.recorder import Recorder, RecorderError
+
+        rec = self.config.record
+        directory = Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
+        try:
+            self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(self.source.shape),
+                                     dtype=self.source.dtype)
+        except RecorderError as exc:
+            raise NodeFailure(f"recorder: {exc}") from None
+        self.runtime.log.info("recording to %s (%s), about %.1f GB per hour", directory, rec.codec, self.recorder.estimate_gb_per_hour)
+        self._record_error_logged = False
+
+    def record(self, captured) -> None:
+        self.recorder.submit(captured)
+        st = self.recorder.stats() if self.runtime.counts["processed"] % 50 == 0 else None
+        if st is not None:
+            self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"],
+                                         "disk_free_mb": round(st["disk_free_mb"] or 0.0, 1)})
+            if st["error"] and not self._record_error_logged:
+                self._record_error_logged = True
+                self.runtime.counts["errors"] += 1
+                self.runtime.log.error("RECORDING STOPPED: %s (the loop goes on; %d frames written)", st["error"], st["written"])
+                self.runtime.figures["record_error"] = st["error"]
 
     def step(self) -> None:
         try:
@@ -62,7 +93,7 @@ class CaptureNode:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
         if self.recorder is not None:
-            self.recorder.submit(captured)
+            self.record(captured)
         pixels = captured.pixels
         t = {"exposure": int(captured.t_exposure_ns), "captured": int(captured.t_captured_ns)}
         self.runtime.publish(
@@ -84,7 +115,10 @@ class CaptureNode:
 
     def close(self) -> None:
         if self.recorder is not None:
-            self.recorder.close()
+            st = self.recorder.close()
+            self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
+                                  st["dropped_frames"][:10] if st["dropped"] else "")
+            self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
             self.recorder = None
         self.source.close()
         self.runtime.close()

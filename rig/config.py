@@ -230,6 +230,12 @@ class Config:
             return sections[name]
         raise AttributeError(name)
 
+    def replace(self, section: str, **changes) -> "Config":
+        """A copy with some keys of one section changed (validated like the file's keys)."""
+        current = dataclasses.asdict(getattr(self, section))
+        built = build_section(section, {**current, **changes}, self.source)
+        return Config({**self._sections, section: built}, self.source)
+
     def section_names(self):
         return list(SECTIONS)
 

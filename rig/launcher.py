@@ -144,6 +144,8 @@ class Launcher:
         self.skipped_nodes = missing
         if "capture" not in self.nodes:
             raise CommandError("the capture node is not available: nothing would produce frames")
+        if config.record.enabled and not config.record.dir:  # the recording goes into the session folder
+            config = self.config = config.replace("record", dir=str(Path(session_dir) / "recording"))
         self.session = SessionRecord(session_dir, config)
         self.session.write_calibration(calibration_of(config))
         self.session_dir = Path(session_dir)
@@ -234,15 +236,15 @@ class Launcher:
         while not all(p.ready for p in self.procs.values()):
             self._read_notifications()
             self._collect(50)
-            for p in self.procs.values():
-                code = p.poll()
-                if code is not None:
-                    raise CommandError(f"node {p.name} exited with status {code} while starting: {p.reason()}")
+            self._supervise()  # a node that fails while starting is restarted with back-off too
+            if self.failed_node:
+                p = self.procs[self.failed_node]
+                raise CommandError(f"node {p.name} exited with status {p.poll()} while starting: {p.reason()}")
             if self._stop.is_set():
                 return
             if time.monotonic() > deadline:
                 late = [p.name for p in self.procs.values() if not p.ready]
-                raise CommandError(f"node(s) {', '.join(late)} not ready after {deadline - time.monotonic() + rig.ready_timeout_s + 30:.0f} s")
+                raise CommandError(f"node(s) {', '.join(late)} not ready after {rig.ready_timeout_s + 30:.0f} s")
         self.camera_started = time.monotonic()
         self.cpu_start = {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
         self.say(f"rig up: {', '.join(self.nodes)} (session {self.session_dir})")

@@ -76,3 +76,41 @@ def test_sigkilled_tracker_is_restarted_and_poses_flow_again(tmp_path):
         launcher.finish(exit_s)
         launcher.close()
     assert "restarting in" in out.text and "is back after" in out.text and "were not processed while it was down" in out.text
+
+
+def test_camera_that_is_missing_then_appears_is_restarted_and_frames_resume(tmp_path):
+    """The camera source disappearing: a clear one-line error, the node restarted with back-off, and the
+    loop resumes once the camera is back (here a video file standing in for the device)."""
+    import cv2
+    import numpy as np
+
+    clip = tmp_path / "camera.avi"
+    config = _load_sim_config(None, {"capture": {"source": "file", "file": str(clip), "loop": True},
+                                     "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.3, "restart_limit": 20,
+                                             "nodes": ["capture", "tracker"]}}, None)
+    out = Quiet()
+    launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=out)
+    runner = None
+    try:
+        # the tracker starts; the capture node fails until the camera appears
+        starter = threading.Thread(target=launcher.start)
+        starter.start()
+        assert wait_for(lambda: "camera: " in out.text and "no such file" in out.text, 60), out.text
+        w = cv2.VideoWriter(str(tmp_path / "tmp.avi"), cv2.VideoWriter_fourcc(*"FFV1"), 30, (160, 120), False)
+        for i in range(30):
+            frame = np.full((120, 160), 200, np.uint8)
+            cv2.circle(frame, (20 + 4 * i, 60), 8, 30, -1)
+            w.write(frame)
+        w.release()
+        os.replace(tmp_path / "tmp.avi", clip)
+        starter.join(120)
+        assert not starter.is_alive() and launcher.camera_started is not None, out.text
+        runner = threading.Thread(target=launcher.run)
+        runner.start()
+        assert wait_for(lambda: launcher.latency.array("tracker").size > 20, 60), out.text
+    finally:
+        launcher.request_stop()
+        if runner is not None:
+            runner.join(10)
+        launcher.finish(launcher.stop())
+        launcher.close()
