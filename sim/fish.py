@@ -82,7 +82,7 @@ def caudal_half_width(s, width: float):
 _S_BODY = np.concatenate([0.2 * (1.0 - np.cos(np.linspace(0.0, 0.5 * np.pi, 14))), np.linspace(0.2, 0.8, 16)[1:]])
 _S_CAUDAL = np.linspace(0.8, 1.0, 9)
 #: body shading: nested outlines (width scale, density added, relative to the body's core density)
-_SHADE = ((1.0, 0.74), (0.5, 0.26))
+_SHADE = ((1.0, 0.8), (0.55, 0.2))
 
 
 def _unit_circle(n):

@@ -151,10 +151,14 @@ class SwimPath:
     -----
     The path is integrated with step :data:`SWIM_DT` from t = 0, in order, and extended in one-second
     chunks when a later time is asked for, so the state at a time never depends on the order of the
-    queries. Times before 0 give the state at 0.
+    queries. Memory stays bounded on long runs: only the last :attr:`KEEP_CHUNKS` seconds are kept,
+    and an earlier time is recomputed from the seed (slow, but the same state). Times before 0 give
+    the state at 0.
     """
 
     CHUNK_S = 1.0
+    STEPS_PER_CHUNK = 100
+    KEEP_CHUNKS = 600  # >= 2
 
     def __init__(self, sim: SimConfig, tank: Tank, seed: int = 1):
         self.sim = sim
@@ -167,21 +171,24 @@ class SwimPath:
                 f"fish_length_px {self.length:g} is too long for a tank of "
                 f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.6 body lengths each way)"
             )
-        self.rng = np.random.default_rng([int(seed), 0x5717])
+        self.seed = int(seed)
+        self.rng = np.random.default_rng([self.seed, 0x5717])
         self.n_turns = 0
         self.n_pauses = 0
         self.n_wall_turns = 0
         #: integration steps at which the hard wall limit had to stop the fish
         self.n_clamped = 0
         self._rest_done = sim.rest_at_s < 0 or sim.rest_s <= 0
-        self._cols: list[list[float]] = [[] for _ in range(7)]
+        self._chunks: dict[int, np.ndarray] = {}
+        self._cur = np.empty((7, self.STEPS_PER_CHUNK))
+        self._n = 0
+        self._replay: SwimPath | None = None
         # initial state: a run starting somewhere inside, facing anywhere
         x = self.rng.uniform(tank.x0 + self.margin, tank.x1 - self.margin)
         y = self.rng.uniform(tank.y0 + self.margin, tank.y1 - self.margin)
         self._s = dict(t=0.0, x=x, y=y, heading=self.rng.uniform(-math.pi, math.pi), speed=0.5 * self._cruise(),
                        activity=1.0, bend=0.0, omega=0.0, mode=RUN)
         self._start_run()
-        self._arrays = None
         self._record()
         self.extend_to(self.CHUNK_S)
 
@@ -301,27 +308,58 @@ class SwimPath:
 
     def _record(self):
         s = self._s
-        for col, key in zip(self._cols, ("x", "y", "heading", "speed", "activity", "bend", "mode")):
-            col.append(float(s[key]))
-        self._arrays = None
+        c, k = divmod(self._n, self.STEPS_PER_CHUNK)
+        self._cur[:, k] = (s["x"], s["y"], s["heading"], s["speed"], s["activity"], s["bend"], s["mode"])
+        self._n += 1
+        if k == self.STEPS_PER_CHUNK - 1:
+            self._chunks[c] = self._cur
+            self._cur = np.empty((7, self.STEPS_PER_CHUNK))
+            while len(self._chunks) > self.KEEP_CHUNKS:
+                del self._chunks[min(self._chunks)]
 
     def extend_to(self, t_s: float):
         """Integrate the path (in whole chunks) until it covers time ``t_s`` (s)."""
         target = math.ceil(max(float(t_s), 0.0) / self.CHUNK_S + 1e-9) * self.CHUNK_S
         n_target = int(round(target / SWIM_DT)) + 1
-        while len(self._cols[0]) < n_target:
+        while self._n < n_target:
             self._step()
             self._record()
 
     @property
     def duration(self) -> float:
         """How far the path has been integrated (s)."""
-        return (len(self._cols[0]) - 1) * SWIM_DT
+        return (self._n - 1) * SWIM_DT
 
-    def _array(self):
-        if self._arrays is None:
-            self._arrays = np.array(self._cols, dtype=float)
-        return self._arrays
+    def _lookup(self, i0: int, i1: int):
+        """Recorded steps i0 .. i1 - 1 (already integrated), or None when some were forgotten."""
+        spc = self.STEPS_PER_CHUNK
+        c0, c1 = i0 // spc, (i1 - 1) // spc
+        parts = []
+        for c in range(c0, c1 + 1):
+            arr = self._cur if c == self._n // spc else self._chunks.get(c)
+            if arr is None:
+                return None
+            parts.append(arr)
+        block = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+        return block[:, i0 - c0 * spc : i1 - c0 * spc]
+
+    def _steps(self, i0: int, i1: int) -> np.ndarray:
+        """Recorded states of integration steps i0 .. i1 - 1, shape (7, i1 - i0)."""
+        spc = self.STEPS_PER_CHUNK
+        if i1 - i0 > spc:
+            return np.concatenate([self._steps(a, min(a + spc, i1)) for a in range(i0, i1, spc)], axis=1)
+        if i1 > self._n:
+            self.extend_to(i1 * SWIM_DT)
+        block = self._lookup(i0, i1)
+        if block is None:  # forgotten: replay the path from the seed
+            if self._replay is not None:
+                block = self._replay._lookup(i0, i1) if i1 <= self._replay._n else None
+            if block is None:
+                if self._replay is None or self._replay._n > i0:
+                    self._replay = SwimPath(self.sim, self.tank, self.seed)
+                self._replay.extend_to(i1 * SWIM_DT)
+                block = self._replay._lookup(i0, i1)
+        return block
 
     def state_at(self, t_s: float) -> SwimState:
         """The state at time ``t_s`` (s), interpolated linearly between integration steps."""
@@ -329,22 +367,18 @@ class SwimPath:
         if not math.isfinite(t):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
         t = max(t, 0.0)
-        if t > self.duration:
-            self.extend_to(t)
-        a = self._array()
         u = t / SWIM_DT
-        i = min(int(u), a.shape[1] - 2)
+        i = int(u)
         w = u - i
-        v = a[:, i] * (1.0 - w) + a[:, i + 1] * w
-        mode = int(a[6, i] if w < 0.5 else a[6, i + 1])
+        a = self._steps(i, i + 2)
+        v = a[:, 0] * (1.0 - w) + a[:, 1] * w
+        mode = int(a[6, 0] if w < 0.5 else a[6, 1])
         return SwimState(t, float(v[0]), float(v[1]), float(v[2]), float(v[3]), float(v[4]), float(v[5]), mode)
 
     def modes(self, t0: float, t1: float) -> np.ndarray:
         """Bout kinds at every integration step in [t0, t1] (for tests and summaries)."""
-        self.extend_to(t1)
-        a = self._array()
         i0, i1 = int(max(t0, 0) / SWIM_DT), int(t1 / SWIM_DT) + 1
-        return a[6, i0:i1].astype(int)
+        return self._steps(i0, i1)[6].astype(int)
 
 
 class DriftPath:

@@ -129,3 +129,15 @@ def test_shifted_state():
     m = s.shifted(0.25, -0.5)
     assert (m.x - s.x, m.y - s.y) == pytest.approx((0.25, -0.5))
     assert dataclasses.replace(m, x=s.x, y=s.y) == s
+
+
+def test_long_runs_keep_bounded_memory_and_replay_forgotten_times(monkeypatch):
+    monkeypatch.setattr(SwimPath, "KEEP_CHUNKS", 3)
+    path = SwimPath(SimConfig(), tank(), seed=9)
+    early = path.state_at(1.234)
+    late = path.state_at(20.5)
+    assert len(path._chunks) <= 3
+    assert path.state_at(1.234) == early  # recomputed from the seed
+    fresh = SwimPath(SimConfig(), tank(), seed=9)
+    assert fresh.state_at(20.5) == late
+    assert len(path.modes(0.0, 25.0)) == 2501
