@@ -508,9 +508,10 @@ def _open_serial(port: str, baud: int):
 class TriggerBox:
     """The trigger box on a serial port: set the rate, start, stop, and log pulses and edges.
 
-    One I/O thread owns the port: it reads lines, sends ``PING`` every ``ping_interval_s`` for the clock
-    fit, and, when the port goes away, reopens it with exponential back-off and restores the wanted state
-    (rate, running) in a new epoch.
+    One I/O thread owns the port: it sends ``HELLO`` until the box answers (an Arduino Uno reboots when
+    its port opens, for about 1.5 s), then ``PING`` every ``ping_interval_s`` for the clock fit; when the
+    port goes away it reopens it with exponential back-off and restores the wanted state (rate, running)
+    in a new epoch.
 
     Parameters
     ----------
@@ -533,7 +534,7 @@ class TriggerBox:
     """
 
     def __init__(self, port: str, baud: int = 115200, *, ping_interval_s: float = 0.05, sync_pings: int = 8,
-                 reconnect: bool = True, backoff_s: tuple = (0.05, 2.0), reply_timeout_s: float = 3.0,
+                 reconnect: bool = True, backoff_s: tuple = (0.05, 2.0), reply_timeout_s: float = 4.0,
                  clock_window: int = 200, serial_factory=None):
         if not port:
             raise ValueError("port: expected a serial device path")
@@ -567,6 +568,8 @@ class TriggerBox:
         self._stop_thread = threading.Event()
         self._write_lock = threading.Lock()
         self._pings: dict = {}
+        self._hello_conn = -1
+        self.hello_interval_s = 0.25
         self._old_fits: dict = {}
         self._conn = 0
         self._start_lock = threading.Lock()
@@ -723,16 +726,22 @@ class TriggerBox:
                 pass
 
     def _run(self) -> None:
-        next_ping = 0.0
+        next_ping = next_hello = 0.0
         while not self._stop_thread.is_set():
             if not self._connected.is_set():
                 if not self.reconnect:
                     return
                 self._reconnect_loop()
                 next_ping = 0.0
+                next_hello = time.monotonic() + self.hello_interval_s
                 continue
             now = time.monotonic()
-            if now >= next_ping:
+            if self._hello_conn != self._conn:
+                # a board that resets when the port opens (Arduino Uno) misses the first HELLO: ask again
+                if now >= next_hello:
+                    self._send("HELLO")
+                    next_hello = now + self.hello_interval_s
+            elif now >= next_ping:
                 self._ping()
                 next_ping = now + (self.ping_interval_s if self._epoch_pongs >= self.sync_pings else 0.005)
             try:
@@ -797,6 +806,7 @@ class TriggerBox:
             if f and f[0] != str(PROTOCOL_VERSION):
                 self.error = f"protocol version {f[0]}, expected {PROTOCOL_VERSION}"
                 log.error("trigger box %s: %s", self.port, self.error)
+            self._hello_conn = self._conn
             self._hello.set()
         elif k == "OK" and f:
             if f[0] == "START":

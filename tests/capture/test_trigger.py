@@ -352,3 +352,23 @@ def test_trigger_for_config():
         src.close()
     finally:
         sim.close()
+
+
+def test_hello_is_repeated_for_a_board_that_reboots_on_open(simbox):
+    sim = simbox(rate_hz=100.0)
+    real, ignored = sim._command, []
+
+    def booting(line):  # the first two HELLOs arrive while the board is still in its bootloader
+        if line == "HELLO" and len(ignored) < 2:
+            ignored.append(line)
+            return
+        real(line)
+
+    sim._command = booting
+    box = TriggerBox(sim.port)
+    box.open()
+    try:
+        assert box.version == "1 sim-1.0" and len(ignored) == 2
+        assert sim.commands.count("HELLO") == 3
+    finally:
+        box.close()
