@@ -1,0 +1,192 @@
+"""``vfish track``, ``vfish eval`` and ``vfish bench track`` end to end on small files."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from rig import body
+from rig.config import FishConfig
+from rig.poses import Pose, PosesWriter, read_poses
+from tests.tracker import shapes
+from tracker import bench, cli, evaluate, video
+
+
+def fish_frames(n=30, h=120, w=160, step=1.0):
+    """Frames of a fish swimming to the right (``step`` px a frame), and its true snout x per frame."""
+    frames, snouts = [], []
+    for i in range(n):
+        img = shapes.add_noise(shapes.blank(h, w), 2.0, seed=i)
+        shapes.tapered_fish(img, (20 + step * i, 60), 0.0, 80, head_radius=7)
+        frames.append(img)
+        snouts.append(20 + step * i - 7)
+    return frames, snouts
+
+
+def write_video(path, frames, fourcc="FFV1", fps=50.0):
+    h, w = frames[0].shape
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (w, h), False)
+    assert wr.isOpened()
+    for f in frames:
+        wr.write(f)
+    wr.release()
+
+
+def test_track_a_video_writes_poses_sidecar_and_preview(tmp_path, capsys):
+    frames, snouts = fish_frames(w=320, step=6.0)
+    clip = tmp_path / "clip.mkv"
+    write_video(clip, frames)
+    out = tmp_path / "poses.csv"
+    rc = cli.track_main([str(clip), "-o", str(out), "--bones", "6", "--preview", str(tmp_path / "ov.mp4"), "--no-progress"])
+    assert rc == 0
+    table = read_poses(out)
+    assert len(table) == 30 and table.n_bones == 6
+    assert table.found.all()
+    np.testing.assert_allclose(table.head[:, 0], snouts, atol=1.5)  # lossless video: the snout tip every frame
+    np.testing.assert_allclose(table.t_s, np.arange(30) / 50.0, atol=1e-6)
+    side = json.loads((tmp_path / "poses.json").read_text())
+    assert side["fps"] == 50.0 and side["n_bones"] == 6 and side["failed_frames"] == [] and side["frames"] == 30
+    assert side["tracker"]["polarity"] == "dark"
+    cap = cv2.VideoCapture(str(tmp_path / "ov.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 30
+    assert "fish found in 30" in capsys.readouterr().out
+
+
+def test_track_an_image_folder_takes_one_channel(tmp_path):
+    frames, snouts = fish_frames(8, w=240, step=15.0)  # moves more than its length: the background is learned
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        cv2.imwrite(str(folder / f"f{i:03d}.png"), cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))  # grey stored as 3 channels
+    out = tmp_path / "p.csv"
+    assert cli.track_main([str(folder), "-o", str(out), "--no-progress", "--fps", "10"]) == 0
+    table = read_poses(out)
+    assert table.found.all()
+    np.testing.assert_allclose(table.head[:, 0], snouts, atol=1.5)
+    np.testing.assert_allclose(table.t_s, np.arange(8) / 10.0)
+
+
+def test_track_a_truncated_file_tracks_what_it_can_and_names_the_failed_frames(tmp_path, capsys):
+    frames, _ = fish_frames(30, w=320, step=6.0)
+    clip = tmp_path / "clip.avi"
+    write_video(clip, frames, "MJPG")
+    data = clip.read_bytes()
+    bad = tmp_path / "truncated.avi"
+    bad.write_bytes(data[: int(len(data) * 0.6)])
+    out = tmp_path / "p.csv"
+    rc = cli.track_main([str(bad), "-o", str(out), "--no-progress"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    table = read_poses(out)
+    assert len(table) == 30
+    side = json.loads((tmp_path / "p.json").read_text())
+    failed = side["failed_frames"]
+    assert failed and failed == list(range(failed[0], 30))
+    assert table.found[: failed[0]].all() and not table.found[failed[0]:].any()
+    assert f"{len(failed)} frames failed to decode: {failed[0]}-29" in err
+
+
+def test_track_refuses_a_missing_file(tmp_path):
+    with pytest.raises(video.VideoError, match="no such file"):
+        cli.track_main([str(tmp_path / "nope.mkv"), "-o", str(tmp_path / "p.csv"), "--no-progress"])
+
+
+def test_frame_reader_patterns_and_ranges(tmp_path):
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"img_{i:02d}.png"), np.full((4, 5), 10 * i, np.uint8))
+    reads = list(video.FrameReader(str(tmp_path / "img_*.png")))
+    assert [r.index for r in reads] == [0, 1, 2] and reads[2].pixels[0, 0] == 20
+    with pytest.raises(video.VideoError, match="no file matches"):
+        video.FrameReader(str(tmp_path / "none_*.png"))
+    assert video.ranges([1, 2, 3, 7, 9, 10]) == "1-3, 7, 9-10"
+    assert video.to_grey(np.zeros((2, 3, 3), np.uint16)).shape == (2, 3)
+
+
+def _write_truth(path, poses, n_bones, sidecar=None):
+    with PosesWriter(path, n_bones, sidecar or {"source": "sim", "seed": 7, "noise_sigma": 4.0}) as w:
+        for i, p in enumerate(poses):
+            w.write(i, i / 100.0, p)
+
+
+def _pose(mid, fractions):
+    bones = body.bone_angles_from_midline(mid, fractions)
+    return Pose(True, 1.0, "", mid[0], mid[-1], body.heading_from_bones(bones), mid, bones,
+                float(body.cumulative_arc_length(mid)[-1]), 100.0)
+
+
+def test_eval_reports_errors_flips_and_difficulty(tmp_path, capsys):
+    fr = FishConfig().fractions
+    truth, tracked = [], []
+    for i in range(10):
+        mid = np.stack([np.linspace(10, 110, 21) + i, np.full(21, 50.0)], axis=-1)
+        truth.append(_pose(mid, fr))
+        if i == 3:
+            tracked.append(Pose.lost("test"))
+        elif i == 5:
+            tracked.append(_pose(mid[::-1].copy(), fr))  # head and tail swapped
+        else:
+            tracked.append(_pose(mid + (0.0, 1.0), fr))  # 1 px off everywhere
+    _write_truth(tmp_path / "truth.csv", truth, 8)
+    _write_truth(tmp_path / "poses.csv", tracked, 8, {"source": "track"})
+    rc = evaluate.main([str(tmp_path / "poses.csv"), str(tmp_path / "truth.csv"), "-o", str(tmp_path / "r.json")])
+    assert rc == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert r["detection_rate"] == pytest.approx(0.9)
+    assert r["flip_frames"] == 1 and r["flip_events"] == 1
+    assert r["midline_px_unflipped"]["mean"] == pytest.approx(1.0, abs=1e-3)
+    assert r["head_px"]["p50"] == pytest.approx(1.0, abs=1e-3)
+    assert r["bone_deg"]["p50"] == pytest.approx(0.0, abs=1e-2)
+    assert r["midline_pct"]["p50"] == pytest.approx(1.0, abs=1e-2)  # 1 px of a 100 px fish
+    assert r["difficulty"]["seed"] == 7 and r["difficulty"]["noise_sigma"] == 4.0
+    assert r["per_frame"]["missed"] == [3]
+    text = capsys.readouterr().out
+    assert "head/tail flips: 1 frames in 1 events" in text and "seed=7" in text
+
+
+def test_eval_refuses_a_different_number_of_bones(tmp_path):
+    mid = np.stack([np.linspace(10, 110, 21), np.full(21, 50.0)], axis=-1)
+    _write_truth(tmp_path / "truth.csv", [_pose(mid, FishConfig().fractions)], 8)
+    _write_truth(tmp_path / "poses.csv", [_pose(mid, body.bone_fractions(6))], 6)
+    with pytest.raises(evaluate.EvalError, match="N = 6 .* N = 8"):
+        evaluate.main([str(tmp_path / "poses.csv"), str(tmp_path / "truth.csv")])
+
+
+def test_table_from_poses_round_trips_through_evaluate():
+    fr = FishConfig().fractions
+    mid = np.stack([np.linspace(0, 100, 21), np.linspace(0, 50, 21)], axis=-1)
+    poses = [_pose(mid, fr), Pose.lost("x")]
+    tab = evaluate.table_from_poses(poses, 8, {"seed": 1}, frames=[4, 5])
+    assert list(tab.frame) == [4, 5] and tab.found.tolist() == [True, False]
+    r = evaluate.evaluate(tab, evaluate.table_from_poses([poses[0], poses[0]], 8, frames=[4, 5]))
+    assert r["detection_rate"] == 0.5 and r["midline_px"]["max"] == pytest.approx(0.0)
+
+
+def test_bench_track_writes_the_report_shape(tmp_path, monkeypatch):
+    frames, _ = fish_frames(12)
+    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    out = tmp_path / "bench.json"
+    assert bench.main(["--frames", "12", "--size", "160x120", "-o", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["bench"] == "track"
+    assert {"tracker", "floor", "segment", "bones"} <= set(r["figures"])
+    assert r["figures"]["tracker"]["n"] == 12 and r["figures"]["tracker"]["unit"] == "ms"
+    assert r["counts"]["frames"] == 12 and 0.0 <= r["counts"]["fallback_share"] <= 1.0
+    assert "tracker/floor" in r["ratios"]
+    assert r["params"]["threads"] == 1 and r["params"]["width"] == 160
+
+
+def test_bench_hand_built_frames_without_sim(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_sim(name, *args, **kwargs):
+        if name == "sim" or name.startswith("sim."):
+            raise ImportError("no sim here")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_sim)
+    frames, source = bench.synthetic_frames(3, 160, 120)
+    assert source == "hand-built" and len(frames) == 3 and frames[0].shape == (120, 160)
+    assert frames[0].min() < 120  # a dark fish is in it
