@@ -490,7 +490,10 @@ class PulsePairer:
 
 @dataclass
 class Edge:
-    """An input edge the box reported (photodiode on channel 0)."""
+    """An input edge the box reported (photodiode on channel 0, aux on 1; level 1 rising, 0 falling).
+
+    ``t_ns`` is its CLOCK_MONOTONIC time through the clock fit when it arrived (0 without a fit yet).
+    """
 
     channel: int
     level: int
@@ -624,10 +627,7 @@ class TriggerBox:
     def close(self) -> None:
         """Stop pulses if running, end the I/O thread and close the port."""
         if self._want_running and self._connected.is_set():
-            try:
-                self.stop()
-            except TriggerError:
-                pass
+            self.stop()
         self._stop_thread.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(2.0)
@@ -800,7 +800,9 @@ class TriggerBox:
                 self._epoch_pongs += 1
                 self._maybe_start()
         elif k == "E":
-            self.edges.append(Edge(int(f[0]), int(f[1]), int(f[2]), self.pulses.epoch))
+            fit = self.clock.result
+            box_us = int(f[2])
+            self.edges.append(Edge(int(f[0]), int(f[1]), box_us, self.pulses.epoch, fit.to_ns(box_us) if fit else 0))
         elif k == "VFT":
             self.version = " ".join(f)
             if f and f[0] != str(PROTOCOL_VERSION):

@@ -75,6 +75,8 @@ def test_every_frame_bit_exact_with_timestamps(tmp_path, codec, dtype):
     assert (stats["written"], stats["dropped"], stats["segments"], stats["error"]) == (30, 0, 1, "")
     assert rec.segments == [tmp_path / f"video_0000.{'mkv' if codec == 'ffv1' else 'raw'}"]
     assert_recording_exact(rec, frames)
+    assert (tmp_path / "video_0000.csv").read_text().startswith(CSV_HEADER)
+    assert CSV_HEADER == "frame,trigger,t_exposure_ns,t_captured_ns\n"  # ARCHITECTURE.md, Files
     assert stats["bytes"] == sum(p.stat().st_size for p in tmp_path.iterdir())
 
 

@@ -1,6 +1,5 @@
 """The trigger box host side: protocol, clock fit, pulse log, pairing, and the whole path through the sim box."""
 
-import threading
 import time
 
 import numpy as np
@@ -320,6 +319,7 @@ def test_input_edges_are_reported_with_box_time(simbox):
         while not box.edges and time.monotonic() < deadline:
             time.sleep(0.005)
         assert [(e.channel, e.level, e.box_us) for e in box.edges] == [(0, 1, box_us)]
+        assert abs(box.edges[0].t_ns - sim.host_ns(box_us)) <= box.fit().bound_ns + 2_000
     finally:
         box.close()
 
