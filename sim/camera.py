@@ -32,7 +32,7 @@ from rig.config import FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
 from sim.config import SimConfig
-from sim.swim import DriftPath, SwimPath, SwimState, Tank, make_wave, wave_travelling_index
+from sim.swim import SWIM_DT, DriftPath, SwimPath, SwimState, Tank, make_wave, wave_travelling_index
 
 #: extra rows and columns of the noise bank beyond the frame: 64 x 64 distinct windows
 NOISE_BANK_PAD = 64
@@ -385,7 +385,7 @@ class SimCamera:
             "wave_model": {k: (list(v) if isinstance(v, tuple) else v) for k, v in wave.items()},
             "tank_px": self.tank.as_list(),
             "pectoral_hz": fishmod.PECTORAL_HZ,
-            "swim_dt_s": 0.01,
+            "swim_dt_s": SWIM_DT,
             "noise_bank": {"pad": NOISE_BANK_PAD, "offset": self._noise_offset},
             "antialias": "exact pixel coverage (sim.raster), then Gaussian blur",
         }
