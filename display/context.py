@@ -62,6 +62,7 @@ class Surface:
         self._window = window
         self._glfw = glfw
         self._owned = list(owned)
+        self._readback = None
         self._closed = False
 
     def swap(self) -> int:
@@ -104,7 +105,17 @@ class Surface:
             RGB, row 0 at the top (image coordinates).
         """
         w, h = self.size
-        data = self.fbo.read(viewport=(0, 0, w, h), components=3, alignment=1)
+        source = self.fbo
+        if self._window is not None:
+            # the window's own framebuffer cannot be read directly (glReadBuffer of an attachment):
+            # blit it into an offscreen one first
+            if self._readback is None:
+                color = self.ctx.renderbuffer((w, h), components=4)
+                self._readback = self.ctx.framebuffer(color_attachments=[color])
+                self._owned += [color, self._readback]
+            self.ctx.copy_framebuffer(self._readback, self.fbo)
+            source = self._readback
+        data = source.read(viewport=(0, 0, w, h), components=3, alignment=1)
         return np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
 
     def close(self) -> None:
@@ -150,6 +161,17 @@ def _headless(size) -> Surface:
     return Surface(ctx, fbo, size, "headless", owned=[color, depth, fbo])
 
 
+def _glfw_error(glfw) -> str:
+    """The description of glfw's last error, one line ('' if none)."""
+    try:
+        _, desc = glfw.get_error()
+    except Exception:  # an older glfw binding without get_error
+        return ""
+    if isinstance(desc, bytes):
+        desc = desc.decode("utf-8", "replace")
+    return (desc or "").strip().splitlines()[0] if desc else ""
+
+
 def _escape_closes(window, key, scancode, action, mods):
     import glfw
 
@@ -166,7 +188,8 @@ def _window(size, monitor, vsync, fullscreen) -> Surface:
         raise DisplayError("no display: neither DISPLAY nor WAYLAND_DISPLAY is set (use mode = \"headless\")")
     glfw.ERROR_REPORTING = "ignore"
     if not glfw.init():
-        raise DisplayError("no display: glfw could not initialise (is an X or Wayland session running?)")
+        reason = _glfw_error(glfw) or "is an X or Wayland session running?"
+        raise DisplayError(f"no display: glfw could not initialise ({reason})")
     try:
         monitors = glfw.get_monitors() or []
         if fullscreen:
@@ -187,7 +210,8 @@ def _window(size, monitor, vsync, fullscreen) -> Surface:
         glfw.window_hint(glfw.DOUBLEBUFFER, True)
         window = glfw.create_window(width, height, "vfish display", mon, None)
         if not window:
-            raise DisplayError("no GL: glfw could not open an OpenGL 4.2 core window")
+            reason = _glfw_error(glfw)
+            raise DisplayError("no GL: glfw could not open an OpenGL 4.2 core window" + (f" ({reason})" if reason else ""))
         glfw.make_context_current(window)
         glfw.swap_interval(1 if vsync else 0)
         glfw.set_input_mode(window, glfw.CURSOR, glfw.CURSOR_HIDDEN)

@@ -88,3 +88,74 @@ def test_cli_without_gl_prints_one_line_and_exits_2(tmp_path):
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert lines == [lines[-1]] and lines[-1].startswith("vfish render: no GL: "), proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+WINDOW_SCRIPT = r"""
+import json, sys
+import numpy as np
+from display.config import DisplayConfig
+from display.context import create_surface
+from display.scene import FishScene
+from display.timing import RefreshClock
+from rig.config import FishConfig
+
+surface = create_surface("window", size=(320, 180), monitor=0, vsync=True, fullscreen=True)
+scene = FishScene(surface, DisplayConfig(width_mm=100.0, height_mm=56.25), FishConfig())
+clock = RefreshClock(60.0)
+stamps = []
+for i in range(5):
+    scene.draw({"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "bends": [0.1 * i] * 7})
+    picture = surface.read_rgb()  # the back buffer, before the swap
+    stamps.append(surface.swap())
+    clock.on_swap(stamps[-1])
+error = surface.ctx.error
+scene.release()
+surface.close()
+try:
+    create_surface("window", monitor=5)
+    other = ""
+except Exception as exc:
+    other = f"{type(exc).__name__}: {exc}"
+print(json.dumps({"size": list(surface.size), "error": error, "stamps": stamps, "refresh": clock.refresh,
+                  "fish_pixels": int((np.abs(picture.astype(int) - picture[0, 0]).max(axis=2) > 10).sum()),
+                  "bad_monitor": other}))
+"""
+
+
+@pytest.fixture
+def xvfb_display(tmp_path):
+    """A virtual X server (Xvfb) for the window path; skips where there is none."""
+    import shutil
+
+    if not shutil.which("Xvfb"):
+        pytest.skip("Xvfb is not installed: the window mode cannot be tried here")
+    for n in range(140, 160):
+        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+            break
+    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1280x720x24", "-nolisten", "tcp", "-noreset"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20.0
+        while not os.path.exists(f"/tmp/.X11-unix/X{n}"):  # wait on the server's socket, not a fixed time
+            if proc.poll() is not None or time.monotonic() > deadline:
+                pytest.skip("Xvfb did not start")
+            time.sleep(0.05)
+        yield f":{n}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_window_mode_on_a_virtual_x_server(xvfb_display):
+    import json
+
+    env = dict(os.environ, DISPLAY=xvfb_display, LP_NUM_THREADS="1")
+    env.pop("WAYLAND_DISPLAY", None)
+    proc = subprocess.run([sys.executable, "-c", WINDOW_SCRIPT], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["size"] == [1280, 720]  # fullscreen takes the monitor's own mode
+    assert out["error"] == "GL_NO_ERROR"
+    assert out["fish_pixels"] > 1000
+    assert all(b > a for a, b in zip(out["stamps"], out["stamps"][1:]))  # monotonic t.shown
+    assert out["refresh"] >= 5
+    assert out["bad_monitor"] == "DisplayError: monitor 5: not connected (1 monitor(s) found)"
