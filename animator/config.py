@@ -53,6 +53,9 @@ class AnimatorConfig:
         default=0.35, metadata=_meta("straight runs: max deviation of the heading from the run's mean (rad)", min=0.0, max=3.2)
     )
     run_min_beats: float = field(default=2.0, metadata=_meta("straight runs: min length in tail beats", min=1.0, max=1000.0))
+    run_min_amplitude_bl: float = field(
+        default=0.02, metadata=_meta("straight runs: min tail-beat amplitude (body lengths); weaker runs are rests or glides", min=0.0, max=1.0)
+    )
     min_confidence: float = field(default=0.5, metadata=_meta("poses below this confidence are ignored", min=0.0, max=1.0))
     stride_bl: float = field(
         default=0.0,

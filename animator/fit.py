@@ -92,24 +92,51 @@ class LearnData:
         return int(np.unique(self.beat).size)
 
 
-def _rough_frequency(t, bones, valid):
-    """Rough tail-beat frequency (Hz) from the body's bend (last bone minus first), or NaN."""
-    sig = np.angle(np.exp(1j * (bones[:, -1] - bones[:, 0])))
+#: hysteresis of the tail's zero crossings, a fraction of the beat amplitude of all runs together
+HYSTERESIS = 0.25
+
+
+def rough_frequency(t, bones, valid, f_min=0.5):
+    """Rough tail-beat frequency (Hz) from the spectrum of the tail's bend, or NaN.
+
+    The signal is the last bend minus the first (rad): the beat is strongest at the tail, while a turn's
+    C-bend of about uniform curvature adds the same to both and cancels. Every valid stretch of at
+    least 16 frames is detrended and Hann-windowed, the power spectra are summed and weighted by
+    frequency (the spectrum of a half derivative, against what slow drifts remain, without lifting
+    white pose noise as much as a full derivative would), and the peak above ``f_min`` (and below
+    fps / 2.5) is the beat.
+
+    Parameters
+    ----------
+    t : ndarray (F,)
+        Times (s).
+    bones : ndarray (F, N)
+        Bone angles (rad).
+    valid : ndarray (F,) bool
+    f_min : float
+        Lowest frequency considered (Hz).
+    """
+    if bones.shape[1] < 3:
+        return float("nan")
+    bends = np.angle(np.exp(1j * np.diff(bones, axis=1)))
+    sig = bends[:, -1] - bends[:, 0]  # a C-bend of uniform curvature (a turn) cancels
+    fps = 1.0 / float(np.median(np.diff(t)))
+    nfft = 8192
+    freqs = np.fft.rfftfreq(nfft, 1.0 / fps)
+    power = np.zeros(freqs.size)
     edges = np.flatnonzero(np.diff(np.concatenate(([0], valid.astype(int), [0]))))
-    phases = []
     for a, b in zip(edges[::2], edges[1::2]):
-        if b - a < 8:
+        if b - a < 16:
             continue
-        y = sig[a:b] - np.median(sig[a:b])
-        bp = beat_phase(t[a:b], y)
-        if bp:
-            phases.append(bp)
-    if not phases:
+        x = sig[a:b]
+        k = np.arange(x.size)
+        x = (x - np.polyval(np.polyfit(k, x, 1), k)) * np.hanning(x.size)
+        power += np.abs(np.fft.rfft(x, n=max(nfft, x.size))[: freqs.size]) ** 2
+    band = (freqs >= f_min) & (freqs <= fps / 2.5)
+    weighted = power * freqs
+    if not weighted[band].max(initial=0.0) > 1e-12:
         return float("nan")
-    try:
-        return pooled_frequency(phases)
-    except ValueError:
-        return float("nan")
+    return float(freqs[band][np.argmax(weighted[band])])
 
 
 def extract(table, cfg) -> LearnData:
@@ -139,9 +166,20 @@ def extract(table, cfg) -> LearnData:
     seglen = np.linalg.norm(np.diff(table.midline, axis=1), axis=2).sum(axis=1)
     length_px = float(np.median(seglen[valid]))
     fps = 1.0 / float(np.median(np.diff(t)))
-    f0 = _rough_frequency(t, table.bones, valid)
+    f0 = rough_frequency(t, table.bones, valid, f_min=cfg.min_freq_hz)
     if not np.isfinite(f0) or f0 <= 0:
-        return LearnData(reason="no tail beats found (the body bend never crosses zero with hysteresis)")
+        return LearnData(reason="no tail beats found (the tail's bend does not change)")
+    data = _extract_at(table, cfg, t, valid, length_px, fps, f0)
+    if data and abs(data.freq_hz - f0) > 0.15 * f0:
+        # the spectrum's peak was off (a harmonic, a short clip): once more at the runs' frequency
+        again = _extract_at(table, cfg, t, valid, length_px, fps, data.freq_hz)
+        if again:
+            data = again
+    return data
+
+
+def _extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
+    """:func:`extract` for a given rough beat frequency f0 (Hz): sets the run length and the windows."""
     frames_per_beat = fps / f0
     runs = find_straight_runs(
         table.head,
@@ -155,8 +193,7 @@ def extract(table, cfg) -> LearnData:
     )
     if not runs:
         return LearnData(reason=f"no straight runs (residual {cfg.run_residual_bl} BL, {cfg.run_min_beats} beats, distance {cfg.run_min_distance_bl} BL)", length_px=length_px, fps=fps)
-    parts, phases, kept = [], [], []
-    dist = dur = 0.0
+    frames = []
     for run in runs:
         sl = slice(run.start, run.stop)
         head, mid, tt = table.head[sl], table.midline[sl], t[sl]
@@ -169,13 +206,25 @@ def extract(table, cfg) -> LearnData:
         else:
             origin, axis = run_axis(head, mid, travelled=run.distance > 0.5 * length_px)
             y = to_body_frame(mid, origin, axis, length_px)
-        y = y - y.mean(axis=0)
-        bp = beat_phase(tt, y[:, -1])
+        frames.append((run, head, tt, y - y.mean(axis=0)))
+    if not frames:
+        return LearnData(reason=f"{len(runs)} straight runs, all shorter than a beat", runs=runs, length_px=length_px, fps=fps)
+    # one hysteresis for all runs, from the beat amplitude of all of them: a run without beats (a
+    # rest, a glide) finds no crossings in its noise, and one with weak beats is left out
+    tails = np.concatenate([np.abs(y[:, -1]) for _, _, _, y in frames])
+    amp = float(np.percentile(tails, 95))
+    hyst = HYSTERESIS * amp
+    parts, phases, kept = [], [], []
+    dist = dur = 0.0
+    for run, head, tt, y in frames:
+        if np.percentile(np.abs(y[:, -1]), 90) < max(2 * hyst, cfg.run_min_amplitude_bl):
+            continue
+        bp = beat_phase(tt, y[:, -1], hysteresis=hyst)
         if not bp:
             continue
         inside = np.isfinite(bp.phase)
         y = y - y[inside].mean(axis=0)  # static bend over the beats, not the partial ends
-        bp = beat_phase(tt, y[:, -1])
+        bp = beat_phase(tt, y[:, -1], hysteresis=hyst)
         if not bp or (bp.crossing_t.size - 1) / 2 < cfg.run_min_beats * 0.5:
             continue
         inside = np.isfinite(bp.phase)
@@ -185,7 +234,7 @@ def extract(table, cfg) -> LearnData:
         dist += float(np.linalg.norm(head[-1] - head[0]))
         dur += float(tt[-1] - tt[0])
     if not kept:
-        return LearnData(reason=f"{len(runs)} straight runs, none with whole tail beats", runs=runs, length_px=length_px, fps=fps)
+        return LearnData(reason=f"{len(runs)} straight runs, none with whole tail beats of at least {cfg.run_min_amplitude_bl} BL", runs=runs, length_px=length_px, fps=fps)
     freq = pooled_frequency(phases)
     lat, ph, beat, ts, rid = [], [], [], [], []
     offset = 0

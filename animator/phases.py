@@ -112,7 +112,7 @@ def _extreme_time(t, y, t0, t1):
     return float(np.clip(t[k], t0, t1))
 
 
-def beat_phase(t, y_tail, hysteresis_frac=0.25) -> BeatPhase:
+def beat_phase(t, y_tail, hysteresis_frac=0.25, hysteresis=None) -> BeatPhase:
     """Beat phase of a run from its tail-tip lateral displacement.
 
     Parameters
@@ -123,6 +123,9 @@ def beat_phase(t, y_tail, hysteresis_frac=0.25) -> BeatPhase:
         Tail-tip lateral displacement (body lengths), mean removed.
     hysteresis_frac : float
         Hysteresis as a fraction of the 90th percentile of |y_tail|.
+    hysteresis : float, optional
+        Absolute hysteresis (body lengths) instead, e.g. from the amplitude of all runs together, so
+        that a run without beats (a rest) finds no crossings in its noise.
 
     Returns
     -------
@@ -136,7 +139,7 @@ def beat_phase(t, y_tail, hysteresis_frac=0.25) -> BeatPhase:
     amp = float(np.percentile(np.abs(y), 90))
     if not amp > 0:
         return BeatPhase(nan, reason="the tail does not move")
-    times, dirs = zero_crossings(t, y, hysteresis_frac * amp)
+    times, dirs = zero_crossings(t, y, hysteresis_frac * amp if hysteresis is None else float(hysteresis))
     if times.size < 3:
         return BeatPhase(nan, reason=f"only {times.size} tail zero crossings")
     k0 = 0 if dirs[0] > 0 else 1

@@ -138,3 +138,28 @@ def test_phase_means_and_fill():
     filled = fit.fill_periodic(means)
     np.testing.assert_allclose(filled[1], 0.5)
     np.testing.assert_allclose(filled[3], 0.5)
+
+
+def test_a_rest_with_pose_noise_adds_no_beats():
+    # 2 s swimming, then 4 s resting (no beat, the fish still) with the same pose noise
+    swim = wave_poses(WAVES["travelling"], seconds=2.0, fps=100, noise_px=0.5, seed=1)
+    rest = wave_poses(body.StandingWave(coeffs=(0.0,), freq_hz=2.5), seconds=4.0, fps=100, noise_px=0.5, seed=2,
+                      speed_bl_s=0.0, facing=0.3, start=tuple(swim[-1][2].head))
+    rows = swim + [(200 + f, 2.0 + t, p) for f, t, p in rest]
+    res = fit.learn(table_from_poses(rows), AnimatorConfig())
+    assert res, res.reason
+    assert res.data.t.max() < 2.0  # no curve from the rest
+    assert abs(res.motion["freq_hz"] - 2.5) / 2.5 < 0.02
+
+
+@pytest.mark.parametrize("turn_amp", [0.0, 0.3])
+def test_rough_frequency_ignores_slow_turns(turn_amp):
+    t = np.arange(0, 6, 0.01)
+    rng = np.random.default_rng(4)
+    # a beat growing toward the tail plus a turn's uniform C-bend, three times the tail's beat
+    beat = np.sin(2 * math.pi * 4.0 * t)[:, None] * np.array([0.02, 0.05, 0.1])
+    turn = (turn_amp * np.sin(2 * math.pi * 0.7 * t))[:, None]
+    bends = beat + turn + rng.normal(0, 0.02, (t.size, 3))
+    bones = np.concatenate([np.zeros((t.size, 1)), np.cumsum(bends, axis=1)], axis=1)
+    assert abs(fit.rough_frequency(t, bones, np.ones(t.size, bool)) - 4.0) < 0.1
+    assert math.isnan(fit.rough_frequency(t, np.zeros((t.size, 4)), np.ones(t.size, bool)))
