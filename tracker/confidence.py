@@ -6,10 +6,9 @@ the reason is the weakest factor's (given only when the confidence is below a th
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
-
-import numpy as np
 
 
 def ratio_factor(value, reference, tolerance=0.35):
@@ -60,21 +59,29 @@ def combine(factors, low=0.5):
 
 
 class RunningMedian:
-    """Median of the last ``size`` accepted values (area, length) for the confidence checks."""
+    """Median of the last ``size`` accepted values (area, length) for the confidence checks.
+
+    Kept as a sorted list beside the arrival order, so adding and reading cost microseconds.
+    """
 
     def __init__(self, size=101):
         if int(size) < 1:
             raise ValueError(f"size must be >= 1, got {size}")
-        self._values = deque(maxlen=int(size))
-        self._cache = None
+        self.size = int(size)
+        self._values = deque()
+        self._sorted = []
 
     def reset(self):
         self._values.clear()
-        self._cache = None
+        self._sorted.clear()
 
     def add(self, value):
-        self._values.append(float(value))
-        self._cache = None
+        v = float(value)
+        self._values.append(v)
+        bisect.insort(self._sorted, v)
+        if len(self._values) > self.size:
+            old = self._values.popleft()
+            del self._sorted[bisect.bisect_left(self._sorted, old)]
 
     def __len__(self):
         return len(self._values)
@@ -82,8 +89,9 @@ class RunningMedian:
     @property
     def value(self):
         """The median, or None when empty."""
-        if not self._values:
+        n = len(self._sorted)
+        if n == 0:
             return None
-        if self._cache is None:
-            self._cache = float(np.median(np.fromiter(self._values, float)))
-        return self._cache
+        if n % 2:
+            return self._sorted[n // 2]
+        return 0.5 * (self._sorted[n // 2 - 1] + self._sorted[n // 2])

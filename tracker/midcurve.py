@@ -73,8 +73,9 @@ def fin_filter(a, b):
         raise ValueError(f"a must have shape (Na >= 2, 2), got {a.shape}")
     if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] < 2:
         raise ValueError(f"b must have shape (Nb >= 2, 2), got {b.shape}")
-    _, nearest_in_a = cKDTree(a).query(b)
-    _, nearest_in_b = cKDTree(b).query(a)
+    # unbalanced, uncompacted trees build in about half the time and query as fast for ~100 points
+    _, nearest_in_a = cKDTree(a, balanced_tree=False, compact_nodes=False).query(b)
+    _, nearest_in_b = cKDTree(b, balanced_tree=False, compact_nodes=False).query(a)
     return FinFilter(np.unique(nearest_in_a), np.unique(nearest_in_b), nearest_in_b, nearest_in_a)
 
 
