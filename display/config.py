@@ -48,6 +48,7 @@ class DisplayConfig:
     specular: float = field(default=0.12, metadata=_meta("specular highlight strength (0-1)", min=0.0, max=1.0))
     # --- the look
     texture: str = field(default="", metadata=_meta("side-view fish image (PNG), cropped to the fish, snout at the left edge (empty: the shipped molly)"))
+    snout_side: str = field(default="left", metadata=_meta("which edge of the texture and silhouette images the snout is at (right: they are mirrored on loading)", choices=["left", "right"]))
     fin_alpha: bool = field(default=True, metadata=_meta("cut fins where the texture's alpha is below 0.5 (fish images with transparency)"))
     # --- the body profile (body lengths from the snout); or silhouette images
     side_silhouette: str = field(default="", metadata=_meta("side-view silhouette PNG of the body without fins, snout left (empty: the profile lists below)"))

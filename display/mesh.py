@@ -43,7 +43,7 @@ def _sgnpow(v, p):
 # silhouettes
 
 
-def _read_mask(path) -> np.ndarray:
+def _read_mask(path, mirror: bool = False) -> np.ndarray:
     """Fish pixels of a silhouette image: opaque pixels if it has transparency, else dark pixels."""
     import cv2
 
@@ -58,13 +58,15 @@ def _read_mask(path) -> np.ndarray:
         if grey.dtype != np.uint8:
             grey = (grey.astype(float) / float(np.iinfo(grey.dtype).max) * 255).astype(np.uint8)
         mask = grey < 128
+    if mirror:
+        mask = mask[:, ::-1]
     cols = np.flatnonzero(mask.any(axis=0))
     if cols.size < 8:
         raise ProfileError(f"{p}: no fish in the silhouette (expected dark pixels on light, or opaque on transparent)")
     return mask[:, cols[0] : cols[-1] + 1]
 
 
-def silhouette_extents(path, n: int = 24):
+def silhouette_extents(path, n: int = 24, mirror: bool = False):
     """Upper and lower outline of a silhouette, measured from the snout's row.
 
     Parameters
@@ -73,6 +75,8 @@ def silhouette_extents(path, n: int = 24):
         Image of the body without fins, snout at the left, in image coordinates (row 0 at the top).
     n : int
         Number of evenly spaced stations from the snout column to the last fish column.
+    mirror : bool
+        The snout is at the right instead: mirror the image first.
 
     Returns
     -------
@@ -80,7 +84,7 @@ def silhouette_extents(path, n: int = 24):
         Height of the upper outline above, and of the lower outline below, the snout's row, in units of
         the silhouette's length (its first to last fish column); 0 where a column is empty.
     """
-    mask = _read_mask(path)
+    mask = _read_mask(path, mirror)
     h, w = mask.shape
     rows = np.arange(h, dtype=float)
     has = mask.any(axis=0)
@@ -134,11 +138,12 @@ class FishShape:
             bottom = np.interp(new_stations, stations, bottom)
             width = np.interp(new_stations, stations, width)
             stations = new_stations
+            mirror = config.snout_side == "right"
             if config.side_silhouette:
-                above, below = silhouette_extents(config.side_silhouette, n)
+                above, below = silhouette_extents(config.side_silhouette, n, mirror)
                 top, bottom = above * peduncle, below * peduncle
             if config.top_silhouette:
-                left, right = silhouette_extents(config.top_silhouette, n)
+                left, right = silhouette_extents(config.top_silhouette, n, mirror)
                 width = 0.5 * (left + right) * peduncle
         return cls(
             stations=stations,

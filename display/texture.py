@@ -217,11 +217,12 @@ def default_shape_equal(config) -> bool:
 def texture_for(config) -> np.ndarray:
     """The fish's texture for a display config, RGBA uint8, row 0 at the top.
 
-    ``texture`` set: that image. Empty: the shipped molly when the outline is the default one, else a
+    ``texture`` set: that image (mirrored when ``snout_side`` is ``right``). Empty: the shipped molly when the outline is the default one, else a
     molly painted for the configured outline, so the fins' colours stay on the fins.
     """
     if config.texture:
-        return read_image(config.texture, "texture")
+        img = read_image(config.texture, "texture")
+        return np.ascontiguousarray(img[:, ::-1]) if config.snout_side == "right" else img
     if default_shape_equal(config):
         return read_image(asset_path(DEFAULT_TEXTURE), "shipped texture")
     return make_molly_texture(FishShape.from_config(config))

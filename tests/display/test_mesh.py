@@ -98,6 +98,17 @@ def test_silhouettes_give_the_profile(tmp_path):
     assert build_mesh(config, FishConfig()).n_vertices > 0
 
 
+def test_silhouette_facing_right_is_mirrored(tmp_path):
+    img = np.full((100, 300), 255, np.uint8)
+    cv2.fillConvexPoly(img, np.array([[20, 50], [280, 20], [280, 80]]), 0)  # snout (tip) at the left
+    cv2.imwrite(str(tmp_path / "l.png"), img)
+    cv2.imwrite(str(tmp_path / "r.png"), img[:, ::-1])
+    left = silhouette_extents(tmp_path / "l.png", n=9)
+    right = silhouette_extents(tmp_path / "r.png", n=9, mirror=True)
+    np.testing.assert_allclose(right, left)
+    assert left[0][-1] > 0.1 > left[0][1]  # deepest at the tail end, as drawn
+
+
 def test_silhouette_with_alpha(tmp_path):
     rgba = np.zeros((100, 300, 4), np.uint8)
     cv2.ellipse(rgba, (150, 50), (140, 30), 0, 0, 360, (200, 100, 50, 255), -1)
@@ -129,9 +140,15 @@ def test_texture_follows_a_changed_outline_and_user_images(tmp_path):
     photo = np.zeros((50, 120, 3), np.uint8)
     photo[:, :, 2] = 255  # BGR red
     cv2.imwrite(str(tmp_path / "photo.png"), photo)
+    photo[:, 100:] = (0, 255, 0)  # green at the right edge
+    cv2.imwrite(str(tmp_path / "photo.png"), photo)
     rgba = texture_for(DisplayConfig(texture=str(tmp_path / "photo.png")))
     assert rgba.shape == (50, 120, 4)
     np.testing.assert_array_equal(rgba[0, 0], [255, 0, 0, 255])
+    np.testing.assert_array_equal(rgba[0, -1], [0, 255, 0, 255])
+    # a fish photographed facing right is mirrored so its snout comes to the left edge
+    mirrored = texture_for(DisplayConfig(texture=str(tmp_path / "photo.png"), snout_side="right"))
+    np.testing.assert_array_equal(mirrored, rgba[:, ::-1])
 
 
 def test_texture_errors_name_the_file(tmp_path):
