@@ -25,8 +25,8 @@ def coverage(polys, weights, window) -> np.ndarray:
     Parameters
     ----------
     polys : list of ndarray, shape (M_k, 2)
-        Closed polygons (x, y) in image px, either orientation, M_k >= 3. They must lie inside the
-        window (pieces outside it are dropped).
+        Closed polygons (x, y) in image px, either orientation, M_k >= 3. They may reach beyond the
+        window; only the window's pixels are returned.
     weights : sequence of float
         One weight per polygon.
     window : tuple of int
@@ -79,15 +79,20 @@ def coverage(polys, weights, window) -> np.ndarray:
     px, py, dx, dy_e = p0[:, 0][ee], p0[:, 1][ee], d[:, 0][ee], d[:, 1][ee]
     mx = px + tm * dx
     my = py + tm * dy_e
-    j = mx.astype(np.int64)  # floor: the window's coordinates are >= 0 inside
-    i = my.astype(np.int64)
+    j = np.floor(mx).astype(np.int64)
+    i = np.floor(my).astype(np.int64)
     dy = dt * dy_e * wt[ee]
     frac = mx - j
+    # pieces left of the window cover all of its row to their right: they count in column 0
+    left = j < 0
+    j[left] = 0
+    frac[left] = 0.0
     stride = w + 2
-    keep = (mx >= 0.0) & (my >= 0.0) & (i < h) & (j < w)
+    keep = (i >= 0) & (i < h) & (j < w)
     idx = (i * stride + j)[keep]
     dy, frac = dy[keep], frac[keep]
-    acc = np.bincount(np.concatenate([idx, idx + 1]), np.concatenate([dy * (1.0 - frac), dy * frac]), minlength=h * stride)
+    acc = np.bincount(np.concatenate([idx, idx + 1]), np.concatenate([dy * (1.0 - frac), dy * frac]),
+                      minlength=h * stride).astype(np.float64, copy=False)
     # running sums along each row (cv2.integral is the fastest cumulative sum at hand)
     run = cv2.integral(acc[: h * stride].reshape(h, stride), sdepth=cv2.CV_64F)
     return run[1:, 1 : w + 1] - run[:-1, 1 : w + 1]

@@ -155,8 +155,9 @@ def test_realistic_defaults_noise_fish_contrast_and_distractor(real):
     assert (dark.ravel() & (near_fish > 0.3 * sim.fish_length_px)).sum() > 20
 
 
-def test_reflection_shows_beyond_the_wall_only():
-    sim = SimConfig(**{**CLEAN, "reflections": True})
+@pytest.mark.parametrize("margin", [0.05, 0.012])  # with 0.012 the mirror image runs off the frame
+def test_reflection_shows_beyond_the_wall_only(margin):
+    sim = SimConfig(**{**CLEAN, "reflections": True, "tank_margin": margin})
     cam = SimCamera(480, 384, 200.0, seed=3, sim=sim)
     st = cam.path.state_at(0.5)
     # swimming along the left wall, 8 px of water between the body's side and the glass

@@ -75,3 +75,12 @@ def test_fractional_shifts_move_the_centroid_exactly():
 def test_bad_input(polys, weights, window, match):
     with pytest.raises(ValueError, match=match):
         coverage(polys, weights, window)
+
+
+@pytest.mark.parametrize("window", [(12, 0, 30, 30), (0, 14, 30, 30), (0, 0, 15, 30), (14, 14, 16, 16), (40, 40, 50, 50)])
+def test_polygons_reaching_beyond_the_window_give_the_window_of_the_full_coverage(window):
+    a = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    blob = np.stack([15 + 9 * np.cos(a), 13 + 6 * np.sin(a)], axis=-1)
+    full = coverage([blob], [1.0], (0, 0, 60, 60))
+    x0, y0, x1, y1 = window
+    np.testing.assert_allclose(coverage([blob], [1.0], window), full[y0:y1, x0:x1], atol=1e-12)
