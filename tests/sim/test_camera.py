@@ -155,14 +155,14 @@ def test_realistic_defaults_noise_fish_contrast_and_distractor(real):
     assert (dark.ravel() & (near_fish > 0.3 * sim.fish_length_px)).sum() > 20
 
 
-@pytest.mark.parametrize("margin", [0.05, 0.012])  # with 0.012 the mirror image runs off the frame
-def test_reflection_shows_beyond_the_wall_only(margin):
+@pytest.mark.parametrize("margin, gap", [(0.05, 8.0), (0.012, 1.0)])  # 0.012: the mirror runs off the frame
+def test_reflection_shows_beyond_the_wall_only(margin, gap):
     sim = SimConfig(**{**CLEAN, "reflections": True, "tank_margin": margin})
     cam = SimCamera(480, 384, 200.0, seed=3, sim=sim)
     st = cam.path.state_at(0.5)
-    # swimming along the left wall, 8 px of water between the body's side and the glass
+    # swimming along the left wall, ``gap`` px of water between the body's side and the glass
     hw = 0.5 * sim.body_width * sim.fish_length_px
-    near = type(st)(st.t, cam.tank.x0 + hw + 8.0, 190.0, math.pi / 2, 0.0, 0.0, 0.0, st.mode)
+    near = type(st)(st.t, cam.tank.x0 + hw + gap, 190.0, math.pi / 2, 0.0, 0.0, 0.0, st.mode)
     with_r = cam.render_state(near, 0.5).astype(int)
     cam.sim.reflections = False
     try:
