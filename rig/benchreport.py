@@ -126,4 +126,5 @@ BENCHES = {
     "track": "tracker.bench:main",
     "render": "display.bench:main",
     "soak": "rig.bench_soak:main",
+    "sim": "sim.bench:main",
 }
