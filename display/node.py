@@ -52,7 +52,13 @@ class DisplayNode:
                 self.clock.on_swap(self.surface.swap())
             return
         stim = self.current
-        self.scene.draw(stim.header)
+        try:
+            self.scene.draw(stim.header)
+        except ValueError as exc:  # a stimulus that decodes but cannot be drawn: counted, dropped
+            self.runtime.counts["errors"] += 1
+            self.runtime.log.warning("stimulus %d dropped: %s", stim.seq, exc)
+            self.current = None
+            return
         t_shown = self.surface.swap()
         if not self.headless:
             self.clock.on_swap(t_shown)
