@@ -398,11 +398,11 @@ class Tracker:
         if c.snout_tip or c.axis_vertices or c.subpixel_vertices:
             self._end_vertex(poly, pts, head_i, 0, length)
             self._end_vertex(poly, pts, tail_i, -1, length)
-            length = float(body.cumulative_arc_length(poly)[-1])
         t_ = time.perf_counter()
         timings["headtail"] += t_ - t
         t = t_
         mid, bones = fit_chain(poly, self.fractions)
+        length = float(np.hypot(*np.diff(mid, axis=0).T).sum())  # as the truth measures it: along the 21 points
         t_ = time.perf_counter()
         timings["bones"] += t_ - t
         t = t_
