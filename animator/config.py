@@ -52,6 +52,10 @@ class AnimatorConfig:
     run_max_turn_rad: float = field(
         default=0.35, metadata=_meta("straight runs: max deviation of the heading from the run's mean (rad)", min=0.0, max=3.2)
     )
+    run_max_curl_rad: float = field(
+        default=0.3,
+        metadata=_meta("straight runs: max total body bend (last bone minus first, one-beat mean; a turn's C-bend) (rad)", min=0.0, max=6.3),
+    )
     run_min_beats: float = field(default=2.0, metadata=_meta("straight runs: min length in tail beats", min=1.0, max=1000.0))
     run_min_amplitude_bl: float = field(
         default=0.02, metadata=_meta("straight runs: min tail-beat amplitude (body lengths); weaker runs are rests or glides", min=0.0, max=1.0)

@@ -170,7 +170,7 @@ def extract(table, cfg) -> LearnData:
     if not np.isfinite(f0) or f0 <= 0:
         return LearnData(reason="no tail beats found (the tail's bend does not change)")
     data = _extract_at(table, cfg, t, valid, length_px, fps, f0)
-    if data and abs(data.freq_hz - f0) > 0.15 * f0:
+    if data and abs(data.freq_hz - f0) > 0.03 * f0:
         # the spectrum's peak was off (a harmonic, a short clip): once more at the runs' frequency
         again = _extract_at(table, cfg, t, valid, length_px, fps, data.freq_hz)
         if again:
@@ -181,9 +181,18 @@ def extract(table, cfg) -> LearnData:
 def _extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     """:func:`extract` for a given rough beat frequency f0 (Hz): sets the run length and the windows."""
     frames_per_beat = fps / f0
+    # a turn curls the whole body: its total bend, averaged over a beat (which cancels the beat),
+    # ends a straight run
+    window = max(1, int(round(frames_per_beat)))
+    curl = np.angle(np.exp(1j * (table.bones[:, -1] - table.bones[:, 0])))
+    kernel = np.ones(window)
+    count = np.convolve(valid.astype(float), kernel, "same")
+    curl = np.convolve(np.where(valid, curl, 0.0), kernel, "same") / np.maximum(count, 1.0)
+    full = count >= window - 0.5  # a partial window (next to a gap or an end) does not cancel the beat
+    straight = valid & ~(full & (np.abs(curl) > cfg.run_max_curl_rad))
     runs = find_straight_runs(
         table.head,
-        valid,
+        straight,
         table.heading,
         max_residual=cfg.run_residual_bl * length_px,
         min_frames=max(8, int(math.ceil(cfg.run_min_beats * frames_per_beat))),

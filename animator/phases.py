@@ -157,26 +157,30 @@ def beat_phase(t, y_tail, hysteresis_frac=0.25, hysteresis=None) -> BeatPhase:
     return BeatPhase(phase, times, cphase)
 
 
-def pooled_frequency(phases) -> float:
-    """Tail-beat frequency (Hz) common to several runs: the slope of crossing phase against time,
-    fitted with one slope and a free offset per run.
+def pooled_frequency(phases, tolerance=0.15) -> float:
+    """Tail-beat frequency (Hz) common to several runs, robust to disturbed crossings at run ends.
+
+    Each run's full periods are the times between crossings two apart (same direction, so an
+    asymmetric beat does not matter); periods more than ``tolerance`` from the median of all runs
+    (a turn beginning, a truncated window) are left out, and the frequency is one over the mean of
+    the rest.
 
     Parameters
     ----------
     phases : list of BeatPhase
-        Each with at least two crossings.
+        Each with at least three crossings (one full period).
+    tolerance : float
+        Relative deviation from the median period that is still a period.
     """
-    num = den = 0.0
-    for bp in phases:
-        if bp.crossing_t.size < 2:
-            continue
-        tc = bp.crossing_t - bp.crossing_t.mean()
-        pc = bp.crossing_phase - bp.crossing_phase.mean()
-        num += float(tc @ pc)
-        den += float(tc @ tc)
-    if den <= 0:
-        raise ValueError("phases: need at least one run with two crossings")
-    return num / den / (2.0 * math.pi)
+    periods = [bp.crossing_t[2:] - bp.crossing_t[:-2] for bp in phases if bp.crossing_t.size >= 3]
+    if not periods:
+        raise ValueError("phases: need at least one run with three crossings")
+    p = np.concatenate(periods)
+    med = float(np.median(p))
+    if not med > 0:
+        raise ValueError("phases: crossing times do not increase")
+    good = p[np.abs(p - med) <= tolerance * med]
+    return 1.0 / float(good.mean())
 
 
 def phase_kind(phase):

@@ -53,14 +53,14 @@ def test_learns_frequency_envelope_and_travelling_index(name, fps, noise):
 
 def test_two_runs_with_a_turn_and_gaps():
     wave = WAVES["travelling"]
-    a = wave_poses(wave, seconds=3.0, fps=100, facing=0.0, start=(100.0, 300.0), lost={100, 101})
+    a = wave_poses(wave, seconds=3.0, fps=100, facing=0.0, start=(100.0, 300.0), lost={120, 121})
     b = wave_poses(wave, seconds=3.0, fps=100, facing=1.8, start=(400.0, 300.0))
     rows = a + [(len(a) + f, 3.0 + t, p) for f, t, p in b]
     res = fit.learn(table_from_poses(rows), AnimatorConfig())
     assert res, res.reason
-    # the gap at frames 100-101 splits the first leg; the turn at frame 300 ends it
+    # the gap at frames 120-121 splits the first leg; the turn at frame 300 ends it
     runs = [(r.start, r.stop) for r in res.data.runs]
-    assert len(runs) == 3 and runs[0] == (0, 100) and runs[1][0] == 102 and runs[2][1] == 600
+    assert len(runs) == 3 and runs[0] == (0, 120) and runs[1][0] == 122 and runs[2][1] == 600
     # the one-beat heading smoothing blurs the turn by up to a beat (40 frames)
     assert abs(runs[1][1] - 300) <= 40 and abs(runs[2][0] - 300) <= 40
     assert abs(res.motion["freq_hz"] - 2.5) / 2.5 < 0.02

@@ -47,3 +47,18 @@ def test_sim_truth_partly_travelling_fast_beat():
     m = check(cam, res)
     assert m["model"] == "travelling"
     assert abs(m["fit"]["travelling_index_travelling"] - cam.travelling_index) < 0.1
+
+
+@pytest.mark.slow
+def test_sim_tracked_in_memory():
+    """sim camera -> tracker (in memory, no video codec) -> learn: the whole chain on rendered pixels."""
+    pipeline = pytest.importorskip("tracker.pipeline")
+    fps, seconds = 100.0, 8.0
+    sim = SimConfig(wave="travelling", freq_hz=4.0, rest_at_s=-1.0, pause_rate_hz=0.0)
+    cam = camera.SimCamera(width=800, height=640, fps=fps, seed=3, sim=sim)
+    tracker = pipeline.Tracker(fish=cam.fish, frame_shape=cam.shape)
+    rows = [(i, i / fps, tracker.track(cam.render(i))) for i in range(int(seconds * fps))]
+    res = fit.learn(table_from_poses(rows, n_bones=cam.fish.n_bones), AnimatorConfig())
+    m = check(cam, res)
+    assert m["model"] == "travelling"
+    assert abs(m["fit"]["travelling_index_travelling"] - cam.travelling_index) < 0.1
