@@ -362,8 +362,8 @@ class Tracker:
             orientation = signed_area(dec)
             pair = estimate_curvature(dec, orientation=orientation)
             if pair and c.centre_broad_ends:
-                pair = VertexPair(True, centre_between_corners(dec, pair.i, orientation=orientation),
-                                  centre_between_corners(dec, pair.j, orientation=orientation))
+                i, j = centre_between_corners(dec, (pair.i, pair.j), orientation=orientation)
+                pair = VertexPair(True, i, j)
         if not pair:
             return self._lost(pair.reason)
         t_ = time.perf_counter()

@@ -149,8 +149,8 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
     ----------
     points : ndarray (P, 2)
         Closed contour (x, y).
-    index : int
-        Vertex estimate (contour index).
+    index : int or sequence of int
+        Vertex estimate(s) (contour index); several are done in one sharpness evaluation.
     window : int, optional
         Points searched on each side (default 8 % of P).
     k : int, optional
@@ -164,8 +164,8 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
 
     Returns
     -------
-    int
-        The (possibly moved) vertex index.
+    int or list of int
+        The (possibly moved) vertex index, or one per estimate.
     """
     pts = _check_points(points)
     p = pts.shape[0]
@@ -174,20 +174,25 @@ def centre_between_corners(points, index, window=None, k=None, min_sharpness=-0.
     if k is None:
         k = max(2, int(round(0.03 * p)))
     k = min(int(k), (p - 1) // 2)
-    i0 = int(index) % p
     w = int(window)
+    several = np.ndim(index) > 0
+    starts = np.atleast_1d(np.asarray(index, dtype=np.intp)) % p
     offs = np.arange(-w - 1, w + 2)
-    ext = tip_sharpness(pts, k, at=i0 + offs, orientation=orientation)
-    vals, left, right = ext[1:-1], ext[:-2], ext[2:]
+    ext_all = tip_sharpness(pts, k, at=(starts[:, None] + offs[None, :]).ravel(), orientation=orientation).reshape(starts.size, -1)
     offs = offs[1:-1]
-    peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
-    before = offs[peak & (offs < 0)]
-    after = offs[peak & (offs > 0)]
-    if before.size and after.size:
-        lo, hi = w + before[-1], w + after[0]
-        if vals[lo : hi + 1].min() < min(vals[lo], vals[hi]) - float(min_dip):
-            return (i0 + int(round(0.5 * (before[-1] + after[0])))) % p
-    return i0
+    out = []
+    for i0, ext in zip(starts, ext_all):
+        vals, left, right = ext[1:-1], ext[:-2], ext[2:]
+        peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
+        before = offs[peak & (offs < 0)]
+        after = offs[peak & (offs > 0)]
+        moved = int(i0)
+        if before.size and after.size:
+            lo, hi = w + before[-1], w + after[0]
+            if vals[lo : hi + 1].min() < min(vals[lo], vals[hi]) - float(min_dip):
+                moved = (int(i0) + int(round(0.5 * (before[-1] + after[0])))) % p
+        out.append(moved)
+    return out if several else out[0]
 
 
 def extreme_point(points, index, direction, window, tol=0.5):
@@ -320,6 +325,10 @@ def refine_vertex(points, index, span=None, tol=1, iterations=3):
         raise ValueError(f"span must be >= 3, got {span}")
     idx = int(index) % p
     steps = np.arange(span + 1)
+    # arc length along the closed contour, s[i] from point 0 to point i (s[p] the perimeter)
+    seg_len = np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)
+    s = np.concatenate(([0.0], np.cumsum(seg_len)))
+    perimeter = s[-1]
     r = lft = -1
     for _ in range(max(1, int(iterations))):
         fwd = pts[(idx + steps) % p]
@@ -329,13 +338,13 @@ def refine_vertex(points, index, span=None, tol=1, iterations=3):
             return RefinedVertex(False, idx, max(r, 0), max(lft, 0), reason="vertex did not refine (sides never parallel)")
         # (l + r) / 2 measured in arc length, not in points: pixel chains are denser along axis-parallel
         # runs than along diagonals, which would bias an index midpoint toward the denser side
-        arc_f = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(fwd[: r + 1], axis=0).T))))
-        arc_b = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(bwd[: lft + 1], axis=0).T))))
-        half_arc = 0.5 * (arc_f[-1] - arc_b[-1])
+        ahead = (s[(idx + steps[: r + 1]) % p] - s[idx]) % perimeter
+        behind = (s[idx] - s[(idx - steps[: lft + 1]) % p]) % perimeter
+        half_arc = 0.5 * (ahead[-1] - behind[-1])
         if half_arc >= 0:
-            shift = int(np.argmin(np.abs(arc_f - half_arc)))
+            shift = int(np.argmin(np.abs(ahead - half_arc)))
         else:
-            shift = -int(np.argmin(np.abs(arc_b + half_arc)))
+            shift = -int(np.argmin(np.abs(behind + half_arc)))
         if shift == 0:
             break
         idx = (idx + shift) % p

@@ -238,6 +238,7 @@ def test_centre_between_corners_moves_to_the_middle_of_a_broad_end():
     assert vx.centre_between_corners(c, 86, window=15, k=4) == 90
     ellipse = ellipse_contour(50, 9, 240)
     assert vx.centre_between_corners(ellipse, 0) == 0  # a pointed end stays
+    assert vx.centre_between_corners(c, (86, 94), window=15, k=4) == [90, 90]  # several in one go
 
 
 def test_extreme_point_averages_the_flat_top():
