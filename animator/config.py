@@ -89,7 +89,7 @@ class AnimatorConfig:
     glass_y_mm: float = field(default=0.0, metadata=_meta("tank y of the point of the glass in front of the screen centre (mm)", min=-1e6, max=1e6))
     glass_angle_rad: float = field(
         default=0.0,
-        metadata=_meta("tank direction of the display's +x (rad, atan2 in tank axes); the tank side is 90 deg clockwise of it on screen, i.e. +y when 0", min=-7.0, max=7.0),
+        metadata=_meta("tank direction of the display's +x (rad, atan2 in tank axes); the live fish's side of the glass is (-sin a, cos a): tank +y when 0", min=-7.0, max=7.0),
     )
 
     # --- the virtual fish's world and limits

@@ -111,13 +111,20 @@ def find_straight_runs(head, valid, heading, max_residual, min_frames, min_dista
         hs = _smoothed_heading(heading[seg_start:seg_stop], smooth_frames)
         i = seg_start
         while seg_stop - i >= min_frames:
-            p = head[i:seg_stop]
-            res = _window_stats(p)
-            h = hs[i - seg_start :]
-            n = np.arange(1, h.size + 1)
-            mean_h = np.arctan2(np.cumsum(np.sin(h)) / n, np.cumsum(np.cos(h)) / n)
-            dev = np.abs(np.angle(np.exp(1j * (h - mean_h))))
-            bad = np.flatnonzero((res > max_residual) | (dev > max_turn))
+            # look ahead in growing windows, so a long recording costs O(F log F), not O(F^2)
+            ahead = 4 * int(min_frames)
+            while True:
+                stop = min(seg_stop, i + ahead)
+                p = head[i:stop]
+                res = _window_stats(p)
+                h = hs[i - seg_start : stop - seg_start]
+                n = np.arange(1, h.size + 1)
+                mean_h = np.arctan2(np.cumsum(np.sin(h)) / n, np.cumsum(np.cos(h)) / n)
+                dev = np.abs(np.angle(np.exp(1j * (h - mean_h))))
+                bad = np.flatnonzero((res > max_residual) | (dev > max_turn))
+                if bad.size or stop == seg_stop:
+                    break
+                ahead *= 2
             length = int(bad[0]) if bad.size else p.shape[0]
             if length >= min_frames:
                 q = p[:length]
