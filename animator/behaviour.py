@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from animator.calibration import Calibration
 from animator.config import BEHAVIOURS, AnimatorConfig

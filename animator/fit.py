@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from animator.bodyframe import body_positions, local_frames, run_axis, to_body_frame
-from animator.phases import OUTGOING, RETURNING, BeatPhase, beat_phase, phase_kind, pooled_frequency, zero_crossings
-from animator.runs import Run, find_straight_runs
+from animator.phases import OUTGOING, RETURNING, beat_phase, phase_kind, pooled_frequency
+from animator.runs import find_straight_runs
 from rig import body
 from rig import motion as rmotion
 

@@ -1,6 +1,5 @@
 """animator.generator: bends at any time, for any speed and turn rate, at any display rate."""
 
-import math
 
 import numpy as np
 import pytest
