@@ -207,7 +207,12 @@ class Tracker:
         """Full-frame search (fallback): the floor pipeline, then the blob's box."""
         h, w = frame.shape
         diff = self.background.difference(frame, (0, 0, w, h))
-        thr = self._thresholds(diff[::8, ::8])
+        samples = diff[::8, ::8]
+        thr = self._thresholds(samples)
+        if self.config.threshold <= 0 and self.config.background != "mog2":
+            # the search only has to find the fish's core: at least half the strongest difference, so
+            # that compression noise or uneven light cannot join half the tank into one blob
+            thr = max(thr, 0.5 * float(samples.max()))
         _, mask = cv2.threshold(diff, thr, 255, cv2.THRESH_BINARY)
         contours = seg.find_contours(mask)
         lo, hi = self.config.min_area_px, self.config.max_area_px

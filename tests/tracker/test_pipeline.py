@@ -215,3 +215,15 @@ def test_mog2_option_tracks_a_moving_fish():
         shapes.tapered_fish(img, (60 + 4 * i, 120), 0.0, 150, head_radius=12)
         found += tr.track(img).found
     assert found >= 8
+
+
+def test_full_frame_search_ignores_a_large_faint_difference():
+    # half the tank got 15 grey levels darker than the learned background (light drift); the fish
+    # must still be found as itself, not as half the tank
+    img = shapes.blank()
+    img[:, :160] -= 15
+    shapes.tapered_fish(img, (200, 120), 0.0, 90, head_radius=8)
+    pose = make_tracker().track(img)
+    assert pose.found
+    assert pose.head[0] == pytest.approx(200 - 8, abs=1.5)
+    assert pose.area < 3000
