@@ -269,6 +269,12 @@ class Animator:
     def _step(self, dt, target_speed, target_heading):
         c, bl = self.cfg, self.length_mm
         err = wrap_angle(target_heading - self.heading)
+        if abs(err) > 0.75 * math.pi:
+            # a U-turn: turn through the open water (away from the glass when near it, toward it when
+            # deep), not against the depth limits
+            prefer = 1.0 if self.depth_mm < 0.5 * (c.min_depth_mm + c.max_depth_mm) else -1.0
+            if math.sin(self.heading + 0.5 * err) * prefer < 0:
+                err -= math.copysign(2.0 * math.pi, err)
         rate = float(_clamp(err / HEADING_TAU_S, -c.max_turn_rate_rad_s, c.max_turn_rate_rad_s))
         if abs(rate * dt) > abs(err):
             rate = err / dt
