@@ -76,7 +76,11 @@ def fin_filter(a, b):
     # unbalanced, uncompacted trees build in about half the time and query as fast for ~100 points
     _, nearest_in_a = cKDTree(a, balanced_tree=False, compact_nodes=False).query(b)
     _, nearest_in_b = cKDTree(b, balanced_tree=False, compact_nodes=False).query(a)
-    return FinFilter(np.unique(nearest_in_a), np.unique(nearest_in_b), nearest_in_b, nearest_in_a)
+    hit_a = np.zeros(a.shape[0], bool)
+    hit_a[nearest_in_a] = True
+    hit_b = np.zeros(b.shape[0], bool)
+    hit_b[nearest_in_b] = True
+    return FinFilter(np.flatnonzero(hit_a), np.flatnonzero(hit_b), nearest_in_b, nearest_in_a)
 
 
 def moving_average(points, window):
@@ -179,10 +183,9 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     ia, ib = ia[across], ib[across]
     if ia.size < 2:
         return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
+    # mutual nearest pairs come twice (from A and from B): they count double in the smoothing, which
+    # suits them, being the most reliable
     u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
-    key = ia * (nb + 1) + ib
-    key, first = np.unique(key, return_index=True)
-    ia, ib, u = ia[first], ib[first], u[first]
     order = np.argsort(u, kind="stable")
     ia, ib, u = ia[order], ib[order], u[order]
     mids = 0.5 * (a[ia] + b[ib])
