@@ -20,6 +20,8 @@ any change of speed.
 
 Turning adds a curvature: a total body bend of ``turn_gain_s * turn_rate`` (limited to
 ``max_turn_bend_rad``), spread over the joints in proportion to the body length around each joint.
+The curvature and an amplitude gain (a courtship display) follow the same first-order lag as the
+frequency, so a sudden change of turn rate, gain or behaviour never makes the bends jump.
 
 Signs. Bends compose as in :func:`rig.body.bones_from_bends`: a positive bend rotates every bone behind
 it in the positive angle sense (the sense of a positive heading change). A fish turning toward positive
@@ -100,6 +102,7 @@ class Generator:
         self._phase = 0.0
         self._freq = None
         self._amp = None
+        self._curl = 0.0
 
     def targets(self, speed_bl_s):
         """Target (frequency Hz, amplitude fraction) for a speed (body lengths/s), see the module doc."""
@@ -111,11 +114,13 @@ class Generator:
         a = float(_clamp(u / self.full_speed_bl_s, self.cfg.idle_amplitude, 1.0))
         return f, a
 
-    def _advance(self, t_s, speed_bl_s):
+    def _advance(self, t_s, speed_bl_s, turn_rate, gain):
         f_t, a_t = self.targets(speed_bl_s)
+        a_t *= float(gain)
+        c_t = self._turn_total(turn_rate)
         if self._t is None or self._freq is None:
             self._t = float(t_s)
-            self._freq, self._amp = f_t, a_t
+            self._freq, self._amp, self._curl = f_t, a_t, c_t
             return
         dt = float(t_s) - self._t
         if dt <= 0:
@@ -125,6 +130,7 @@ class Generator:
         f0 = self._freq
         self._freq = f0 + (f_t - f0) * k
         self._amp += (a_t - self._amp) * k
+        self._curl += (c_t - self._curl) * k
         # exact integral of the first-order frequency response over dt
         if tau <= 0:
             self._phase += f_t * dt
@@ -143,11 +149,13 @@ class Generator:
         """Current amplitude (fraction of the model's)."""
         return float(self._amp or 0.0)
 
+    def _turn_total(self, turn_rate_rad_s):
+        return float(_clamp(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
+
     def turn_bends(self, turn_rate_rad_s):
-        """Bends (N-1,) of the turn curvature for a turn rate (rad/s, heading change): the body curls
-        toward the turn, which is bends of the opposite sign (see the module docstring)."""
-        total = float(_clamp(self.cfg.turn_gain_s * float(turn_rate_rad_s), -self.cfg.max_turn_bend_rad, self.cfg.max_turn_bend_rad))
-        return -total * self._weights
+        """Bends (N-1,) of the turn curvature for a steady turn rate (rad/s, heading change): the body
+        curls toward the turn, which is bends of the opposite sign (see the module docstring)."""
+        return -self._turn_total(turn_rate_rad_s) * self._weights
 
     def bends(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
         """Bends of the N-bone chain at time ``t_s``.
@@ -161,7 +169,7 @@ class Generator:
         turn_rate_rad_s : float
             Heading change (rad/s), display convention; the body curls toward the turn.
         amplitude_gain : float
-            Extra factor on the beat amplitude (e.g. a courtship display).
+            Extra factor on the beat amplitude (e.g. a courtship display); eased in like the speed.
 
         Returns
         -------
@@ -170,6 +178,6 @@ class Generator:
         """
         if not math.isfinite(float(t_s)):
             raise ValueError(f"t_s must be finite, got {t_s}")
-        self._advance(t_s, speed_bl_s)
-        lateral = self.motion.lateral_at_phase(self._phase) * (self._amp * float(amplitude_gain))
-        return -bends_from_lateral(lateral, self.fractions) + self.turn_bends(turn_rate_rad_s)
+        self._advance(t_s, speed_bl_s, turn_rate_rad_s, amplitude_gain)
+        lateral = self.motion.lateral_at_phase(self._phase) * self._amp
+        return -bends_from_lateral(lateral, self.fractions) - self._curl * self._weights

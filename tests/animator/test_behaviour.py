@@ -214,3 +214,42 @@ def test_motion_file_from_config(tmp_path):
     p = save_motion(tmp_path / "m.json", motion_from_wave(body.StandingWave(freq_hz=5.0)).raw)
     a = Animator(cfg(motion_file=str(p)), FISH)
     assert a.motion.freq_hz == 5.0 and a.motion.model == "standing"
+
+
+def scenario(rate):
+    """Switches of behaviour, a live fish that jumps, vanishes and comes back; bends (T, N-1)."""
+    c = cfg(behaviour="cruise")
+    a = Animator(c, FISH)
+    out = []
+
+    def live(t):
+        if t < 3.0:
+            return (100.0, 30.0)
+        if t < 4.0:
+            return None
+        return (-150.0, 100.0)  # reappears far away
+
+    switches = {1.0: "approach", 2.0: "court", 3.5: "avoid", 4.5: "follow", 5.5: "hover", 6.5: "cruise"}
+    for i in range(int(7.5 * rate)):
+        t = i / rate
+        for ts, name in switches.items():
+            if abs(t - ts) < 0.5 / rate:
+                a.set_behaviour(name)
+        p = live(t)
+        t_ns = T0 + int(round(t * 1e9))
+        if p is not None:
+            a.on_pose(pose_at(*p), t_ns)
+        out.append(a.stimulus(t_ns)["bends"])
+    return np.array(out)
+
+
+def test_bends_stay_continuous_through_switches_and_jumps():
+    steps = {rate: np.abs(np.diff(scenario(rate), axis=0)).max() for rate in (120.0, 240.0)}
+    # a jump would not shrink with the frame interval; continuous bends halve their largest step
+    assert steps[240.0] < 0.6 * steps[120.0]
+    # and no step beyond what the fastest, strongest steady beat (max speed, court gain) implies
+    c = cfg()
+    gen = Animator(c, FISH).generator
+    t = np.arange(0, 2.0, 1 / 120.0)
+    steady = np.array([gen.bends(tt, c.max_speed_bl_s, 0.0, c.court_amplitude) for tt in t])
+    assert steps[120.0] <= 1.1 * np.abs(np.diff(steady, axis=0)).max()
