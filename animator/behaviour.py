@@ -204,10 +204,7 @@ class Animator:
         else:
             name = self.cfg.far_behaviour
         if name != self.behaviour:
-            try:
-                self.set_behaviour(name, manual=False)
-            except BehaviourError:
-                pass  # playback without a session stays on the current behaviour; reported on a manual switch
+            self.set_behaviour(name, manual=False)  # the config checked that playback has a session
 
     def _seek(self, x, depth, speed, stop_heading=None):
         """(speed mm/s, heading) toward a target point, slowing within ``arrive_mm``."""

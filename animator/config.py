@@ -125,3 +125,10 @@ class AnimatorConfig:
             raise ValueError("min_depth_mm: expected <= max_depth_mm")
         if self.min_freq_hz > self.max_freq_hz:
             raise ValueError("min_freq_hz: expected <= max_freq_hz")
+        if not self.playback_session:
+            if self.behaviour == "playback":
+                raise ValueError("behaviour: 'playback' needs playback_session (a session folder)")
+            if self.rules:
+                for key in ("near_behaviour", "far_behaviour", "lost_behaviour"):
+                    if getattr(self, key) == "playback":
+                        raise ValueError(f"{key}: 'playback' needs playback_session (a session folder)")
