@@ -48,7 +48,7 @@ class TrackerConfig:
         default=0.0, metadata=_meta("fixed threshold on the background difference (grey levels); 0: automatic", min=0.0, max=255.0)
     )
     noise_k: float = field(
-        default=6.0, metadata=_meta("automatic threshold: median + noise_k robust sigmas of the background difference", min=1.0, max=50.0)
+        default=4.0, metadata=_meta("automatic threshold: median + noise_k robust sigmas of the (blurred) background difference", min=1.0, max=50.0)
     )
     min_threshold: float = field(default=8.0, metadata=_meta("lowest automatic threshold (grey levels)", min=1.0, max=255.0))
     blur_px: int = field(default=5, metadata=_meta("Gaussian blur of the difference before thresholding (odd px; 0: off)", min=0, max=31))

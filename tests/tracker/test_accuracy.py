@@ -85,8 +85,12 @@ def flips(heads, tails):
     return np.nonzero(swap < same)[0] + 1
 
 
-@pytest.mark.parametrize("name, first_visible", [("larva_free_swim_210x80_500fps.mkv", 4), ("larva_cstart_384x384_1000fps.mkv", 0)])
-def test_real_single_larva_clips(name, first_visible):
+@pytest.mark.parametrize(
+    "name, first_visible, min_length",
+    # body lengths by eye: ~85 px (free swim), ~105 px (C-start, whose distal tail is faint in grainy light)
+    [("larva_free_swim_210x80_500fps.mkv", 4, 80.0), ("larva_cstart_384x384_1000fps.mkv", 0, 90.0)],
+)
+def test_real_single_larva_clips(name, first_visible, min_length):
     path = DATA / name
     if not path.exists():
         pytest.skip(f"{path} is absent (real videos live in ../shared/data/)")
@@ -112,3 +116,4 @@ def test_real_single_larva_clips(name, first_visible):
     on = np.concatenate([cv2.subtract(bg, f)[np.round(p.midline[:, 1]).astype(int), np.round(p.midline[:, 0]).astype(int)]
                          for f, p in zip(frames[first_visible:], poses[first_visible:])])
     assert np.mean(on >= 8) >= 0.97
+    assert np.median([p.length for p in poses[first_visible:]]) >= min_length  # the faint tail is included
