@@ -190,3 +190,25 @@ def test_bench_hand_built_frames_without_sim(monkeypatch):
     frames, source = bench.synthetic_frames(3, 160, 120)
     assert source == "hand-built" and len(frames) == 3 and frames[0].shape == (120, 160)
     assert frames[0].min() < 120  # a dark fish is in it
+
+
+def test_track_reads_the_config_file(tmp_path):
+    frames, _ = fish_frames(10, w=320, step=12.0)
+    clip = tmp_path / "clip.mkv"
+    write_video(clip, frames)
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[fish]\nn_bones = 4\n\n[tracker]\nnoise_k = 5.0\nsmooth_points = 5\n")
+    out = tmp_path / "p.csv"
+    assert cli.track_main([str(clip), "-o", str(out), "--config", str(cfg), "--no-progress"]) == 0
+    assert read_poses(out).n_bones == 4
+    side = json.loads((tmp_path / "p.json").read_text())
+    assert side["tracker"]["noise_k"] == 5.0 and side["tracker"]["smooth_points"] == 5
+
+
+def test_track_refuses_a_bad_config_key(tmp_path):
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[tracker]\nnoise_kk = 5.0\n")
+    from rig.config import ConfigError
+
+    with pytest.raises(ConfigError, match="noise_kk"):
+        cli.track_main(["x.mkv", "-o", str(tmp_path / "p.csv"), "--config", str(cfg)])
