@@ -227,3 +227,16 @@ def test_full_frame_search_ignores_a_large_faint_difference():
     assert pose.found
     assert pose.head[0] == pytest.approx(200 - 8, abs=1.5)
     assert pose.area < 3000
+
+
+def test_light_that_dims_is_followed_by_the_background():
+    tr = make_tracker(stripe_rows=24)  # the model is visited every 10 frames
+    areas = []
+    for i in range(300):
+        level = 200 - i // 5  # 60 grey levels darker after 300 frames
+        img = shapes.add_noise(shapes.blank(level=level), 2.0, seed=i)
+        shapes.tapered_fish(img, (60 + (i % 100), 120), 0.0, 120, head_radius=10, value=level - 120)
+        pose = tr.track(img)
+        assert pose.found, f"frame {i}: {pose.reason}"
+        areas.append(pose.area)
+    assert max(areas[-50:]) < 1.3 * np.median(areas[:50])  # the dimmed tank did not join the fish
