@@ -321,8 +321,12 @@ class PulseLog:
                 return missing
             if last is not None and g > last.index + 1:
                 n = g - last.index
+                anchor = self._anchor_us(box_index=int(box_index), box_us=int(box_us))
                 for k in range(1, n):
-                    bt = int(round(last.box_us + (box_us - last.box_us) * k / n))
+                    if anchor is not None:  # on the box's schedule: robust to one late neighbour
+                        bt = int(round(anchor + (last.index + k - self.base) * self.period_us))
+                    else:
+                        bt = int(round(last.box_us + (box_us - last.box_us) * k / n))
                     self.pulses.append(Pulse(last.index + k, bt, self.epoch, reported=False, conn=conn))
                     missing.append(last.index + k)
                 self.missed.extend(missing)
@@ -338,6 +342,22 @@ class PulseLog:
             self.reported += 1
             self.cond.notify_all()
             return missing
+
+    def _anchor_us(self, box_index: int, box_us: int, n: int = 15) -> float | None:
+        """Box time of index 0 of this epoch on the box's fixed schedule (``t_k = anchor + k * period``).
+
+        The median over the newest reported pulses of this epoch (and the one just reported), so one late
+        pulse does not move it; None without a nominal period or with fewer than 3 pulses.
+        """
+        if self.period_us <= 0:
+            return None
+        values = [box_us - box_index * self.period_us]
+        for p in reversed(self.pulses):
+            if p.epoch != self.epoch or len(values) > n:
+                break
+            if p.reported:
+                values.append(p.box_us - (p.index - self.base) * self.period_us)
+        return float(np.median(values)) if len(values) >= 3 else None
 
     def snapshot(self, after_index: int = -1, limit: int = 1024) -> list[Pulse]:
         """The pulses with a global index above ``after_index``, oldest first; at most the newest ``limit``.
@@ -463,6 +483,7 @@ class PulsePairer:
             reason = "no pulse before the frame within max latency"
         else:
             t_exp = t_frame_ns - lat
+            nearest = "no pulses known"
             if self.last_camera is not None and self.last_trigger >= 0:
                 predicted = self.last_trigger + max(1, camera_index - self.last_camera)
                 for p in pulses:
@@ -473,7 +494,9 @@ class PulsePairer:
                 best = min(pulses, key=lambda p: abs(p[1] - t_exp))
                 if abs(best[1] - t_exp) <= self.tolerance * self.period_ns:
                     choice = best
-            reason = "no pulse within tolerance of the expected exposure"
+                nearest = f"nearest: pulse {best[0]} at {(best[1] - t_exp) / 1e6:+.3f} ms"
+            reason = (f"no pulse within {self.tolerance * self.period_ns / 1e6:.3f} ms of the expected exposure "
+                      f"({nearest}; latency {lat / 1e6:.3f} ms)")
         if choice is None:
             self.last_camera = camera_index
             return Pairing(-1, int(t_frame_ns), reason)
@@ -864,3 +887,43 @@ class TriggerBox:
 def _short(exc) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
+
+
+# ----------------------------------------------------------------------------------------------
+# pairing a frame through a box
+
+
+def pair(frame, box: TriggerBox, pairer: PulsePairer, max_wait_s: float = 0.5):
+    """Pair one camera frame with its pulse: the frame with ``t_exposure_ns`` and ``trigger`` set.
+
+    Waits (at most ``max_wait_s``, not at all while the box is away) until the box has reported a pulse
+    at or after the frame's expected exposure, so a frame that arrives before its pulse report is not
+    left unpaired.
+
+    Parameters
+    ----------
+    frame : capture.source.CapturedFrame
+        As the camera gave it: ``t_exposure_ns`` is its own stamp (driver timestamp or arrival).
+    box : TriggerBox
+    pairer : PulsePairer
+        Keeps the state between frames (last pulse, latency).
+
+    Returns
+    -------
+    (CapturedFrame, Pairing)
+        The frame stamped with the pulse instant and global pulse index, or unchanged with
+        ``trigger = -1`` when no pulse matches; and the pairing, which says why and which pulses it passed.
+    """
+    from capture.source import CapturedFrame
+
+    t_ref = int(frame.t_exposure_ns)
+    expected = pairer.expected_exposure_ns(t_ref)
+    if expected is None:
+        wait_for = t_ref - pairer.max_latency_ns
+    else:
+        wait_for = expected - int(pairer.tolerance * pairer.period_ns)
+    box.wait_for_pulse(wait_for, max_wait_s)
+    pr = pairer.pair(frame.index, t_ref, box.pulse_times(pairer.last_trigger))
+    if not pr:
+        return CapturedFrame(frame.pixels, frame.index, frame.t_exposure_ns, frame.t_captured_ns, -1), pr
+    return CapturedFrame(frame.pixels, frame.index, pr.t_exposure_ns, frame.t_captured_ns, pr.trigger), pr

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import logging
 
-from capture.source import CapturedFrame, FrameSource, SourceError
-from capture.trigger import PulsePairer, TriggerBox, TriggerError
+from capture.source import FrameSource, SourceError
+from capture.trigger import PulsePairer, TriggerBox, TriggerError, pair
 
 log = logging.getLogger(__name__)
 
@@ -88,22 +88,15 @@ class TriggeredSource(FrameSource):
         if self._last_camera is not None and f.index > self._last_camera + 1:
             self.camera_gaps.extend(range(self._last_camera + 1, f.index))
         self._last_camera = f.index
-        t_ref = int(f.t_exposure_ns)
-        expected = self.pairer.expected_exposure_ns(t_ref)
-        if expected is None:
-            wait_for = t_ref - self.pairer.max_latency_ns
-        else:
-            wait_for = expected - int(self.pairer.tolerance * self.period_ns)
-        self.box.wait_for_pulse(wait_for, self.max_wait_s)
-        pr = self.pairer.pair(f.index, t_ref, self.box.pulse_times(self.pairer.last_trigger))
+        out, pr = pair(f, self.box, self.pairer, self.max_wait_s)
         self.dropped_frames.extend(pr.skipped)
         if not pr:
             self.unpaired_frames.append(f.index)
             log.debug("frame %d unpaired: %s", f.index, pr.reason)
-            return CapturedFrame(f.pixels, f.index, f.t_exposure_ns, f.t_captured_ns, -1)
-        self.paired += 1
-        self.inferred += pr.inferred
-        return CapturedFrame(f.pixels, f.index, pr.t_exposure_ns, f.t_captured_ns, pr.trigger)
+        else:
+            self.paired += 1
+            self.inferred += pr.inferred
+        return out
 
     def close(self) -> None:
         try:

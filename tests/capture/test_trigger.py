@@ -133,7 +133,8 @@ def test_pairer_leaves_a_frame_unpaired_rather_than_guess():
     pulses = _pulses(range(3))
     assert p.pair(0, 200_000, pulses).trigger == 0
     r = p.pair(1, 50_000_000, pulses)  # no pulse anywhere near its expected exposure
-    assert not r and r.trigger == -1 and "tolerance" in r.reason
+    assert not r and r.trigger == -1
+    assert r.reason == "no pulse within 0.450 ms of the expected exposure (nearest: pulse 2 at -47.800 ms; latency 0.200 ms)"
     assert r.t_exposure_ns == 50_000_000
     assert not PulsePairer(1_000_000).pair(0, 5, _pulses([1]))  # first frame before any pulse
 
@@ -372,3 +373,14 @@ def test_hello_is_repeated_for_a_board_that_reboots_on_open(simbox):
         assert sim.commands.count("HELLO") == 3
     finally:
         box.close()
+
+
+def test_missed_reports_are_placed_on_the_box_schedule_not_next_to_a_late_neighbour():
+    log = PulseLog(period_us=1000)
+    log.new_epoch()
+    for k in range(5):
+        log.add(k, 50_000 + k * 1000, k)
+    log.add(5, 50_000 + 5 * 1000 + 3000, 5)  # pulse 5 fired 3 ms late
+    assert log.add(7, 57_000, 6) == [6]
+    inferred = [p for p in log.snapshot() if not p.reported]
+    assert [(p.index, p.box_us) for p in inferred] == [(6, 56_000)]
