@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from animator.bodyframe import body_positions, local_frames, run_axis, to_body_frame
-from animator.phases import OUTGOING, RETURNING, beat_phase, phase_kind, pooled_frequency
+from animator.phases import OUTGOING, RETURNING, beat_phase, phase_kind, pooled_frequency, sine_fit_frequency
 from animator.runs import find_straight_runs
 from rig import body
 from rig import motion as rmotion
@@ -223,7 +223,7 @@ def _extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     tails = np.concatenate([np.abs(y[:, -1]) for _, _, _, y in frames])
     amp = float(np.percentile(tails, 95))
     hyst = HYSTERESIS * amp
-    parts, phases, kept = [], [], []
+    parts, phases, kept, whole = [], [], [], []
     dist = dur = 0.0
     for run, head, tt, y in frames:
         if np.percentile(np.abs(y[:, -1]), 90) < max(2 * hyst, cfg.run_min_amplitude_bl):
@@ -238,13 +238,14 @@ def _extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
             continue
         inside = np.isfinite(bp.phase)
         parts.append((y[inside], bp.phase[inside], tt[inside]))
+        whole.append((tt, y[:, -1]))
         phases.append(bp)
         kept.append(run)
         dist += float(np.linalg.norm(head[-1] - head[0]))
         dur += float(tt[-1] - tt[0])
     if not kept:
         return LearnData(reason=f"{len(runs)} straight runs, none with whole tail beats of at least {cfg.run_min_amplitude_bl} BL", runs=runs, length_px=length_px, fps=fps)
-    freq = pooled_frequency(phases)
+    freq = sine_fit_frequency(whole, pooled_frequency(phases))
     lat, ph, beat, ts, rid = [], [], [], [], []
     offset = 0
     for i, (y, p, tt) in enumerate(parts):

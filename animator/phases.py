@@ -183,6 +183,59 @@ def pooled_frequency(phases, tolerance=0.15) -> float:
     return 1.0 / float(good.mean())
 
 
+def sine_fit_frequency(segments, f_init, span=0.15, steps=301):
+    """Tail-beat frequency (Hz) that best fits every run with one sinusoid each (a shared frequency,
+    a free amplitude, phase and offset per run): the peak of the runs' summed least-squares
+    periodogram near ``f_init``, refined with a parabola.
+
+    It uses every sample rather than the zero crossings alone, and leaves out samples that a fit at
+    ``f_init`` misses by more than four robust standard deviations (a tracking glitch at the tail
+    tip), so a disturbed crossing moves it little.
+
+    Parameters
+    ----------
+    segments : list of (t, y)
+        Per run: times (s), shape (T,), and the tail's lateral displacement, shape (T,).
+    f_init : float
+        Starting estimate (Hz), e.g. :func:`pooled_frequency`.
+    span : float
+        Relative half-width of the search around ``f_init``.
+    steps : int
+        Frequencies tried.
+    """
+    if not f_init > 0:
+        raise ValueError(f"f_init must be positive, got {f_init}")
+    freqs = f_init * np.linspace(1.0 - span, 1.0 + span, int(steps))
+    explained = np.zeros(freqs.size)
+    for t, y in segments:
+        t = np.asarray(t, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if t.size < 4:
+            continue
+        t = t - t.mean()
+        y = y - y.mean()
+        w0 = 2.0 * math.pi * f_init * t
+        g0 = np.stack([np.cos(w0), np.sin(w0), np.ones_like(w0)], axis=1)
+        res = y - g0 @ np.linalg.lstsq(g0, y, rcond=None)[0]
+        mad = 1.4826 * float(np.median(np.abs(res - np.median(res))))
+        if mad > 0:
+            keep = np.abs(res) <= 4.0 * mad
+            if keep.sum() >= 4:
+                t, y = t[keep], y[keep] - y[keep].mean()
+        for i, f in enumerate(freqs):
+            w = 2.0 * math.pi * f * t
+            g = np.stack([np.cos(w), np.sin(w), np.ones_like(w)], axis=1)
+            coef, *_ = np.linalg.lstsq(g, y, rcond=None)
+            explained[i] += float(y @ (g @ coef))
+    k = int(np.argmax(explained))
+    if 0 < k < freqs.size - 1:
+        a, b, c = explained[k - 1 : k + 2]
+        denom = a - 2 * b + c
+        if denom < 0:
+            return float(freqs[k] + 0.5 * (a - c) / denom * (freqs[1] - freqs[0]))
+    return float(freqs[k])
+
+
 def phase_kind(phase):
     """OUTGOING (0) where the phase within its half beat is below pi/2, else RETURNING (1).
 

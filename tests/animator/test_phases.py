@@ -67,3 +67,17 @@ def test_pooled_frequency_ignores_run_offsets():
 def test_phase_kind():
     phi = np.array([0.1, 1.5, 1.7, 3.0, math.pi + 0.1, math.pi + 1.6])
     np.testing.assert_array_equal(phase_kind(phi), [OUTGOING, OUTGOING, RETURNING, RETURNING, OUTGOING, RETURNING])
+
+
+def test_sine_fit_frequency_shares_one_frequency_and_ignores_a_glitch():
+    from animator.phases import sine_fit_frequency
+
+    segs = []
+    for start, phase0, amp in ((0.0, 0.3, 0.1), (3.0, 2.0, 0.05)):
+        t = np.arange(start, start + 0.6, 0.01)
+        y = amp * np.sin(2 * math.pi * 4.0 * t + phase0) + 0.01
+        segs.append((t, y))
+    segs[1][1][20] += 0.3  # one wild tail-tip sample
+    assert sine_fit_frequency(segs, 3.8) == pytest.approx(4.0, rel=2e-3)
+    with pytest.raises(ValueError, match="f_init"):
+        sine_fit_frequency(segs, 0.0)
