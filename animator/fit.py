@@ -5,7 +5,8 @@ Steps (ARCHITECTURE.md, issue 5):
 1. Straight runs of the head track (:mod:`animator.runs`).
 2. Each run's midlines in the fish's own frame, in body lengths (:mod:`animator.bodyframe`).
 3. Tail beats and their outgoing (concave) / returning (convex) phases (:mod:`animator.phases`);
-   the tail-beat frequency B (stored in Hz) from the zero crossings of all runs.
+   the tail-beat frequency B (stored in Hz) from a sine fit with one frequency shared by all runs,
+   started at the median period between the tail's zero crossings.
 4. The paper's standing model y(x, t) = P(x) sin(B t), one polynomial P per phase, fitted by least
    squares over all curves of that phase.
 5. Transitions between the phases: the paper's averaged polynomial (P_out + P_ret) / 2 at the switch,
