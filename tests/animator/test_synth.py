@@ -53,7 +53,7 @@ def test_sim_truth_partly_travelling_fast_beat():
 def test_sim_tracked_in_memory():
     """sim camera -> tracker (in memory, no video codec) -> learn: the whole chain on rendered pixels."""
     pipeline = pytest.importorskip("tracker.pipeline")
-    fps, seconds = 100.0, 8.0
+    fps, seconds = 100.0, 10.0
     sim = SimConfig(wave="travelling", freq_hz=4.0, rest_at_s=-1.0, pause_rate_hz=0.0)
     cam = camera.SimCamera(width=800, height=640, fps=fps, seed=3, sim=sim)
     tracker = pipeline.Tracker(fish=cam.fish, frame_shape=cam.shape)
