@@ -18,17 +18,26 @@ from rig.node import NodeFailure, NodeRuntime, run_node
 
 
 def make_source(config, realtime: bool | None = None):
-    """The configured camera source, not yet opened."""
+    """The configured camera source, not yet opened; wrapped by the trigger box when there is one."""
     cap = config.capture
     cls = source_class(cap.source)
+    box, sim_box = (None, None)
+    if cap.trigger != "none":
+        from capture.triggered import TriggeredSource, trigger_for
+
+        box, sim_box = trigger_for(cap)
     if cap.source == "sim":
-        return cls(cap, fish=config.fish, sim=config.sim, realtime=cap.realtime if realtime is None else realtime)
-    if cap.source == "file":
+        src = cls(cap, fish=config.fish, sim=config.sim, realtime=cap.realtime if realtime is None else realtime, trigger_box=sim_box)
+    elif cap.source == "file":
         src = cls.from_config(cap)
         if realtime is not None:
             src.realtime = realtime
-        return src
-    return cls(cap)
+    else:
+        src = cls(cap)
+    if box is not None:
+        src = TriggeredSource(src, box, rate_hz=cap.fps)
+        src.sim_box = sim_box
+    return src
 
 
 class CaptureNode:
@@ -104,12 +113,18 @@ class CaptureNode:
         self.runtime.counts["processed"] += 1
         self.runtime.latency.add((captured.t_captured_ns - captured.t_exposure_ns) / 1e6)
         self.runtime.figures["camera_dropped"] = self.dropped
+        if hasattr(self.source, "stats") and self.runtime.counts["processed"] % 100 == 1:
+            st = self.source.stats()
+            self.runtime.figures["trigger"] = {k: st[k] for k in ("paired", "dropped_frames", "missed_pulses", "unpaired_frames", "reconnects")}
+            self.runtime.figures["trigger_clock"] = st["clock"]
         if self.max_frames and self.runtime.counts["processed"] >= self.max_frames:
             self.runtime.stop.set()
 
     def run(self) -> None:
-        self.open()
+        # the camera (and its trigger box) start only once the tracker listens: the run's first
+        # exposure is its first frame, with nothing queued up while we waited
         self.runtime.wait_for_downstream()
+        self.open()
         self.runtime.ready()
         self.runtime.run(self.step)
 
@@ -121,6 +136,8 @@ class CaptureNode:
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
             self.recorder = None
         self.source.close()
+        if getattr(self.source, "sim_box", None) is not None:
+            self.source.sim_box.close()
         self.runtime.close()
 
 

@@ -16,6 +16,10 @@ from capture.source import CapturedFrame, FrameSource, SourceError
 
 
 class SimSource(FrameSource):
+    # With ``trigger_box`` (a :class:`sim.triggerbox.SimTriggerBox`), the camera exposes on the box's
+    # pulses instead: each frame is rendered at its pulse's true instant, and stamped only with its
+    # arrival time — the trigger wrapper (capture.triggered) gives it the pulse's time from the box's
+    # clock fit, as it would a real triggered camera.
     """Synthetic camera (``[capture] source = "sim"``), using :class:`sim.camera.SimCamera`.
 
     Parameters
@@ -29,8 +33,9 @@ class SimSource(FrameSource):
 
     name = "sim"
 
-    def __init__(self, config, fish=None, sim=None, realtime: bool = True):
+    def __init__(self, config, fish=None, sim=None, realtime: bool = True, trigger_box=None):
         self.config = config
+        self.trigger_box = trigger_box
         self.fish = fish
         self.sim_config = sim
         self.realtime = realtime
@@ -58,9 +63,27 @@ class SimSource(FrameSource):
     def exposure_ns(self, index: int) -> int:
         return self._t0 + int(round(index * 1e9 / self.fps))
 
+    def _read_triggered(self) -> CapturedFrame:
+        pulse = self.trigger_box.next_exposure(timeout=self.config.stall_timeout_s)
+        if pulse is None:
+            raise SourceError(f"sim camera: no trigger pulse for {self.config.stall_timeout_s:g} s")
+        # exposures we were too late for are gone, as from a camera whose buffers were full: the
+        # newest one is taken, the camera indices of the others are gaps (counted as drops downstream)
+        while (newer := self.trigger_box.next_exposure(timeout=0)) is not None:
+            pulse = newer
+            self._next += 1
+            self.dropped += 1
+        index = self._next
+        self._next += 1
+        pixels = self.camera.render_at(max(0.0, (pulse.t_ns - self._t0) / 1e9))
+        arrival = time.monotonic_ns()
+        return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=arrival, t_captured_ns=arrival)
+
     def read(self) -> CapturedFrame:
         if self.camera is None:
             raise SourceError("sim camera: read() before open()")
+        if self.trigger_box is not None:
+            return self._read_triggered()
         index = self._next
         if self.realtime:
             now = time.monotonic_ns()

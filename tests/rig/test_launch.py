@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rig.config import load_config
@@ -128,3 +129,16 @@ def test_status_and_control_reach_a_running_rig(tmp_path, capsys):
         launcher.close()
     if "animator" in launcher.nodes:
         assert "behaviour" in (tmp_path / "session" / "control.csv").read_text()
+
+
+def test_sim_with_the_simulated_trigger_box_stamps_exposures_from_pulses(tmp_path):
+    config = sim_config(tmp_path, trigger="sim")
+    launcher = launch(config, tmp_path / "session", seconds=4.0, live=False, out=Capture())
+    assert launcher.status == 0
+    cap = launcher.summary["stages"]["capture"]
+    trig = cap["figures"]["trigger"]
+    assert trig["paired"] > 100 and trig["missed_pulses"] == 0
+    assert cap["figures"]["trigger_clock"]["ok"]
+    # exposure (from the pulse, through the box's clock fit) precedes capture by the render time
+    lat = launcher.latency.array("capture")
+    assert lat.size > 100 and (lat > 0).mean() > 0.95 and float(np.median(lat)) < 50
