@@ -86,6 +86,15 @@ class RunningMedian:
     def __len__(self):
         return len(self._values)
 
+    def relative_spread(self):
+        """Robust relative scatter of the values: 1.4826 MAD / median (None with fewer than 5 values)."""
+        n = len(self._sorted)
+        med = self.value
+        if n < 5 or not med:
+            return None
+        dev = sorted(abs(v - med) for v in self._sorted)
+        return 1.4826 * dev[n // 2] / abs(med)
+
     @property
     def value(self):
         """The median, or None when empty."""

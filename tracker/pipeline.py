@@ -14,6 +14,7 @@ angles in radians, ``atan2(dy, dx)`` in image coordinates.
 
 from __future__ import annotations
 
+import math
 import time
 
 import cv2
@@ -136,6 +137,7 @@ class Tracker:
         self.area_median.reset()
         self.length_median.reset()
         self._prev_blob = None
+        self._prev_head = None
         self._velocity = np.zeros(2)
         self._missing = 0
         self._roi_threshold = None
@@ -340,6 +342,20 @@ class Tracker:
         if np.hypot(*(point - poly[end])) <= 0.1 * length + 3.0:
             poly[end] = point
 
+    def _length_tolerance(self):
+        """Log-ratio tolerance of the length check: 0.08, or three times the lengths' usual relative
+        scatter where they vary more (a faint tail that comes and goes)."""
+        spread = self.length_median.relative_spread()
+        return 0.08 if spread is None else max(0.08, 3.0 * spread)
+
+    def _jump_factor(self, head, length):
+        """exp(-(d / (0.25 L))^2) for the distance d between the head and its prediction (previous head
+        moved with the blob): a head that lands on debris touching the fish jumps by tens of pixels."""
+        if self._prev_head is None or self._missing != 0 or length <= 0:
+            return 1.0
+        d = float(np.hypot(*(head - self._prev_head - self._velocity)))
+        return math.exp(-((d / (0.25 * length)) ** 2))
+
     def _lost(self, reason):
         self._missing += 1
         self.headtail.lost()
@@ -413,20 +429,23 @@ class Tracker:
         t = t_
         factors = [
             (ratio_factor(blob.area, self.area_median.value, 0.35), f"area {blob.area:.0f} px^2 far from its running median"),
-            (ratio_factor(length, self.length_median.value, 0.25), f"length {length:.0f} px far from its running median"),
+            (ratio_factor(length, self.length_median.value, self._length_tolerance()), f"length {length:.0f} px far from its running median"),
             (min(1.0, min(fins.kept_fraction_a, fins.kept_fraction_b) / 0.2), "sides barely match"),
             (1.0 if v1.ok else 0.6, "a vertex did not refine"),
             (1.0 if v2.ok else 0.6, "a vertex did not refine"),
             (0.4 if blob.touches_edge else 1.0, "blob touches the frame edge"),
             (1.0 if orient.by != "flip" else 0.7, "head/tail overturned by hysteresis"),
+            (self._jump_factor(mid[0], length), "the head jumped away from its predicted place"),
         ]
         confidence, reason = combine(factors, c.low_confidence)
-        if confidence >= c.low_confidence or len(self.area_median) < 5:
-            self.area_median.add(blob.area)
-            self.length_median.add(length)
+        # every found frame feeds the running medians (a median over 101 frames shrugs off a short
+        # merge; leaving low-confidence frames out would freeze them when the fish really changes)
+        self.area_median.add(blob.area)
+        self.length_median.add(length)
         if self._prev_blob is not None and self._missing == 0:
             self._velocity = 0.5 * self._velocity + 0.5 * (blob.centroid - self._prev_blob.centroid)
         self._prev_blob = blob
+        self._prev_head = mid[0].copy()
         self._missing = 0
         self.headtail.remember(mid[0], mid[-1])
         bones_arr = np.asarray(bones, dtype=float)

@@ -240,3 +240,17 @@ def test_light_that_dims_is_followed_by_the_background():
         assert pose.found, f"frame {i}: {pose.reason}"
         areas.append(pose.area)
     assert max(areas[-50:]) < 1.3 * np.median(areas[:50])  # the dimmed tank did not join the fish
+
+
+def test_debris_touching_the_snout_lowers_the_confidence():
+    tr = make_tracker()
+    for i in range(20):
+        img = shapes.add_noise(shapes.blank(), 2.0, seed=i)
+        shapes.tapered_fish(img, (80, 120), 0.0, 150, head_radius=12)
+        assert tr.track(img).confidence > 0.8
+    img = shapes.add_noise(shapes.blank(), 2.0, seed=99)
+    shapes.tapered_fish(img, (80, 120), 0.0, 150, head_radius=12)
+    shapes.ellipse(img, (58, 120), (14, 9), 0.0, value=110)  # a blob of debris stuck on the snout
+    pose = tr.track(img)
+    assert pose.found and pose.confidence < 0.5
+    assert "length" in pose.reason or "head jumped" in pose.reason

@@ -422,3 +422,12 @@ def test_running_median():
     assert m.value == 3.0 and len(m) == 3
     m.reset()
     assert m.value is None
+
+
+def test_running_median_relative_spread():
+    m = conf.RunningMedian(11)
+    assert m.relative_spread() is None
+    for v in (100, 101, 99, 100, 102, 98):
+        m.add(v)
+    # deviations from 100: 0, 0, 1, 1, 2, 2 -> median 1
+    assert m.relative_spread() == pytest.approx(1.4826 * 1 / 100)
