@@ -390,7 +390,7 @@ class Tracker:
         t_ = time.perf_counter()
         timings["vertices"] += t_ - t
         t = t_
-        span = max(4, min(dec.shape[0] // 5, 40))
+        span = max(4, min(dec.shape[0] // 6, 30))
         v1 = refine_vertex(dec, pair.i, span)
         v2 = refine_vertex(dec, pair.j, span)
         if v1.index == v2.index:
