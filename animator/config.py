@@ -82,10 +82,10 @@ class AnimatorConfig:
     )
 
     # --- calibration: camera pixels -> tank millimetres -> display
-    mm_per_px: float = field(default=0.1, metadata=_meta("camera scale (tank mm per pixel)", min=1e-6, max=1e6))
+    mm_per_px: float = field(default=0.2, metadata=_meta("camera scale (tank mm per pixel); 0.2 fits the sim (a 40 mm fish is 200 px)", min=1e-6, max=1e6))
     origin_x_px: float = field(default=0.0, metadata=_meta("camera pixel x of the tank origin", min=-1e6, max=1e6))
     origin_y_px: float = field(default=0.0, metadata=_meta("camera pixel y of the tank origin", min=-1e6, max=1e6))
-    glass_x_mm: float = field(default=0.0, metadata=_meta("tank x of the point of the glass in front of the screen centre (mm)", min=-1e6, max=1e6))
+    glass_x_mm: float = field(default=128.0, metadata=_meta("tank x of the point of the glass in front of the screen centre (mm); 128 is the middle of the sim's top wall", min=-1e6, max=1e6))
     glass_y_mm: float = field(default=0.0, metadata=_meta("tank y of the point of the glass in front of the screen centre (mm)", min=-1e6, max=1e6))
     glass_angle_rad: float = field(
         default=0.0,
