@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 @dataclass
@@ -55,8 +54,34 @@ class FinFilter:
         return self.keep_b.size / max(1, self.nearest_in_a.size)
 
 
+def nearest_pairs(a, b):
+    """Each point's nearest point on the other side, from one squared-distance matrix.
+
+    For the ~50-300 points of a side one (Na, Nb) matrix is a handful of vectorised numpy calls, far
+    cheaper than building k-d trees. Ties go to the lowest index.
+
+    Parameters
+    ----------
+    a, b : ndarray (Na, 2), (Nb, 2) float
+        The two sides (x, y); not checked (internal hot path).
+
+    Returns
+    -------
+    nearest_in_b : ndarray (Na,) int
+        For every A point, the index of its closest B point.
+    nearest_in_a : ndarray (Nb,) int
+        For every B point, the index of its closest A point.
+    """
+    dx = a[:, 0, None] - b[None, :, 0]
+    dy = a[:, 1, None] - b[None, :, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return dx.argmin(axis=1), dx.argmin(axis=0)
+
+
 def fin_filter(a, b):
-    """Fin filtering with two k-d trees (scipy ``cKDTree``).
+    """Fin filtering: keep the points of each side that are the nearest of some point of the other.
 
     Parameters
     ----------
@@ -73,14 +98,17 @@ def fin_filter(a, b):
         raise ValueError(f"a must have shape (Na >= 2, 2), got {a.shape}")
     if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] < 2:
         raise ValueError(f"b must have shape (Nb >= 2, 2), got {b.shape}")
-    # unbalanced, uncompacted trees build in about half the time and query as fast for ~100 points
-    _, nearest_in_a = cKDTree(a, balanced_tree=False, compact_nodes=False).query(b)
-    _, nearest_in_b = cKDTree(b, balanced_tree=False, compact_nodes=False).query(a)
+    return _fin_filter(a, b)
+
+
+def _fin_filter(a, b):
+    """:func:`fin_filter` without the input checks (float (N, 2) sides)."""
+    nearest_in_b, nearest_in_a = nearest_pairs(a, b)
     hit_a = np.zeros(a.shape[0], bool)
     hit_a[nearest_in_a] = True
     hit_b = np.zeros(b.shape[0], bool)
     hit_b[nearest_in_b] = True
-    return FinFilter(np.flatnonzero(hit_a), np.flatnonzero(hit_b), nearest_in_b, nearest_in_a)
+    return FinFilter(hit_a.nonzero()[0], hit_b.nonzero()[0], nearest_in_b, nearest_in_a)
 
 
 def moving_average(points, window):
@@ -100,14 +128,32 @@ def moving_average(points, window):
     w = int(window)
     if w < 1:
         raise ValueError(f"window must be >= 1, got {window}")
+    return _moving_average(p, w)
+
+
+#: (M, half) -> (upper index, lower index, 1 / count) of :func:`_moving_average`
+_AVERAGE_INDEX: dict = {}
+
+
+def _moving_average(p, w):
+    """:func:`moving_average` without the input checks (float (M, 2) points, int window >= 1)."""
     m = p.shape[0]
     half = min(w // 2, (m - 1) // 2)
     if half < 1:
         return p.copy()
-    c = np.concatenate([np.zeros((1, 2)), np.cumsum(p, axis=0)])
-    i = np.arange(m)
-    rad = np.minimum(np.minimum(i, m - 1 - i), half)
-    return (c[i + rad + 1] - c[i - rad]) / (2 * rad + 1)[:, None]
+    key = (m, half)
+    index = _AVERAGE_INDEX.get(key)
+    if index is None:
+        i = np.arange(m)
+        rad = np.minimum(np.minimum(i, m - 1 - i), half)
+        index = (i + rad + 1, i - rad, (1.0 / (2 * rad + 1))[:, None])
+        if len(_AVERAGE_INDEX) > 4096:
+            _AVERAGE_INDEX.clear()
+        _AVERAGE_INDEX[key] = index
+    c = np.empty((m + 1, 2))
+    c[0] = 0.0
+    np.cumsum(p, axis=0, out=c[1:])
+    return (c[index[0]] - c[index[1]]) * index[2]
 
 
 @dataclass
@@ -172,26 +218,35 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     na, nb = a.shape[0], b.shape[0]
-    ia = np.concatenate([fins.keep_a, fins.nearest_in_a[fins.keep_b]])
-    ib = np.concatenate([fins.nearest_in_b[fins.keep_a], fins.keep_b])
+    ia = np.concatenate((fins.keep_a, fins.nearest_in_a[fins.keep_b]))
+    ib = np.concatenate((fins.nearest_in_b[fins.keep_a], fins.keep_b))
     ca0, cb0, ca1, cb1 = (int(c) for c in caps)
     inside = (ia >= ca0) & (ib >= cb0) & (ia <= na - 1 - ca1) & (ib <= nb - 1 - cb1)
     ia, ib = ia[inside], ib[inside]
-    v = a[ia] - b[ib]
-    v = v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-12)[:, None]
-    across = (np.abs((v * _tangents(a)[ia]).sum(axis=1)) <= max_cos) & (np.abs((v * _tangents(b)[ib]).sum(axis=1)) <= max_cos)
-    ia, ib = ia[across], ib[across]
-    if ia.size < 2:
+    pa, pb = a[ia], b[ib]
+    v = pa - pb
+    # |cos| between the pair and each side's tangent (central difference over +-2 points, one-sided at
+    # the ends), compared squared so that nothing is normalised: (v.t)^2 <= max_cos^2 |v|^2 |t|^2
+    ta = a[np.minimum(ia + 2, na - 1)] - a[np.maximum(ia - 2, 0)]
+    tb = b[np.minimum(ib + 2, nb - 1)] - b[np.maximum(ib - 2, 0)]
+    vx, vy = v[:, 0], v[:, 1]
+    vv = vx * vx + vy * vy
+    c2 = float(max_cos) ** 2
+    da = vx * ta[:, 0] + vy * ta[:, 1]
+    db = vx * tb[:, 0] + vy * tb[:, 1]
+    across = (da * da <= c2 * vv * (ta[:, 0] ** 2 + ta[:, 1] ** 2)) & (db * db <= c2 * vv * (tb[:, 0] ** 2 + tb[:, 1] ** 2))
+    if np.count_nonzero(across) < 2:
         return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
+    ia, ib, pa, pb, vv = ia[across], ib[across], pa[across], pb[across], vv[across]
     # mutual nearest pairs come twice (from A and from B): they count double in the smoothing, which
     # suits them, being the most reliable
-    u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
+    u = ia * (0.5 / (na - 1)) + ib * (0.5 / (nb - 1))
     order = np.argsort(u, kind="stable")
-    ia, ib, u = ia[order], ib[order], u[order]
-    mids = 0.5 * (a[ia] + b[ib])
-    widths = np.hypot(*(a[ia] - b[ib]).T)
-    inner = moving_average(mids, smooth)
-    pts = np.concatenate([a[:1], inner, a[-1:]])
+    u = u[order]
+    mids = 0.5 * (pa[order] + pb[order])
+    widths = np.sqrt(vv[order])
+    inner = _moving_average(mids, smooth)
+    pts = np.concatenate((a[:1], inner, a[-1:]))
     return MiddleCurve(True, points=pts, u=u, widths=widths, pairs=int(ia.size))
 
 

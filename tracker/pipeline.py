@@ -29,7 +29,7 @@ from tracker.bones import fit_chain
 from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
-from tracker.midcurve import end_direction, fin_filter, half_level_crossing, middle_curve, ray_exit
+from tracker.midcurve import _fin_filter, end_direction, half_level_crossing, middle_curve, ray_exit
 from tracker.vertices import VertexPair, centre_between_corners, extreme_point, signed_area, estimate_curvature, estimate_rect, refine_vertex, split_sides
 
 #: step names of :attr:`Tracker.last_timings`, in order
@@ -399,7 +399,7 @@ class Tracker:
         t_ = time.perf_counter()
         timings["refine"] += t_ - t
         t = t_
-        fins = fin_filter(a, b)
+        fins = _fin_filter(a, b)
         t_ = time.perf_counter()
         timings["fins"] += t_ - t
         t = t_
