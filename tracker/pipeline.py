@@ -30,7 +30,7 @@ from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
 from tracker.midcurve import _fin_filter, end_direction, half_level_crossing, middle_curve, ray_exit
-from tracker.vertices import VertexPair, centre_between_corners, extreme_point, signed_area, estimate_curvature, estimate_rect, refine_vertex, split_sides
+from tracker.vertices import VertexPair, _Contour, _refine, _split_sides, _vertex_pair, centre_between_corners, extreme_point, signed_area, estimate_curvature, estimate_rect, refine_vertex, split_sides
 
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
@@ -79,9 +79,12 @@ def smooth_closed(points, window):
     half = w // 2
     if half < 1 or points.shape[0] < w:
         return points
-    ext = np.concatenate([points[-half:], points, points[:half]])
-    c = np.concatenate([np.zeros((1, 2)), np.cumsum(ext, axis=0)])
-    return (c[w:] - c[:-w]) / w
+    # window sums from one cumulative sum of the contour extended by `half` points of wrap-around
+    c = np.cumsum(np.concatenate((points[-half:], points, points[:half])), axis=0)
+    out = c[w - 1 :].copy()
+    out[1:] -= c[:-w]
+    out *= 1.0 / w
+    return out
 
 
 class Tracker:
@@ -380,22 +383,20 @@ class Tracker:
         if c.vertex_estimate == "rect":
             pair = estimate_rect(dec)
         else:
-            orientation = signed_area(dec)
-            pair = estimate_curvature(dec, orientation=orientation)
-            if pair and c.centre_broad_ends:
-                i, j = centre_between_corners(dec, (pair.i, pair.j), orientation=orientation)
-                pair = VertexPair(True, i, j)
+            # the orientation of the (integer) contour is that of its thinned, smoothed copy
+            pair = _vertex_pair(dec, cv2.contourArea(blob.contour, oriented=True), c.centre_broad_ends)
         if not pair:
             return self._lost(pair.reason)
         t_ = time.perf_counter()
         timings["vertices"] += t_ - t
         t = t_
         span = max(4, min(dec.shape[0] // 6, 30))
-        v1 = refine_vertex(dec, pair.i, span)
-        v2 = refine_vertex(dec, pair.j, span)
+        ring = _Contour(dec, span)
+        v1 = _refine(ring, pair.i, span)
+        v2 = _refine(ring, pair.j, span)
         if v1.index == v2.index:
             return self._lost("vertices collapsed into one")
-        a, b = split_sides(dec, v1.index, v2.index)
+        a, b = _split_sides(dec, v1.index, v2.index)
         t_ = time.perf_counter()
         timings["refine"] += t_ - t
         t = t_

@@ -378,3 +378,153 @@ def split_sides(points, h, t):
     a = pts[(h + np.arange(na + 1)) % p]
     b = pts[(h - np.arange(p - na + 1)) % p]
     return a, b
+
+
+# ------------------------------------------------------------------ internal fast paths (unchecked)
+#
+# The tracker calls these on every frame with a float (P, 2) contour it built itself, so they skip the
+# checks of the public functions above and share what both vertices need (the contour extended by a
+# wrap-around margin, its arc length), which turns modulo fancy indexing into plain slices.
+
+
+def _sharpness_all(pts, k, orientation):
+    """:func:`tip_sharpness` of every point of a float (P, 2) contour, 1 <= k < P / 2, no checks."""
+    p = pts.shape[0]
+    ext = np.concatenate((pts[p - k :], pts, pts[:k]))
+    a = ext[:p] - pts
+    b = ext[2 * k :] - pts
+    ax, ay, bx, by = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
+    cos = (ax * bx + ay * by) / np.maximum(np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by)), 1e-12)
+    turn = ay * bx - ax * by
+    convex = (turn > 0) if orientation > 0 else (turn < 0) if orientation < 0 else (turn == 0)
+    return np.where(convex, cos, -2.0 - cos)
+
+
+def _vertex_pair(pts, orientation, centre_broad_ends=True):
+    """:func:`estimate_curvature` then, optionally, :func:`centre_between_corners` on both estimates.
+
+    Parameters
+    ----------
+    pts : ndarray (P, 2) float
+        Closed contour (x, y), P >= 8 (not checked).
+    orientation : float
+        Sign of the contour's signed area.
+    centre_broad_ends : bool
+
+    Returns
+    -------
+    VertexPair
+    """
+    p = pts.shape[0]
+    k = min(max(2, int(round(0.10 * p))), (p - 1) // 2)
+    s = _sharpness_all(pts, k, orientation)
+    i = int(s.argmax())
+    # the second vertex: the sharpest point more than P // 4 from the first along the contour
+    q = p // 4
+    lo, hi = i - q, i + q  # excluded: indices within q of i (circularly), i.e. |d| <= q
+    s2 = s.copy()
+    if lo < 0:
+        s2[: hi + 1] = -np.inf
+        s2[p + lo :] = -np.inf
+    elif hi >= p:
+        s2[lo:] = -np.inf
+        s2[: hi - p + 1] = -np.inf
+    else:
+        s2[lo : hi + 1] = -np.inf
+    j = int(s2.argmax())
+    if not s2[j] > -np.inf:
+        return VertexPair(False, reason="contour too short for two vertices")
+    if not centre_broad_ends:
+        return VertexPair(True, i, j)
+    i, j = _centre_between_corners(pts, (i, j), orientation)
+    return VertexPair(True, i, j)
+
+
+def _centre_between_corners(pts, starts, orientation, min_sharpness=-0.35, min_dip=0.2):
+    """:func:`centre_between_corners` with the default window and k on several estimates, no checks."""
+    p = pts.shape[0]
+    w = max(3, int(round(0.08 * p)))
+    k = min(max(2, int(round(0.03 * p))), (p - 1) // 2)
+    s = _sharpness_all(pts, k, orientation)
+    m = min(w + 1, p)
+    ext = np.concatenate((s[p - m :], s, s[:m]))
+    offs = np.arange(-w, w + 1)
+    out = []
+    for i0 in starts:
+        e = ext[i0 + m - w - 1 : i0 + m + w + 2]
+        vals, left, right = e[1:-1], e[:-2], e[2:]
+        peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
+        where = peak.nonzero()[0]
+        before = where[where < w]
+        after = where[where > w]
+        moved = int(i0)
+        if before.size and after.size:
+            lo, hi = int(before[-1]), int(after[0])
+            if vals[lo : hi + 1].min() < min(vals[lo], vals[hi]) - float(min_dip):
+                moved = (int(i0) + int(round(0.5 * (int(offs[lo]) + int(offs[hi]))))) % p
+        out.append(moved)
+    return out
+
+
+class _Contour:
+    """A float (P, 2) contour extended by ``margin`` points of wrap-around on both sides, with its arc length.
+
+    ``ext[margin + i]`` is contour point i for i in [-margin, P + margin); ``arc[margin + i]`` the arc
+    length from point -margin to it (unwrapped, so differences along the extension need no modulo).
+    """
+
+    def __init__(self, pts, margin):
+        p = pts.shape[0]
+        m = min(int(margin), p)
+        self.pts, self.p, self.margin = pts, p, m
+        self.ext = ext = np.concatenate((pts[p - m :], pts, pts[:m]))
+        d = ext[1:] - ext[:-1]
+        arc = np.empty(ext.shape[0])
+        arc[0] = 0.0
+        np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
+        self.arc = arc
+
+
+def _refine(contour, index, span, tol=1, iterations=3):
+    """:func:`refine_vertex` on a :class:`_Contour` whose margin is at least ``span`` (3 <= span <= (P - 1) // 2)."""
+    p, m, ext, arc = contour.p, contour.margin, contour.ext, contour.arc
+    idx = int(index) % p
+    r = lft = -1
+    for _ in range(max(1, int(iterations))):
+        c = idx + m
+        fwd = ext[c : c + span + 1]
+        bwd = ext[c - span : c + 1][::-1]
+        dx = fwd[:, 0, None] - bwd[None, :, 0]
+        dy = fwd[:, 1, None] - bwd[None, :, 1]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        hit_r = (dx[1:, :].argmin(axis=1) > tol).nonzero()[0]
+        hit_l = (dx[:, 1:].argmin(axis=0) > tol).nonzero()[0]
+        r = int(hit_r[0]) + 1 if hit_r.size else -1
+        lft = int(hit_l[0]) + 1 if hit_l.size else -1
+        if r < 0 or lft < 0:
+            return RefinedVertex(False, idx, max(r, 0), max(lft, 0), reason="vertex did not refine (sides never parallel)")
+        # (l + r) / 2 measured in arc length, as refine_vertex
+        s0 = arc[c]
+        half_arc = 0.5 * ((arc[c + r] - s0) - (s0 - arc[c - lft]))
+        if half_arc >= 0:
+            shift = int(np.abs(arc[c : c + r + 1] - (s0 + half_arc)).argmin())
+        else:
+            shift = -int(np.abs(arc[c - lft : c + 1][::-1] - (s0 + half_arc)).argmin())
+        if shift == 0:
+            break
+        idx = (idx + shift) % p
+    half = int(round((r + lft) / 2.0))
+    return RefinedVertex(True, idx, half, half)
+
+
+def _split_sides(pts, h, t):
+    """:func:`split_sides` without the checks (h != t, both in [0, P))."""
+    if h < t:
+        a = pts[h : t + 1]
+        b = np.concatenate((pts[h::-1], pts[: t - 1 : -1]))
+    else:
+        a = np.concatenate((pts[h:], pts[: t + 1]))
+        b = pts[t : h + 1][::-1]
+    return a, b
