@@ -56,6 +56,10 @@ def learn_main(argv=None) -> int:
           f"{fit['runs']} straight runs, {fit['beats']} beats")
     print(f"  held-out R^2: standing {fit['r2_standing']:.4f} (averaged transition {fit['r2_standing_averaged']:.4f}), "
           f"travelling {fit['r2_travelling']:.4f}; travelling index {fit['travelling_index']:.3f}")
+    best = max(fit["r2_standing"], fit["r2_travelling"])
+    if not best >= 0.5:
+        print(f"  warning: the motion explains held-out beats poorly (best R^2 {best:.2f} < 0.5) from "
+              f"{fit['beats']} beats; a longer recording with more straight swimming gives a better model", file=sys.stderr)
     if args.plots:
         from animator.plots import write_all
 

@@ -180,6 +180,8 @@ def pooled_frequency(phases, tolerance=0.15) -> float:
     if not med > 0:
         raise ValueError("phases: crossing times do not increase")
     good = p[np.abs(p - med) <= tolerance * med]
+    if good.size == 0:  # an even count of periods whose two middle ones disagree: the median stands
+        return 1.0 / med
     return 1.0 / float(good.mean())
 
 

@@ -81,3 +81,13 @@ def test_sine_fit_frequency_shares_one_frequency_and_ignores_a_glitch():
     assert sine_fit_frequency(segs, 3.8) == pytest.approx(4.0, rel=2e-3)
     with pytest.raises(ValueError, match="f_init"):
         sine_fit_frequency(segs, 0.0)
+
+
+def test_pooled_frequency_with_two_disagreeing_periods_uses_the_median():
+    from types import SimpleNamespace
+
+    from animator.phases import pooled_frequency
+
+    # two periods, 0.2 s and 0.3 s: neither is within 15 % of their median 0.25 s
+    bp = SimpleNamespace(crossing_t=np.array([0.0, 0.1, 0.2, 0.4]))
+    assert pooled_frequency([bp]) == pytest.approx(1 / 0.25)
