@@ -94,3 +94,57 @@ def fit_chain(midline, fractions, samples=9, k=body.K_MIDLINE):
     chord = pts[:, -1, :] - pts[:, 0, :]
     direction = np.where(((direction * chord).sum(axis=1) < 0)[:, None], -direction, direction)
     return every[: int(k)], np.arctan2(direction[:, 1], direction[:, 0])
+
+
+def _chain_query(fractions, samples, k):
+    """Arc-length fractions sampled by :func:`fit_chain` (k midline points, then ``samples`` per bone), and N."""
+    key = (tuple(float(v) for v in np.asarray(fractions, dtype=float).ravel()), int(samples), int(k))
+    query = _QUERIES.get(key)
+    if query is None:
+        f = body.bone_fractions(len(fractions), fractions)
+        jf = body.joint_fractions(f)
+        t = np.linspace(0.0, 1.0, int(samples))
+        where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
+        query = _QUERIES[key] = (np.concatenate([np.linspace(0.0, 1.0, int(k)), np.clip(where, 0.0, 1.0)]), f.size)
+    return query
+
+
+def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):
+    """:func:`fit_chain` on a checked float (M, 2) midline with a :func:`_chain_query`, no checks (hot path).
+
+    The line of each piece is the first right singular vector of its centred points, computed in closed
+    form: it is the principal eigenvector of the 2x2 scatter matrix X^T X, at angle
+    0.5 atan2(2 Sxy, Sxx - Syy) (the same total least squares fit as the SVD, without the overhead of
+    ``np.linalg.svd`` on eight 9x2 matrices).
+
+    Returns
+    -------
+    resampled : ndarray (k, 2)
+    angles : ndarray (N,)
+    length : float
+        Arc length of ``resampled`` (px).
+    """
+    d = midline[1:] - midline[:-1]
+    arc = np.empty(midline.shape[0])
+    arc[0] = 0.0
+    np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
+    target = query[0] * arc[-1]
+    every = np.empty((target.size, 2))
+    every[:, 0] = np.interp(target, arc, midline[:, 0])
+    every[:, 1] = np.interp(target, arc, midline[:, 1])
+    mid = every[:k]
+    pts = every[k:].reshape(query[1], samples, 2)
+    centred = pts - pts.sum(axis=1, keepdims=True) * (1.0 / samples)
+    x, y = centred[:, :, 0], centred[:, :, 1]
+    sxx = (x * x).sum(axis=1)
+    syy = (y * y).sum(axis=1)
+    sxy = (x * y).sum(axis=1)
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    ux, uy = np.cos(theta), np.sin(theta)
+    chord = pts[:, -1, :] - pts[:, 0, :]
+    flip = ux * chord[:, 0] + uy * chord[:, 1] < 0
+    ux[flip] *= -1.0
+    uy[flip] *= -1.0
+    dm = mid[1:] - mid[:-1]
+    length = float(np.sqrt(dm[:, 0] * dm[:, 0] + dm[:, 1] * dm[:, 1]).sum())
+    return mid, np.arctan2(uy, ux), length

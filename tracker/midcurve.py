@@ -350,3 +350,43 @@ def half_level_crossing(image, point, direction, inside_px=4.0, outside_px=3.0, 
     i = int(down[-1])
     t = (v[i] - level) / max(v[i] - v[i + 1], 1e-9)
     return pts[i] + t * (pts[i + 1] - pts[i])
+
+
+#: (inside_px, outside_px, step) -> (ray offsets s, mask s <= -1) of :func:`_half_level_crossing`
+_RAYS: dict = {}
+
+
+def _half_level_crossing(image, px, py, dx, dy, background=0.0, inside_px=4.0, outside_px=3.0, step=0.5):
+    """:func:`half_level_crossing` with the point and direction as floats, no checks (hot path).
+
+    Returns
+    -------
+    (float, float) or None
+        The edge (x, y) in the image's coordinates.
+    """
+    key = (inside_px, outside_px, step)
+    ray = _RAYS.get(key)
+    if ray is None:
+        s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
+        ray = _RAYS[key] = (s, s <= -1.0, s[:, None])
+    s, inner, col = ray
+    h, w = image.shape
+    # the samples lie on a segment: its two ends bound them
+    xa, xb = px + s[0] * dx, px + s[-1] * dx
+    ya, yb = py + s[0] * dy, py + s[-1] * dy
+    if min(xa, xb) < 0 or min(ya, yb) < 0 or max(xa, xb) > w - 1 or max(ya, yb) > h - 1:
+        return None
+    pts = col * (dx, dy)
+    pts += (px, py)
+    v = cv2.remap(image, pts.astype(np.float32)[None], None, cv2.INTER_LINEAR).ravel().astype(float)
+    level = 0.5 * (float(v[inner].max()) + float(background))
+    above = v >= level
+    down = (above[:-1] & ~above[1:]).nonzero()[0]
+    if down.size == 0:
+        return None
+    i = int(down[-1])
+    vi, vj = float(v[i]), float(v[i + 1])
+    t = (vi - level) / max(vi - vj, 1e-9)
+    x0, y0 = pts[i].tolist()
+    x1, y1 = pts[i + 1].tolist()
+    return x0 + t * (x1 - x0), y0 + t * (y1 - y0)

@@ -25,12 +25,12 @@ from rig.config import FishConfig
 from rig.poses import Pose
 from tracker import segment as seg
 from tracker.background import Mog2Background, RunningBackground, learn_background
-from tracker.bones import fit_chain
+from tracker.bones import _chain_query, _fit_chain
 from tracker.confidence import RunningMedian, combine, ratio_factor
 from tracker.config import TrackerConfig
 from tracker.headtail import HeadTail
-from tracker.midcurve import _fin_filter, end_direction, half_level_crossing, middle_curve, ray_exit
-from tracker.vertices import VertexPair, _Contour, _refine, _split_sides, _vertex_pair, centre_between_corners, extreme_point, signed_area, estimate_curvature, estimate_rect, refine_vertex, split_sides
+from tracker.midcurve import _fin_filter, _half_level_crossing, middle_curve, ray_exit
+from tracker.vertices import _Contour, _extreme_point, _refine, _split_sides, _vertex_pair, estimate_rect
 
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
@@ -130,6 +130,16 @@ class Tracker:
         self.last_fallback = False
         self.last_blob = seg.Blob(False, reason="no frame yet")
         self.reset()
+
+    @property
+    def fractions(self):
+        """Bone-length fractions of the fitted chain (from ``fish``; may be replaced)."""
+        return self._fractions
+
+    @fractions.setter
+    def fractions(self, value):
+        self._fractions = value
+        self._chain_query = _chain_query(value, 9, body.K_MIDLINE)
 
     # ------------------------------------------------------------------ state
 
@@ -307,43 +317,62 @@ class Tracker:
         timings["background"] += time.perf_counter() - t3
         return pose
 
-    def _end_vertex(self, poly, contour, index, end, length):
-        """Place one end of a middle curve (in place): axis exit / snout tip, then the sub-pixel edge.
+    def _place_ends(self, poly, contour, head_index, tail_index):
+        """Place both ends of an oriented middle curve (in place): snout tip / axis exit, then the sub-pixel edge.
+
+        Each end's direction is taken along the curve without that end's own vertex, from the point
+        about max(4, 0.1 L) px of arc before it (L the curve's arc length); the snout goes to the
+        contour's extreme point along it (``snout_tip``), the tail (or, without ``snout_tip``, the head)
+        to where the axis leaves the contour (``axis_vertices``); then, with ``subpixel_vertices``, to the
+        half-contrast edge of the background difference along the same direction (within 3 px). An
+        end moves only when it stays within 0.1 L + 3 px of where it was.
 
         Parameters
         ----------
-        poly : ndarray (M, 2)
-            Middle curve, vertices included; ``end`` 0 or -1 selects the end.
-        contour : ndarray (P, 2)
+        poly : ndarray (M, 2) float
+            Middle curve, snout (index 0) to tail tip, vertices included; changed in place.
+        contour : ndarray (P, 2) float
             The blob's full contour (x, y).
-        index : int
-            Contour index of that end's vertex.
-        end : int
-            0 (the head after orientation) or -1 (the tail).
-        length : float
-            Arc length of ``poly`` (px).
+        head_index, tail_index : int
+            Contour indices of the head and tail vertices.
         """
         c = self.config
-        run = poly[1:][::-1] if end == 0 else poly[:-1]
-        if run.shape[0] < 3:
+        m = poly.shape[0]
+        if m < 4:  # each end's run (the curve without that end) needs 3 points
             return
-        d = end_direction(run, max(4.0, 0.1 * length))
-        if d is None:
-            return
-        point = poly[end]
-        if end == 0 and c.snout_tip:
-            point = extreme_point(contour, index, d, max(3, int(0.06 * contour.shape[0])))
-        elif c.axis_vertices:
-            exit_ = ray_exit(run[-1], d, contour)
-            if exit_ is not None:
-                point = exit_
-        if c.subpixel_vertices and self._diff is not None:
-            x0, y0 = self._roi[0], self._roi[1]
-            edge = half_level_crossing(self._diff, point - (x0, y0), d, background=self._bg_level)
-            if edge is not None and np.hypot(*(edge + (x0, y0) - point)) < 3.0:
-                point = edge + (x0, y0)
-        if np.hypot(*(point - poly[end])) <= 0.1 * length + 3.0:
-            poly[end] = point
+        d = poly[1:] - poly[:-1]
+        arc = np.empty(m)
+        arc[0] = 0.0
+        np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
+        length = float(arc[-1])
+        back_px = max(4.0, 0.1 * length)
+        reach = 0.1 * length + 3.0
+        # head: the run poly[1:] walked back from poly[1]; tail: poly[:-1] walked back from poly[-2]
+        j_head = min(int(np.searchsorted(arc[2:] - arc[1], back_px)), m - 3)
+        j_tail = min(int(np.searchsorted(arc[m - 2] - arc[m - 3 :: -1], back_px)), m - 3)
+        for end, index, frm, to in ((0, head_index, 1, 2 + j_head), (-1, tail_index, m - 2, m - 3 - j_tail)):
+            x0, y0 = poly[frm].tolist()
+            x1, y1 = poly[to].tolist()
+            dx, dy = x0 - x1, y0 - y1
+            n = math.hypot(dx, dy)
+            if n <= 0:
+                continue
+            dx, dy = dx / n, dy / n
+            ex, ey = poly[end].tolist()
+            px, py = ex, ey
+            if end == 0 and c.snout_tip:
+                px, py = _extreme_point(contour, index, dx, dy, max(3, int(0.06 * contour.shape[0]))).tolist()
+            elif c.axis_vertices:
+                exit_ = ray_exit(poly[frm], (dx, dy), contour)
+                if exit_ is not None:
+                    px, py = exit_.tolist()
+            if c.subpixel_vertices and self._diff is not None:
+                ox, oy = self._roi[0], self._roi[1]
+                edge = _half_level_crossing(self._diff, px - ox, py - oy, dx, dy, self._bg_level)
+                if edge is not None and math.hypot(edge[0] + ox - px, edge[1] + oy - py) < 3.0:
+                    px, py = edge[0] + ox, edge[1] + oy
+            if math.hypot(px - ex, py - ey) <= reach:
+                poly[end] = (px, py)
 
     def _length_tolerance(self):
         """Log-ratio tolerance of the length check: 0.08, or three times the lengths' usual relative
@@ -416,15 +445,12 @@ class Tracker:
             poly, head_i, tail_i = curve.points, v1.index * step, v2.index * step
         else:
             poly, head_i, tail_i = curve.points[::-1].copy(), v2.index * step, v1.index * step
-        length = float(body.cumulative_arc_length(poly)[-1])
         if c.snout_tip or c.axis_vertices or c.subpixel_vertices:
-            self._end_vertex(poly, pts, head_i, 0, length)
-            self._end_vertex(poly, pts, tail_i, -1, length)
+            self._place_ends(poly, pts, head_i, tail_i)
         t_ = time.perf_counter()
         timings["headtail"] += t_ - t
         t = t_
-        mid, bones = fit_chain(poly, self.fractions)
-        length = float(np.hypot(*np.diff(mid, axis=0).T).sum())  # as the truth measures it: along the 21 points
+        mid, bones, length = _fit_chain(poly, self._chain_query)  # length as the truth measures it: along the 21 points
         t_ = time.perf_counter()
         timings["bones"] += t_ - t
         t = t_

@@ -528,3 +528,13 @@ def _split_sides(pts, h, t):
         a = np.concatenate((pts[h:], pts[: t + 1]))
         b = pts[t : h + 1][::-1]
     return a, b
+
+
+def _extreme_point(pts, index, dx, dy, window, tol=0.5):
+    """:func:`extreme_point` with the direction as floats, no checks (float (P, 2) contour, window >= 0)."""
+    p = pts.shape[0]
+    w = min(int(window), (p - 1) // 2)
+    near = pts.take(range(int(index) - w, int(index) + w + 1), axis=0, mode="wrap")
+    proj = near[:, 0] * dx + near[:, 1] * dy
+    top = near[proj >= proj.max() - float(tol)]
+    return top.sum(axis=0) / top.shape[0]
