@@ -92,8 +92,13 @@ class RunningMedian:
         med = self.value
         if n < 5 or not med:
             return None
-        dev = sorted(abs(v - med) for v in self._sorted)
-        return 1.4826 * dev[n // 2] / abs(med)
+        # the n // 2 + 1 smallest deviations from the median belong to n // 2 + 1 consecutive sorted
+        # values, so the (n // 2)-th smallest deviation is the least, over such runs, of the larger
+        # deviation at their two ends (the same value as sorting all deviations, in O(n) without it)
+        s = self._sorted
+        k = n // 2
+        mad = min(max(med - a, b - med) for a, b in zip(s, s[k:]))
+        return 1.4826 * mad / abs(med)
 
     @property
     def value(self):

@@ -206,14 +206,18 @@ class Tracker:
         elif self._roi_threshold is not None and self.frames % 4:
             thr = self._roi_threshold
         else:
-            med, sigma = seg.robust_level(seg.border_samples(diff))
+            border = seg.border_samples(diff)
+            med, sigma = seg.robust_level_u8(border) if border.dtype == np.uint8 else seg.robust_level(border)
             thr = max(c.min_threshold, med + c.noise_k * sigma)
             if self._roi_threshold is not None:
                 thr = 0.7 * self._roi_threshold + 0.3 * thr
                 med = 0.7 * self._bg_level + 0.3 * med
             self._roi_threshold, self._bg_level = thr, med
         self._diff, self._roi = diff, roi
-        mask, _ = seg.fish_mask(diff, thr, 0, c.open_px)
+        if c.open_px > 1:
+            mask, _ = seg.fish_mask(diff, thr, 0, c.open_px)
+        else:
+            mask = cv2.threshold(diff, float(thr), 255, cv2.THRESH_BINARY)[1]
         contours = seg.find_contours(mask, (roi[0], roi[1]))
         lo, hi = self._area_range()
         return seg.select_blob(contours, lo, hi, frame.shape, roi, near=near)
@@ -331,7 +335,7 @@ class Tracker:
         ----------
         poly : ndarray (M, 2) float
             Middle curve, snout (index 0) to tail tip, vertices included; changed in place.
-        contour : ndarray (P, 2) float
+        contour : ndarray (P, 2) int or float
             The blob's full contour (x, y).
         head_index, tail_index : int
             Contour indices of the head and tail vertices.
@@ -400,13 +404,13 @@ class Tracker:
         c = self.config
         if not blob:
             return self._lost(blob.reason)
-        pts = blob.contour.astype(float)
+        pts = blob.contour  # (P, 2) int32
         if pts.shape[0] < 12:
             return self._lost(f"contour too short ({pts.shape[0]} points)")
         self._step = step = max(1, pts.shape[0] // c.contour_points)
         t = time.perf_counter()
         timings["contour"] += t - t_start
-        dec = pts[::step] if step > 1 else pts
+        dec = (pts[::step] if step > 1 else pts).astype(float)
         if c.contour_smooth > 1:
             dec = smooth_closed(dec, c.contour_smooth)
         if c.vertex_estimate == "rect":

@@ -13,6 +13,7 @@ with x1/y1 exclusive.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -39,6 +40,42 @@ def robust_level(samples):
         raise ValueError("samples must not be empty")
     med = float(np.median(a))
     mad = float(np.median(np.abs(a - med)))
+    return med, MAD_TO_SIGMA * mad
+
+
+#: median -> (deviation of each grey level from it, grey levels by increasing deviation), for _robust_level_u8
+_DEVIATION_ORDER: dict = {}
+
+
+def robust_level_u8(samples):
+    """:func:`robust_level` of uint8 samples from their histogram: the same values, a few calls.
+
+    Parameters
+    ----------
+    samples : ndarray (n,) uint8
+        One-dimensional, non-empty.
+
+    Returns
+    -------
+    (float, float)
+        Median and sigma (grey levels).
+    """
+    if samples.ndim != 1 or samples.dtype != np.uint8 or samples.size == 0:
+        raise ValueError(f"samples must be a non-empty 1-D uint8 array, got {samples.shape} {samples.dtype}")
+    n = samples.size
+    counts = np.bincount(samples, minlength=256)
+    cs = counts.cumsum()
+    # the k-th smallest value is the first grey level whose cumulative count exceeds k
+    lo, hi = cs.searchsorted(((n - 1) // 2 + 1, n // 2 + 1)).tolist()
+    med = 0.5 * (lo + hi)
+    order = _DEVIATION_ORDER.get(med)
+    if order is None:
+        dev = np.abs(np.arange(256) - med)
+        idx = np.argsort(dev, kind="stable")
+        order = _DEVIATION_ORDER[med] = (dev[idx], idx)
+    cs = counts[order[1]].cumsum()
+    lo, hi = cs.searchsorted(((n - 1) // 2 + 1, n // 2 + 1)).tolist()
+    mad = 0.5 * (float(order[0][lo]) + float(order[0][hi]))
     return med, MAD_TO_SIGMA * mad
 
 
@@ -188,7 +225,7 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
     h, w = frame_shape[:2]
     if region is None:
         region = (0, 0, w, h)
-    min_len = max(3, int(2.0 * np.sqrt(np.pi * max(min_area, 1.0)) * 0.5))
+    min_len = max(3, int(2.0 * math.sqrt(math.pi * max(min_area, 1.0)) * 0.5))
     best = None
     best_key = None
     n = 0
@@ -200,12 +237,13 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
             continue
         n += 1
         m = cv2.moments(c)
-        if m["m00"] > 0:
-            cen = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        m00 = m["m00"]
+        if m00 > 0:
+            cen = np.array((m["m10"] / m00, m["m01"] / m00))
         else:
             cen = c.reshape(-1, 2).mean(axis=0).astype(float)
         if near is not None:
-            key = float(np.hypot(*(cen - np.asarray(near, dtype=float))))
+            key = math.hypot(float(cen[0]) - float(near[0]), float(cen[1]) - float(near[1]))
         elif prefer_area:
             key = abs(np.log(area / prefer_area))
         else:
