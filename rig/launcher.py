@@ -515,14 +515,7 @@ def _load_sim_config(path, overrides, display_size):
     overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
     if display_size:
         overrides["display"]["width_px"], overrides["display"]["height_px"] = display_size
-    config = load_config(path, overrides)
-    # another camera size keeps the fish the same fraction of the frame, unless the config sets its length
-    default_length = type(config.sim)().fish_length_px
-    width = overrides.get("capture", {}).get("width")
-    if width and config.sim.fish_length_px == default_length and width != 1280:
-        overrides["sim"] = {**overrides.get("sim", {}), "fish_length_px": round(default_length * width / 1280, 1)}
-        config = load_config(path, overrides)
-    return config
+    return load_config(path, overrides)
 
 
 def run_main(argv=None) -> int:

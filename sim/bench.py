@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     from sim.camera import SimCamera
     from sim.synth import _size
 
-    p = argparse.ArgumentParser(prog="python -m sim.bench", description="Cost of a synthetic camera frame.")
+    p = argparse.ArgumentParser(prog="vfish bench sim", description="Cost of a synthetic camera frame.")
     p.add_argument("--frames", type=int, default=400, help="frames to time (default 400)")
     p.add_argument("--size", type=_size, default=(1280, 1024), metavar="WxH", help="frame size (default 1280x1024)")
     p.add_argument("--fps", type=float, default=200.0, help="frame rate (default 200)")

@@ -31,7 +31,7 @@ import numpy as np
 from rig.config import FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
-from sim.config import SimConfig
+from sim.config import SimConfig, fish_length_for
 from sim.swim import SWIM_DT, DriftPath, SwimPath, SwimState, Tank, make_wave, wave_travelling_index
 
 #: extra rows and columns of the noise bank beyond the frame: 64 x 64 distinct windows
@@ -151,8 +151,8 @@ class SimCamera:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.width, self.height, self.fps, self.seed = int(width), int(height), float(fps), int(seed)
         self.fish = fish if fish is not None else FishConfig()
-        self.sim = sim if sim is not None else SimConfig()
-        sim = self.sim
+        sim = sim if sim is not None else SimConfig()
+        self.sim = sim = dataclasses.replace(sim, fish_length_px=fish_length_for(self.width, self.height, sim))
         self.tank = Tank.for_frame(self.width, self.height, sim.tank_margin)
         self.wave = make_wave(sim)
         self.model = fishmod.FishModel(sim, self.fish.fractions, self.wave)

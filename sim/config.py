@@ -19,13 +19,27 @@ def _meta(help, **kw):
     return dict(help=help, **kw)
 
 
+AUTO_LENGTH_PX = 200.0  # the fish length at 1280x1024 when [sim] fish_length_px is 0
+
+
+def fish_length_for(width: int, height: int, sim) -> float:
+    """The fish length in pixels for a frame size: ``[sim] fish_length_px``, or scaled from 200 px at 1280x1024."""
+    if 0 < sim.fish_length_px < 10:
+        raise ValueError(f"fish_length_px: expected 0 (auto) or at least 10 px, got {sim.fish_length_px:g}")
+    if sim.fish_length_px > 0:
+        return float(sim.fish_length_px)
+    return round(AUTO_LENGTH_PX * min(width / 1280.0, height / 1024.0), 2)
+
+
 @dataclass
 class SimConfig:
     """[sim]: the synthetic fish and camera (difficulty of the synthetic frames)."""
 
     # --- the fish ------------------------------------------------------------------------------
     fish_length_px: float = field(
-        default=200.0, metadata=_meta("fish length in the image, snout to caudal-fin trailing edge (px)", min=10.0, max=4000.0)
+        default=0.0,
+        metadata=_meta("fish length in the image, snout to caudal-fin trailing edge (px); 0: 200 px at 1280x1024, "
+                       "scaled with the frame", min=0.0, max=4000.0),
     )
     body_width: float = field(
         default=0.13, metadata=_meta("widest body width (across the head) as a fraction of body length", min=0.03, max=0.4)

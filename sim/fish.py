@@ -144,6 +144,8 @@ class FishModel:
         self.fractions = body.bone_fractions(len(fractions), fractions)
         self.wave = wave
         self.length = L = float(sim.fish_length_px)
+        if not L > 0:
+            raise ValueError("fish_length_px is 0 (auto): resolve it for the frame with sim.config.fish_length_for first")
         self.d_body = float(sim.fish_contrast) * 255.0
         sb, hb = _S_BODY, body_half_width(_S_BODY, sim.body_width)
         sc, hc = _S_CAUDAL, caudal_half_width(_S_CAUDAL, sim.body_width)

@@ -164,6 +164,8 @@ class SwimPath:
         self.sim = sim
         self.tank = tank
         self.length = float(sim.fish_length_px)
+        if not self.length > 0:
+            raise ValueError("fish_length_px is 0 (auto): resolve it for the frame with sim.config.fish_length_for first")
         #: where the fish may start: this far from the walls (px), so it fits whichever way it faces
         self.margin = 0.8 * self.length
         if tank.x1 - tank.x0 < 2 * self.margin or tank.y1 - tank.y0 < 2 * self.margin:

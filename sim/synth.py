@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frame size in px (default [capture] width x height: 1280x1024)")
     p.add_argument("--seed", type=_ranged(int, 0, 2**31 - 1, "--seed"), default=None, help="random seed (default [capture] seed: 1)")
     p.add_argument("--length", type=_ranged(float, 10.0, 4000.0, "--length"), default=None, metavar="PX",
-                   help="fish length in px, snout to caudal-fin edge (default [sim] fish_length_px: 200)")
+                   help="fish length in px, snout to caudal-fin edge (default [sim] fish_length_px; 0 or unset: 200 px at 1280x1024, scaled with --size)")
     p.add_argument("--wave", choices=["standing", "travelling"], default=None,
                    help="body-wave model: the paper's standing P(x)sin(2 pi f t) or a travelling wave (default travelling)")
     p.add_argument("--freq", type=_ranged(float, 0.1, 60.0, "--freq"), default=None, metavar="HZ",

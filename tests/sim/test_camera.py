@@ -206,12 +206,20 @@ def test_sidecar_records_every_generator_parameter(real):
         (dict(height=10.5), "height"),
         (dict(fps=0.0), "fps"),
         (dict(seed=-1), "seed"),
-        (dict(width=100, height=100), "too long"),
+        (dict(width=100, height=100, sim=SimConfig(fish_length_px=200.0)), "too long"),
+        (dict(sim=SimConfig(fish_length_px=5.0)), "0 \\(auto\\) or at least 10 px"),
     ],
 )
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SimCamera(**kwargs)
+
+
+@pytest.mark.parametrize("size,length", [((1280, 1024), 200.0), ((640, 512), 100.0), ((640, 480), 93.75), ((2560, 2048), 400.0)])
+def test_auto_fish_length_scales_with_the_frame(size, length):
+    cam = SimCamera(*size, fps=100.0)
+    assert cam.sim.fish_length_px == pytest.approx(length)
+    assert sum(cam.sidecar()["bone_lengths_px"]) == pytest.approx(length)
 
 
 def test_bad_times(real):

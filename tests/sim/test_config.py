@@ -18,7 +18,9 @@ def test_defaults_are_realistic():
     s = SimConfig()
     assert s.noise_sigma > 0 and 0 < s.fin_opacity < 0.5 and s.distractor and s.reflections
     assert s.turn_rate_hz > 0 and s.pause_rate_hz > 0 and s.rest_at_s >= 0 and s.rest_s > 0
-    assert s.fish_length_px == 200.0 and s.background_level > 128 and s.fish_contrast > 0.3  # dark on bright
+    from sim.config import fish_length_for
+
+    assert s.fish_length_px == 0.0 and fish_length_for(1280, 1024, s) == 200.0 and s.background_level > 128 and s.fish_contrast > 0.3  # dark on bright
     assert s.blur_sigma > 0 and s.illumination_gradient > 0
 
 

@@ -22,7 +22,7 @@ from sim.swim import SwimState, make_wave
 
 
 def model(**kw):
-    sim = SimConfig(**kw)
+    sim = SimConfig(**{"fish_length_px": 200.0, **kw})
     return FishModel(sim, body.bone_fractions(8), make_wave(sim))
 
 

@@ -48,7 +48,7 @@ def test_tank_for_frame_is_inset_by_the_margin():
 
 
 def test_state_is_independent_of_query_order():
-    sim = SimConfig()
+    sim = SimConfig(fish_length_px=200.0)
     a, b = SwimPath(sim, tank(), seed=5), SwimPath(sim, tank(), seed=5)
     times = [0.0, 0.013, 3.7, 12.345, 1.0, 25.0]
     forward = [a.state_at(t) for t in times]
@@ -57,13 +57,13 @@ def test_state_is_independent_of_query_order():
 
 
 def test_seeds_give_different_paths():
-    s1 = SwimPath(SimConfig(), tank(), seed=1).state_at(5.0)
-    s2 = SwimPath(SimConfig(), tank(), seed=2).state_at(5.0)
+    s1 = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=1).state_at(5.0)
+    s2 = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=2).state_at(5.0)
     assert (s1.x, s1.y) != (s2.x, s2.y)
 
 
 def test_path_has_runs_turns_pauses_and_the_long_rest():
-    sim = SimConfig()
+    sim = SimConfig(fish_length_px=200.0)
     path = SwimPath(sim, tank(), seed=3)
     modes = path.modes(0.0, 30.0)
     counts = np.bincount(modes, minlength=4)
@@ -91,7 +91,7 @@ def test_fish_stays_in_the_tank_and_turns_at_walls():
 
 
 def test_speed_follows_the_config():
-    sim = SimConfig(rest_at_s=-1.0, pause_rate_hz=0.0)
+    sim = SimConfig(fish_length_px=200.0, rest_at_s=-1.0, pause_rate_hz=0.0)
     path = SwimPath(sim, tank(), seed=2)
     speeds = np.array([path.state_at(t).speed for t in np.arange(0, 20, 0.05)])
     mean_bl_s = speeds.mean() / sim.fish_length_px
@@ -99,12 +99,12 @@ def test_speed_follows_the_config():
 
 
 def test_no_rest_when_disabled():
-    path = SwimPath(SimConfig(rest_at_s=-1.0), tank(), seed=3)
+    path = SwimPath(SimConfig(fish_length_px=200.0, rest_at_s=-1.0), tank(), seed=3)
     assert REST not in set(path.modes(0.0, 20.0).tolist())
 
 
 def test_times_before_zero_give_the_start_and_bad_times_raise():
-    path = SwimPath(SimConfig(), tank(), seed=1)
+    path = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=1)
     assert path.state_at(-1.0).x == path.state_at(0.0).x
     with pytest.raises(ValueError, match="t_s"):
         path.state_at(float("nan"))
@@ -125,7 +125,7 @@ def test_drift_path_stays_inside():
 
 
 def test_shifted_state():
-    s = SwimPath(SimConfig(), tank(), seed=1).state_at(1.0)
+    s = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=1).state_at(1.0)
     m = s.shifted(0.25, -0.5)
     assert (m.x - s.x, m.y - s.y) == pytest.approx((0.25, -0.5))
     assert dataclasses.replace(m, x=s.x, y=s.y) == s
@@ -133,11 +133,11 @@ def test_shifted_state():
 
 def test_long_runs_keep_bounded_memory_and_replay_forgotten_times(monkeypatch):
     monkeypatch.setattr(SwimPath, "KEEP_CHUNKS", 3)
-    path = SwimPath(SimConfig(), tank(), seed=9)
+    path = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=9)
     early = path.state_at(1.234)
     late = path.state_at(20.5)
     assert len(path._chunks) <= 3
     assert path.state_at(1.234) == early  # recomputed from the seed
-    fresh = SwimPath(SimConfig(), tank(), seed=9)
+    fresh = SwimPath(SimConfig(fish_length_px=200.0), tank(), seed=9)
     assert fresh.state_at(20.5) == late
     assert len(path.modes(0.0, 25.0)) == 2501
