@@ -119,10 +119,13 @@ class FitResult:
     residual_ns : float
         RMS of the fit residuals of the samples used.
     bound_ns : float
-        Error bound of a mapped time: the largest residual plus the largest half round trip of the
-        samples used (each sample's box time lies within its round trip).
+        Error bound of a mapped time within the samples' span: the largest residual plus the largest half
+        round trip of the samples used (each sample's box time lies within its round trip, and the error
+        of a line is linear in between). Outside the span it grows: :meth:`bound_at`.
     n : int
         Samples used.
+    x_min_us, x_max_us : int
+        Box-time span of the samples used.
     """
 
     ok: bool
@@ -135,9 +138,20 @@ class FitResult:
     residual_ns: float = float("nan")
     bound_ns: float = float("nan")
     n: int = 0
+    x_min_us: int = 0
+    x_max_us: int = 0
 
     def __bool__(self) -> bool:
         return self.ok
+
+    def bound_at(self, box_us) -> float:
+        """Error bound (ns) of the mapped time of ``box_us``: ``bound_ns`` within the samples' span, and
+        ``bound_ns * (1 + 2 d / span)`` at a distance ``d`` outside it (a linear error bounded at both ends)."""
+        span = self.x_max_us - self.x_min_us
+        d = max(self.x_min_us - int(box_us), int(box_us) - self.x_max_us, 0)
+        if span <= 0:
+            return float("inf")
+        return float(self.bound_ns * (1.0 + 2.0 * d / span))
 
     def to_ns(self, box_us) -> int:
         """Host CLOCK_MONOTONIC ns of a box time (µs)."""
@@ -162,19 +176,28 @@ class ClockFit:
     ----------
     window : int
         Samples kept (>= 2).
+    prior_ppm : float
+        Slope prior of :func:`fit_clock` (0: none).
     """
 
-    def __init__(self, window: int = 200):
+    def __init__(self, window: int = 200, prior_ppm: float = 3000.0):
         if window < 2:
             raise ValueError(f"window: expected >= 2, got {window!r}")
         self.window = int(window)
+        self.prior_slope = 1000.0
+        self.prior_ppm = float(prior_ppm)
         self._samples: deque = deque(maxlen=self.window)
         self._fit = FitResult(False, "no round trips yet")
         self._lock = threading.Lock()
 
-    def reset(self) -> None:
-        """Forget every sample (a new box epoch: it may have rebooted)."""
+    def reset(self, prior_slope: float | None = None) -> None:
+        """Forget every sample (a new connection: the box may have rebooted).
+
+        ``prior_slope``: the slope the last fit found (the box's resonator is the same), as the new prior.
+        """
         with self._lock:
+            if prior_slope is not None:
+                self.prior_slope = float(prior_slope)
             self._samples.clear()
             self._fit = FitResult(False, "no round trips yet")
 
@@ -184,7 +207,7 @@ class ClockFit:
             raise ValueError(f"t_recv_ns: expected >= t_send_ns, got {t_recv_ns} < {t_send_ns}")
         with self._lock:
             self._samples.append((int(box_us), (int(t_send_ns) + int(t_recv_ns)) // 2, (int(t_recv_ns) - int(t_send_ns)) / 2))
-            self._fit = fit_clock(np.array(self._samples, dtype=float).reshape(-1, 3))
+            self._fit = fit_clock(np.array(self._samples, dtype=float).reshape(-1, 3), self.prior_slope, self.prior_ppm)
             return self._fit
 
     @property
@@ -196,13 +219,23 @@ class ClockFit:
         return len(self._samples)
 
 
-def fit_clock(samples: np.ndarray) -> FitResult:
-    """Least-squares line through round-trip samples.
+def fit_clock(samples: np.ndarray, prior_slope: float = 1000.0, prior_ppm: float = 3000.0) -> FitResult:
+    """Line through round-trip samples: least squares, with a prior on the slope.
+
+    Right after connecting, the samples span a few tens of ms and a free slope would be wild (a 1 ms
+    round trip over 40 ms is a 2.5 % slope error), so the slope has a Gaussian prior: ``prior_slope``
+    (nominal 1000 ns per box µs, or the drift measured on the previous connection) with a standard
+    deviation of ``prior_ppm`` (a 16 MHz ceramic resonator is within a few thousand ppm). The samples'
+    noise is taken as their median half round trip. Over seconds the data decide alone.
 
     Parameters
     ----------
     samples : ndarray, shape (n, 3), float
         Columns box µs, host midpoint ns, half round trip ns.
+    prior_slope : float
+        Host ns per box µs expected before any data.
+    prior_ppm : float
+        Standard deviation of the prior in ppm; 0 for plain least squares.
 
     Returns
     -------
@@ -212,6 +245,8 @@ def fit_clock(samples: np.ndarray) -> FitResult:
     samples = np.asarray(samples, dtype=float)
     if samples.ndim != 2 or samples.shape[1] != 3:
         raise ValueError(f"samples: expected shape (n, 3), got {samples.shape}")
+    if prior_ppm < 0:
+        raise ValueError(f"prior_ppm: expected >= 0, got {prior_ppm!r}")
     if len(samples) < 2:
         return FitResult(False, f"{len(samples)} round trip(s), need 2")
     half = samples[:, 2]
@@ -222,11 +257,17 @@ def fit_clock(samples: np.ndarray) -> FitResult:
     y = s[:, 1] - t0
     if np.ptp(x) <= 0:
         return FitResult(False, "every round trip at the same box time")
-    if len(s) == 2:
-        slope = (y[1] - y[0]) / (x[1] - x[0])
-        intercept = y[0] - slope * x[0]
+    xm, ym = x.mean(), y.mean()
+    sxx = float(np.sum((x - xm) ** 2))
+    sxy = float(np.sum((x - xm) * (y - ym)))
+    if prior_ppm > 0:
+        noise = max(float(np.median(s[:, 2])), 1000.0)  # ns
+        tau = prior_ppm * 1e-6 * prior_slope  # ns per µs
+        w_data, w_prior = 1.0 / noise**2, 1.0 / tau**2
+        slope = (sxy * w_data + prior_slope * w_prior) / (sxx * w_data + w_prior)
     else:
-        slope, intercept = np.polyfit(x, y, 1)
+        slope = sxy / sxx
+    intercept = ym - slope * xm
     res = y - (intercept + slope * x)
     t0_ns = int(round(t0 + intercept))
     fit = FitResult(
@@ -238,6 +279,8 @@ def fit_clock(samples: np.ndarray) -> FitResult:
         residual_ns=float(np.sqrt(np.mean(res**2))),
         bound_ns=float(np.max(np.abs(res)) + np.max(s[:, 2])),
         n=int(len(s)),
+        x_min_us=int(s[:, 0].min()),
+        x_max_us=int(s[:, 0].max()),
     )
     fit.offset_ns = fit.to_ns(0)
     return fit
@@ -398,6 +441,8 @@ class Pairing:
         The pulse's report was lost; its time is interpolated.
     skipped : list of int
         Pulses passed over since the previous pairing (they got no frame: dropped frames).
+    bound_ns : float
+        Error bound of ``t_exposure_ns`` from the clock fit (nan when unknown or unpaired).
     """
 
     trigger: int
@@ -405,6 +450,7 @@ class Pairing:
     reason: str = ""
     inferred: bool = False
     skipped: list = field(default_factory=list)
+    bound_ns: float = float("nan")
 
     def __bool__(self) -> bool:
         return self.trigger >= 0
@@ -417,8 +463,9 @@ class PulsePairer:
     which lags its exposure by a latency that the pairer learns (median of recent pairs). The frame's
     exposure is expected at ``t_frame_ns - latency``. The candidate pulse is the one the camera index
     predicts (previous pulse + camera index step) when it lies within ``sequence_tolerance`` periods of
-    the expected time, else the nearest later pulse within ``tolerance`` periods; without either the frame
-    is unpaired. The first frame (no latency known) pairs with the earliest pulse after the last one
+    the expected time, else the nearest later pulse within ``tolerance`` periods, provided no second pulse
+    lies within ``1 - tolerance`` periods (irregular pulses are ambiguous); otherwise the frame is unpaired,
+    never guessed. The first frame (no latency known) pairs with the earliest pulse after the last one
     paired that lies before it and within ``max_latency_ns``.
 
     Parameters
@@ -469,7 +516,7 @@ class PulsePairer:
             The frame's camera index (gaps are frames the driver dropped).
         t_frame_ns : int
             The frame's own stamp (CLOCK_MONOTONIC ns).
-        pulses : list of (index, t_ns, reported)
+        pulses : list of (index, t_ns, reported) or (index, t_ns, reported, bound_ns)
             Known pulses after the last one paired, index order, times mapped to host ns.
         """
         pulses = [p for p in pulses if p[0] > self.last_trigger]
@@ -491,10 +538,15 @@ class PulsePairer:
                         choice = p
                         break
             if choice is None and pulses:
-                best = min(pulses, key=lambda p: abs(p[1] - t_exp))
-                if abs(best[1] - t_exp) <= self.tolerance * self.period_ns:
-                    choice = best
+                ranked = sorted(pulses, key=lambda p: abs(p[1] - t_exp))
+                best = ranked[0]
                 nearest = f"nearest: pulse {best[0]} at {(best[1] - t_exp) / 1e6:+.3f} ms"
+                if abs(best[1] - t_exp) <= self.tolerance * self.period_ns:
+                    if len(ranked) > 1 and abs(ranked[1][1] - t_exp) < (1 - self.tolerance) * self.period_ns:
+                        # irregular pulses: two candidates: leave the frame unpaired rather than guess
+                        nearest += f", and pulse {ranked[1][0]} at {(ranked[1][1] - t_exp) / 1e6:+.3f} ms: ambiguous"
+                    else:
+                        choice = best
             reason = (f"no pulse within {self.tolerance * self.period_ns / 1e6:.3f} ms of the expected exposure "
                       f"({nearest}; latency {lat / 1e6:.3f} ms)")
         if choice is None:
@@ -504,7 +556,8 @@ class PulsePairer:
         self.last_trigger = choice[0]
         self.last_camera = camera_index
         self._lat.append(t_frame_ns - choice[1])
-        return Pairing(choice[0], int(choice[1]), "", inferred=not choice[2], skipped=skipped)
+        bound = float(choice[3]) if len(choice) > 3 else float("nan")
+        return Pairing(choice[0], int(choice[1]), "", inferred=not choice[2], skipped=skipped, bound_ns=bound)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -669,8 +722,8 @@ class TriggerBox:
     def fit(self) -> FitResult:
         return self.clock.result
 
-    def pulse_times(self, after_index: int = -1) -> list[tuple[int, int, bool]]:
-        """Known pulses after ``after_index`` as ``(index, t_ns, reported)``, mapped with the current fit.
+    def pulse_times(self, after_index: int = -1) -> list[tuple[int, int, bool, float]]:
+        """Known pulses after ``after_index`` as ``(index, t_ns, reported, bound_ns)``, mapped with the current fit.
 
         Pulses of the current connection are mapped with the current fit; pulses of an earlier
         connection (whose box clock may have restarted) with the last fit of that connection.
@@ -680,7 +733,7 @@ class TriggerBox:
         for p in self.pulses.snapshot(after_index):
             f = fit if p.conn == self._conn else self._old_fits.get(p.conn)
             if f:
-                out.append((p.index, f.to_ns(p.box_us), p.reported))
+                out.append((p.index, f.to_ns(p.box_us), p.reported, f.bound_at(p.box_us)))
         return out
 
     def wait_for_pulse(self, t_ns: int, timeout_s: float) -> bool:
@@ -724,10 +777,11 @@ class TriggerBox:
             if raise_errors:
                 raise TriggerError(f"trigger box {self.port}: cannot open ({_short(exc)})") from None
             return False
-        if self.clock.result:
-            self._old_fits[self._conn] = self.clock.result
+        last = self.clock.result
+        if last:
+            self._old_fits[self._conn] = last
         self._conn += 1
-        self.clock.reset()
+        self.clock.reset(prior_slope=last.slope if last and last.n >= 20 else None)
         self.pulses.new_epoch()
         self._epoch_pongs = 0
         self._pings.clear()

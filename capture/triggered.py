@@ -71,6 +71,7 @@ class TriggeredSource(FrameSource):
         self.camera_gaps: list[int] = []
         self.unpaired_frames: list[int] = []
         self._last_camera = None
+        self.last_pairing = None  # the Pairing of the last frame read (its bound_ns: the exposure's error bound)
 
     def open(self) -> None:
         self.inner.open()
@@ -89,6 +90,7 @@ class TriggeredSource(FrameSource):
             self.camera_gaps.extend(range(self._last_camera + 1, f.index))
         self._last_camera = f.index
         out, pr = pair(f, self.box, self.pairer, self.max_wait_s)
+        self.last_pairing = pr
         self.dropped_frames.extend(pr.skipped)
         if not pr:
             self.unpaired_frames.append(f.index)

@@ -257,7 +257,7 @@ class SimTriggerBox:
             if self._running and time.monotonic_ns() >= self.host_ns(self._next_us):
                 if self._serial in self.disconnect_at and self._master is not None:
                     self.disconnect_at.discard(self._serial)
-                    self.disconnects.append((self._serial, time.monotonic_ns()))
+                    self.disconnects.append((self._serial, self.host_ns(self._next_us)))  # the slot's instant
                     self._close_pty()
                     reconnect_at = time.monotonic_ns() + int(self.disconnect_s * 1e9)
                     if self.reset_on_disconnect:
@@ -266,9 +266,14 @@ class SimTriggerBox:
                 self._fire()
 
     def _fire(self) -> None:
-        """Fire the due pulse."""
-        t = time.monotonic_ns()
-        box = self.box_us(t)
+        """Fire the due pulse at its scheduled instant.
+
+        The box's hardware timing is exact: the pulse (and the camera's exposure) happens at its scheduled
+        box time, jittered by ``jitter_us``; when this thread wakes late, only the report is late, as a
+        real box's serial line may be. So the truth never depends on how busy the test machine is.
+        """
+        box = int(round(self._next_us))
+        t = self.host_ns(box)
         serial = self._serial
         connected = self._master is not None
         reported = connected and serial not in self.drop_pulses
@@ -282,10 +287,10 @@ class SimTriggerBox:
             self._write(f"P {self._index} {box}")
         self._index += 1
         self._serial += 1
-        # next slot on the box's schedule, jittered; a late box fires late rather than skipping
+        # next slot on the box's fixed schedule, jittered (kept after this pulse: indices stay in time order)
         self._slot_us += self.period_us
         jitter = self.rng.normal(0.0, self.jitter_us) if self.jitter_us > 0 else 0.0
-        self._next_us = max(self._slot_us + jitter, float(box))
+        self._next_us = max(self._slot_us + jitter, float(box) + 1.0)
 
     def _read_commands(self) -> None:
         try:

@@ -52,13 +52,32 @@ def test_fit_clock_exact_line():
     # box runs 1000 ppm fast: 1001 box µs per 1000 host µs; offset 5 s
     box = np.array([0, 1001, 2002, 3003], dtype=float)
     host = 5e9 + box * 1000.0 / 1.001
-    fit = fit_clock(np.column_stack([box, host, np.full(4, 500.0)]))
+    fit = fit_clock(np.column_stack([box, host, np.full(4, 500.0)]), prior_ppm=0)
     assert fit
     assert fit.drift_ppm == pytest.approx(1000.0, abs=1e-6)
     assert fit.offset_ns == 5_000_000_000
     assert fit.to_ns(2002) == int(round(5e9 + 2002 * 1000.0 / 1.001))
     assert fit.residual_ns == pytest.approx(0.0, abs=1e-3)
     assert fit.bound_ns == pytest.approx(500.0, abs=1e-3)
+    assert fit.bound_at(1500) == fit.bound_ns and fit.bound_at(2 * 3003) == pytest.approx(1500.0)
+
+
+def test_fit_clock_slope_prior_rules_short_spans_and_data_rule_long_ones():
+    def samples(span_us, n, noise):
+        box = np.linspace(0, span_us, n)
+        host = 1e9 + box * 1000.0 / 1.002 + noise  # the box runs 2000 ppm fast
+        return np.column_stack([box, host, np.full(n, 300_000.0)])
+
+    # 35 ms after connecting, round trips late by up to 0.3 ms, the later ones more: a free slope is 1.7 % off
+    trend = np.linspace(-300_000, 300_000, 8)
+    free = fit_clock(samples(35_000, 8, trend), prior_ppm=0).drift_ppm
+    assert free == pytest.approx(2000 - 16_800, abs=300)
+    held = fit_clock(samples(35_000, 8, trend)).drift_ppm  # the prior (nominal clock, ±3000 ppm) holds it
+    assert abs(held) < 3000 and abs(held - 2000) < abs(free - 2000) / 4
+    noise = np.random.default_rng(2).uniform(-300_000, 300_000, 400)
+    assert fit_clock(samples(20_000_000, 400, noise)).drift_ppm == pytest.approx(2000.0, abs=100.0)  # 20 s: data rule
+    with pytest.raises(ValueError, match="prior_ppm"):
+        fit_clock(samples(1000, 3, 0.0), prior_ppm=-1)
 
 
 def test_fit_clock_says_why():
@@ -195,7 +214,7 @@ def run_triggered(sim, n_frames, **camera):
     try:
         for _ in range(n_frames):
             frames.append(src.read())
-            bounds.append(box.fit().bound_ns)
+            bounds.append(src.last_pairing.bound_ns)
     finally:
         stats = src.stats()
         src.close()
@@ -301,10 +320,17 @@ def test_reconnect_while_box_keeps_pulsing_leaves_outage_frames_unpaired(simbox)
     frames, stats, box, bounds = run_triggered(sim, 200)
     assert stats["reconnects"] == 1
     check_paired_exactly(sim, box, frames, bounds)
-    t_down = sim.disconnects[0][1]
-    t_restart = sim.starts[1]
-    unheard = [f.index for f in frames if t_down <= truth_of(sim, f).t_ns < t_restart]
+    t_down, t_restart = sim.disconnects[0][1], sim.starts[1]
+    starts = box.epoch_starts
+    heard = set()  # (run, box index) of every pulse report the host received
+    for p in box.pulses.snapshot(limit=10**6):
+        if p.reported:
+            run = max(r for r, base in enumerate(starts) if base <= p.index)
+            heard.add((run, p.index - starts[run]))
+    unheard = [f.index for f in frames if (truth_of(sim, f).run, truth_of(sim, f).index) not in heard]
     assert len(unheard) >= 30  # the box pulsed on through the outage and the camera took frames
+    # lost are the reports of the outage, and at most a line in flight when the port went (a busy machine)
+    assert all(t_down - 2 * 5_000_000 <= truth_of(sim, frames[i]).t_ns < t_restart for i in unheard)
     assert [f.index for f in frames if f.trigger < 0] == unheard
     assert stats["unpaired_frames"] == len(unheard)
 
@@ -320,7 +346,7 @@ def test_input_edges_are_reported_with_box_time(simbox):
         while not box.edges and time.monotonic() < deadline:
             time.sleep(0.005)
         assert [(e.channel, e.level, e.box_us) for e in box.edges] == [(0, 1, box_us)]
-        assert abs(box.edges[0].t_ns - sim.host_ns(box_us)) <= box.fit().bound_ns + 2_000
+        assert abs(box.edges[0].t_ns - sim.host_ns(box_us)) <= box.fit().bound_at(box_us) + 2_000
     finally:
         box.close()
 
@@ -384,3 +410,12 @@ def test_missed_reports_are_placed_on_the_box_schedule_not_next_to_a_late_neighb
     assert log.add(7, 57_000, 6) == [6]
     inferred = [p for p in log.snapshot() if not p.reported]
     assert [(p.index, p.box_us) for p in inferred] == [(6, 56_000)]
+
+
+def test_pairer_refuses_an_ambiguous_match():
+    p = PulsePairer(period_ns=1_000_000)
+    assert p.pair(0, 100_000, _pulses([0])).trigger == 0  # latency 0.1 ms
+    # the camera index jumped (no sequence prediction to use), and two pulses lie 0.5 ms either side
+    pulses = [(1, 500_000, False), (2, 1_400_000, True)]
+    r = p.pair(7, 1_100_000, pulses)
+    assert not r and "ambiguous" in r.reason
