@@ -130,7 +130,7 @@ class CaptureNode:
 
     def close(self) -> None:
         if self.recorder is not None:
-            st = self.recorder.close()
+            st = self.recorder.close(timeout_s=1.2)  # the whole node is out within 2 s of SIGTERM
             self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
                                   st["dropped_frames"][:10] if st["dropped"] else "")
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})

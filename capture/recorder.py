@@ -381,6 +381,7 @@ class Recorder:
         self._lock = threading.Lock()
         self._stopped = threading.Event()
         self._closed = False
+        self._write_until = None
         self._segment = None
         self._t_start = None
         self._t_last = None
@@ -420,9 +421,14 @@ class Recorder:
             return False
 
     def close(self, timeout_s: float = 30.0) -> dict:
-        """Write what is queued, finish every file, and return the stats. Safe to call twice."""
+        """Write what is queued, finish every file, and return the stats. Safe to call twice.
+
+        What the writer cannot write within ``timeout_s`` (less a margin to finish the file) is counted
+        as dropped by frame index, so a node asked to stop stops in time and every file is complete.
+        """
         if not self._closed:
             self._closed = True
+            self._write_until = time.monotonic() + max(0.0, timeout_s - 0.4)
             self._stopped.set()
             self._put_sentinel()
             self._thread.join(timeout_s)
@@ -494,6 +500,9 @@ class Recorder:
                     break
                 if self.error:  # stopped for lack of disk: count what still comes
                     self._count_dropped(frame, stopped=True)
+                    continue
+                if self._write_until is not None and time.monotonic() > self._write_until:
+                    self._count_dropped(frame, stopped=True)  # closing, out of time: counted, not written
                     continue
                 now = time.monotonic()
                 if now >= next_check:

@@ -273,3 +273,29 @@ def test_sigkill_leaves_readable_files(tmp_path, codec):
     n_video, n_rows = check_prefix_exact(folder, codec)
     if codec == "raw":
         assert n_rows - n_video <= 1  # unbuffered raw: at most the frame being written is torn
+
+
+def test_close_with_a_deadline_finishes_the_file_and_counts_the_rest(tmp_path):
+    """A writer far behind (a slow disk) asked to close in 0.6 s: it stops in time, the file it had is
+    complete and readable, and every frame it did not write is counted by index."""
+    import time as _time
+
+    from capture.source import CapturedFrame as _CF
+    from rig.config import RecordConfig as _RC
+
+    class SlowRecorder(Recorder):
+        def _write_frame(self, seg, frame):
+            _time.sleep(0.05)
+            super()._write_frame(seg, frame)
+
+    rec = SlowRecorder(tmp_path, _RC(codec="raw", queue_frames=500, min_free_mb=0), fps=100.0, shape=(32, 32))
+    for i in range(200):
+        assert rec.submit(_CF(np.full((32, 32), i % 256, np.uint8), i, i * 10_000_000, i * 10_000_000 + 1))
+    t0 = _time.monotonic()
+    st = rec.close(timeout_s=0.6)
+    assert _time.monotonic() - t0 < 1.0
+    assert st["written"] + st["dropped"] == 200 and st["dropped"] > 0
+    assert st["dropped_frames"][-1][1] == 199
+    recording = read_raw(rec.segments[0])
+    assert len(recording) == st["written"]
+    np.testing.assert_array_equal(recording.pixels[3], np.full((32, 32), 3, np.uint8))
