@@ -16,6 +16,7 @@ Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the cent
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,7 @@ def width_evidence(u, widths):
     back = w[(u >= 0.6) & (u <= 0.9)]
     if front.size == 0 or back.size == 0:
         return 0.0
-    f, b = float(front.mean()), float(back.mean())
+    f, b = float(front.sum()) / front.size, float(back.sum()) / back.size
     return (f - b) / (f + b) if f + b > 0 else 0.0
 
 
@@ -63,13 +64,20 @@ def motion_evidence(velocity, first, second, min_speed):
     -------
     float in [-1, 1]
     """
-    v = np.asarray(velocity, dtype=float)
-    axis = np.asarray(first, dtype=float) - np.asarray(second, dtype=float)
-    speed = float(np.hypot(*v))
-    n = float(np.hypot(*axis))
+    vx, vy = _xy(velocity)
+    ax, ay = _xy(first)
+    bx, by = _xy(second)
+    ax, ay = ax - bx, ay - by
+    speed = math.hypot(vx, vy)
+    n = math.hypot(ax, ay)
     if speed < min_speed or n == 0:
         return 0.0
-    return float(np.dot(v, axis) / (speed * n))
+    return (vx * ax + vy * ay) / (speed * n)
+
+
+def _xy(point):
+    """(x, y) of a 2-vector as Python floats."""
+    return float(point[0]), float(point[1])
 
 
 @dataclass
@@ -122,7 +130,7 @@ class HeadTail:
         self._missing = 0
         self._doubt = 0
         self._prev_centroid = None
-        self._velocity = np.zeros(2)
+        self._velocity = (0.0, 0.0)
 
     def lost(self):
         """Call for a frame without a pose."""
@@ -130,7 +138,7 @@ class HeadTail:
         if self._missing >= self.lost_frames:
             self._prev = None
             self._prev_centroid = None
-            self._velocity = np.zeros(2)
+            self._velocity = (0.0, 0.0)
             self._doubt = 0
 
     def decide(self, first, second, u, widths, centroid):
@@ -151,20 +159,21 @@ class HeadTail:
         -------
         Orientation
         """
-        p0 = np.asarray(first, dtype=float)
-        p1 = np.asarray(second, dtype=float)
-        cen = np.asarray(centroid, dtype=float)
-        length = float(np.hypot(*(p1 - p0)))
+        p0 = _xy(first)
+        p1 = _xy(second)
+        cen = _xy(centroid)
+        length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
         if self._prev_centroid is not None:
-            self._velocity = 0.7 * self._velocity + 0.3 * (cen - self._prev_centroid)
+            vx, vy = self._velocity
+            self._velocity = (0.7 * vx + 0.3 * (cen[0] - self._prev_centroid[0]), 0.7 * vy + 0.3 * (cen[1] - self._prev_centroid[1]))
         self._prev_centroid = cen
         ew = width_evidence(u, widths)
         em = motion_evidence(self._velocity, p0, p1, min_speed=max(0.5, 0.01 * length))
-        evidence = self.width_weight * float(np.tanh(ew / 0.05)) + self.motion_weight * em
+        evidence = self.width_weight * math.tanh(ew / 0.05) + self.motion_weight * em
         if self._prev is not None:
-            h, t = self._prev
-            d_same = float(np.hypot(*(p0 - h)) + np.hypot(*(p1 - t)))
-            d_flip = float(np.hypot(*(p0 - t)) + np.hypot(*(p1 - h)))
+            (hx, hy), (tx, ty) = self._prev
+            d_same = math.hypot(p0[0] - hx, p0[1] - hy) + math.hypot(p1[0] - tx, p1[1] - ty)
+            d_flip = math.hypot(p0[0] - tx, p0[1] - ty) + math.hypot(p1[0] - hx, p1[1] - hy)
             is_first = d_same <= d_flip
             signed = evidence if is_first else -evidence
             if signed < -self.margin:
@@ -185,4 +194,4 @@ class HeadTail:
 
     def remember(self, head, tail):
         """The final head and tail (x, y) of this frame, for continuity in the next."""
-        self._prev = (np.asarray(head, dtype=float).copy(), np.asarray(tail, dtype=float).copy())
+        self._prev = (_xy(head), _xy(tail))

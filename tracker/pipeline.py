@@ -61,6 +61,11 @@ def to_uint8(frame, bits=None):
     raise ValueError(f"frame must be uint8 or uint16, got {frame.dtype}")
 
 
+def _heading(bone0):
+    """:func:`rig.body.heading_from_bones` of a chain whose first bone angle is ``bone0`` (rad)."""
+    return float(math.pi - ((math.pi - (bone0 + math.pi)) % (2.0 * math.pi)))
+
+
 def decimate(points, step):
     """Every ``step``-th point of a polyline, keeping its last point, shape (ceil(M / step) [+ 1], 2)."""
     if int(step) < 1:
@@ -389,7 +394,10 @@ class Tracker:
         moved with the blob): a head that lands on debris touching the fish jumps by tens of pixels."""
         if self._prev_head is None or self._missing != 0 or length <= 0:
             return 1.0
-        d = float(np.hypot(*(head - self._prev_head - self._velocity)))
+        hx, hy = head.tolist()
+        px, py = self._prev_head.tolist()
+        vx, vy = self._velocity.tolist()
+        d = math.hypot(hx - px - vx, hy - py - vy)
         return math.exp(-((d / (0.25 * length)) ** 2))
 
     def _lost(self, reason):
@@ -486,7 +494,7 @@ class Tracker:
             reason=reason,
             head=mid[0].copy(),
             tail=mid[-1].copy(),
-            heading=body.heading_from_bones(bones_arr),
+            heading=_heading(float(bones_arr[0])),
             midline=mid,
             bones=bones_arr,
             length=length,

@@ -389,15 +389,34 @@ def split_sides(points, h, t):
 
 def _sharpness_all(pts, k, orientation):
     """:func:`tip_sharpness` of every point of a float (P, 2) contour, 1 <= k < P / 2, no checks."""
+    return _sharpness_many(pts, (k,), orientation)[0]
+
+
+#: (P, ks) -> (index of C[i - k], index of C[i + k]) into the contour extended by max(ks) points
+_SHARPNESS_INDEX: dict = {}
+
+
+def _sharpness_many(pts, ks, orientation):
+    """:func:`tip_sharpness` of every point for several offsets at once, shape (len(ks), P); no checks."""
     p = pts.shape[0]
-    ext = np.concatenate((pts[p - k :], pts, pts[:k]))
-    a = ext[:p] - pts
-    b = ext[2 * k :] - pts
+    key = (p, tuple(ks))
+    index = _SHARPNESS_INDEX.get(key)
+    kmax = max(ks)
+    if index is None:
+        i = np.arange(p)
+        index = (np.concatenate([i + kmax - k for k in ks]), np.concatenate([i + kmax + k for k in ks]))
+        if len(_SHARPNESS_INDEX) > 4096:
+            _SHARPNESS_INDEX.clear()
+        _SHARPNESS_INDEX[key] = index
+    ext = np.concatenate((pts[p - kmax :], pts, pts[:kmax]))
+    c = ext[kmax : kmax + p] if len(ks) == 1 else np.concatenate([pts] * len(ks))
+    a = ext[index[0]] - c
+    b = ext[index[1]] - c
     ax, ay, bx, by = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
     cos = (ax * bx + ay * by) / np.maximum(np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by)), 1e-12)
     turn = ay * bx - ax * by
     convex = (turn > 0) if orientation > 0 else (turn < 0) if orientation < 0 else (turn == 0)
-    return np.where(convex, cos, -2.0 - cos)
+    return np.where(convex, cos, -2.0 - cos).reshape(len(ks), p)
 
 
 def _vertex_pair(pts, orientation, centre_broad_ends=True):
@@ -417,7 +436,11 @@ def _vertex_pair(pts, orientation, centre_broad_ends=True):
     """
     p = pts.shape[0]
     k = min(max(2, int(round(0.10 * p))), (p - 1) // 2)
-    s = _sharpness_all(pts, k, orientation)
+    if centre_broad_ends:
+        k_corner = min(max(2, int(round(0.03 * p))), (p - 1) // 2)
+        s, s_corner = _sharpness_many(pts, (k, k_corner), orientation)
+    else:
+        s = _sharpness_all(pts, k, orientation)
     i = int(s.argmax())
     # the second vertex: the sharpest point more than P // 4 from the first along the contour
     q = p // 4
@@ -436,16 +459,15 @@ def _vertex_pair(pts, orientation, centre_broad_ends=True):
         return VertexPair(False, reason="contour too short for two vertices")
     if not centre_broad_ends:
         return VertexPair(True, i, j)
-    i, j = _centre_between_corners(pts, (i, j), orientation)
+    i, j = _centre_between_corners(s_corner, (i, j))
     return VertexPair(True, i, j)
 
 
-def _centre_between_corners(pts, starts, orientation, min_sharpness=-0.35, min_dip=0.2):
-    """:func:`centre_between_corners` with the default window and k on several estimates, no checks."""
-    p = pts.shape[0]
+def _centre_between_corners(s, starts, min_sharpness=-0.35, min_dip=0.2):
+    """:func:`centre_between_corners` with the default window on several estimates, from the sharpness
+    ``s`` (P,) of every contour point at the default k (3 % of P, at least 2); no checks."""
+    p = s.shape[0]
     w = max(3, int(round(0.08 * p)))
-    k = min(max(2, int(round(0.03 * p))), (p - 1) // 2)
-    s = _sharpness_all(pts, k, orientation)
     m = min(w + 1, p)
     ext = np.concatenate((s[p - m :], s, s[:m]))
     offs = np.arange(-w, w + 1)
@@ -534,7 +556,8 @@ def _extreme_point(pts, index, dx, dy, window, tol=0.5):
     """:func:`extreme_point` with the direction as floats, no checks (float (P, 2) contour, window >= 0)."""
     p = pts.shape[0]
     w = min(int(window), (p - 1) // 2)
-    near = pts.take(range(int(index) - w, int(index) + w + 1), axis=0, mode="wrap")
+    i0, i1 = int(index) - w, int(index) + w + 1
+    near = pts[i0:i1] if i0 >= 0 and i1 <= p else pts.take(np.arange(i0, i1), axis=0, mode="wrap")
     proj = near[:, 0] * dx + near[:, 1] * dy
     top = near[proj >= proj.max() - float(tol)]
     return top.sum(axis=0) / top.shape[0]
