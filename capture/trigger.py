@@ -457,45 +457,61 @@ class Pairing:
 
 
 class PulsePairer:
-    """Pair frames with trigger pulses by sequence and interval.
+    """Pair frames with trigger pulses by sequence and interval; never guess.
 
     A frame carries its camera index and its own stamp ``t_frame_ns`` (driver timestamp or arrival),
     which lags its exposure by a latency that the pairer learns (median of recent pairs). The frame's
-    exposure is expected at ``t_frame_ns - latency``. The candidate pulse is the one the camera index
-    predicts (previous pulse + camera index step) when it lies within ``sequence_tolerance`` periods of
-    the expected time, else the nearest later pulse within ``tolerance`` periods, provided no second pulse
-    lies within ``1 - tolerance`` periods (irregular pulses are ambiguous); otherwise the frame is unpaired,
-    never guessed. The first frame (no latency known) pairs with the earliest pulse after the last one
-    paired that lies before it and within ``max_latency_ns``.
+    exposure is expected at ``t_frame_ns - latency``.
+
+    1. The pulse the camera index predicts (the last paired pulse plus the camera index step since that
+       frame) is taken when it lies within ``sequence_tolerance`` periods of the expected exposure.
+    2. Otherwise (the camera missed a trigger, or a report was lost) the nearest pulse within
+       ``tolerance`` periods is taken, provided no second pulse lies within ``1 - tolerance`` periods
+       (irregular pulses) and the stamps are steady: at least 8 pairs so far, and the range of recent
+       latencies below ``steady`` periods. Stamps that jitter by a good part of a period (arrival times of a process that falls
+       behind) cannot tell a missed trigger from a frame one period late, so then the frame is left
+       unpaired. Driver timestamps (V4L2) are steady; a simulated camera should stamp its frames as a
+       driver does (true exposure plus a fixed readout), not with its arrival time.
+    3. Otherwise the frame is unpaired. After ``reacquire_after`` unpaired frames in a row the latency is
+       learnt again, as at the start: the first frame pairs with the earliest pulse after the last one
+       paired that lies before it and within ``max_latency_ns``.
 
     Parameters
     ----------
     period_ns : float
         Nominal pulse period (ns), > 0.
-    tolerance, sequence_tolerance : float
+    tolerance, sequence_tolerance, steady : float
         Fractions of a period.
     max_latency_ns : int
         Longest plausible exposure-to-stamp latency.
     latency_window : int
         Pairs in the running latency median.
+    reacquire_after : int
+        Unpaired frames in a row before the latency is learnt again.
     """
 
     def __init__(self, period_ns: float, tolerance: float = 0.45, sequence_tolerance: float = 0.6,
-                 max_latency_ns: int = 200_000_000, latency_window: int = 31):
+                 max_latency_ns: int = 200_000_000, latency_window: int = 31, steady: float = 0.25,
+                 reacquire_after: int = 8):
         if not period_ns > 0:
             raise ValueError(f"period_ns: expected > 0, got {period_ns!r}")
         if not 0 < tolerance <= 0.5:
             raise ValueError(f"tolerance: expected in (0, 0.5], got {tolerance!r}")
+        if reacquire_after < 1:
+            raise ValueError(f"reacquire_after: expected >= 1, got {reacquire_after!r}")
         self.period_ns = float(period_ns)
         self.tolerance = float(tolerance)
         self.sequence_tolerance = float(sequence_tolerance)
+        self.steady = float(steady)
         self.max_latency_ns = int(max_latency_ns)
+        self.reacquire_after = int(reacquire_after)
         self._lat: deque = deque(maxlen=int(latency_window))
         self.reset()
 
     def reset(self) -> None:
         self.last_trigger = -1
-        self.last_camera = None
+        self.last_camera = None  # camera index of the last paired frame
+        self.unpaired_run = 0
         self._lat.clear()
 
     @property
@@ -503,11 +519,18 @@ class PulsePairer:
         """Median exposure-to-stamp latency of recent pairs (None before the first pair)."""
         return float(np.median(self._lat)) if self._lat else None
 
+    @property
+    def latency_spread_ns(self) -> float:
+        """Range (largest minus smallest) of recent latencies (0 with fewer than 3 pairs)."""
+        if len(self._lat) < 3:
+            return 0.0
+        return float(max(self._lat) - min(self._lat))
+
     def expected_exposure_ns(self, t_frame_ns: int) -> int | None:
         lat = self.latency_ns
         return None if lat is None else int(t_frame_ns - lat)
 
-    def pair(self, camera_index: int, t_frame_ns: int, pulses: list[tuple[int, int, bool]]) -> Pairing:
+    def pair(self, camera_index: int, t_frame_ns: int, pulses: list) -> Pairing:
         """Pair one frame.
 
         Parameters
@@ -529,35 +552,47 @@ class PulsePairer:
                     break
             reason = "no pulse before the frame within max latency"
         else:
-            t_exp = t_frame_ns - lat
-            nearest = "no pulses known"
-            if self.last_camera is not None and self.last_trigger >= 0:
-                predicted = self.last_trigger + max(1, camera_index - self.last_camera)
-                for p in pulses:
-                    if p[0] == predicted and abs(p[1] - t_exp) <= self.sequence_tolerance * self.period_ns:
-                        choice = p
-                        break
-            if choice is None and pulses:
-                ranked = sorted(pulses, key=lambda p: abs(p[1] - t_exp))
-                best = ranked[0]
-                nearest = f"nearest: pulse {best[0]} at {(best[1] - t_exp) / 1e6:+.3f} ms"
-                if abs(best[1] - t_exp) <= self.tolerance * self.period_ns:
-                    if len(ranked) > 1 and abs(ranked[1][1] - t_exp) < (1 - self.tolerance) * self.period_ns:
-                        # irregular pulses: two candidates: leave the frame unpaired rather than guess
-                        nearest += f", and pulse {ranked[1][0]} at {(ranked[1][1] - t_exp) / 1e6:+.3f} ms: ambiguous"
-                    else:
-                        choice = best
-            reason = (f"no pulse within {self.tolerance * self.period_ns / 1e6:.3f} ms of the expected exposure "
-                      f"({nearest}; latency {lat / 1e6:.3f} ms)")
+            choice, reason = self._match(camera_index, t_frame_ns - lat, pulses)
+            reason = f"{reason}; latency {lat / 1e6:.3f} ms"
         if choice is None:
-            self.last_camera = camera_index
+            self.unpaired_run += 1
+            if self.unpaired_run >= self.reacquire_after:
+                self._lat.clear()  # learn the latency again from the next frame
+                self.unpaired_run = 0
             return Pairing(-1, int(t_frame_ns), reason)
         skipped = [p[0] for p in pulses if p[0] < choice[0]]
         self.last_trigger = choice[0]
         self.last_camera = camera_index
+        self.unpaired_run = 0
         self._lat.append(t_frame_ns - choice[1])
         bound = float(choice[3]) if len(choice) > 3 else float("nan")
         return Pairing(choice[0], int(choice[1]), "", inferred=not choice[2], skipped=skipped, bound_ns=bound)
+
+    def _match(self, camera_index: int, t_exp: float, pulses: list):
+        """(pulse or None, reason) for a frame expected to have been exposed at ``t_exp``."""
+        period = self.period_ns
+        if self.last_camera is not None and self.last_trigger >= 0:
+            predicted = self.last_trigger + max(1, camera_index - self.last_camera)
+            for p in pulses:
+                if p[0] == predicted and abs(p[1] - t_exp) <= self.sequence_tolerance * period:
+                    return p, ""
+        if not pulses:
+            return None, "no pulses known"
+        ranked = sorted(pulses, key=lambda p: abs(p[1] - t_exp))
+        best = ranked[0]
+        where = f"nearest: pulse {best[0]} at {(best[1] - t_exp) / 1e6:+.3f} ms"
+        if abs(best[1] - t_exp) > self.tolerance * period:
+            return None, f"no pulse within {self.tolerance * period / 1e6:.3f} ms of the expected exposure ({where})"
+        if len(ranked) > 1 and abs(ranked[1][1] - t_exp) < (1 - self.tolerance) * period:
+            return None, (f"ambiguous: {where}, and pulse {ranked[1][0]} at {(ranked[1][1] - t_exp) / 1e6:+.3f} ms "
+                          "(irregular pulses)")
+        spread = self.latency_spread_ns
+        if len(self._lat) < 8:
+            return None, f"too few pairs yet ({len(self._lat)}) to trust a jump over a pulse ({where})"
+        if spread > self.steady * period:
+            return None, (f"stamps too unsteady ({spread / 1e6:.3f} ms spread) to tell a missed trigger from a late "
+                          f"frame ({where})")
+        return best, ""
 
 
 # ----------------------------------------------------------------------------------------------

@@ -134,17 +134,35 @@ def _pulses(indices, period=1_000_000, t0=0):
 
 def test_pairer_by_sequence_and_interval():
     p = PulsePairer(period_ns=1_000_000)
-    pulses = _pulses(range(10))
-    # frames stamped 3.2 ms after exposure; camera frame 2 lost in the driver; pulse 6 missed by the camera
-    first = p.pair(0, 3_200_000, pulses)
+    pulses = _pulses(range(20))
+    lat = 3_200_000  # frames stamped 3.2 ms after exposure (a driver timestamp)
+    first = p.pair(0, lat, pulses)
     assert (first.trigger, first.t_exposure_ns) == (0, 0)
-    assert p.pair(1, 1_000_000 + 3_200_000, pulses).trigger == 1
-    r = p.pair(3, 3_000_000 + 3_200_000, pulses)  # camera index jumps by 2
+    assert p.pair(1, 1_000_000 + lat, pulses).trigger == 1
+    r = p.pair(3, 3_000_000 + lat, pulses)  # camera frame 2 lost in the driver: the index jumps by 2
     assert (r.trigger, r.skipped) == (3, [2])
-    assert p.pair(4, 4_000_000 + 3_200_000, pulses).trigger == 4
-    assert p.pair(5, 5_000_000 + 3_200_000, pulses).trigger == 5
-    r = p.pair(6, 7_000_000 + 3_200_000, pulses)  # camera index +1 but its pulse is 7: timing wins
-    assert (r.trigger, r.skipped) == (7, [6])
+    for k in range(4, 10):
+        assert p.pair(k, k * 1_000_000 + lat, pulses).trigger == k
+    r = p.pair(10, 11_000_000 + lat, pulses)  # camera index +1 but its pulse is 11: the camera missed 10
+    assert (r.trigger, r.skipped) == (11, [10])
+
+
+def test_pairer_does_not_jump_before_it_knows_the_stamps_are_steady():
+    p = PulsePairer(period_ns=1_000_000)
+    pulses = _pulses(range(10))
+    assert p.pair(0, 3_200_000, pulses).trigger == 0
+    r = p.pair(1, 2_000_000 + 3_200_000, pulses)  # a missed trigger, or a frame one period late?
+    assert not r and "too few pairs yet (1)" in r.reason
+
+
+def test_pairer_does_not_jump_with_unsteady_stamps():
+    p = PulsePairer(period_ns=1_000_000)
+    pulses = _pulses(range(30))
+    jitter = [0, 300_000, -200_000, 250_000, -100_000, 200_000, 0, -250_000, 100_000, 50_000]  # 0.55 ms range
+    for k, j in enumerate(jitter):
+        assert p.pair(k, k * 1_000_000 + 3_200_000 + j, pulses).trigger == k
+    r = p.pair(10, 11_000_000 + 3_200_000, pulses)
+    assert not r and "stamps too unsteady (0.550 ms spread)" in r.reason
 
 
 def test_pairer_leaves_a_frame_unpaired_rather_than_guess():
@@ -153,7 +171,7 @@ def test_pairer_leaves_a_frame_unpaired_rather_than_guess():
     assert p.pair(0, 200_000, pulses).trigger == 0
     r = p.pair(1, 50_000_000, pulses)  # no pulse anywhere near its expected exposure
     assert not r and r.trigger == -1
-    assert r.reason == "no pulse within 0.450 ms of the expected exposure (nearest: pulse 2 at -47.800 ms; latency 0.200 ms)"
+    assert r.reason == "no pulse within 0.450 ms of the expected exposure (nearest: pulse 2 at -47.800 ms); latency 0.200 ms"
     assert r.t_exposure_ns == 50_000_000
     assert not PulsePairer(1_000_000).pair(0, 5, _pulses([1]))  # first frame before any pulse
 
