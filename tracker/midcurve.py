@@ -215,39 +215,77 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     -------
     MiddleCurve
     """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    na, nb = a.shape[0], b.shape[0]
+    # points as complex numbers x + iy (a free view of contiguous (N, 2) floats): one ufunc call per
+    # vector operation instead of one per coordinate
+    za = np.ascontiguousarray(a, dtype=float).view(np.complex128).reshape(-1)
+    zb = np.ascontiguousarray(b, dtype=float).view(np.complex128).reshape(-1)
+    na, nb = za.shape[0], zb.shape[0]
     ia = np.concatenate((fins.keep_a, fins.nearest_in_a[fins.keep_b]))
     ib = np.concatenate((fins.nearest_in_b[fins.keep_a], fins.keep_b))
     ca0, cb0, ca1, cb1 = (int(c) for c in caps)
     inside = (ia >= ca0) & (ib >= cb0) & (ia <= na - 1 - ca1) & (ib <= nb - 1 - cb1)
     ia, ib = ia[inside], ib[inside]
-    pa, pb = a[ia], b[ib]
+    pa, pb = za[ia], zb[ib]
     v = pa - pb
     # |cos| between the pair and each side's tangent (central difference over +-2 points, one-sided at
-    # the ends), compared squared so that nothing is normalised: (v.t)^2 <= max_cos^2 |v|^2 |t|^2
-    ta = a[np.minimum(ia + 2, na - 1)] - a[np.maximum(ia - 2, 0)]
-    tb = b[np.minimum(ib + 2, nb - 1)] - b[np.maximum(ib - 2, 0)]
-    vx, vy = v[:, 0], v[:, 1]
-    vv = vx * vx + vy * vy
-    c2 = float(max_cos) ** 2
-    da = vx * ta[:, 0] + vy * ta[:, 1]
-    db = vx * tb[:, 0] + vy * tb[:, 1]
-    across = (da * da <= c2 * vv * (ta[:, 0] ** 2 + ta[:, 1] ** 2)) & (db * db <= c2 * vv * (tb[:, 0] ** 2 + tb[:, 1] ** 2))
+    # the ends): with q = v conj(t), Re q = v.t and |q| = |v| |t|, so nothing is normalised
+    c = float(max_cos)
+    q = v * _side_tangents(za)[ia].conj()
+    across = np.abs(q.real) <= c * np.abs(q)
+    q = v * _side_tangents(zb)[ib].conj()
+    across &= np.abs(q.real) <= c * np.abs(q)
     if np.count_nonzero(across) < 2:
         return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
-    ia, ib, pa, pb, vv = ia[across], ib[across], pa[across], pb[across], vv[across]
+    ia, ib, pa, pb, v = ia[across], ib[across], pa[across], pb[across], v[across]
     # mutual nearest pairs come twice (from A and from B): they count double in the smoothing, which
     # suits them, being the most reliable
-    u = ia * (0.5 / (na - 1)) + ib * (0.5 / (nb - 1))
+    u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
     order = np.argsort(u, kind="stable")
     u = u[order]
-    mids = 0.5 * (pa[order] + pb[order])
-    widths = np.sqrt(vv[order])
-    inner = _moving_average(mids, smooth)
-    pts = np.concatenate((a[:1], inner, a[-1:]))
+    mids = (pa[order] + pb[order]) * 0.5
+    widths = np.abs(v[order])
+    inner = _moving_average_1d(mids, smooth)
+    z = np.empty(inner.size + 2, np.complex128)
+    z[0], z[-1] = za[0], za[-1]
+    z[1:-1] = inner
+    pts = z.view(float).reshape(-1, 2)
     return MiddleCurve(True, points=pts, u=u, widths=widths, pairs=int(ia.size))
+
+
+def _side_tangents(z):
+    """Tangents (not normalised) of a complex polyline by central differences over +-2 points, one-sided
+    within 2 points of the ends (the same as :func:`_tangents`, before normalising), shape (N,)."""
+    n = z.shape[0]
+    t = np.empty_like(z)
+    if n >= 5:
+        t[2:-2] = z[4:] - z[:-4]
+        t[:2] = z[2:4] - z[0]
+        t[-2:] = z[-1] - z[-4:-2]
+    else:
+        i = np.arange(n)
+        t[:] = z[np.minimum(i + 2, n - 1)] - z[np.maximum(i - 2, 0)]
+    return t
+
+
+def _moving_average_1d(z, w):
+    """:func:`moving_average` of a 1-D (e.g. complex) array, no checks."""
+    m = z.shape[0]
+    half = min(w // 2, (m - 1) // 2)
+    if half < 1:
+        return z.copy()
+    key = (m, half)
+    index = _AVERAGE_INDEX.get(key)
+    if index is None:
+        i = np.arange(m)
+        rad = np.minimum(np.minimum(i, m - 1 - i), half)
+        index = (i + rad + 1, i - rad, (1.0 / (2 * rad + 1))[:, None])
+        if len(_AVERAGE_INDEX) > 4096:
+            _AVERAGE_INDEX.clear()
+        _AVERAGE_INDEX[key] = index
+    c = np.empty(m + 1, z.dtype)
+    c[0] = 0.0
+    np.cumsum(z, out=c[1:])
+    return (c[index[0]] - c[index[1]]) * index[2][:, 0]
 
 
 def ray_exit(origin, direction, contour):
