@@ -115,7 +115,8 @@ def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):
     The line of each piece is the first right singular vector of its centred points, computed in closed
     form: it is the principal eigenvector of the 2x2 scatter matrix X^T X, at angle
     0.5 atan2(2 Sxy, Sxx - Syy) (the same total least squares fit as the SVD, without the overhead of
-    ``np.linalg.svd`` on eight 9x2 matrices).
+    ``np.linalg.svd`` on eight 9x2 matrices). With the centred points as complex numbers z = x + iy,
+    sum(z^2) = Sxx - Syy + 2i Sxy, so that angle is half the argument of sum(z^2).
 
     Returns
     -------
@@ -124,27 +125,16 @@ def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):
     length : float
         Arc length of ``resampled`` (px).
     """
-    d = midline[1:] - midline[:-1]
-    arc = np.empty(midline.shape[0])
+    z = np.ascontiguousarray(midline, dtype=float).view(np.complex128).reshape(-1)
+    arc = np.empty(z.shape[0])
     arc[0] = 0.0
-    np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
-    target = query[0] * arc[-1]
-    every = np.empty((target.size, 2))
-    every[:, 0] = np.interp(target, arc, midline[:, 0])
-    every[:, 1] = np.interp(target, arc, midline[:, 1])
+    np.cumsum(np.abs(z[1:] - z[:-1]), out=arc[1:])
+    every = np.interp(query[0] * arc[-1], arc, z)
     mid = every[:k]
-    pts = every[k:].reshape(query[1], samples, 2)
-    centred = pts - pts.sum(axis=1, keepdims=True) * (1.0 / samples)
-    x, y = centred[:, :, 0], centred[:, :, 1]
-    sxx = (x * x).sum(axis=1)
-    syy = (y * y).sum(axis=1)
-    sxy = (x * y).sum(axis=1)
-    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    ux, uy = np.cos(theta), np.sin(theta)
-    chord = pts[:, -1, :] - pts[:, 0, :]
-    flip = ux * chord[:, 0] + uy * chord[:, 1] < 0
-    ux[flip] *= -1.0
-    uy[flip] *= -1.0
-    dm = mid[1:] - mid[:-1]
-    length = float(np.sqrt(dm[:, 0] * dm[:, 0] + dm[:, 1] * dm[:, 1]).sum())
-    return mid, np.arctan2(uy, ux), length
+    pts = every[k:].reshape(query[1], samples)
+    centred = pts - pts.mean(axis=1, keepdims=True)
+    u = np.exp(0.5j * np.angle((centred * centred).sum(axis=1)))
+    # orient each line head to tail: along its piece's chord
+    u[(u * (pts[:, -1] - pts[:, 0]).conj()).real < 0] *= -1.0
+    length = float(np.abs(mid[1:] - mid[:-1]).sum())
+    return mid.view(float).reshape(-1, 2), np.angle(u), length
