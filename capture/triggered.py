@@ -12,6 +12,9 @@ Counted and reported exactly (:meth:`TriggeredSource.stats`):
 - ``camera_gaps``: camera indices missing from the inner source (frames the driver dropped);
 - ``missed_pulses``: pulse indices whose report never arrived (such frames are paired by interval);
 - ``unpaired_frames``: camera indices of frames that matched no pulse (e.g. exposed while the port was away);
+- ``suspect_frames``: frames paired across a skipped pulse and followed by an unpaired frame: the signature of
+  a frame whose stamp was one period late (labelled with the next pulse) rather than of a missed trigger.
+  Timing cannot tell the two apart at the time; driver timestamps make it rare;
 - the clock fit (offset, drift, residual, bound) and the reconnects.
 """
 
@@ -70,6 +73,9 @@ class TriggeredSource(FrameSource):
         self.dropped_frames: list[int] = []
         self.camera_gaps: list[int] = []
         self.unpaired_frames: list[int] = []
+        self.suspect_frames: list[int] = []
+        self._paired_camera = None
+        self._last_jump = None  # camera index of the last frame paired across a skipped pulse
         self._last_camera = None
         self.last_pairing = None  # the Pairing of the last frame read (its bound_ns: the exposure's error bound)
 
@@ -95,9 +101,15 @@ class TriggeredSource(FrameSource):
         if not pr:
             self.unpaired_frames.append(f.index)
             log.debug("frame %d unpaired: %s", f.index, pr.reason)
+            if self._last_jump is not None:
+                self.suspect_frames.append(self._last_jump)
+                log.warning("frame %d may be labelled one pulse late (its stamp late, not a missed trigger)", self._last_jump)
+            self._last_jump = None
         else:
             self.paired += 1
             self.inferred += pr.inferred
+            self._last_jump = f.index if pr.skipped and f.index == (self._paired_camera + 1 if self._paired_camera is not None else -1) else None
+            self._paired_camera = f.index
         return out
 
     def close(self) -> None:
@@ -121,6 +133,8 @@ class TriggeredSource(FrameSource):
             "missed_pulse_indices": index_ranges(missed),
             "unpaired_frames": len(self.unpaired_frames),
             "unpaired_frame_indices": index_ranges(self.unpaired_frames),
+            "suspect_frames": len(self.suspect_frames),
+            "suspect_frame_indices": index_ranges(self.suspect_frames),
             "latency_ns": self.pairer.latency_ns,
             "reconnects": box["reconnects"],
             "clock": box["clock"],

@@ -200,8 +200,9 @@ class PulsedCamera(FrameSource):
 
     name = "pulsed"
 
-    def __init__(self, sim, latency_ns=3_000_000, driver_drops=(), timeout_s=5.0):
+    def __init__(self, sim, latency_ns=3_000_000, driver_drops=(), late=(), timeout_s=5.0):
         self.sim, self.latency_ns, self.driver_drops, self.timeout_s = sim, latency_ns, set(driver_drops), timeout_s
+        self.late = dict(late)  # camera index -> extra stamp delay (ns)
         self.shape, self.dtype, self.fps = (2, 2), np.uint32, 0.0
         self.index = 0
 
@@ -217,7 +218,7 @@ class PulsedCamera(FrameSource):
             self.index += 1
             if index not in self.driver_drops:
                 break
-        stamp = truth.t_ns + self.latency_ns
+        stamp = truth.t_ns + self.latency_ns + self.late.get(index, 0)
         while time.monotonic_ns() < stamp:
             time.sleep(max(0.0, (stamp - time.monotonic_ns()) / 1e9))
         return CapturedFrame(np.full((2, 2), truth.serial, np.uint32), index, stamp, time.monotonic_ns())
@@ -437,3 +438,21 @@ def test_pairer_refuses_an_ambiguous_match():
     pulses = [(1, 500_000, False), (2, 1_400_000, True)]
     r = p.pair(7, 1_100_000, pulses)
     assert not r and "ambiguous" in r.reason
+
+
+def test_a_stamp_one_period_late_is_reported_as_suspect(simbox):
+    sim = simbox(rate_hz=200.0)
+    # frame 70's stamp 5.2 ms late with steady stamps before: it looks exactly like a missed trigger
+    frames, stats, box, bounds = run_triggered(sim, 100, late={70: 5_200_000})
+    assert (frames[70].trigger, frames[71].trigger) == (71, -1)  # labelled with the next pulse, then a gap
+    assert stats["suspect_frame_indices"] == [[70, 70]]  # ... and reported as suspect, loudly
+    assert [f.trigger for f in frames[72:]] == list(range(72, 100))
+
+
+def test_after_unsteady_stamps_a_late_frame_is_left_unpaired(simbox):
+    sim = simbox(rate_hz=200.0)
+    frames, stats, box, bounds = run_triggered(sim, 100, late={40: 2_000_000, 70: 5_200_000})
+    assert frames[40].trigger == 40  # 2 ms late: still its own pulse
+    assert frames[70].trigger == -1 and stats["unpaired_frame_indices"] == [[70, 70]]
+    assert [f.trigger for f in frames[71:]] == list(range(71, 100)) and stats["suspect_frames"] == 0
+    check_paired_exactly(sim, box, frames, bounds)
