@@ -408,13 +408,14 @@ def _sharpness_many(pts, ks, orientation):
         if len(_SHARPNESS_INDEX) > 4096:
             _SHARPNESS_INDEX.clear()
         _SHARPNESS_INDEX[key] = index
-    ext = np.concatenate((pts[p - kmax :], pts, pts[:kmax]))
-    c = ext[kmax : kmax + p] if len(ks) == 1 else np.concatenate([pts] * len(ks))
-    a = ext[index[0]] - c
-    b = ext[index[1]] - c
-    ax, ay, bx, by = a[:, 0], a[:, 1], b[:, 0], b[:, 1]
-    cos = (ax * bx + ay * by) / np.maximum(np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by)), 1e-12)
-    turn = ay * bx - ax * by
+    # points as complex numbers: with q = a conj(b), Re q = a.b, Im q = a_y b_x - a_x b_y (the turn) and
+    # |q| = |a| |b|
+    z = np.ascontiguousarray(pts, dtype=float).view(np.complex128).reshape(-1)
+    ext = np.concatenate((z[p - kmax :], z, z[:kmax]))
+    c = z if len(ks) == 1 else np.concatenate([z] * len(ks))
+    q = (ext[index[0]] - c) * (ext[index[1]] - c).conj()
+    cos = q.real / np.maximum(np.abs(q), 1e-12)
+    turn = q.imag
     convex = (turn > 0) if orientation > 0 else (turn < 0) if orientation < 0 else (turn == 0)
     return np.where(convex, cos, -2.0 - cos).reshape(len(ks), p)
 
