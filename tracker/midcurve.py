@@ -390,12 +390,16 @@ def half_level_crossing(image, point, direction, inside_px=4.0, outside_px=3.0, 
     return pts[i] + t * (pts[i + 1] - pts[i])
 
 
-#: (inside_px, outside_px, step) -> (ray offsets s, mask s <= -1) of :func:`_half_level_crossing`
+#: (inside_px, outside_px, step) -> (ray offsets s as floats, how many of them are <= -1) of
+#: :func:`_half_level_crossing`
 _RAYS: dict = {}
 
 
 def _half_level_crossing(image, px, py, dx, dy, background=0.0, inside_px=4.0, outside_px=3.0, step=0.5):
     """:func:`half_level_crossing` with the point and direction as floats, no checks (hot path).
+
+    The ~15 samples are few enough that plain Python floats beat numpy calls; the positions, the
+    interpolated values and the crossing are the same numbers.
 
     Returns
     -------
@@ -406,25 +410,23 @@ def _half_level_crossing(image, px, py, dx, dy, background=0.0, inside_px=4.0, o
     ray = _RAYS.get(key)
     if ray is None:
         s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
-        ray = _RAYS[key] = (s, s <= -1.0, s[:, None])
-    s, inner, col = ray
+        ray = _RAYS[key] = (s.tolist(), int(np.count_nonzero(s <= -1.0)))
+    s, n_inner = ray
     h, w = image.shape
+    xs = [px + si * dx for si in s]
+    ys = [py + si * dy for si in s]
     # the samples lie on a segment: its two ends bound them
-    xa, xb = px + s[0] * dx, px + s[-1] * dx
-    ya, yb = py + s[0] * dy, py + s[-1] * dy
-    if min(xa, xb) < 0 or min(ya, yb) < 0 or max(xa, xb) > w - 1 or max(ya, yb) > h - 1:
+    if min(xs[0], xs[-1]) < 0 or min(ys[0], ys[-1]) < 0 or max(xs[0], xs[-1]) > w - 1 or max(ys[0], ys[-1]) > h - 1:
         return None
-    pts = col * (dx, dy)
-    pts += (px, py)
-    v = cv2.remap(image, pts.astype(np.float32)[None], None, cv2.INTER_LINEAR).ravel().astype(float)
-    level = 0.5 * (float(v[inner].max()) + float(background))
-    above = v >= level
-    down = (above[:-1] & ~above[1:]).nonzero()[0]
-    if down.size == 0:
+    maps = np.array((xs, ys), np.float32)
+    v = cv2.remap(image, maps[0:1], maps[1:2], cv2.INTER_LINEAR).ravel().tolist()
+    level = 0.5 * (float(max(v[:n_inner])) + float(background))
+    # the last downward crossing: a sample at or above the level followed by one below it
+    for i in range(len(v) - 2, -1, -1):
+        if v[i] >= level > v[i + 1]:
+            break
+    else:
         return None
-    i = int(down[-1])
     vi, vj = float(v[i]), float(v[i + 1])
     t = (vi - level) / max(vi - vj, 1e-9)
-    x0, y0 = pts[i].tolist()
-    x1, y1 = pts[i + 1].tolist()
-    return x0 + t * (x1 - x0), y0 + t * (y1 - y0)
+    return xs[i] + t * (xs[i + 1] - xs[i]), ys[i] + t * (ys[i + 1] - ys[i])
