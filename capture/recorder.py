@@ -260,8 +260,6 @@ class _Segment:
         self.frames = 0
         self.t_first = None
         self.bytes = 0
-        self.csv = open(self.csv_path, "w", buffering=1)
-        self.csv.write(CSV_HEADER)
         if codec == "raw":
             self.rec_dtype = raw_record_dtype(shape, dtype)
             self.file = open(self.video_path, "wb", buffering=0)
@@ -271,6 +269,8 @@ class _Segment:
         else:
             self.file = None
             self.writer = _ffv1_writer(self.video_path, fps, shape, dtype)
+        self.csv = open(self.csv_path, "w", buffering=1)  # line-buffered: each row reaches the file at once
+        self.csv.write(CSV_HEADER)
 
     def write(self, frame: CapturedFrame) -> int:
         """Write one frame and its CSV row; returns the bytes the segment has now (FFV1: as far as known)."""
@@ -336,7 +336,7 @@ class Recorder:
     Raises
     ------
     RecorderError
-        The folder cannot be made, or less than ``min_free_mb`` is free.
+        The folder cannot be made, less than ``min_free_mb`` is free, or the first segment cannot be opened.
     """
 
     def __init__(self, directory, config, fps: float, shape: tuple, dtype=np.uint8, *, sample=None,
@@ -386,6 +386,7 @@ class Recorder:
         self._t_start = None
         self._t_last = None
         self._cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        self._open_segment()  # here, not in the writer: a codec or folder that fails does so up front
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
         self._thread.start()
         ref = weakref.ref(self)
@@ -528,9 +529,7 @@ class Recorder:
             self._close_segment()
             seg = None
         if seg is None:
-            base = self.directory / f"{self.prefix}{len(self.segments):04d}"
-            seg = self._segment = _Segment(base, self.config.codec, self.fps, self.shape, self.dtype)
-            self.segments.append(seg.video_path)
+            seg = self._open_segment()
         t0 = time.perf_counter_ns()
         self._write_frame(seg, frame)
         self.write_ms.append((time.perf_counter_ns() - t0) / 1e6)
@@ -540,6 +539,16 @@ class Recorder:
         now = time.monotonic_ns()
         self._t_start = self._t_start or now
         self._t_last = now
+
+    def _open_segment(self) -> _Segment:
+        base = self.directory / f"{self.prefix}{len(self.segments):04d}"
+        try:
+            seg = _Segment(base, self.config.codec, self.fps, self.shape, self.dtype)
+        except OSError as exc:
+            raise RecorderError(f"{base}: cannot create the segment ({exc.strerror})") from None
+        self._segment = seg
+        self.segments.append(seg.video_path)
+        return seg
 
     def _write_frame(self, seg: _Segment, frame: CapturedFrame) -> None:
         seg.write(frame)
