@@ -34,6 +34,7 @@ from tracker.vertices import _Contour, _extreme_point, _refine, _split_sides, _v
 
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
+_NO_TIME = dict.fromkeys(STEPS, 0.0)
 
 
 def to_uint8(frame, bits=None):
@@ -257,7 +258,7 @@ class Tracker:
         """The fish's blob: in the ROI around the prediction, else by a full-frame search."""
         self.last_fallback = False
         if self._prev_blob is not None and self._missing < self.config.lost_frames:
-            dx, dy = self._velocity
+            dx, dy = self._velocity.tolist()
             x0, y0, x1, y1 = self._prev_blob.box
             box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
             roi = seg.expand_box(box, self._margin(), frame.shape)
@@ -297,8 +298,7 @@ class Tracker:
             area (px^2), confidence 0-1 and a reason when low.
         """
         timings = self.last_timings
-        for s in STEPS:
-            timings[s] = 0.0
+        timings.update(_NO_TIME)
         t0 = time.perf_counter()
         if self.frame_shape is None:
             if isinstance(frame, np.ndarray) and frame.ndim == 2:
@@ -482,7 +482,8 @@ class Tracker:
         self.area_median.add(blob.area)
         self.length_median.add(length)
         if self._prev_blob is not None and self._missing == 0:
-            self._velocity = 0.5 * self._velocity + 0.5 * (blob.centroid - self._prev_blob.centroid)
+            (vx, vy), (cx, cy), (px, py) = self._velocity.tolist(), blob.centroid.tolist(), self._prev_blob.centroid.tolist()
+            self._velocity = np.array((0.5 * vx + 0.5 * (cx - px), 0.5 * vy + 0.5 * (cy - py)))
         self._prev_blob = blob
         self._prev_head = mid[0].copy()
         self._missing = 0

@@ -268,5 +268,5 @@ def expand_box(box, margin, frame_shape):
     h, w = frame_shape[:2]
     x0, y0, x1, y1 = box
     m = float(margin)
-    return (max(0, int(np.floor(x0 - m))), max(0, int(np.floor(y0 - m))),
-            min(w, int(np.ceil(x1 + m))), min(h, int(np.ceil(y1 + m))))
+    return (max(0, math.floor(float(x0) - m)), max(0, math.floor(float(y0) - m)),
+            min(w, math.ceil(float(x1) + m)), min(h, math.ceil(float(y1) + m)))
