@@ -12,7 +12,8 @@ own microsecond clock. The host
 - pairs each camera frame with its pulse (:class:`PulsePairer`) by sequence and interval, so the frame's
   ``t_exposure_ns`` is the pulse instant and its ``trigger`` the pulse index; a pulse that gets no frame
   is a *dropped frame*, a frame that matches no pulse is *unpaired* (``trigger = -1``), never guessed;
-- reconnects with back-off when the port goes away (:class:`TriggerBox`). Each connection is an
+- reconnects with back-off when the port goes away (:class:`TriggerBox`), and syncs again when the box
+  restarts under it (it greets at boot, or its index or clock goes back). Each connection is an
   *epoch*: the box restarts its index at 0 on ``START`` and may have rebooted, so the clock fit starts
   again and pulse indices of the new epoch continue after the last one of the previous epoch (global
   indices never repeat). Frames exposed while the box was unreachable match no pulse and stay unpaired.
@@ -668,6 +669,7 @@ class TriggerBox:
         self.version = ""
         self.rate_hz = 0.0
         self.reconnects = 0
+        self.reboots = 0
         self.epoch_starts: list[int] = []  # global index of the first pulse of each started epoch
         self.box_lost_lines = 0
         self.bad_lines = 0
@@ -794,6 +796,7 @@ class TriggerBox:
             "connected": self.connected,
             "epoch": self.pulses.epoch,
             "reconnects": self.reconnects,
+            "reboots": self.reboots,
             "pulses_reported": self.pulses.reported,
             "missed_pulses": len(self.pulses.missed),
             "bad_intervals": len(self.pulses.bad_intervals),
@@ -812,14 +815,7 @@ class TriggerBox:
             if raise_errors:
                 raise TriggerError(f"trigger box {self.port}: cannot open ({_short(exc)})") from None
             return False
-        last = self.clock.result
-        if last:
-            self._old_fits[self._conn] = last
-        self._conn += 1
-        self.clock.reset(prior_slope=last.slope if last and last.n >= 20 else None)
-        self.pulses.new_epoch()
-        self._epoch_pongs = 0
-        self._pings.clear()
+        self._new_clock()
         self._buffer = b""
         self._connected.set()
         self._send("HELLO")
@@ -828,14 +824,39 @@ class TriggerBox:
             self._send(format_rate(self.rate_hz))
         return True
 
+    def _new_clock(self) -> None:
+        """A new box clock (a new connection, or the box rebooted): keep the last fit for its pulses, start
+        a new fit (with the last drift as its prior) and a new pulse epoch."""
+        last = self.clock.result
+        if last:
+            self._old_fits[self._conn] = last
+        self._conn += 1
+        self.clock.reset(prior_slope=last.slope if last and last.n >= 20 else None)
+        self.pulses.new_epoch()
+        self._epoch_pongs = 0
+        self._pings.clear()
+
+    def _rebooted(self, why: str) -> None:
+        """The box restarted under us (its clock and index began again): sync afresh and START again."""
+        self.reboots += 1
+        log.warning("trigger box %s: the box restarted (%s); syncing its clock again", self.port, why)
+        with self._start_lock:
+            self._started.clear()
+            self._started_epoch = -1
+            self._start_sent = -1
+            self._new_clock()
+            self._hello_conn = self._conn
+        with self.pulses.cond:
+            self.pulses.cond.notify_all()
+
     def _close_port(self) -> None:
         self._connected.clear()
         s, self._serial = self._serial, None
         if s is not None:
             try:
                 s.close()
-            except Exception:  # closing a port that already went away
-                pass
+            except Exception as exc:  # closing a port that already went away: nothing left to do
+                log.debug("trigger box %s: close: %s", self.port, _short(exc))
 
     def _run(self) -> None:
         next_ping = next_hello = 0.0
@@ -904,6 +925,11 @@ class TriggerBox:
         k, f = msg.kind, msg.fields
         if k == "P":
             if self._started.is_set():
+                last = self.pulses.last()
+                if last is not None and last.conn == self._conn and last.reported and (
+                        int(f[1]) < last.box_us or self.pulses.base + int(f[0]) < last.index):
+                    self._rebooted("its pulse index or clock went back")
+                    return
                 self.pulses.add(int(f[0]), int(f[1]), t_ns, self._conn)
         elif k == "PONG":
             sent = self._pings.pop(int(f[0]), None)
@@ -916,6 +942,9 @@ class TriggerBox:
             box_us = int(f[2])
             self.edges.append(Edge(int(f[0]), int(f[1]), box_us, self.pulses.epoch, fit.to_ns(box_us) if fit else 0))
         elif k == "VFT":
+            if self._hello_conn == self._conn and self._started_epoch == self.pulses.epoch:
+                self._rebooted("it said hello unasked")  # the firmware greets at boot
+                return
             self.version = " ".join(f)
             if f and f[0] != str(PROTOCOL_VERSION):
                 self.error = f"protocol version {f[0]}, expected {PROTOCOL_VERSION}"

@@ -122,6 +122,8 @@ class SimTriggerBox:
         self.fired: list[PulseTruth] = []
         self.disconnects: list[tuple[int, int]] = []  # (serial of the slot, t_ns)
         self.starts: list[int] = []  # host ns of each START
+        self.reboots: list[int] = []  # serial of the next pulse at each reboot()
+        self._pending_reboot = False
         self.commands: list[str] = []
         self._exposures: queue.Queue = queue.Queue()
         self._dir = Path(tempfile.mkdtemp(prefix="vfish-simbox-"))
@@ -187,6 +189,11 @@ class SimTriggerBox:
         except queue.Empty:
             return None
 
+    def reboot(self) -> None:
+        """Reset the box without the port going away (a watchdog or brown-out reset): it stops, its index
+        and clock start again, and it greets the host as the firmware does at boot."""
+        self._pending_reboot = True
+
     def edge(self, channel: int = 0, level: int = 1, t_ns: int | None = None) -> int:
         """Report an input edge (a photodiode seeing the display) at host time ``t_ns`` (now by default).
 
@@ -240,6 +247,11 @@ class SimTriggerBox:
         reconnect_at = None
         while not self._stop.is_set():
             now = time.monotonic_ns()
+            if self._pending_reboot:
+                self._pending_reboot = False
+                self.reboots.append(self._serial)
+                self._reboot()
+                self._write(f"VFT 1 {FIRMWARE}")
             if reconnect_at is not None and now >= reconnect_at:
                 self._open_pty()
                 reconnect_at = None

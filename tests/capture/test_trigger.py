@@ -456,3 +456,25 @@ def test_after_unsteady_stamps_a_late_frame_is_left_unpaired(simbox):
     assert frames[70].trigger == -1 and stats["unpaired_frame_indices"] == [[70, 70]]
     assert [f.trigger for f in frames[71:]] == list(range(71, 100)) and stats["suspect_frames"] == 0
     check_paired_exactly(sim, box, frames, bounds)
+
+
+def test_a_box_that_restarts_under_the_host_is_synced_again(simbox):
+    sim = simbox(rate_hz=200.0)
+    box = TriggerBox(sim.port, ping_interval_s=0.02)
+    src = TriggeredSource(PulsedCamera(sim), box, rate_hz=200.0)
+    src.open()
+    frames, bounds = [], []
+    try:
+        for k in range(150):
+            if k == 50:
+                sim.reboot()  # no pulses until the host starts it again
+            frames.append(src.read())
+            bounds.append(src.last_pairing.bound_ns)
+        stats = src.stats()
+    finally:
+        src.close()
+    assert stats["box"]["reboots"] == 1 and stats["reconnects"] == 0
+    assert len(sim.starts) == 2 and len(box.epoch_starts) == 2
+    check_paired_exactly(sim, box, frames, bounds)
+    triggers = [f.trigger for f in frames if f.trigger >= 0]
+    assert triggers == sorted(set(triggers)) and stats["unpaired_frames"] == 0

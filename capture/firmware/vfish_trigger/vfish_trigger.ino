@@ -189,6 +189,7 @@ void setup() {
   attachInterrupt(digitalPinToInterrupt(PIN_IN0), isrIn0, CHANGE);
   attachInterrupt(digitalPinToInterrupt(PIN_IN1), isrIn1, CHANGE);
   Serial.begin(BAUD);
+  Serial.print("VFT 1 "); Serial.print(FIRMWARE); Serial.print('\n');  // boot greeting: the host re-syncs
 }
 
 void loop() {
