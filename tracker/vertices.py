@@ -283,7 +283,8 @@ def _cap_extents(fwd, bwd, tol):
     ``fwd`` and ``bwd`` both start at the vertex; one distance matrix serves both directions. -1 where
     it never happens.
     """
-    d2 = (fwd * fwd).sum(axis=1)[:, None] + (bwd * bwd).sum(axis=1)[None, :] - 2.0 * (fwd @ bwd.T)
+    # exact squared differences (not |f|^2 + |b|^2 - 2 f.b, whose rounding breaks the ties of pixel grids at random)
+    d2 = (fwd[:, 0, None] - bwd[None, :, 0]) ** 2 + (fwd[:, 1, None] - bwd[None, :, 1]) ** 2
     hit_r = np.nonzero(np.argmin(d2[1:, :], axis=1) > tol)[0]
     hit_l = np.nonzero(np.argmin(d2[:, 1:], axis=0) > tol)[0]
     r = int(hit_r[0]) + 1 if hit_r.size else -1
