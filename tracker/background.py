@@ -171,14 +171,18 @@ class RunningBackground:
         self._row = 0 if r1 >= h else r1
         old = self.model[r0:r1]
         cur = frame[r0:r1]
+        # step = ceil(excess / 2**shift) in uint8 as ((excess - 1) >> shift) + 1 (saturating): it is 1
+        # instead of 0 where the excess is 0, but there the frame already wins the max (min) below
         if self.polarity == "dark":
-            excess = cv2.subtract(old, cur)
-            step = (excess.astype(np.uint16) + ((1 << self.decay_shift) - 1)) >> self.decay_shift
-            new = cv2.max(cur, cv2.subtract(old, step.astype(np.uint8)))
+            step = cv2.subtract(cv2.subtract(old, cur), 1)
+            step >>= self.decay_shift
+            step += 1
+            new = cv2.max(cur, cv2.subtract(old, step))
         else:
-            excess = cv2.subtract(cur, old)
-            step = (excess.astype(np.uint16) + ((1 << self.decay_shift) - 1)) >> self.decay_shift
-            new = cv2.min(cur, cv2.add(old, step.astype(np.uint8)))
+            step = cv2.subtract(cv2.subtract(cur, old), 1)
+            step >>= self.decay_shift
+            step += 1
+            new = cv2.min(cur, cv2.add(old, step))
         if keep_box is not None:
             x0, y0, x1, y1 = keep_box
             ya, yb = max(y0, r0) - r0, min(y1, r1) - r0
