@@ -132,7 +132,7 @@ def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):
     every = np.interp(query[0] * arc[-1], arc, z)
     mid = every[:k]
     pts = every[k:].reshape(query[1], samples)
-    centred = pts - pts.mean(axis=1, keepdims=True)
+    centred = pts - pts.sum(axis=1, keepdims=True) * (1.0 / samples)
     u = np.exp(0.5j * np.angle((centred * centred).sum(axis=1)))
     # orient each line head to tail: along its piece's chord
     u[(u * (pts[:, -1] - pts[:, 0]).conj()).real < 0] *= -1.0

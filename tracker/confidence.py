@@ -94,10 +94,13 @@ class RunningMedian:
             return None
         # the n // 2 + 1 smallest deviations from the median belong to n // 2 + 1 consecutive sorted
         # values, so the (n // 2)-th smallest deviation is the least, over such runs, of the larger
-        # deviation at their two ends (the same value as sorting all deviations, in O(n) without it)
+        # deviation at their two ends (the same value as sorting all deviations)
+        # med - s[i] falls and s[i + k] - med rises with i, so the least of their maximum lies where the
+        # second overtakes the first: found by bisection, then the two runs around it compared
         s = self._sorted
         k = n // 2
-        mad = min(max(med - a, b - med) for a, b in zip(s, s[k:]))
+        i = bisect.bisect_left(range(n - k), True, key=lambda j: s[j + k] - med >= med - s[j])
+        mad = min(max(med - s[j], s[j + k] - med) for j in (i - 1, i) if 0 <= j < n - k)
         return 1.4826 * mad / abs(med)
 
     @property
