@@ -51,6 +51,7 @@ class CaptureNode:
         self.source = source or make_source(config)
         self.max_frames = int(max_frames)
         self.recorder = None
+        self._record_closed = False
         self._last_index = None
         self.dropped = 0
 
@@ -60,18 +61,17 @@ class CaptureNode:
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
         self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps})
-        if self.config.record.enabled:
-            self.open_recorder()
 
-    def open_recorder(self) -> None:
-        """Start the recorder ([record]); every frame is handed to it before it is published."""
+    def open_recorder(self, first) -> None:
+        """Start the recorder ([record]) at the first frame (a sample for the disk-use estimate); every
+        frame is handed to it before it is published. The disk is checked here and while it records."""
         from capture.recorder import Recorder, RecorderError
 
         rec = self.config.record
         directory = Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
         try:
-            self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(self.source.shape),
-                                     dtype=self.source.dtype)
+            self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(first.pixels.shape),
+                                     dtype=first.pixels.dtype, sample=first.pixels)
         except RecorderError as exc:
             raise NodeFailure(f"recorder: {exc}") from None
         self.runtime.log.info("recording to %s (%s), about %.1f GB per hour", directory, rec.codec, self.recorder.estimate_gb_per_hour)
@@ -101,6 +101,8 @@ class CaptureNode:
         if self._last_index is not None and captured.index > self._last_index + 1:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
+        if self.config.record.enabled and self.recorder is None and not self._record_closed:
+            self.open_recorder(captured)
         if self.recorder is not None:
             self.record(captured)
         pixels = captured.pixels
@@ -135,6 +137,7 @@ class CaptureNode:
                                   st["dropped_frames"][:10] if st["dropped"] else "")
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
             self.recorder = None
+            self._record_closed = True
         self.source.close()
         if getattr(self.source, "sim_box", None) is not None:
             self.source.sim_box.close()

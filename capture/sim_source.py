@@ -17,9 +17,11 @@ from capture.source import CapturedFrame, FrameSource, SourceError
 
 class SimSource(FrameSource):
     # With ``trigger_box`` (a :class:`sim.triggerbox.SimTriggerBox`), the camera exposes on the box's
-    # pulses instead: each frame is rendered at its pulse's true instant, and stamped only with its
-    # arrival time — the trigger wrapper (capture.triggered) gives it the pulse's time from the box's
-    # clock fit, as it would a real triggered camera.
+    # pulses instead: each frame is rendered at its pulse's true instant and stamped, like a driver
+    # timestamp, a fixed readout after it; the trigger wrapper (capture.triggered) uses that stamp only
+    # to find the pulse, and gives the frame the pulse's time from the box's clock fit, as it would for
+    # a real triggered camera.
+    READOUT_NS = 1_000_000
     """Synthetic camera (``[capture] source = "sim"``), using :class:`sim.camera.SimCamera`.
 
     Parameters
@@ -76,8 +78,7 @@ class SimSource(FrameSource):
         index = self._next
         self._next += 1
         pixels = self.camera.render_at(max(0.0, (pulse.t_ns - self._t0) / 1e9))
-        arrival = time.monotonic_ns()
-        return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=arrival, t_captured_ns=arrival)
+        return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=pulse.t_ns + self.READOUT_NS, t_captured_ns=time.monotonic_ns())
 
     def read(self) -> CapturedFrame:
         if self.camera is None:

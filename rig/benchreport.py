@@ -127,4 +127,5 @@ BENCHES = {
     "render": "display.bench:main",
     "soak": "rig.bench_soak:main",
     "sim": "sim.bench:main",
+    "record": "capture.recorder:bench_main",
 }

@@ -112,3 +112,28 @@ def test_bad_timestamp_csv(tmp_path):
     p.write_text("frame,trigger,t_exposure_ns,t_captured_ns\n1,2,x,4\n")
     with pytest.raises(SourceError, match="line 2: expected four integers"):
         read_timestamps(p)
+
+
+@pytest.mark.parametrize("codec", ["ffv1", "raw"])
+def test_a_recorded_session_replays_across_segments_bit_exact(tmp_path, codec):
+    """What the recorder wrote (rotated into several segments) plays back through the file source as if
+    live: same frame indices (with the recording's own gaps), same pixels, same spacing."""
+    from capture.recorder import Recorder
+    from capture.source import CapturedFrame
+    from rig.config import RecordConfig
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (24, 32), dtype=np.uint8) for _ in range(30)]
+    indices = [i if i < 10 else i + 3 for i in range(30)]  # the camera dropped 3 frames after frame 9
+    rec = Recorder(tmp_path / "rec", RecordConfig(codec=codec, rotate_s=1.0, min_free_mb=0), fps=20.0, shape=(24, 32))
+    for px, i in zip(frames, indices):
+        t = 5_000_000_000 + i * 50_000_000
+        assert rec.submit(CapturedFrame(px, i, t, t + 1_000_000, trigger=1000 + i))
+    rec.close()
+    assert len(rec.segments) >= 2
+    got = read_all(FileSource(str(tmp_path / "rec"), realtime=True))
+    assert [f.index for f in got] == indices
+    assert [f.trigger for f in got] == [1000 + i for i in indices]
+    for f, want in zip(got, frames):
+        np.testing.assert_array_equal(f.pixels, want)
+    np.testing.assert_allclose(np.diff([f.t_exposure_ns for f in got]) / 1e6, np.diff(indices) * 50.0, atol=0.5)
