@@ -5,6 +5,10 @@ bone fractions; a line is fitted to each piece by singular value decomposition (
 the direction of least perpendicular scatter, which holds for vertical bones where y = kx + b fails),
 oriented head to tail. The bone angles are ``atan2(dy, dx)`` of those directions in image coordinates
 (pixels, x right, y down), i.e. clockwise as seen from above the tank.
+
+:func:`fit_bones` and :func:`fit_chain` call ``np.linalg.svd``; the tracker's per-frame path
+(:func:`_fit_chain`) takes the same first right singular vector in closed form (the principal axis of
+each piece's 2x2 scatter matrix), which gives the same angles to 1e-15 rad at a fraction of the cost.
 """
 
 from __future__ import annotations
