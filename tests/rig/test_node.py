@@ -136,3 +136,32 @@ def test_sd_notify_reaches_a_listening_socket(tmp_path, monkeypatch):
     s.close()
     monkeypatch.delenv("NOTIFY_SOCKET")
     assert not sd_notify("READY=1")
+
+
+def test_disk_full_while_recording_stops_the_recording_loudly_and_the_loop_goes_on(tmp_path, monkeypatch, caplog):
+    import capture.recorder as recorder_mod
+
+    free = {"mb": 10_000.0}
+    monkeypatch.setattr(recorder_mod, "_disk_free_mb", lambda path: free["mb"])
+    config = cfg(tmp_path, nodes=["capture"])
+    config = config.replace("record", enabled=True, dir=str(tmp_path / "rec"), codec="raw", min_free_mb=100)
+    stop = threading.Event()
+    node = CaptureNode(config, stop=stop, install_signals=False, source=CountingSource(10**9))
+    node_thread = threading.Thread(target=node.run)
+    node_thread.start()
+    try:
+        assert wait_for(lambda: node.recorder is not None and node.recorder.stats()["written"] > 20)
+        free["mb"] = 50.0  # the disk fills up
+        assert wait_for(lambda: node.recorder.stats()["error"] != "", timeout=10)
+        published = node.runtime.counts["published"]
+        assert wait_for(lambda: node.runtime.counts["published"] > published + 20)  # the loop goes on
+        assert wait_for(lambda: "RECORDING STOPPED" in caplog.text and "disk nearly full" in caplog.text)
+        written = node.recorder.stats()["written"]
+    finally:
+        stop.set()
+        node_thread.join(5)
+        node.close()
+    from capture.recorder import read_raw
+
+    segments = sorted((tmp_path / "rec").glob("*.raw"))
+    assert sum(len(read_raw(s)) for s in segments) == written  # what it had is complete and readable
