@@ -117,6 +117,12 @@ def test_runtime_stats_count_skips_and_handle_control(tmp_path):
         assert wait_for(lambda: (m := rt.receive(20)) is not None and m.frame == 19)
         rt.publish_stats()
         assert rt.counts["received"] + rt.counts["skipped"] == 20
+        upstream.send_parts([b"frame", b"\x93garbage"])  # a malformed message on the node's socket
+        assert wait_for(lambda: rt.receive(20) is None and rt.input.errors == 1)
+        upstream.publish("frame", fields, 20, {}, px)  # and the node carries on
+        assert wait_for(lambda: (m := rt.receive(20)) is not None and m.frame == 20)
+        rt.publish_stats()
+        assert rt.counts["errors_wire"] == 1
         assert wire.send_control(config.rig.endpoint("control"), "behaviour", {"name": "court"}, wait_s=5, settle_s=0.05) == 1
         assert wait_for(lambda: rt.housekeeping() or calls == ["court"])
     finally:
