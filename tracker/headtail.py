@@ -48,6 +48,22 @@ def width_evidence(u, widths):
     return (f - b) / (f + b) if f + b > 0 else 0.0
 
 
+def _width_evidence_sorted(u, w):
+    """:func:`width_evidence` for float ``u`` sorted ascending (the middle curve's): the two ranges are
+    slices found by bisection, so the same values are summed in the same order."""
+    # a, c: first u >= 0.1, >= 0.6; b, d: first u > 0.4, > 0.9
+    a, c = u.searchsorted(_BOUNDS_LEFT, "left").tolist()
+    b, d = u.searchsorted(_BOUNDS_RIGHT, "right").tolist()
+    if b <= a or d <= c:
+        return 0.0
+    f, bk = float(w[a:b].sum()) / (b - a), float(w[c:d].sum()) / (d - c)
+    return (f - bk) / (f + bk) if f + bk > 0 else 0.0
+
+
+_BOUNDS_LEFT = np.array([0.1, 0.6])
+_BOUNDS_RIGHT = np.array([0.4, 0.9])
+
+
 def motion_evidence(velocity, first, second, min_speed):
     """Cosine between the velocity and the body axis second -> first (> 0: moving toward the first vertex).
 
@@ -141,7 +157,7 @@ class HeadTail:
             self._velocity = (0.0, 0.0)
             self._doubt = 0
 
-    def decide(self, first, second, u, widths, centroid):
+    def decide(self, first, second, u, widths, centroid, u_sorted=False):
         """Decide whether the first vertex is the head.
 
         Call :meth:`remember` with the final head and tail afterwards (continuity for the next frame).
@@ -154,6 +170,9 @@ class HeadTail:
             Width profile (see :func:`width_evidence`), u from the first vertex.
         centroid : array_like (2,)
             Blob centroid (x, y).
+        u_sorted : bool
+            ``u`` is a float array sorted ascending (as the middle curve's): the width profile is then
+            read by bisection instead of masks (the same result).
 
         Returns
         -------
@@ -167,7 +186,7 @@ class HeadTail:
             vx, vy = self._velocity
             self._velocity = (0.7 * vx + 0.3 * (cen[0] - self._prev_centroid[0]), 0.7 * vy + 0.3 * (cen[1] - self._prev_centroid[1]))
         self._prev_centroid = cen
-        ew = width_evidence(u, widths)
+        ew = _width_evidence_sorted(u, widths) if u_sorted else width_evidence(u, widths)
         em = motion_evidence(self._velocity, p0, p1, min_speed=max(0.5, 0.01 * length))
         evidence = self.width_weight * math.tanh(ew / 0.05) + self.motion_weight * em
         if self._prev is not None:

@@ -452,7 +452,7 @@ class Tracker:
         t_ = time.perf_counter()
         timings["midcurve"] += t_ - t
         t = t_
-        orient = self.headtail.decide(curve.points[0], curve.points[-1], curve.u, curve.widths, blob.centroid)
+        orient = self.headtail.decide(curve.points[0], curve.points[-1], curve.u, curve.widths, blob.centroid, u_sorted=True)
         if orient.first_is_head:
             poly, head_i, tail_i = curve.points, v1.index * step, v2.index * step
         else:

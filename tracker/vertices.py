@@ -467,25 +467,24 @@ def _vertex_pair(pts, orientation, centre_broad_ends=True):
 
 def _centre_between_corners(s, starts, min_sharpness=-0.35, min_dip=0.2):
     """:func:`centre_between_corners` with the default window on several estimates, from the sharpness
-    ``s`` (P,) of every contour point at the default k (3 % of P, at least 2); no checks."""
+    ``s`` (P,) of every contour point at the default k (3 % of P, at least 2); no checks.
+
+    The windows of all estimates are taken and their local maxima found in one go; the search for the
+    nearest corner on each side runs on Python lists (a few dozen values).
+    """
     p = s.shape[0]
     w = max(3, int(round(0.08 * p)))
-    m = min(w + 1, p)
-    ext = np.concatenate((s[p - m :], s, s[:m]))
-    offs = np.arange(-w, w + 1)
+    e = s.take(np.asarray(starts, dtype=np.intp)[:, None] + np.arange(-w - 1, w + 2), mode="wrap")
+    vals = e[:, 1:-1]
+    peaks = ((vals >= e[:, :-2]) & (vals >= e[:, 2:]) & (vals > min_sharpness)).tolist()
     out = []
-    for i0 in starts:
-        e = ext[i0 + m - w - 1 : i0 + m + w + 2]
-        vals, left, right = e[1:-1], e[:-2], e[2:]
-        peak = (vals >= left) & (vals >= right) & (vals > min_sharpness)
-        where = peak.nonzero()[0]
-        before = where[where < w]
-        after = where[where > w]
+    for i0, peak, v in zip(starts, peaks, vals.tolist()):
         moved = int(i0)
-        if before.size and after.size:
-            lo, hi = int(before[-1]), int(after[0])
-            if vals[lo : hi + 1].min() < min(vals[lo], vals[hi]) - float(min_dip):
-                moved = (int(i0) + int(round(0.5 * (int(offs[lo]) + int(offs[hi]))))) % p
+        lo = next((j for j in range(w - 1, -1, -1) if peak[j]), None)
+        hi = next((j for j in range(w + 1, 2 * w + 1) if peak[j]), None)
+        if lo is not None and hi is not None:
+            if min(v[lo : hi + 1]) < min(v[lo], v[hi]) - float(min_dip):
+                moved = (int(i0) + int(round(0.5 * ((lo - w) + (hi - w))))) % p
         out.append(moved)
     return out
 

@@ -206,3 +206,17 @@ def test_smooth_closed_and_heading():
     np.testing.assert_allclose(smooth_closed(p, 3), [[1, 1], [2, 1], [2, 2], [1, 2]])
     for a in (0.0, 1.0, -1.0, math.pi, -math.pi, 3.0):
         assert _heading(a) == body.heading_from_bones(np.array([a]))
+
+
+def test_width_evidence_of_a_sorted_profile_equals_the_masked_one():
+    from tracker import headtail as ht
+
+    u = np.array([0.0, 0.1, 0.25, 0.4, 0.5, 0.6, 0.75, 0.9, 1.0])
+    w = np.array([9.0, 10.0, 10.0, 10.0, 8.0, 5.0, 5.0, 5.0, 1.0])
+    assert ht._width_evidence_sorted(u, w) == pytest.approx((10 - 5) / (10 + 5))
+    assert ht._width_evidence_sorted(u[:3], w[:3]) == 0.0  # nothing behind the middle
+    rng = np.random.default_rng(10)
+    for _ in range(300):
+        u = np.sort(np.round(rng.random(int(rng.integers(1, 200))), int(rng.integers(1, 4))))
+        w = rng.random(u.size) * 20
+        assert ht._width_evidence_sorted(u, w) == ht.width_evidence(u, w)
