@@ -67,9 +67,7 @@ def main(argv=None) -> int:
     rep = BenchReport("animator", {"n": args.n, "rate_hz": 120.0, "n_bones": FishConfig().n_bones})
     for name, samples in measure(args.n).items():
         rep.add_figure(name, samples)
-    print(rep.table())
-    if args.output:
-        rep.write(args.output)
+    rep.emit(args.output)
     return 0
 
 

@@ -8,8 +8,7 @@ from dataclasses import dataclass, field
 BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "playback", "static", "hover"]
 
 
-def _meta(help, **kw):
-    return dict(help=help, **kw)
+from rig.config import meta as _meta
 
 
 @dataclass

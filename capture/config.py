@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-
-def _meta(help, **kw):
-    return dict(help=help, **kw)
+from rig.config import meta as _meta
 
 
 @dataclass

@@ -98,9 +98,7 @@ def main(argv=None) -> int:
     report.counts["frames_per_figure"] = args.frames
     report.add_ratio("1920x1080", "clear_1920x1080")
     report.add_ratio("1920x1080", "1280x720")
-    print(report.table())
-    if args.output:
-        report.write(args.output)
+    report.emit(args.output)
     return 0
 
 

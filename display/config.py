@@ -9,9 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-
-def _meta(help, **kw):
-    return dict(help=help, **kw)
+from rig.config import meta as _meta
 
 
 #: the default side and top profile of the body (molly-like), in body lengths from the snout

@@ -81,10 +81,7 @@ def main(argv=None) -> int:
     trk = report.counts.get("tracker")
     if trk and cap.get("counts", {}).get("published"):
         report.ratios["tracker_processed/capture_published"] = trk["processed"] / cap["counts"]["published"]
-    print(report.table())
-    if args.output:
-        report.write(args.output)
-        print(f"wrote {args.output}")
+    report.emit(args.output)
     if args.plot:
         plot_latency(report, args.plot)
         print(f"wrote {args.plot}")

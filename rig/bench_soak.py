@@ -100,10 +100,7 @@ def main(argv=None) -> int:
     if published:
         report.ratios["tracker_processed/capture_published"] = processed / published
     report.counts["camera_fps_achieved"] = launcher.summary.get("camera_fps_achieved")
-    print(report.table())
-    if args.output:
-        report.write(args.output)
-        print(f"wrote {args.output}")
+    report.emit(args.output)
     if args.plot:
         plot_soak(sampler, launcher.nodes, args.plot)
         print(f"wrote {args.plot}")

@@ -202,8 +202,5 @@ def main(argv=None) -> int:
             "slow_rss_growth_mb": round(rss, 1),
         })
         report.params["slow_subscriber_sleep_ms"] = slow_s * 1000
-    print(report.table())
-    if args.output:
-        report.write(args.output)
-        print(f"wrote {args.output}")
+    report.emit(args.output)
     return 0

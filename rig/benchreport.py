@@ -113,6 +113,13 @@ class BenchReport:
             lines.append(f"ratio {name}: {v:.3f}" if v is not None else f"ratio {name}: -")
         return "\n".join(lines)
 
+    def emit(self, output=None) -> None:
+        """Print the table and, with ``output``, write the JSON report there."""
+        print(self.table())
+        if output:
+            self.write(output)
+            print(f"wrote {output}")
+
     def write(self, path) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)

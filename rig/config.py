@@ -46,8 +46,12 @@ class ConfigError(VfishError, ValueError):
     """A config file, section or key is wrong; the message names which and what was expected."""
 
 
-def _meta(help, **kw):
+def meta(help, **kw):
+    """Field metadata of a config key: its help line and, optionally, min/max/choices."""
     return dict(help=help, **kw)
+
+
+_meta = meta
 
 
 @dataclass

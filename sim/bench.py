@@ -84,9 +84,7 @@ def main(argv=None) -> int:
         report.counts["load_average_1min"] = os.getloadavg()[0]
     except OSError:
         pass
-    print(report.table())
-    if args.output:
-        report.write(args.output)
+    report.emit(args.output)
     return 0
 
 

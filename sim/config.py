@@ -14,9 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-
-def _meta(help, **kw):
-    return dict(help=help, **kw)
+from rig.config import meta as _meta
 
 
 AUTO_LENGTH_PX = 200.0  # the fish length at 1280x1024 when [sim] fish_length_px is 0

@@ -151,9 +151,7 @@ def main(argv=None) -> int:
     report.counts["tracker_over_floor_p99"] = report.figures["tracker"]["p99"] / p99 if p99 else None
     total = sum(report.figures[s]["mean"] or 0.0 for s in STEPS)
     report.params["step_share"] = {s: round((report.figures[s]["mean"] or 0.0) / total, 4) if total else None for s in STEPS}
-    print(report.table())
-    if args.output:
-        report.write(args.output)
+    report.emit(args.output)
     return 0
 
 
