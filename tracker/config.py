@@ -57,7 +57,7 @@ class TrackerConfig:
         default=2.5, metadata=_meta("while tracking, accept blobs within this factor of the running median area", min=1.1, max=100.0)
     )
     roi_margin_px: float = field(
-        default=0.0, metadata=_meta("margin of the region of interest around the predicted fish (px; 0: 0.25 body length + 12)", min=0.0, max=10000.0)
+        default=0.0, metadata=_meta("margin of the region of interest around the predicted fish (px; 0: 0.05 body length + 6 + 2 x speed in px/frame)", min=0.0, max=10000.0)
     )
     # vertices and middle curve
     vertex_estimate: str = field(

@@ -35,6 +35,10 @@ from tracker.vertices import _Contour, _extreme_point, _refine, _split_sides, _v
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
 _NO_TIME = dict.fromkeys(STEPS, 0.0)
+#: margin of the tracking region of interest (px): _TRACK_K * body length + _TRACK_C + _TRACK_V * speed
+#: (px per frame) around the previous box stretched by the velocity; a blob that touches it is searched again
+#: on the whole frame
+_TRACK_K, _TRACK_C, _TRACK_V = 0.05, 6.0, 2.0
 
 
 def to_uint8(frame, bits=None):
@@ -254,6 +258,17 @@ class Tracker:
             return 24.0
         return 0.25 * length + 12.0
 
+    def _track_margin(self):
+        """Margin (px) of the region of interest around the predicted box while tracking (``roi_margin_px``
+        when set; else a twentieth of the body length, 6 px and twice the speed in px per frame)."""
+        if self.config.roi_margin_px > 0:
+            return self.config.roi_margin_px
+        length = self.length_median.value
+        if length is None:
+            return 24.0
+        vx, vy = self._velocity.tolist()
+        return _TRACK_K * length + _TRACK_C + _TRACK_V * math.hypot(vx, vy)
+
     def _find_blob(self, frame):
         """The fish's blob: in the ROI around the prediction, else by a full-frame search."""
         self.last_fallback = False
@@ -261,7 +276,7 @@ class Tracker:
             dx, dy = self._velocity.tolist()
             x0, y0, x1, y1 = self._prev_blob.box
             box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
-            roi = seg.expand_box(box, self._margin(), frame.shape)
+            roi = seg.expand_box(box, self._track_margin(), frame.shape)
             near = self._prev_blob.centroid + self._velocity
             blob = self._segment_roi(frame, roi, near)
             if blob and not blob.touches_roi:
