@@ -147,9 +147,15 @@ def read_stimulus(session, n_bends=None) -> StimulusTrack:
         raise PlaybackError(f"{path}: needs at least 2 stimulus rows, got {len(values)}")
     arr = np.array(values)
     t_ns = arr[:, 0]
-    if np.any(np.diff(t_ns) <= 0):
-        line = int(np.flatnonzero(np.diff(t_ns) <= 0)[0]) + 3
-        raise PlaybackError(f"{path}: line {line}: t_show_ns does not increase")
+    if np.any(np.diff(t_ns) < 0):
+        line = int(np.flatnonzero(np.diff(t_ns) < 0)[0]) + 3
+        raise PlaybackError(f"{path}: line {line}: t_show_ns goes back in time")
+    # several stimuli for one refresh (one per new pose): the display shows the newest, so keep the last
+    keep = np.append(np.diff(t_ns) != 0, True)
+    arr, behaviours = arr[keep], [b for b, k in zip(behaviours, keep) if k]
+    if len(arr) < 2:
+        raise PlaybackError(f"{path}: needs stimuli for at least 2 refreshes, got {len(arr)}")
+    t_ns = arr[:, 0]
     return StimulusTrack(
         t_s=(t_ns - t_ns[0]) * 1e-9,
         x_mm=arr[:, 2],

@@ -43,13 +43,40 @@ def test_read_and_interpolate(tmp_path):
     (["1,0,0,0,0,0,cruise,0,0,0,0,0,0,0"], HEADER, "at least 2 stimulus rows"),
     (three_rows()[:1] + ["x,1,0,0,0,0,cruise,0,0,0,0,0,0,0"], HEADER, "line 3: column t_show_ns: not a number"),
     (three_rows()[:1] + ["2000000000,1,0,0,0,0,cruise,0,0"], HEADER, "line 3: expected 14 values, got 9"),
-    (three_rows()[1:2] + three_rows()[:1], HEADER, "line 3: t_show_ns does not increase"),
+    (three_rows()[1:2] + three_rows()[:1], HEADER, "line 3: t_show_ns goes back in time"),
+    (three_rows()[:1] * 3, HEADER, "stimuli for at least 2 refreshes, got 1"),
     (three_rows(), "t,frame,x_mm", "line 1: expected columns"),
     (three_rows(), HEADER.replace("bend_03", "bend_3"), "bend columns must be"),
 ])
 def test_malformed_files_say_where(tmp_path, rows, header, match):
     with pytest.raises(PlaybackError, match=match):
         read_stimulus(write_session(tmp_path / "s", rows, header))
+
+
+def test_several_stimuli_for_one_refresh_keep_the_newest(tmp_path):
+    rows = three_rows()
+    rows.insert(1, row(1_000_000_000, 0, 99.0, 10.0, 3.0, 0.0))  # a second stimulus for the first refresh
+    tr = read_stimulus(write_session(tmp_path / "s", rows), n_bends=7)
+    assert tr.at(0.0, loop=False)["x_mm"] == pytest.approx(99.0) and tr.duration_s == pytest.approx(0.2)
+
+
+def test_a_real_session_of_the_loop_replays(tmp_path):
+    """The stimulus.csv that `vfish sim` writes is what playback reads (the animator publishes one
+    stimulus per refresh and one per new pose, so refreshes repeat)."""
+    from rig.config import load_config
+    from rig.session import SessionRecord
+    from rig.wire import Message
+
+    config = load_config()
+    rec = SessionRecord(tmp_path / "session", config)
+    for i, t in enumerate([10, 10, 20, 20, 20, 30]):
+        header = {"v": 1, "seq": i, "frame": i, "t": {}, "x_mm": float(i), "y_mm": 0.0, "depth_mm": 5.0, "heading": 0.0,
+                  "bends": [0.01] * 7, "behaviour": "cruise", "t_show": t * 1_000_000}
+        rec.add(Message("stimulus", header))
+    rec.close()
+    tr = read_stimulus(tmp_path / "session", n_bends=7)
+    assert tr.duration_s == pytest.approx(0.02)
+    assert tr.at(0.0, loop=False)["x_mm"] == pytest.approx(1.0) and tr.at(0.01, loop=False)["x_mm"] == pytest.approx(4.0)
 
 
 def test_missing_file_and_wrong_chain(tmp_path):
