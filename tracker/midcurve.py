@@ -193,7 +193,7 @@ def _tangents(p, k=2):
     return d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
 
 
-def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
+def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5, positions=None):
     """Midpoints of the minimum-distance pairs, ordered along the body, smoothed, vertex to vertex.
 
     Parameters
@@ -210,6 +210,9 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
         A pair is kept only when the segment between its points is within acos(max_cos) of
         perpendicular to both sides there (a pair across the body; pairs along a fin edge or a cap are
         not).
+    positions : tuple of 2 ndarray (Na,), (Nb,) float, optional
+        Each side point's fraction (0-1) along its side, for ordering the pairs along the body when the
+        sides were thinned unevenly; default ``i / (N - 1)``.
 
     Returns
     -------
@@ -239,7 +242,10 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5):
     ia, ib, pa, pb, v = ia[across], ib[across], pa[across], pb[across], v[across]
     # mutual nearest pairs come twice (from A and from B): they count double in the smoothing, which
     # suits them, being the most reliable
-    u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
+    if positions is None:
+        u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
+    else:
+        u = 0.5 * (positions[0][ia] + positions[1][ib])
     order = np.argsort(u, kind="stable")
     u = u[order]
     mids = (pa[order] + pb[order]) * 0.5

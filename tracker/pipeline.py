@@ -35,6 +35,12 @@ from tracker.vertices import _Contour, _extreme_point, _refine, _split_sides, _v
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
 _NO_TIME = dict.fromkeys(STEPS, 0.0)
+#: fin filtering and the middle curve see every _MID_THIN-th point of each side's middle; the points
+#: within each vertex cap (its larger extent) and _MID_PAD more keep the vertex steps' resolution, so the
+#: ends of the middle curve are as before (the pairs' positions along the body stay those of the unthinned sides)
+_MID_THIN, _MID_PAD = 3, 4
+#: (M, k1, k2, step) -> (kept indices, their fractions along the side) of :func:`_thin_middle_index`
+_THIN_INDEX: dict = {}
 #: margin of the tracking region of interest (px): _TRACK_K * body length + _TRACK_C + _TRACK_V * speed
 #: (px per frame) around the previous box stretched by the velocity; a blob that touches it is searched again
 #: on the whole frame
@@ -78,6 +84,22 @@ def decimate(points, step):
     out = points[:: int(step)]
     if (points.shape[0] - 1) % int(step):
         out = np.concatenate([out, points[-1:]])
+    return out
+
+
+def _thin_middle_index(m, k1, k2, step):
+    """Indices of a side of ``m`` points that keep its first ``k1`` and last ``k2`` points and every
+    ``step``-th point between, and their fractions along the side, i / (m - 1)."""
+    key = (m, k1, k2, step)
+    out = _THIN_INDEX.get(key)
+    if out is None:
+        if m - k1 - k2 <= 2 * step:
+            idx = np.arange(m)
+        else:
+            idx = np.concatenate((np.arange(k1), np.arange(k1, m - k2, step), np.arange(m - k2, m)))
+        if len(_THIN_INDEX) > 4096:
+            _THIN_INDEX.clear()
+        out = _THIN_INDEX[key] = (idx, idx / max(m - 1, 1))
     return out
 
 
@@ -453,6 +475,13 @@ class Tracker:
         if v1.index == v2.index:
             return self._lost("vertices collapsed into one")
         a, b = _split_sides(dec, v1.index, v2.index)
+        positions = None  # each side point's fraction along its side (None: evenly spaced indices)
+        if _MID_THIN > 1:
+            k1 = max(v1.forward, v1.backward) + _MID_PAD
+            k2 = max(v2.forward, v2.backward) + _MID_PAD
+            ia_, pa_ = _thin_middle_index(a.shape[0], k1, k2, _MID_THIN)
+            ib_, pb_ = _thin_middle_index(b.shape[0], k1, k2, _MID_THIN)
+            a, b, positions = a[ia_], b[ib_], (pa_, pb_)
         t_ = time.perf_counter()
         timings["refine"] += t_ - t
         t = t_
@@ -461,7 +490,7 @@ class Tracker:
         timings["fins"] += t_ - t
         t = t_
         caps = tuple(int(c.cap_exclusion * n) for n in (v1.forward, v1.backward, v2.backward, v2.forward))
-        curve = middle_curve(a, b, fins, caps, c.smooth_points)
+        curve = middle_curve(a, b, fins, caps, c.smooth_points, positions=positions)
         if not curve:
             return self._lost(curve.reason)
         t_ = time.perf_counter()

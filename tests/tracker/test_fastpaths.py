@@ -16,7 +16,7 @@ from tracker import confidence as conf
 from tracker import midcurve as mc
 from tracker import segment as seg
 from tracker import vertices as vx
-from tracker.pipeline import _heading, smooth_closed
+from tracker.pipeline import _heading, _thin_middle_index, smooth_closed
 
 
 def random_contour(rng, grid=False):
@@ -220,3 +220,17 @@ def test_width_evidence_of_a_sorted_profile_equals_the_masked_one():
         u = np.sort(np.round(rng.random(int(rng.integers(1, 200))), int(rng.integers(1, 4))))
         w = rng.random(u.size) * 20
         assert ht._width_evidence_sorted(u, w) == ht.width_evidence(u, w)
+
+
+@pytest.mark.parametrize(
+    "m, k1, k2, step, expected",
+    [
+        (12, 3, 2, 3, [0, 1, 2, 3, 6, 9, 10, 11]),
+        (10, 2, 2, 2, [0, 1, 2, 4, 6, 8, 9]),
+        (7, 2, 2, 2, [0, 1, 2, 3, 4, 5, 6]),  # too short a middle to thin: every point
+    ],
+)
+def test_thin_middle_index_keeps_both_ends_and_thins_the_middle(m, k1, k2, step, expected):
+    idx, pos = _thin_middle_index(m, k1, k2, step)
+    assert idx.tolist() == expected
+    np.testing.assert_allclose(pos, np.array(expected) / (m - 1))

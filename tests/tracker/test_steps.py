@@ -284,6 +284,29 @@ def test_middle_curve_of_two_parallel_sides_is_the_centre_line():
     np.testing.assert_allclose(curve.widths, 10.0)
 
 
+def test_middle_curve_positions_order_pairs_of_thinned_sides():
+    x = np.arange(0, 41, dtype=float)
+    a = np.stack([x, np.zeros_like(x)], axis=-1)
+    b = np.stack([x, np.full_like(x, 10.0)], axis=-1)
+    a[0] = b[0] = (-5.0, 5.0)
+    a[-1] = b[-1] = (45.0, 5.0)
+    # the default positions are i / (N - 1): passing them gives the same curve
+    even = (np.arange(41) / 40.0, np.arange(41) / 40.0)
+    plain = mc.middle_curve(a, b, mc.fin_filter(a, b), caps=(2, 2, 2, 2), smooth=5)
+    given = mc.middle_curve(a, b, mc.fin_filter(a, b), caps=(2, 2, 2, 2), smooth=5, positions=even)
+    np.testing.assert_array_equal(given.points, plain.points)
+    np.testing.assert_array_equal(given.u, plain.u)
+    # thinned middles: u is each pair's place on the unthinned sides
+    keep = np.array([0, 1, 2, 3, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 36, 37, 38, 39, 40])
+    ta, tb = a[keep], b[keep]
+    curve = mc.middle_curve(ta, tb, mc.fin_filter(ta, tb), caps=(2, 2, 2, 2), smooth=5, positions=(keep / 40.0, keep / 40.0))
+    assert curve
+    # pairs across the body (the slanted ends are not), each twice (mutual nearest), at their unthinned places
+    np.testing.assert_allclose(curve.u, np.repeat(keep[4:-4], 2) / 40.0)
+    np.testing.assert_allclose(curve.points[1:-1, 1], 5.0)
+    assert np.all(np.diff(curve.points[:, 0]) > 0)
+
+
 def test_middle_curve_says_why_when_the_sides_do_not_match():
     a = np.array([[0.0, 0.0], [1.0, 0.0]])
     curve = mc.middle_curve(a, a.copy(), mc.fin_filter(a, a.copy()), caps=(1, 1, 1, 1))
