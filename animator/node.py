@@ -66,9 +66,7 @@ class AnimatorNode:
             self.publish_stimulus(self._next_ns)
 
     def run(self) -> None:
-        self.runtime.wait_for_downstream()
-        self.runtime.ready()
-        self.runtime.run(self.step)
+        self.runtime.serve(self.step)
 
     def close(self) -> None:
         self.runtime.close()

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 
-from capture.source import FrameSource, SourceError
+from capture.source import CapturedFrame, FrameSource, SourceError
 from capture.trigger import PulsePairer, TriggerBox, TriggerError, pair
 
 log = logging.getLogger(__name__)

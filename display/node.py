@@ -75,9 +75,7 @@ class DisplayNode:
         self.runtime.figures["refresh"] = self.clock.refresh
 
     def run(self) -> None:
-        self.runtime.wait_for_downstream()
-        self.runtime.ready()
-        self.runtime.run(self.step)
+        self.runtime.serve(self.step)
 
     def close(self) -> None:
         self.scene.release()

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import os
 import signal
 import socket
@@ -430,7 +429,6 @@ def format_summary(summary: dict) -> str:
     lines = [f"ran {summary['duration_s']:.1f} s" + (f", camera at {summary['camera_fps_achieved']:.1f} fps" if "camera_fps_achieved" in summary else "")]
     for name, st in summary["stages"].items():
         c = st["counts"]
-        lat = st["figures"].get("latency_ms", {})
         text = f"  {name:<9} published {c.get('published', 0):>7}  processed {c.get('processed', 0):>7}  skipped {c.get('skipped', 0):>5}  errors {c.get('errors', 0)}"
         if name == "capture":
             text += f"  camera drops {st['figures'].get('camera_dropped', 0)}"

@@ -243,6 +243,12 @@ class NodeRuntime:
         }
         self.publisher.publish(f"stats.{self.name}", fields, frame=-1, t={})
 
+    def serve(self, step) -> None:
+        """The life of a node that reacts to its input: wait for downstream, say READY, run ``step``."""
+        self.wait_for_downstream()
+        self.ready()
+        self.run(step)
+
     def run(self, step) -> None:
         """Call ``step()`` and :meth:`housekeeping` until :attr:`stop` is set. ``step`` must return
         within ~0.1 s (poll with timeouts) so the node stops within a second."""

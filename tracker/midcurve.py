@@ -135,12 +135,8 @@ def moving_average(points, window):
 _AVERAGE_INDEX: dict = {}
 
 
-def _moving_average(p, w):
-    """:func:`moving_average` without the input checks (float (M, 2) points, int window >= 1)."""
-    m = p.shape[0]
-    half = min(w // 2, (m - 1) // 2)
-    if half < 1:
-        return p.copy()
+def _average_index(m, half):
+    """Cumulative-sum indices and weights of a centred moving average over m points (cached per size)."""
     key = (m, half)
     index = _AVERAGE_INDEX.get(key)
     if index is None:
@@ -150,6 +146,16 @@ def _moving_average(p, w):
         if len(_AVERAGE_INDEX) > 4096:
             _AVERAGE_INDEX.clear()
         _AVERAGE_INDEX[key] = index
+    return index
+
+
+def _moving_average(p, w):
+    """:func:`moving_average` without the input checks (float (M, 2) points, int window >= 1)."""
+    m = p.shape[0]
+    half = min(w // 2, (m - 1) // 2)
+    if half < 1:
+        return p.copy()
+    index = _average_index(m, half)
     c = np.empty((m + 1, 2))
     c[0] = 0.0
     np.cumsum(p, axis=0, out=c[1:])
@@ -279,15 +285,7 @@ def _moving_average_1d(z, w):
     half = min(w // 2, (m - 1) // 2)
     if half < 1:
         return z.copy()
-    key = (m, half)
-    index = _AVERAGE_INDEX.get(key)
-    if index is None:
-        i = np.arange(m)
-        rad = np.minimum(np.minimum(i, m - 1 - i), half)
-        index = (i + rad + 1, i - rad, (1.0 / (2 * rad + 1))[:, None])
-        if len(_AVERAGE_INDEX) > 4096:
-            _AVERAGE_INDEX.clear()
-        _AVERAGE_INDEX[key] = index
+    index = _average_index(m, half)
     c = np.empty(m + 1, z.dtype)
     c[0] = 0.0
     np.cumsum(z, out=c[1:])

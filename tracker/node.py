@@ -42,9 +42,7 @@ class TrackerNode:
             self.runtime.latency.add((t["tracked"] - msg.t["captured"]) / 1e6)
 
     def run(self) -> None:
-        self.runtime.wait_for_downstream()
-        self.runtime.ready()
-        self.runtime.run(self.step)
+        self.runtime.serve(self.step)
 
     def close(self) -> None:
         self.runtime.close()

@@ -13,31 +13,9 @@ import pytest
 
 from rig.launcher import Launcher, _load_sim_config
 from rig.nodes import node_available
+from tests.rig.support import TextSink, wait_for
 
 pytestmark = pytest.mark.slow
-
-
-class Quiet:
-    def __init__(self):
-        self.text = ""
-
-    def write(self, s):
-        self.text += s
-
-    def flush(self):
-        pass
-
-    def isatty(self):
-        return False
-
-
-def wait_for(pred, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.mark.skipif(not node_available("tracker"), reason="the tracker node is not in this installation")
@@ -45,7 +23,7 @@ def test_sigkilled_tracker_is_restarted_and_poses_flow_again(tmp_path):
     config = _load_sim_config(None, {"capture": {"source": "sim", "fps": 100.0, "width": 640, "height": 480},
                                      "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.1, "nodes": ["capture", "tracker"]}},
                               (320, 180))
-    out = Quiet()
+    out = TextSink()
     launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=out)
     launcher.start()
     runner = threading.Thread(target=launcher.run)
@@ -88,7 +66,7 @@ def test_camera_that_is_missing_then_appears_is_restarted_and_frames_resume(tmp_
     config = _load_sim_config(None, {"capture": {"source": "file", "file": str(clip), "loop": True},
                                      "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.3, "restart_limit": 20,
                                              "nodes": ["capture", "tracker"]}}, None)
-    out = Quiet()
+    out = TextSink()
     launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=out)
     runner = None
     try:

@@ -6,15 +6,14 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rig.config import load_config
 from rig.launcher import _load_sim_config, launch
 from rig.nodes import node_available
 from rig.poses import read_poses
+from tests.rig.support import TextSink
 
 pytestmark = pytest.mark.slow
 
@@ -25,23 +24,9 @@ def sim_config(tmp_path, **capture):
     return _load_sim_config(None, overrides, (320, 180))
 
 
-class Capture:
-    def __init__(self):
-        self.text = ""
-
-    def write(self, s):
-        self.text += s
-
-    def flush(self):
-        pass
-
-    def isatty(self):
-        return False
-
-
 def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):
     config = sim_config(tmp_path)
-    out = Capture()
+    out = TextSink()
     launcher = launch(config, tmp_path / "session", seconds=4.0, live=True, out=out)
     assert launcher.status == 0, out.text
     s = launcher.summary
@@ -107,7 +92,7 @@ def test_status_and_control_reach_a_running_rig(tmp_path, capsys):
     config = sim_config(tmp_path)
     cfg_file = tmp_path / "rig.toml"
     cfg_file.write_text(config.to_toml())
-    launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=Capture())
+    launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=TextSink())
     launcher.start()
     runner = threading.Thread(target=launcher.run)
     runner.start()
@@ -133,7 +118,7 @@ def test_status_and_control_reach_a_running_rig(tmp_path, capsys):
 
 def test_sim_with_the_simulated_trigger_box_stamps_exposures_from_pulses(tmp_path):
     config = sim_config(tmp_path, trigger="sim")
-    launcher = launch(config, tmp_path / "session", seconds=4.0, live=False, out=Capture())
+    launcher = launch(config, tmp_path / "session", seconds=4.0, live=False, out=TextSink())
     assert launcher.status == 0
     cap = launcher.summary["stages"]["capture"]
     trig = cap["figures"]["trigger"]

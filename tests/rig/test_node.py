@@ -11,6 +11,7 @@ from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
 from rig import wire
 from rig.config import load_config
 from rig.node import NodeFailure, NodeRuntime, sd_notify
+from tests.rig.support import wait_for
 
 
 def cfg(tmp_path, **rig):
@@ -38,15 +39,6 @@ class CountingSource(FrameSource):
         self.i += 1
         time.sleep(0.002)
         return f
-
-
-def wait_for(pred, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_path):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rig import wire
+from tests.rig.support import wait_for
 
 
 @pytest.fixture
@@ -16,15 +17,6 @@ def endpoint(tmp_path):
 
 def _frame_fields(shape):
     return {"shape": list(shape), "dtype": "uint8", "trigger": -1, "source": "test"}
-
-
-def wait_for(predicate, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def test_publisher_sees_subscriber_arrive_and_leave(endpoint):

@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from rig import body
 from sim.config import SimConfig
 from sim.swim import PAUSE, REST, RUN, TURN, DriftPath, SwimPath, Tank, make_wave, wave_travelling_index
 
