@@ -75,29 +75,36 @@ def _check(cond, reason):
 def _num_list(v, name, length=None):
     if isinstance(v, np.ndarray):
         v = v.tolist()
-    _check(isinstance(v, list), f"{name}: expected a list of numbers")
-    _check(all(_is_num(x) for x in v), f"{name}: expected finite numbers")
+    if not (isinstance(v, list)):
+        raise WireError(f"{name}: expected a list of numbers")
+    if not (all(_is_num(x) for x in v)):
+        raise WireError(f"{name}: expected finite numbers")
     if length is not None:
-        _check(len(v) == length, f"{name}: expected {length} values, got {len(v)}")
+        if not (len(v) == length):
+            raise WireError(f"{name}: expected {length} values, got {len(v)}")
 
 
 def _opt_num(h, key):
     v = h.get(key)
-    _check(v is None or _is_num(v), f"{key}: expected a number or null")
+    if not (v is None or _is_num(v)):
+        raise WireError(f"{key}: expected a number or null")
 
 
 def _check_frame(h, buffers):
     shape = h.get("shape")
     _check(isinstance(shape, list) and len(shape) in (2, 3) and all(_is_int(s) and s > 0 for s in shape),
            "shape: expected [height, width] or [height, width, channels] of positive integers")
-    _check(h.get("dtype") in DTYPES, f"dtype: expected one of {sorted(DTYPES)}")
+    if not (h.get("dtype") in DTYPES):
+        raise WireError(f"dtype: expected one of {sorted(DTYPES)}")
     _check(_is_int(h.get("trigger")), "trigger: expected an integer")
     _check(isinstance(h.get("source"), str), "source: expected a string")
-    _check(len(buffers) == 1, f"frame: expected 1 pixel buffer, got {len(buffers)}")
+    if not (len(buffers) == 1):
+        raise WireError(f"frame: expected 1 pixel buffer, got {len(buffers)}")
     expected = _ITEMSIZE[h["dtype"]]
     for n in shape:
         expected *= n
-    _check(len(buffers[0]) == expected, f"frame: buffer has {len(buffers[0])} bytes, shape x dtype needs {expected}")
+    if not (len(buffers[0]) == expected):
+        raise WireError(f"frame: buffer has {len(buffers[0])} bytes, shape x dtype needs {expected}")
 
 
 def _check_pose(h, buffers):
@@ -107,12 +114,14 @@ def _check_pose(h, buffers):
     geometric = ("head", "tail", "heading", "midline", "bones", "length", "area")
     if not h["found"]:
         for key in geometric:
-            _check(h.get(key) is None, f"{key}: expected null when found is false")
+            if not (h.get(key) is None):
+                raise WireError(f"{key}: expected null when found is false")
         return
     _num_list(h.get("head"), "head", 2)
     _num_list(h.get("tail"), "tail", 2)
     for key in ("heading", "length", "area"):
-        _check(_is_num(h.get(key)), f"{key}: expected a number")
+        if not (_is_num(h.get(key))):
+            raise WireError(f"{key}: expected a number")
     mid = h.get("midline")
     if isinstance(mid, np.ndarray):
         mid = mid.tolist()
@@ -125,7 +134,8 @@ def _check_pose(h, buffers):
 
 def _check_stimulus(h, buffers):
     for key in ("x_mm", "y_mm", "depth_mm", "heading"):
-        _check(_is_num(h.get(key)), f"{key}: expected a number")
+        if not (_is_num(h.get(key))):
+            raise WireError(f"{key}: expected a number")
     _num_list(h.get("bends"), "bends")
     _check(isinstance(h.get("behaviour"), str), "behaviour: expected a string")
     _check(_is_int(h.get("t_show")), "t_show: expected integer nanoseconds")
@@ -133,7 +143,8 @@ def _check_stimulus(h, buffers):
 
 def _check_shown(h, buffers):
     for key in ("stimulus_seq", "refresh", "missed"):
-        _check(_is_int(h.get(key)), f"{key}: expected an integer")
+        if not (_is_int(h.get(key))):
+            raise WireError(f"{key}: expected an integer")
 
 
 def _check_stats(h, buffers):
@@ -141,7 +152,8 @@ def _check_stats(h, buffers):
     _check(_is_int(h.get("pid")), "pid: expected an integer")
     _check(_is_num(h.get("uptime_s")), "uptime_s: expected a number")
     for key in ("rates", "counts", "figures"):
-        _check(isinstance(h.get(key), dict), f"{key}: expected a map")
+        if not (isinstance(h.get(key), dict)):
+            raise WireError(f"{key}: expected a map")
 
 
 def _check_control(h, buffers):
@@ -168,14 +180,16 @@ def check_header(kind: str, header, buffers=()):
     """Validate a header of message type ``kind``; raises :class:`WireError` with the reason."""
     _check(isinstance(header, dict), "header: expected a map")
     _check(all(isinstance(k, str) for k in header), "header: keys must be strings")
-    _check(header.get("v") == VERSION, f"v: unknown schema version {header.get('v')!r}, expected {VERSION}")
+    if not (header.get("v") == VERSION):
+        raise WireError(f"v: unknown schema version {header.get('v')!r}, expected {VERSION}")
     _check(_is_int(header.get("seq")) and header["seq"] >= 0, "seq: expected a non-negative integer")
     _check(_is_int(header.get("frame")), "frame: expected an integer")
     t = header.get("t")
     _check(isinstance(t, dict), "t: expected a map of stage timestamps")
     _check(all(isinstance(k, str) and _is_int(v) for k, v in t.items()), "t: expected integer nanoseconds per stage")
     if kind != "frame":
-        _check(len(buffers) == 0, f"{kind}: expected no buffers, got {len(buffers)}")
+        if not (len(buffers) == 0):
+            raise WireError(f"{kind}: expected no buffers, got {len(buffers)}")
     _CHECKS[kind](header, buffers)
 
 
@@ -263,7 +277,8 @@ def decode(parts) -> Message:
     """
     try:
         _check(isinstance(parts, (list, tuple)), "expected a list of message parts")
-        _check(len(parts) >= 2, f"expected at least 2 parts (topic, header), got {len(parts)}")
+        if not (len(parts) >= 2):
+            raise WireError(f"expected at least 2 parts (topic, header), got {len(parts)}")
         raw = []
         for p in parts:
             if isinstance(p, zmq.Frame):
@@ -275,13 +290,14 @@ def decode(parts) -> Message:
                     raise WireError(f"message part of type {type(p).__name__}: expected bytes") from None
             raw.append(p)
         try:
-            topic = bytes(raw[0]).decode("utf-8")
+            topic = str(raw[0], "utf-8")
         except UnicodeDecodeError:
             raise WireError("topic: not UTF-8") from None
         kind = topic_kind(topic)
-        _check(kind in _CHECKS, f"unknown topic {topic[:40]!r}")
+        if not (kind in _CHECKS):
+            raise WireError(f"unknown topic {topic[:40]!r}")
         try:
-            header = msgpack.unpackb(bytes(raw[1]), raw=False, strict_map_key=True)
+            header = msgpack.unpackb(raw[1], raw=False, strict_map_key=True)
         except Exception as exc:  # msgpack raises several types for corrupt input
             raise WireError(f"{topic}: header is not valid msgpack ({type(exc).__name__})") from None
         buffers = [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in raw[2:]]
