@@ -424,7 +424,14 @@ class Publisher:
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
         """Stamp ``v`` and ``seq``, encode and send. Returns the header sent (a new dict)."""
         header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "t": dict(t)}
-        self.send_parts(encode(topic, header, pixels))
+        if pixels is None:
+            self.send_parts(encode(topic, header))
+            return header
+        # frames, the hot path: the pixels themselves must match the header; the header's other fields
+        # are checked by every subscriber's decode
+        if fields.get("dtype") != str(pixels.dtype) or fields.get("shape") != list(pixels.shape) or fields.get("dtype") not in DTYPES:
+            raise WireError(f"{topic}: header says {fields.get('shape')} {fields.get('dtype')}, pixels are {list(pixels.shape)} {pixels.dtype}")
+        self.send_parts(encode(topic, header, pixels, check=False))
         return header
 
     def close(self, linger_ms: int = 0) -> None:

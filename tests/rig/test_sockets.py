@@ -48,7 +48,7 @@ def test_newest_subscriber_keeps_newest_and_counts_skips_exactly(endpoint):
         assert len(got) < 10 or c.skipped == 0
         for i in range(10, 13):
             pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
-        assert wait_for(lambda: sub.receive_newest(10) is not None)
+        assert wait_for(lambda: (m := sub.receive_newest(10)) is not None and m.frame == 12)
         assert c.received + c.skipped == c.last_seq - c.first_seq + 1 == 13
     finally:
         sub.close()

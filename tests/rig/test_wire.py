@@ -179,3 +179,12 @@ def test_topic_counter_counts_gaps_and_restarts():
     for seq in (5, 6, 9, 10, 0, 1):
         c.count(seq)
     assert (c.received, c.skipped, c.restarts, c.first_seq) == (6, 2, 1, 5)
+
+
+def test_publisher_refuses_pixels_that_do_not_match_the_header(tmp_path):
+    pub = wire.Publisher(f"ipc://{tmp_path}/p.sock")
+    try:
+        with pytest.raises(wire.WireError, match=r"header says \[4, 6\] uint8, pixels are \[4, 6\] uint16"):
+            pub.publish("frame", {"shape": [4, 6], "dtype": "uint8", "trigger": -1, "source": "t"}, 0, {}, np.zeros((4, 6), np.uint16))
+    finally:
+        pub.close()
