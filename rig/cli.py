@@ -34,6 +34,28 @@ def resolve(target: str):
     return getattr(importlib.import_module(module), func)
 
 
+def dispatch(group: str, table: dict, argv, usage_lines) -> int:
+    """``vfish GROUP NAME ...``: run the ``module:function`` that ``table`` names for NAME.
+
+    Prints ``usage_lines`` for no argument or ``--help``; an unknown name or one whose module is not
+    installed is a one-line error with exit status 2.
+    """
+    argv = list(argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("\n".join(usage_lines))
+        return 0
+    name = argv[0]
+    if name not in table:
+        print(f"vfish {group}: unknown {group} {name!r} (known: {', '.join(table)})", file=sys.stderr)
+        return 2
+    try:
+        target = resolve(table[name])
+    except (ImportError, AttributeError) as exc:
+        print(f"vfish {group} {name}: not available in this installation ({exc})", file=sys.stderr)
+        return 2
+    return int(target(argv[1:]) or 0)
+
+
 def usage() -> str:
     width = max(map(len, COMMANDS))
     lines = ["usage: vfish COMMAND [options]   (vfish COMMAND --help for its options)", "", "commands:"]

@@ -24,24 +24,13 @@ def node_available(name: str) -> bool:
 
 
 def node_main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print("usage: vfish node NAME --config F\n\nRun one node of the rig in the foreground until SIGTERM/SIGINT.\n")
-        print("nodes: " + ", ".join(NODES))
-        print("vfish node NAME --help for a node's options.")
-        return 0
-    name = argv[0]
-    if name not in NODES:
-        print(f"vfish node: unknown node {name!r} (known: {', '.join(NODES)})", file=sys.stderr)
-        return 2
-    module, _, func = NODES[name].partition(":")
-    try:
-        target = getattr(importlib.import_module(module), func)
-    except ImportError as exc:
-        print(f"vfish node {name}: not available in this installation ({exc})", file=sys.stderr)
-        return 2
-    return int(target(argv[1:]) or 0)
+    from rig.cli import dispatch
 
+    return dispatch("node", NODES, sys.argv[1:] if argv is None else argv, [
+        "usage: vfish node NAME --config F\n\nRun one node of the rig in the foreground until SIGTERM/SIGINT.\n",
+        "nodes: " + ", ".join(NODES),
+        "vfish node NAME --help for a node's options.",
+    ])
 
 if __name__ == "__main__":
     sys.exit(node_main())

@@ -82,14 +82,7 @@ def fit_chain(midline, fractions, samples=9, k=body.K_MIDLINE):
     """
     if int(samples) < 2:
         raise ValueError(f"samples must be >= 2, got {samples}")
-    key = (tuple(float(v) for v in np.asarray(fractions, dtype=float).ravel()), int(samples), int(k))
-    query = _QUERIES.get(key)
-    if query is None:
-        f = body.bone_fractions(len(fractions), fractions)
-        jf = body.joint_fractions(f)
-        t = np.linspace(0.0, 1.0, int(samples))
-        where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
-        query = _QUERIES[key] = (np.concatenate([np.linspace(0.0, 1.0, int(k)), np.clip(where, 0.0, 1.0)]), f.size)
+    query = _chain_query(fractions, samples, k)
     every = body.points_at_arc_fractions(midline, query[0])
     pts = every[int(k):].reshape(query[1], int(samples), 2)
     centred = pts - pts.mean(axis=1, keepdims=True)
