@@ -193,6 +193,13 @@ class NodeRuntime:
             self.counts["received"] += 1
         return msg
 
+    def receive_latest(self, limit: int, timeout_ms: int = 50) -> list:
+        """The newest ``limit`` upstream messages, oldest first (empty after ``timeout_ms``), counted:
+        a short backlog is worked through in order, anything older is skipped and counted."""
+        msgs = self.input.receive_latest(timeout_ms, limit)
+        self.counts["received"] += len(msgs)
+        return msgs
+
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
         header = self.publisher.publish(topic, fields, frame, t, pixels)
         self.counts["published"] += 1

@@ -28,6 +28,7 @@ Sockets
 
 from __future__ import annotations
 
+import collections
 import ipaddress
 import logging
 import math
@@ -515,34 +516,48 @@ class NewestSubscriber:
         Messages drained and discarded, and those ZeroMQ dropped, are counted as skipped from the
         ``seq`` gaps. Malformed messages are counted in ``errors`` and dropped.
         """
+        latest = self.receive_latest(timeout_ms, limit=1)
+        return latest[-1] if latest else None
+
+    def receive_latest(self, timeout_ms: int = 100, limit: int = 1) -> list[Message]:
+        """Wait up to ``timeout_ms``, drain, and return the newest ``limit`` messages, oldest first.
+
+        For a consumer that is fast but can be held up (a burst after the upstream process was
+        descheduled): it works through a short backlog in order instead of skipping it. Older
+        messages are skipped and counted, as in :meth:`receive_newest`; memory stays bounded by the
+        high-water mark and ``limit``.
+        """
         if not self._sock.poll(timeout_ms, zmq.POLLIN):
-            return None
-        newest = None
+            return []
+        kept = collections.deque(maxlen=max(1, int(limit)))
         drained = 0
         while drained == 0 or self._sock.get(zmq.EVENTS) & zmq.POLLIN:
             try:
                 parts = self._sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
             except zmq.Again:
                 break
-            newest = parts
+            kept.append(parts)
             drained += 1
-        if newest is None:
-            return None
-        try:
-            msg = decode(newest)
-        except WireError as exc:
-            self._note_error(exc)
-            return None
-        counter = self.counters.get(msg.topic)
-        if counter is None:
-            counter = self.counters[msg.topic] = TopicCounter()
-            counter.count(msg.seq)
-            # the ones drained before the first we keep were skipped by us: count them
-            counter.skipped += drained - 1
-            counter.first_seq = msg.seq - (drained - 1)
-        else:
-            counter.count(msg.seq)
-        return msg
+        discarded = drained - len(kept)
+        out = []
+        for parts in kept:
+            try:
+                msg = decode(parts)
+            except WireError as exc:
+                self._note_error(exc)
+                continue
+            counter = self.counters.get(msg.topic)
+            if counter is None:
+                counter = self.counters[msg.topic] = TopicCounter()
+                counter.count(msg.seq)
+                # the ones drained before the first we keep were skipped by us: count them
+                counter.skipped += discarded
+                counter.first_seq = msg.seq - discarded
+            else:
+                counter.count(msg.seq)
+            discarded = 0
+            out.append(msg)
+        return out
 
     def receive_all(self, timeout_ms: int = 100, limit: int = 10000) -> list[Message]:
         """Every message waiting (after up to ``timeout_ms``), in order, up to ``limit``."""

@@ -99,3 +99,13 @@ class TrackerConfig:
     )
     # confidence
     low_confidence: float = field(default=0.5, metadata=_meta("confidence below which a reason is given", min=0.0, max=1.0))
+    # live node
+    catch_up_frames: int = field(
+        default=4,
+        metadata=_meta(
+            "live: of the frames waiting at once (a burst after the node or the camera was held up), track up to "
+            "this many newest, oldest first; older ones are skipped and counted (1: newest only)",
+            min=1,
+            max=16,
+        ),
+    )

@@ -1,6 +1,7 @@
 """The tracker node: finds the fish in each camera frame and publishes its pose.
 
-Subscribes: ``frame`` (newest only; what it skips is counted from ``seq`` gaps).
+Subscribes: ``frame``. Frames that wait together (a burst after a hold-up) are tracked oldest first,
+up to ``[tracker] catch_up_frames`` of the newest; older ones are skipped, counted from ``seq`` gaps.
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
 frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
@@ -28,9 +29,10 @@ class TrackerNode:
         self.lost = 0
 
     def step(self) -> None:
-        msg = self.runtime.receive(timeout_ms=50)
-        if msg is None:
-            return
+        for msg in self.runtime.receive_latest(self.config.tracker.catch_up_frames, timeout_ms=50):
+            self.track(msg)
+
+    def track(self, msg) -> None:
         pose = self.tracker.track(msg.pixels)
         t = {**msg.t, "tracked": now_ns()}
         self.runtime.publish("pose", pose.to_fields(), frame=msg.frame, t=t)

@@ -55,6 +55,33 @@ def test_newest_subscriber_keeps_newest_and_counts_skips_exactly(endpoint):
         pub.close()
 
 
+def test_receive_latest_works_through_a_short_backlog_in_order_and_counts_the_rest(endpoint):
+    pub = wire.Publisher(endpoint, hwm=1000)
+    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=1000)
+    try:
+        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+        pixels = np.zeros((8, 8), np.uint8)
+        for i in range(20):
+            pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
+        batches = []
+        assert wait_for(lambda: (b := sub.receive_latest(10, limit=3)) and batches.append(b) is None and b[-1].frame == 19)
+        frames = [m.frame for b in batches for m in b]
+        assert all(1 <= len(b) <= 3 for b in batches)
+        assert frames == sorted(frames) and len(set(frames)) == len(frames)
+        c = sub.counters["frame"]
+        assert c.received == len(frames) and c.received + c.skipped == 20
+        # a limit that holds the whole backlog skips nothing
+        for i in range(20, 25):
+            pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
+        more = []
+        assert wait_for(lambda: more.extend(m.frame for m in sub.receive_latest(10, limit=100)) is None and more[-1:] == [24])
+        assert more == [20, 21, 22, 23, 24]
+        assert c.received + c.skipped == 25
+    finally:
+        sub.close()
+        pub.close()
+
+
 def test_malformed_message_is_counted_and_dropped(endpoint):
     pub = wire.Publisher(endpoint)
     sub = wire.NewestSubscriber([endpoint], ["pose"])
