@@ -15,6 +15,7 @@ from pathlib import Path
 
 from capture.source import EndOfStream, SourceError, source_class
 from rig.node import NodeFailure, NodeRuntime, run_node
+from rig.wire import dtype_name
 
 
 def make_source(config, realtime: bool | None = None):
@@ -109,7 +110,7 @@ class CaptureNode:
         t = {"exposure": int(captured.t_exposure_ns), "captured": int(captured.t_captured_ns)}
         self.runtime.publish(
             "frame",
-            {"shape": list(pixels.shape), "dtype": str(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name},
+            {"shape": list(pixels.shape), "dtype": dtype_name(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name},
             frame=captured.index, t=t, pixels=pixels,
         )
         self.runtime.counts["processed"] += 1

@@ -28,7 +28,6 @@ Sockets
 
 from __future__ import annotations
 
-import collections
 import ipaddress
 import logging
 import math
@@ -48,6 +47,7 @@ TOPICS = ("frame", "pose", "stimulus", "shown", "stats", "control")
 STAGES = ("exposure", "captured", "tracked", "animated", "shown")
 DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
 _ITEMSIZE = {"uint8": 1, "uint16": 2}
+_DTYPE_NAMES = {np.dtype(np.uint8): "uint8", np.dtype(np.uint16): "uint16"}
 
 log = logging.getLogger("vfish.wire")
 
@@ -290,27 +290,66 @@ def decode(parts) -> Message:
                 except TypeError:
                     raise WireError(f"message part of type {type(p).__name__}: expected bytes") from None
             raw.append(p)
-        try:
-            topic = str(raw[0], "utf-8")
-        except UnicodeDecodeError:
-            raise WireError("topic: not UTF-8") from None
-        kind = topic_kind(topic)
-        if not (kind in _CHECKS):
-            raise WireError(f"unknown topic {topic[:40]!r}")
-        try:
-            header = msgpack.unpackb(raw[1], raw=False, strict_map_key=True)
-        except Exception as exc:  # msgpack raises several types for corrupt input
-            raise WireError(f"{topic}: header is not valid msgpack ({type(exc).__name__})") from None
-        buffers = [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in raw[2:]]
-        check_header(kind, header, buffers)
-        pixels = None
-        if kind == "frame":
-            pixels = np.frombuffer(buffers[0], dtype=DTYPES[header["dtype"]]).reshape(header["shape"])
-        return Message(topic, header, pixels)
+        return _decode(raw[0], raw[1], [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in raw[2:]])
     except WireError:
         raise
     except Exception as exc:  # anything unforeseen in a malformed message is still a WireError
         raise WireError(f"malformed message ({type(exc).__name__}: {exc})") from None
+
+
+def _decode(topic_raw, header_raw, buffers) -> Message:
+    """Decode the parts of one message: topic and header as bytes or memoryviews, the raw buffers as
+    1-D byte memoryviews. Raises WireError (and, for what :func:`decode` catches, anything else)."""
+    try:
+        topic = str(topic_raw, "utf-8")
+    except UnicodeDecodeError:
+        raise WireError("topic: not UTF-8") from None
+    kind = topic_kind(topic)
+    if not (kind in _CHECKS):
+        raise WireError(f"unknown topic {topic[:40]!r}")
+    try:
+        header = msgpack.unpackb(header_raw, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several types for corrupt input
+        raise WireError(f"{topic}: header is not valid msgpack ({type(exc).__name__})") from None
+    check_header(kind, header, buffers)
+    pixels = None
+    if kind == "frame":
+        pixels = np.ndarray(header["shape"], DTYPES[header["dtype"]], buffers[0])
+    return Message(topic, header, pixels)
+
+
+def _receive_parts(sock, flags):
+    """One multipart from ``sock``: topic and header as bytes (small: a copy is cheaper than a zmq
+    Frame), every further part as a zero-copy byte memoryview. Raises zmq.Again when none waits."""
+    parts = [sock.recv(flags)]
+    while sock.get(zmq.RCVMORE):
+        if len(parts) < 2:
+            parts.append(sock.recv(zmq.NOBLOCK))
+        else:
+            parts.append(sock.recv(zmq.NOBLOCK, copy=False).buffer)
+    return parts
+
+
+def _decode_received(parts) -> Message:
+    """:func:`decode` of what :func:`_receive_parts` returned."""
+    if len(parts) < 2:
+        raise WireError(f"expected at least 2 parts (topic, header), got {len(parts)}")
+    try:
+        return _decode(parts[0], parts[1], [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in parts[2:]])
+    except WireError:
+        raise
+    except Exception as exc:  # anything unforeseen in a malformed message is still a WireError
+        raise WireError(f"malformed message ({type(exc).__name__}: {exc})") from None
+
+
+def dtype_name(dtype) -> str:
+    """The wire's name of a pixel dtype (``uint8``, ``uint16``; anything else as numpy writes it).
+
+    A dictionary lookup: ``str(dtype)`` runs numpy's Python-level formatting, tens of microseconds
+    on the cold caches of a node that has just received a frame.
+    """
+    name = _DTYPE_NAMES.get(dtype)
+    return name if name is not None else str(dtype)
 
 
 def now_ns() -> int:
@@ -430,9 +469,26 @@ class Publisher:
             return header
         # frames, the hot path: the pixels themselves must match the header; the header's other fields
         # are checked by every subscriber's decode
-        if fields.get("dtype") != str(pixels.dtype) or fields.get("shape") != list(pixels.shape) or fields.get("dtype") not in DTYPES:
+        if fields.get("dtype") != _DTYPE_NAMES.get(pixels.dtype) or fields.get("shape") != list(pixels.shape):
             raise WireError(f"{topic}: header says {fields.get('shape')} {fields.get('dtype')}, pixels are {list(pixels.shape)} {pixels.dtype}")
-        self.send_parts(encode(topic, header, pixels, check=False))
+        if topic != "frame" or not pixels.flags.c_contiguous:
+            self.send_parts(encode(topic, header, pixels, check=False))
+            return header
+        try:
+            packed = msgpack.packb(header, use_bin_type=True)  # plain Python values: no default hook
+        except (TypeError, ValueError, OverflowError):
+            self.send_parts(encode(topic, header, pixels, check=False))  # numpy scalars in the fields
+            return header
+        # the three parts sent one by one: send_multipart's per-part type checks cost more than the
+        # sends on cold caches; PUB never blocks (it drops at the high-water mark)
+        sock = self._sock
+        try:
+            sock.send(b"frame", zmq.SNDMORE | zmq.NOBLOCK)
+            sock.send(packed, zmq.SNDMORE | zmq.NOBLOCK)
+            sock.send(pixels, zmq.NOBLOCK, copy=False)
+            self.sent += 1
+        except zmq.Again:
+            pass
         return header
 
     def close(self, linger_ms: int = 0) -> None:
@@ -501,6 +557,7 @@ class NewestSubscriber:
         self.errors = 0
         self.last_error = ""
         self._last_error_log = 0.0
+        self._timeout_ms = None
 
     def _note_error(self, exc: WireError):
         self.errors += 1
@@ -527,22 +584,31 @@ class NewestSubscriber:
         messages are skipped and counted, as in :meth:`receive_newest`; memory stays bounded by the
         high-water mark and ``limit``.
         """
-        if not self._sock.poll(timeout_ms, zmq.POLLIN):
-            return []
-        kept = collections.deque(maxlen=max(1, int(limit)))
+        sock = self._sock
+        timeout_ms = int(timeout_ms)
+        if timeout_ms != self._timeout_ms:
+            # the first receive waits through RCVTIMEO: a zmq.Poller per call costs more than the
+            # receive itself on the cold caches of a node between frames
+            sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
+            self._timeout_ms = timeout_ms
+        limit = max(1, int(limit))
+        kept = []
         drained = 0
-        while drained == 0 or self._sock.get(zmq.EVENTS) & zmq.POLLIN:
-            try:
-                parts = self._sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
-            except zmq.Again:
-                break
-            kept.append(parts)
-            drained += 1
+        try:
+            kept.append(_receive_parts(sock, 0))
+            drained = 1
+            while sock.get(zmq.EVENTS) & zmq.POLLIN:
+                kept.append(_receive_parts(sock, zmq.NOBLOCK))
+                drained += 1
+                if len(kept) > limit:
+                    del kept[0]
+        except zmq.Again:
+            pass
         discarded = drained - len(kept)
         out = []
         for parts in kept:
             try:
-                msg = decode(parts)
+                msg = _decode_received(parts)
             except WireError as exc:
                 self._note_error(exc)
                 continue

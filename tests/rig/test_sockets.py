@@ -82,6 +82,30 @@ def test_receive_latest_works_through_a_short_backlog_in_order_and_counts_the_re
         pub.close()
 
 
+def test_frame_publish_takes_numpy_scalars_and_refuses_pixels_unlike_the_header(endpoint):
+    pub = wire.Publisher(endpoint)
+    sub = wire.NewestSubscriber([endpoint], ["frame"])
+    try:
+        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+        pixels = np.arange(12, dtype=np.uint16).reshape(3, 4)
+        fields = {"shape": [np.int64(3), 4], "dtype": "uint16", "trigger": np.int32(-1), "source": "test"}
+        pub.publish("frame", fields, frame=np.int64(5), t={"captured": 7}, pixels=pixels)
+        got = []
+        assert wait_for(lambda: (m := sub.receive_newest(10)) is not None and got.append(m) is None)
+        m = got[0]
+        assert m.frame == 5 and m.header["trigger"] == -1 and m.pixels.dtype == np.uint16
+        np.testing.assert_array_equal(m.pixels, pixels)
+        swapped = pixels.astype(">u2")  # same values, other byte order: not what "uint16" means on the wire
+        with pytest.raises(wire.WireError, match="pixels are"):
+            pub.publish("frame", fields, frame=6, t={}, pixels=swapped)
+        with pytest.raises(wire.WireError, match="pixels are"):
+            pub.publish("frame", {**fields, "shape": [4, 3]}, frame=6, t={}, pixels=pixels)
+        assert wire.dtype_name(pixels.dtype) == "uint16" and wire.dtype_name(swapped.dtype) == ">u2"
+    finally:
+        sub.close()
+        pub.close()
+
+
 def test_malformed_message_is_counted_and_dropped(endpoint):
     pub = wire.Publisher(endpoint)
     sub = wire.NewestSubscriber([endpoint], ["pose"])
