@@ -5,10 +5,14 @@ hand-built moving fish where the sim is not installed), so decoding and renderin
 tracker runs single-threaded (``cv2.setNumThreads(1)``) on every frame and does all it does in the node:
 background upkeep, region of interest, full-frame fallbacks. On the same frames, interleaved so both
 see the same machine load, runs the floor pipeline: ``cv2.absdiff`` against a fixed background,
-``cv2.threshold`` and ``cv2.findContours(RETR_EXTERNAL, CHAIN_APPROX_NONE)`` on the full frame.
+``cv2.threshold`` and ``cv2.findContours(RETR_EXTERNAL, CHAIN_APPROX_NONE)`` on the full frame. The
+tracker thus runs right after a full frame went through the caches, as it does in the node after
+receiving one. A second pass in alternating blocks of 50 frames gives both on warm caches
+(``tracker_warm_p50_ms``, ``floor_warm_p50_ms`` and their ratio).
 
 Figures (ms per frame): ``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`);
-counts: frames, found, full-frame fallbacks and their share, the p99 ratio; ratios: ``tracker/floor`` (p50).
+counts: frames, found, full-frame fallbacks and their share, the p99 ratio, the warm medians; ratios:
+``tracker/floor`` (p50) and ``tracker_warm/floor_warm``.
 """
 
 from __future__ import annotations
@@ -115,6 +119,19 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30):
             out["steps"][s].append(tracker.last_timings[s] * 1e3)
         out["found"] += int(pose.found)
         out["fallbacks"] += int(tracker.last_fallback)
+    # the same again in alternating blocks of 50 frames, each pipeline on warm caches: what the
+    # tracker's own work costs when no full frame has just gone through the caches before it
+    out["tracker_warm"], out["floor_warm"] = [], []
+    for b in range(0, len(frames), 50):
+        block = frames[b : b + 50]
+        for f in block:
+            t0 = clock()
+            floor_pipeline(background, f, 25)
+            out["floor_warm"].append((clock() - t0) * 1e3)
+        for f in block:
+            t0 = clock()
+            tracker.track(f)
+            out["tracker_warm"].append((clock() - t0) * 1e3)
     return out
 
 
@@ -147,6 +164,9 @@ def main(argv=None) -> int:
     report.counts = {"frames": n, "found": result["found"], "fallback_frames": result["fallbacks"],
                      "fallback_share": result["fallbacks"] / n}
     report.add_ratio("tracker", "floor", "p50")
+    report.counts["tracker_warm_p50_ms"] = float(np.median(result["tracker_warm"]))
+    report.counts["floor_warm_p50_ms"] = float(np.median(result["floor_warm"]))
+    report.ratios["tracker_warm/floor_warm"] = report.counts["tracker_warm_p50_ms"] / report.counts["floor_warm_p50_ms"]
     p99 = report.figures["floor"]["p99"]
     report.counts["tracker_over_floor_p99"] = report.figures["tracker"]["p99"] / p99 if p99 else None
     total = sum(report.figures[s]["mean"] or 0.0 for s in STEPS)

@@ -125,13 +125,14 @@ def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):
     z = np.ascontiguousarray(midline, dtype=float).view(np.complex128).reshape(-1)
     arc = np.empty(z.shape[0])
     arc[0] = 0.0
-    np.cumsum(np.abs(z[1:] - z[:-1]), out=arc[1:])
+    np.add.accumulate(np.abs(z[1:] - z[:-1]), out=arc[1:])
     every = np.interp(query[0] * arc[-1], arc, z)
     mid = every[:k]
     pts = every[k:].reshape(query[1], samples)
-    centred = pts - pts.sum(axis=1, keepdims=True) * (1.0 / samples)
-    u = np.exp(0.5j * np.angle((centred * centred).sum(axis=1)))
+    centred = pts - np.add.reduce(pts, axis=1, keepdims=True) * (1.0 / samples)
+    s2 = np.add.reduce(centred * centred, axis=1)
+    u = np.exp(0.5j * np.arctan2(s2.imag, s2.real))
     # orient each line head to tail: along its piece's chord
     u[(u * (pts[:, -1] - pts[:, 0]).conj()).real < 0] *= -1.0
-    length = float(np.abs(mid[1:] - mid[:-1]).sum())
-    return mid.view(float).reshape(-1, 2), np.angle(u), length
+    length = float(np.add.reduce(np.abs(mid[1:] - mid[:-1])))
+    return mid.view(float).reshape(-1, 2), np.arctan2(u.imag, u.real), length

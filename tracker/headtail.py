@@ -56,7 +56,7 @@ def _width_evidence_sorted(u, w):
     b, d = u.searchsorted(_BOUNDS_RIGHT, "right").tolist()
     if b <= a or d <= c:
         return 0.0
-    f, bk = float(w[a:b].sum()) / (b - a), float(w[c:d].sum()) / (d - c)
+    f, bk = float(np.add.reduce(w[a:b])) / (b - a), float(np.add.reduce(w[c:d])) / (d - c)
     return (f - bk) / (f + bk) if f + bk > 0 else 0.0
 
 

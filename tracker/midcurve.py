@@ -158,7 +158,7 @@ def _moving_average(p, w):
     index = _average_index(m, half)
     c = np.empty((m + 1, 2))
     c[0] = 0.0
-    np.cumsum(p, axis=0, out=c[1:])
+    np.add.accumulate(p, axis=0, out=c[1:])
     return (c[index[0]] - c[index[1]]) * index[2]
 
 
@@ -252,7 +252,7 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5, positions
         u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
     else:
         u = 0.5 * (positions[0][ia] + positions[1][ib])
-    order = np.argsort(u, kind="stable")
+    order = u.argsort(kind="stable")
     u = u[order]
     mids = (pa[order] + pb[order]) * 0.5
     widths = np.abs(v[order])
@@ -288,7 +288,7 @@ def _moving_average_1d(z, w):
     index = _average_index(m, half)
     c = np.empty(m + 1, z.dtype)
     c[0] = 0.0
-    np.cumsum(z, out=c[1:])
+    np.add.accumulate(z, out=c[1:])
     return (c[index[0]] - c[index[1]]) * index[2][:, 0]
 
 

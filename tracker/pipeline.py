@@ -112,7 +112,7 @@ def smooth_closed(points, window):
     if half < 1 or points.shape[0] < w:
         return points
     # window sums from one cumulative sum of the contour extended by `half` points of wrap-around
-    c = np.cumsum(np.concatenate((points[-half:], points, points[:half])), axis=0)
+    c = np.add.accumulate(np.concatenate((points[-half:], points, points[:half])), axis=0)
     out = c[w - 1 :].copy()
     out[1:] -= c[:-w]
     out *= 1.0 / w
@@ -389,13 +389,13 @@ class Tracker:
         d = poly[1:] - poly[:-1]
         arc = np.empty(m)
         arc[0] = 0.0
-        np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
+        np.add.accumulate(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
         length = float(arc[-1])
         back_px = max(4.0, 0.1 * length)
         reach = 0.1 * length + 3.0
         # head: the run poly[1:] walked back from poly[1]; tail: poly[:-1] walked back from poly[-2]
-        j_head = min(int(np.searchsorted(arc[2:] - arc[1], back_px)), m - 3)
-        j_tail = min(int(np.searchsorted(arc[m - 2] - arc[m - 3 :: -1], back_px)), m - 3)
+        j_head = min(int((arc[2:] - arc[1]).searchsorted(back_px)), m - 3)
+        j_tail = min(int((arc[m - 2] - arc[m - 3 :: -1]).searchsorted(back_px)), m - 3)
         for end, index, frm, to in ((0, head_index, 1, 2 + j_head), (-1, tail_index, m - 2, m - 3 - j_tail)):
             x0, y0 = poly[frm].tolist()
             x1, y1 = poly[to].tolist()

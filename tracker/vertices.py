@@ -560,5 +560,5 @@ def _extreme_point(pts, index, dx, dy, window, tol=0.5):
     i0, i1 = int(index) - w, int(index) + w + 1
     near = pts[i0:i1] if i0 >= 0 and i1 <= p else pts.take(np.arange(i0, i1), axis=0, mode="wrap")
     proj = near[:, 0] * dx + near[:, 1] * dy
-    top = near[proj >= proj.max() - float(tol)]
-    return top.sum(axis=0) / top.shape[0]
+    top = near[proj >= np.maximum.reduce(proj) - float(tol)]
+    return np.add.reduce(top, axis=0) / top.shape[0]
