@@ -74,7 +74,19 @@ class DisplayNode:
         self.runtime.figures["missed"] = self.clock.missed
         self.runtime.figures["refresh"] = self.clock.refresh
 
+    def warm_up(self, frames: int = 3) -> None:
+        """Draw the fish at rest a few times, then the empty tank, without a swap (nothing reaches the
+        screen): the renderer compiles its shaders here, before READY, not on the first stimuli of
+        the run (llvmpipe took 100-200 ms over its first few frames)."""
+        rest = {"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "bends": [0.0] * (self.config.fish.n_bones - 1)}
+        for _ in range(int(frames)):
+            self.scene.draw(rest)
+            self.surface.ctx.finish()
+        self.scene.background.draw(self.surface.fbo)
+        self.surface.ctx.finish()
+
     def run(self) -> None:
+        self.warm_up()
         self.runtime.serve(self.step)
 
     def close(self) -> None:

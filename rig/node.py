@@ -127,7 +127,8 @@ class NodeRuntime:
         Install SIGTERM/SIGINT handlers that set ``stop`` (only in the main thread of a process).
     """
 
-    def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True):
+    def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True,
+                 burst: int = 0):
         self.name = name
         self.config = config
         self.log = setup_logging(name, config.rig.log_level) if install_signals else logging.getLogger(f"vfish.{name}")
@@ -137,11 +138,14 @@ class NodeRuntime:
             signal.signal(signal.SIGINT, self._on_signal)
         self.started = time.monotonic()
         rig = config.rig
-        self.publisher = wire.Publisher(rig.endpoint(name), hwm=rig.hwm, allow_remote=rig.allow_remote)
+        # a node that works through bursts (``burst`` messages at once) gets queues that hold one,
+        # in and out, whatever ``[rig] hwm`` says
+        hwm = max(rig.hwm, int(burst))
+        self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote)
         self.input = None
         if name in SUBSCRIBES:
             upstream, topic = SUBSCRIBES[name]
-            self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=rig.hwm, allow_remote=rig.allow_remote)
+            self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=hwm, allow_remote=rig.allow_remote)
         self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote)
         self.control_handlers = {}
         self.counts = {"received": 0, "processed": 0, "published": 0, "skipped": 0, "errors": 0}

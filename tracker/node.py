@@ -1,7 +1,8 @@
 """The tracker node: finds the fish in each camera frame and publishes its pose.
 
 Subscribes: ``frame``. Frames that wait together (a burst after a hold-up) are tracked oldest first,
-up to ``[tracker] catch_up_frames`` of the newest; older ones are skipped, counted from ``seq`` gaps.
+up to ``[tracker] catch_up_frames`` of the newest (its frame and pose queues hold that many, at least
+``[rig] hwm``); older ones are skipped, counted from ``seq`` gaps.
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
 frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
@@ -24,7 +25,10 @@ class TrackerNode:
     def __init__(self, config, stop=None, install_signals=True):
         cv2.setNumThreads(1)
         self.config = config
-        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
+        # the frame queue holds the burst the node catches up on after a hold-up, the pose queue the
+        # poses it then publishes at once (the session's pose log must get them all)
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals,
+                                   burst=config.tracker.catch_up_frames)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
 
