@@ -100,6 +100,16 @@ class RigConfig:
         default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
     )
     hwm: int = field(default=4, metadata=_meta("send/receive high-water mark of data sockets (messages)", min=1, max=10000))
+    catch_up_frames: int = field(
+        default=16,
+        metadata=_meta(
+            "frames the capture -> tracker sockets hold on each side (at least hwm), and the most of a burst the "
+            "tracker tracks in order after a hold-up, oldest first; older frames are skipped and counted "
+            "(1: newest only). 16 rides out a hold-up of the tracker of about 100 ms at 200 fps",
+            min=1,
+            max=64,
+        ),
+    )
     ready_timeout_s: float = field(
         default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
     )

@@ -99,14 +99,3 @@ class TrackerConfig:
     )
     # confidence
     low_confidence: float = field(default=0.5, metadata=_meta("confidence below which a reason is given", min=0.0, max=1.0))
-    # live node
-    catch_up_frames: int = field(
-        default=16,
-        metadata=_meta(
-            "live: of the frames waiting at once (a burst after the node or the camera was held up), track up to "
-            "this many newest, oldest first; older ones are skipped and counted (1: newest only). The receive "
-            "queue holds this many frames (at least [rig] hwm): 16 rides out a hold-up of about 100 ms at 200 fps",
-            min=1,
-            max=64,
-        ),
-    )

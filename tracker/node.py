@@ -1,8 +1,9 @@
 """The tracker node: finds the fish in each camera frame and publishes its pose.
 
 Subscribes: ``frame``. Frames that wait together (a burst after a hold-up) are tracked oldest first,
-up to ``[tracker] catch_up_frames`` of the newest (its frame and pose queues hold that many, at least
-``[rig] hwm``); older ones are skipped, counted from ``seq`` gaps.
+up to ``[rig] catch_up_frames`` of the newest (its frame and pose queues hold that many, at least
+``[rig] hwm``, and so does the capture node's frame queue); older ones are skipped, counted from
+``seq`` gaps.
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
 frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
@@ -28,12 +29,12 @@ class TrackerNode:
         # the frame queue holds the burst the node catches up on after a hold-up, the pose queue the
         # poses it then publishes at once (the session's pose log must get them all)
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals,
-                                   burst=config.tracker.catch_up_frames)
+                                   burst=config.rig.catch_up_frames)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
 
     def step(self) -> None:
-        for msg in self.runtime.receive_latest(self.config.tracker.catch_up_frames, timeout_ms=50):
+        for msg in self.runtime.receive_latest(self.config.rig.catch_up_frames, timeout_ms=50):
             self.track(msg)
 
     def track(self, msg) -> None:

@@ -68,6 +68,30 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
         sub.close()
 
 
+def test_frame_queues_hold_the_burst_the_tracker_catches_up_on(tmp_path):
+    import zmq
+
+    from tracker.node import TrackerNode
+
+    config = cfg(tmp_path, nodes=["capture", "tracker"], hwm=2, catch_up_frames=12)
+    capture = CaptureNode(config, install_signals=False, source=CountingSource(5))
+    tracker = TrackerNode(config, install_signals=False)
+    try:
+        assert capture.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 12
+        assert tracker.runtime.input._sock.getsockopt(zmq.RCVHWM) == 12
+        assert tracker.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 12
+    finally:
+        tracker.close()
+        capture.close()
+    # [rig] hwm stays the floor
+    config = cfg(tmp_path, nodes=["capture", "tracker"], hwm=20, catch_up_frames=12)
+    capture = CaptureNode(config, install_signals=False, source=CountingSource(5))
+    try:
+        assert capture.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 20
+    finally:
+        capture.close()
+
+
 def test_source_failure_ends_the_node_with_one_line(tmp_path):
     config = cfg(tmp_path, nodes=["capture"])
     node = CaptureNode(config, install_signals=False, source=CountingSource(50, fail_at=3))

@@ -11,8 +11,8 @@ from tracker.node import TrackerNode
 
 
 def _config(tmp_path, catch_up):
-    return load_config(None, {"rig": {"runtime_dir": str(tmp_path), "ready_timeout_s": 5.0, "hwm": 2, "nodes": ["capture", "tracker"]},
-                              "tracker": {"catch_up_frames": catch_up}})
+    return load_config(None, {"rig": {"runtime_dir": str(tmp_path), "ready_timeout_s": 5.0, "hwm": 2, "nodes": ["capture", "tracker"],
+                                      "catch_up_frames": catch_up}})
 
 
 def _burst_then_track(tmp_path, catch_up, n=12):
