@@ -125,6 +125,10 @@ class NodeRuntime:
         Set to stop the node; created if not given.
     install_signals : bool
         Install SIGTERM/SIGINT handlers that set ``stop`` (only in the main thread of a process).
+    burst : int
+        Messages the node's data queues (its publisher and its upstream subscriber) must hold at
+        once, when that is more than ``[rig] hwm``: the capture and tracker nodes pass
+        ``[rig] catch_up_frames``.
     """
 
     def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True,
