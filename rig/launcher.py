@@ -157,6 +157,7 @@ class Launcher:
         self.procs: dict[str, NodeProcess] = {}
         self.failed_node = None
         self.camera_started = None
+        self._exposure_span = None  # [first, last] exposure stamp (ns) seen in the streams
         self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
         self._last_frame: dict = {}
         self._gaps: dict = {}
@@ -257,6 +258,15 @@ class Launcher:
             else:
                 self.latency.add(msg.t, msg.frame)
                 self._account_gap(msg.kind, msg.frame)
+                exposure = msg.t.get("exposure")
+                if exposure is not None:
+                    span = self._exposure_span
+                    if span is None:
+                        self._exposure_span = [exposure, exposure]
+                    elif exposure > span[1]:
+                        span[1] = exposure
+                    elif exposure < span[0]:
+                        span[0] = exposure
             self.session.add(msg)
         for msg in self.control.receive_all(timeout_ms=0):
             self.session.add(msg)
@@ -396,7 +406,12 @@ class Launcher:
             if self.rss_end.get(name) is not None:
                 summary["stages"][name]["rss_mb"] = round(self.rss_end[name], 1)
         cap = summary["stages"].get("capture", {}).get("counts", {})
-        if duration > 0 and cap.get("processed"):
+        span = self._exposure_span
+        if cap.get("processed", 0) > 1 and span is not None and span[1] > span[0]:
+            # frames published over the exposures they span: the camera may start before the launcher
+            # has seen every node ready, so the run's wall time would overstate the rate
+            summary["camera_fps_achieved"] = round((cap["processed"] - 1) / ((span[1] - span[0]) / 1e9), 2)
+        elif duration > 0 and cap.get("processed"):
             summary["camera_fps_achieved"] = round(cap["processed"] / duration, 2)
         latency = {"end_stage": self.latency.end_stage, "figures": {}, "histograms": {}}
         for name in self.latency.samples:
