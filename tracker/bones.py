@@ -13,6 +13,8 @@ each piece's 2x2 scatter matrix), which gives the same angles to 1e-15 rad at a 
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from rig import body
@@ -55,10 +57,6 @@ def fit_bones(midline, fractions, samples=9):
     return angles, joints
 
 
-#: (fractions, samples, k) -> (arc-length fractions to sample, N), for fit_chain
-_QUERIES: dict = {}
-
-
 def fit_chain(midline, fractions, samples=9, k=body.K_MIDLINE):
     """The K-point midline and the bone angles of a head-to-tail middle curve, from one arc-length sampling.
 
@@ -95,15 +93,17 @@ def fit_chain(midline, fractions, samples=9, k=body.K_MIDLINE):
 
 def _chain_query(fractions, samples, k):
     """Arc-length fractions sampled by :func:`fit_chain` (k midline points, then ``samples`` per bone), and N."""
-    key = (tuple(float(v) for v in np.asarray(fractions, dtype=float).ravel()), int(samples), int(k))
-    query = _QUERIES.get(key)
-    if query is None:
-        f = body.bone_fractions(len(fractions), fractions)
-        jf = body.joint_fractions(f)
-        t = np.linspace(0.0, 1.0, int(samples))
-        where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
-        query = _QUERIES[key] = (np.concatenate([np.linspace(0.0, 1.0, int(k)), np.clip(where, 0.0, 1.0)]), f.size)
-    return query
+    return _chain_query_of(tuple(float(v) for v in np.asarray(fractions, dtype=float).ravel()), int(samples), int(k))
+
+
+@functools.lru_cache(maxsize=256)
+def _chain_query_of(fractions, samples, k):
+    """:func:`_chain_query` for ``fractions`` as a tuple (cached; the array is shared, never written)."""
+    f = body.bone_fractions(len(fractions), fractions)
+    jf = body.joint_fractions(f)
+    t = np.linspace(0.0, 1.0, samples)
+    where = (jf[:-1, None] + (jf[1:] - jf[:-1])[:, None] * t[None, :]).ravel()
+    return np.concatenate([np.linspace(0.0, 1.0, k), np.clip(where, 0.0, 1.0)]), f.size
 
 
 def _fit_chain(midline, query, samples=9, k=body.K_MIDLINE):

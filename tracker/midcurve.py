@@ -20,6 +20,7 @@ Both sides run from the first vertex to the second.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import cv2
@@ -131,35 +132,27 @@ def moving_average(points, window):
     return _moving_average(p, w)
 
 
-#: (M, half) -> (upper index, lower index, 1 / count) of :func:`_moving_average`
-_AVERAGE_INDEX: dict = {}
-
-
+@functools.lru_cache(maxsize=4096)
 def _average_index(m, half):
-    """Cumulative-sum indices and weights of a centred moving average over m points (cached per size)."""
-    key = (m, half)
-    index = _AVERAGE_INDEX.get(key)
-    if index is None:
-        i = np.arange(m)
-        rad = np.minimum(np.minimum(i, m - 1 - i), half)
-        index = (i + rad + 1, i - rad, (1.0 / (2 * rad + 1))[:, None])
-        if len(_AVERAGE_INDEX) > 4096:
-            _AVERAGE_INDEX.clear()
-        _AVERAGE_INDEX[key] = index
-    return index
+    """Cumulative-sum indices and weights of a centred moving average over m points (cached per size):
+    (upper index, lower index, 1 / count); the arrays are shared, never written."""
+    i = np.arange(m)
+    rad = np.minimum(np.minimum(i, m - 1 - i), half)
+    return i + rad + 1, i - rad, 1.0 / (2 * rad + 1)
 
 
 def _moving_average(p, w):
-    """:func:`moving_average` without the input checks (float (M, 2) points, int window >= 1)."""
+    """:func:`moving_average` without the input checks: a float (M, 2) or a 1-D (e.g. complex) array
+    of M points, an int window >= 1; the ends average over the window that fits."""
     m = p.shape[0]
     half = min(w // 2, (m - 1) // 2)
     if half < 1:
         return p.copy()
-    index = _average_index(m, half)
-    c = np.empty((m + 1, 2))
+    upper, lower, weight = _average_index(m, half)
+    c = np.empty((m + 1,) + p.shape[1:], p.dtype)
     c[0] = 0.0
     np.add.accumulate(p, axis=0, out=c[1:])
-    return (c[index[0]] - c[index[1]]) * index[2]
+    return (c[upper] - c[lower]) * (weight if p.ndim == 1 else weight[:, None])
 
 
 @dataclass
@@ -256,7 +249,7 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5, positions
     u = u[order]
     mids = (pa[order] + pb[order]) * 0.5
     widths = np.abs(v[order])
-    inner = _moving_average_1d(mids, smooth)
+    inner = _moving_average(mids, smooth)
     z = np.empty(inner.size + 2, np.complex128)
     z[0], z[-1] = za[0], za[-1]
     z[1:-1] = inner
@@ -277,19 +270,6 @@ def _side_tangents(z):
         i = np.arange(n)
         t[:] = z[np.minimum(i + 2, n - 1)] - z[np.maximum(i - 2, 0)]
     return t
-
-
-def _moving_average_1d(z, w):
-    """:func:`moving_average` of a 1-D (e.g. complex) array, no checks."""
-    m = z.shape[0]
-    half = min(w // 2, (m - 1) // 2)
-    if half < 1:
-        return z.copy()
-    index = _average_index(m, half)
-    c = np.empty(m + 1, z.dtype)
-    c[0] = 0.0
-    np.add.accumulate(z, out=c[1:])
-    return (c[index[0]] - c[index[1]]) * index[2][:, 0]
 
 
 def ray_exit(origin, direction, contour):
@@ -394,9 +374,11 @@ def half_level_crossing(image, point, direction, inside_px=4.0, outside_px=3.0, 
     return pts[i] + t * (pts[i + 1] - pts[i])
 
 
-#: (inside_px, outside_px, step) -> (ray offsets s as floats, how many of them are <= -1) of
-#: :func:`_half_level_crossing`
-_RAYS: dict = {}
+@functools.lru_cache(maxsize=64)
+def _ray(inside_px, outside_px, step):
+    """The ray offsets s of :func:`_half_level_crossing` as floats, and how many of them are <= -1."""
+    s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
+    return s.tolist(), int(np.count_nonzero(s <= -1.0))
 
 
 def _half_level_crossing(image, px, py, dx, dy, background=0.0, inside_px=4.0, outside_px=3.0, step=0.5):
@@ -410,12 +392,7 @@ def _half_level_crossing(image, px, py, dx, dy, background=0.0, inside_px=4.0, o
     (float, float) or None
         The edge (x, y) in the image's coordinates.
     """
-    key = (inside_px, outside_px, step)
-    ray = _RAYS.get(key)
-    if ray is None:
-        s = np.arange(-float(inside_px), float(outside_px) + 1e-9, float(step))
-        ray = _RAYS[key] = (s.tolist(), int(np.count_nonzero(s <= -1.0)))
-    s, n_inner = ray
+    s, n_inner = _ray(inside_px, outside_px, step)
     h, w = image.shape
     xs = [px + si * dx for si in s]
     ys = [py + si * dy for si in s]

@@ -14,6 +14,7 @@ angles in radians, ``atan2(dy, dx)`` in image coordinates.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -39,8 +40,6 @@ _NO_TIME = dict.fromkeys(STEPS, 0.0)
 #: within each vertex cap (its larger extent) and _MID_PAD more keep the vertex steps' resolution, so the
 #: ends of the middle curve are as before (the pairs' positions along the body stay those of the unthinned sides)
 _MID_THIN, _MID_PAD = 3, 4
-#: (M, k1, k2, step) -> (kept indices, their fractions along the side) of :func:`_thin_middle_index`
-_THIN_INDEX: dict = {}
 #: margin of the tracking region of interest (px): _TRACK_K * body length + _TRACK_C + _TRACK_V * speed
 #: (px per frame) around the previous box stretched by the velocity; a blob that touches it is searched again
 #: on the whole frame
@@ -87,20 +86,16 @@ def decimate(points, step):
     return out
 
 
+@functools.lru_cache(maxsize=4096)
 def _thin_middle_index(m, k1, k2, step):
     """Indices of a side of ``m`` points that keep its first ``k1`` and last ``k2`` points and every
-    ``step``-th point between, and their fractions along the side, i / (m - 1)."""
-    key = (m, k1, k2, step)
-    out = _THIN_INDEX.get(key)
-    if out is None:
-        if m - k1 - k2 <= 2 * step:
-            idx = np.arange(m)
-        else:
-            idx = np.concatenate((np.arange(k1), np.arange(k1, m - k2, step), np.arange(m - k2, m)))
-        if len(_THIN_INDEX) > 4096:
-            _THIN_INDEX.clear()
-        out = _THIN_INDEX[key] = (idx, idx / max(m - 1, 1))
-    return out
+    ``step``-th point between, and their fractions along the side, i / (m - 1) (cached per size; the
+    arrays are shared, never written)."""
+    if m - k1 - k2 <= 2 * step:
+        idx = np.arange(m)
+    else:
+        idx = np.concatenate((np.arange(k1), np.arange(k1, m - k2, step), np.arange(m - k2, m)))
+    return idx, idx / max(m - 1, 1)
 
 
 def smooth_closed(points, window):

@@ -13,6 +13,7 @@ with x1/y1 exclusive.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -43,8 +44,12 @@ def robust_level(samples):
     return med, MAD_TO_SIGMA * mad
 
 
-#: median -> (deviation of each grey level from it, grey levels by increasing deviation), for _robust_level_u8
-_DEVIATION_ORDER: dict = {}
+@functools.lru_cache(maxsize=512)  # medians are the 511 half-integers of [0, 255]
+def _deviation_order(med):
+    """(deviation of each grey level from ``med``, grey levels by increasing deviation), shared."""
+    dev = np.abs(np.arange(256) - med)
+    idx = np.argsort(dev, kind="stable")
+    return dev[idx], idx
 
 
 def robust_level_u8(samples):
@@ -68,11 +73,7 @@ def robust_level_u8(samples):
     # the k-th smallest value is the first grey level whose cumulative count exceeds k
     lo, hi = cs.searchsorted(((n - 1) // 2 + 1, n // 2 + 1)).tolist()
     med = 0.5 * (lo + hi)
-    order = _DEVIATION_ORDER.get(med)
-    if order is None:
-        dev = np.abs(np.arange(256) - med)
-        idx = np.argsort(dev, kind="stable")
-        order = _DEVIATION_ORDER[med] = (dev[idx], idx)
+    order = _deviation_order(med)
     cs = counts[order[1]].cumsum()
     lo, hi = cs.searchsorted(((n - 1) // 2 + 1, n // 2 + 1)).tolist()
     mad = 0.5 * (float(order[0][lo]) + float(order[0][hi]))

@@ -18,6 +18,7 @@ Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the cent
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -393,22 +394,21 @@ def _sharpness_all(pts, k, orientation):
     return _sharpness_many(pts, (k,), orientation)[0]
 
 
-#: (P, ks) -> (index of C[i - k], index of C[i + k]) into the contour extended by max(ks) points
-_SHARPNESS_INDEX: dict = {}
+@functools.lru_cache(maxsize=4096)
+def _sharpness_index(p, ks):
+    """(index of C[i - k], index of C[i + k]) for each k of ``ks`` into a P-point contour extended by
+    max(ks) points on both sides (cached per size; the arrays are shared, never written)."""
+    kmax = max(ks)
+    i = np.arange(p)
+    return np.concatenate([i + kmax - k for k in ks]), np.concatenate([i + kmax + k for k in ks])
 
 
 def _sharpness_many(pts, ks, orientation):
     """:func:`tip_sharpness` of every point for several offsets at once, shape (len(ks), P); no checks."""
     p = pts.shape[0]
-    key = (p, tuple(ks))
-    index = _SHARPNESS_INDEX.get(key)
+    ks = tuple(ks)
     kmax = max(ks)
-    if index is None:
-        i = np.arange(p)
-        index = (np.concatenate([i + kmax - k for k in ks]), np.concatenate([i + kmax + k for k in ks]))
-        if len(_SHARPNESS_INDEX) > 4096:
-            _SHARPNESS_INDEX.clear()
-        _SHARPNESS_INDEX[key] = index
+    index = _sharpness_index(p, ks)
     # points as complex numbers: with q = a conj(b), Re q = a.b, Im q = a_y b_x - a_x b_y (the turn) and
     # |q| = |a| |b|
     z = np.ascontiguousarray(pts, dtype=float).view(np.complex128).reshape(-1)
