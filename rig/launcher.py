@@ -157,7 +157,7 @@ class Launcher:
         self.procs: dict[str, NodeProcess] = {}
         self.failed_node = None
         self.camera_started = None
-        self._exposure_span = None  # [first, last] exposure stamp (ns) seen in the streams
+        self._exposure_span = None  # (first, last) exposure stamp (ns) seen in the streams
         self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
         self._last_frame: dict = {}
         self._gaps: dict = {}
@@ -260,13 +260,8 @@ class Launcher:
                 self._account_gap(msg.kind, msg.frame)
                 exposure = msg.t.get("exposure")
                 if exposure is not None:
-                    span = self._exposure_span
-                    if span is None:
-                        self._exposure_span = [exposure, exposure]
-                    elif exposure > span[1]:
-                        span[1] = exposure
-                    elif exposure < span[0]:
-                        span[0] = exposure
+                    lo, hi = self._exposure_span or (exposure, exposure)
+                    self._exposure_span = (min(lo, exposure), max(hi, exposure))
             self.session.add(msg)
         for msg in self.control.receive_all(timeout_ms=0):
             self.session.add(msg)

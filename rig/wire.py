@@ -290,11 +290,11 @@ def decode(parts) -> Message:
                 except TypeError:
                     raise WireError(f"message part of type {type(p).__name__}: expected bytes") from None
             raw.append(p)
-        return _decode(raw[0], raw[1], [b if b.format == "B" and b.ndim == 1 else b.cast("B") for b in raw[2:]])
     except WireError:
         raise
     except Exception as exc:  # anything unforeseen in a malformed message is still a WireError
         raise WireError(f"malformed message ({type(exc).__name__}: {exc})") from None
+    return _decode_received(raw)
 
 
 def _decode(topic_raw, header_raw, buffers) -> Message:
@@ -331,7 +331,8 @@ def _receive_parts(sock, flags):
 
 
 def _decode_received(parts) -> Message:
-    """:func:`decode` of what :func:`_receive_parts` returned."""
+    """Decode a list of parts that are bytes or memoryviews (what :func:`_receive_parts` returns;
+    :func:`decode` brings any other form to this one)."""
     if len(parts) < 2:
         raise WireError(f"expected at least 2 parts (topic, header), got {len(parts)}")
     try:
