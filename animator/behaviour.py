@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 
-
 from animator.calibration import Calibration
 from animator.config import BEHAVIOURS, AnimatorConfig
 from animator.generator import Generator, default_motion

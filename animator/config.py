@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "playback", "static", "hover"]
-
-
 from rig.config import meta as _meta
+
+BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "playback", "static", "hover"]
 
 
 @dataclass

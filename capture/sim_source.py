@@ -16,12 +16,6 @@ from capture.source import CapturedFrame, FrameSource, SourceError
 
 
 class SimSource(FrameSource):
-    # With ``trigger_box`` (a :class:`sim.triggerbox.SimTriggerBox`), the camera exposes on the box's
-    # pulses instead: each frame is rendered at its pulse's true instant and stamped, like a driver
-    # timestamp, a fixed readout after it; the trigger wrapper (capture.triggered) uses that stamp only
-    # to find the pulse, and gives the frame the pulse's time from the box's clock fit, as it would for
-    # a real triggered camera.
-    READOUT_NS = 1_000_000
     """Synthetic camera (``[capture] source = "sim"``), using :class:`sim.camera.SimCamera`.
 
     Parameters
@@ -31,7 +25,14 @@ class SimSource(FrameSource):
     sim : sim.config.SimConfig
     realtime : bool
         Pace frames at ``fps`` (False: render as fast as possible, for tests).
+    trigger_box : sim.triggerbox.SimTriggerBox, optional
+        Expose on the box's pulses instead: each frame is rendered at its pulse's true instant and
+        stamped, like a driver timestamp, :attr:`READOUT_NS` after it; the trigger wrapper
+        (capture.triggered) uses that stamp only to find the pulse, and gives the frame the pulse's
+        time from the box's clock fit, as it would for a real triggered camera.
     """
+
+    READOUT_NS = 1_000_000
 
     name = "sim"
 

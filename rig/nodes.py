@@ -32,5 +32,6 @@ def node_main(argv=None) -> int:
         "vfish node NAME --help for a node's options.",
     ])
 
+
 if __name__ == "__main__":
     sys.exit(node_main())
