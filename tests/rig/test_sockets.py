@@ -1,5 +1,6 @@
 """Publisher and newest-only subscriber over real ipc sockets."""
 
+import contextlib
 import threading
 import time
 
@@ -13,6 +14,19 @@ from tests.rig.support import wait_for
 @pytest.fixture
 def endpoint(tmp_path):
     return f"ipc://{tmp_path}/pub.sock"
+
+
+@contextlib.contextmanager
+def connected(endpoint, topic, hwm=4):
+    """A publisher and a newest-only subscriber to ``topic``, connected (the subscription seen), closed after."""
+    pub = wire.Publisher(endpoint, hwm=hwm)
+    sub = wire.NewestSubscriber([endpoint], [topic], hwm=hwm)
+    try:
+        assert pub.wait_for_subscribers(topic, 1, timeout_s=10)
+        yield pub, sub
+    finally:
+        sub.close()
+        pub.close()
 
 
 def _frame_fields(shape):
@@ -32,10 +46,7 @@ def test_publisher_sees_subscriber_arrive_and_leave(endpoint):
 
 
 def test_newest_subscriber_keeps_newest_and_counts_skips_exactly(endpoint):
-    pub = wire.Publisher(endpoint, hwm=1000)
-    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=1000)
-    try:
-        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+    with connected(endpoint, "frame", hwm=1000) as (pub, sub):
         pixels = np.zeros((8, 8), np.uint8)
         for i in range(10):
             pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={"captured": i}, pixels=pixels)
@@ -50,16 +61,9 @@ def test_newest_subscriber_keeps_newest_and_counts_skips_exactly(endpoint):
             pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
         assert wait_for(lambda: (m := sub.receive_newest(10)) is not None and m.frame == 12)
         assert c.received + c.skipped == c.last_seq - c.first_seq + 1 == 13
-    finally:
-        sub.close()
-        pub.close()
-
 
 def test_receive_latest_works_through_a_short_backlog_in_order_and_counts_the_rest(endpoint):
-    pub = wire.Publisher(endpoint, hwm=1000)
-    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=1000)
-    try:
-        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+    with connected(endpoint, "frame", hwm=1000) as (pub, sub):
         pixels = np.zeros((8, 8), np.uint8)
         for i in range(20):
             pub.publish("frame", _frame_fields(pixels.shape), frame=i, t={}, pixels=pixels)
@@ -77,16 +81,9 @@ def test_receive_latest_works_through_a_short_backlog_in_order_and_counts_the_re
         assert wait_for(lambda: more.extend(m.frame for m in sub.receive_latest(10, limit=100)) is None and more[-1:] == [24])
         assert more == [20, 21, 22, 23, 24]
         assert c.received + c.skipped == 25
-    finally:
-        sub.close()
-        pub.close()
-
 
 def test_frame_publish_takes_numpy_scalars_and_refuses_pixels_unlike_the_header(endpoint):
-    pub = wire.Publisher(endpoint)
-    sub = wire.NewestSubscriber([endpoint], ["frame"])
-    try:
-        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+    with connected(endpoint, "frame") as (pub, sub):
         pixels = np.arange(12, dtype=np.uint16).reshape(3, 4)
         fields = {"shape": [np.int64(3), 4], "dtype": "uint16", "trigger": np.int32(-1), "source": "test"}
         pub.publish("frame", fields, frame=np.int64(5), t={"captured": 7}, pixels=pixels)
@@ -101,32 +98,18 @@ def test_frame_publish_takes_numpy_scalars_and_refuses_pixels_unlike_the_header(
         with pytest.raises(wire.WireError, match="pixels are"):
             pub.publish("frame", {**fields, "shape": [4, 3]}, frame=6, t={}, pixels=pixels)
         assert wire.dtype_name(pixels.dtype) == "uint16" and wire.dtype_name(swapped.dtype) == ">u2"
-    finally:
-        sub.close()
-        pub.close()
-
 
 def test_malformed_message_is_counted_and_dropped(endpoint):
-    pub = wire.Publisher(endpoint)
-    sub = wire.NewestSubscriber([endpoint], ["pose"])
-    try:
-        assert pub.wait_for_subscribers("pose", 1, timeout_s=10)
+    with connected(endpoint, "pose") as (pub, sub):
         pub.send_parts([b"pose", b"\xc1 not msgpack"])
         assert wait_for(lambda: sub.receive_newest(10) is None and sub.errors == 1)
         assert "not valid msgpack" in sub.last_error
-    finally:
-        sub.close()
-        pub.close()
-
 
 def test_slowed_subscriber_has_bounded_queue_and_exact_accounting(endpoint):
     """A subscriber that is deliberately slow: the publisher never blocks, memory stays bounded by the
     high-water marks, and received + skipped equals the span of sequence numbers it saw."""
-    pub = wire.Publisher(endpoint, hwm=4)
-    sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=4)
     pixels = np.zeros((256, 256), np.uint8)
-    try:
-        assert pub.wait_for_subscribers("frame", 1, timeout_s=10)
+    with connected(endpoint, "frame", hwm=4) as (pub, sub):
         stop = threading.Event()
 
         def produce():
@@ -149,10 +132,6 @@ def test_slowed_subscriber_has_bounded_queue_and_exact_accounting(endpoint):
         assert c.skipped > 100  # it could not have kept up
         assert pub.sent == 300  # the publisher never blocked on the slow subscriber
         assert time.monotonic() - t0 < 30
-    finally:
-        sub.close()
-        pub.close()
-
 
 def test_control_message_reaches_subscribers(tmp_path):
     endpoint = f"ipc://{tmp_path}/control.sock"
