@@ -80,6 +80,32 @@ def test_running_background_bright_polarity_is_the_mirror():
     np.testing.assert_array_equal(rb.difference(np.full((4, 2), 65, np.uint8), (0, 0, 2, 4)), 5)
 
 
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+def test_running_background_stripe_is_the_decay_formula_for_every_shift(polarity):
+    """Model minus ceil(excess / 2**shift) toward the frame (dark), the frame where it is beyond the
+    model, the keep box untouched: written out with integers, on random pixels."""
+    rng = np.random.default_rng(7)
+    for shift in range(9):
+        rb = bgm.RunningBackground(polarity, stripe_rows=7, decay_shift=shift, close_px=0)
+        expected = rng.integers(0, 256, (40, 33)).astype(np.int64)
+        rb.set(expected.astype(np.uint8))
+        for k in range(12):
+            frame = rng.integers(0, 256, (40, 33))
+            box = None if k % 3 == 0 else (5, int(rng.integers(0, 40)), 20, int(rng.integers(0, 41)))
+            r0 = rb._row
+            rb.update(frame.astype(np.uint8), box)
+            old, cur = expected[r0 : r0 + 7], frame[r0 : r0 + 7]
+            excess = (old - cur) if polarity == "dark" else (cur - old)
+            step = -(-excess // 2**shift)  # ceil
+            new = np.where(excess > 0, old - step if polarity == "dark" else old + step, cur)
+            if box is not None:
+                ya, yb = max(box[1], r0) - r0, min(box[3], r0 + 7) - r0
+                if yb > ya:
+                    new[ya:yb, 5:20] = old[ya:yb, 5:20]
+            expected[r0 : r0 + 7] = new
+            np.testing.assert_array_equal(rb.model, expected, err_msg=f"shift {shift}, frame {k}")
+
+
 def test_grey_closing_removes_a_thin_dark_fish_from_the_first_frame():
     img = np.full((40, 60), 200, np.uint8)
     img[18:23, 5:55] = 50
