@@ -8,6 +8,7 @@ when called, so ``vfish --help`` stays fast and ``rig`` imports no other package
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 #: subcommand -> (module:function, one-line help)
@@ -74,6 +75,10 @@ def main(argv=None) -> int:
         print(version.describe())
         return 0
     name, rest = argv[0], argv[1:]
+    # FFmpeg's own complaints about a damaged video (one line per bad packet, often hundreds) are not
+    # news: the commands name the frames that failed. Fatal errors still show; set the variable to 24
+    # (warnings) to see them all. Read by OpenCV when it first opens a video, so set before any command.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "8")
     if name not in COMMANDS:
         print(f"vfish: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
         return 2

@@ -1,12 +1,16 @@
 """``vfish track``, ``vfish eval`` and ``vfish bench track`` end to end on small files."""
 
 import json
+import os
+import subprocess
+import sys
 
 import cv2
 import numpy as np
 import pytest
 
 from rig import body
+from rig import cli as rig_cli
 from rig.config import FishConfig
 from rig.poses import Pose, PosesWriter, read_poses
 from tests.tracker import shapes
@@ -85,6 +89,28 @@ def test_track_a_truncated_file_tracks_what_it_can_and_names_the_failed_frames(t
     assert failed and failed == list(range(failed[0], 30))
     assert table.found[: failed[0]].all() and not table.found[failed[0]:].any()
     assert f"{len(failed)} frames failed to decode: {failed[0]}-29" in err
+
+
+def test_track_of_a_truncated_file_is_not_drowned_in_ffmpeg_messages(tmp_path, monkeypatch):
+    """FFmpeg complains once per bad packet of a truncated Matroska file; the command's own line says it
+    all, and the environment variable still brings FFmpeg's warnings back."""
+    monkeypatch.setenv("OPENCV_FFMPEG_LOGLEVEL", "8")  # what vfish sets; undone after the test
+    clip = tmp_path / "clip.mkv"
+    assert rig_cli.main(["synth", "-o", str(clip), "--truth", str(tmp_path / "truth.csv"), "--seconds", "0.5",
+                         "--size", "320x256", "--no-progress"]) == 0
+    data = clip.read_bytes()
+    bad = tmp_path / "truncated.mkv"
+    bad.write_bytes(data[: int(len(data) * 0.5)])
+    command = [sys.executable, "-c", "import sys; from rig.cli import main; sys.exit(main(sys.argv[1:]))",
+               "track", str(bad), "-o", str(tmp_path / "p.csv"), "--no-progress"]
+    env = {k: v for k, v in os.environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    quiet = subprocess.run(command, capture_output=True, text=True, env=env, timeout=120)
+    assert quiet.returncode == 1
+    assert len(quiet.stderr.strip().splitlines()) == 1 and "frames failed to decode" in quiet.stderr
+    assert "prematurely" not in quiet.stdout
+    # with the variable set, OpenCV passes FFmpeg's messages through its own log (on stdout)
+    loud = subprocess.run(command, capture_output=True, text=True, env={**env, "OPENCV_FFMPEG_LOGLEVEL": "24"}, timeout=120)
+    assert loud.returncode == 1 and "ended prematurely" in loud.stdout + loud.stderr
 
 
 def test_track_refuses_a_missing_file(tmp_path):
