@@ -10,9 +10,11 @@ tracker thus runs right after a full frame went through the caches, as it does i
 receiving one. A second pass in alternating blocks of 50 frames gives both on warm caches
 (``tracker_warm_p50_ms``, ``floor_warm_p50_ms`` and their ratio).
 
-Figures (ms per frame): ``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`);
-counts: frames, found, full-frame fallbacks and their share, the p99 ratio, the warm medians; ratios:
-``tracker/floor`` (p50) and ``tracker_warm/floor_warm``.
+Both passes are repeated ``--rounds`` times (default 3). Figures (ms per frame, all rounds pooled):
+``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`); counts: frames timed, found,
+full-frame fallbacks and their share, the p99 ratio, the warm medians, and both ratios round by round
+(``tracker/floor_by_round``, ``tracker_warm/floor_warm_by_round``: their spread is the machine's noise);
+ratios: ``tracker/floor`` (p50) and ``tracker_warm/floor_warm``.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def floor_pipeline(background, frame, threshold):
     return contours
 
 
-def run(frames, config=None, fish=None, warmup=10, background_frames=30):
+def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=1):
     """Time the tracker and the floor on pre-decoded frames.
 
     Parameters
@@ -90,14 +92,20 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30):
         Frames tracked before timing starts (also counted in nothing).
     background_frames : int
         Frames sampled across the clip to learn the background (as ``vfish track`` does).
+    rounds : int
+        Passes over the frames, each interleaved, then in warm blocks (>= 1).
 
     Returns
     -------
     dict
-        ``tracker`` and ``floor`` (lists of ms), ``steps`` (step -> list of ms), ``found``, ``fallbacks``.
+        ``tracker`` and ``floor`` (lists of ms, all rounds), ``steps`` (step -> list of ms),
+        ``tracker_warm`` and ``floor_warm`` (ms), ``found``, ``fallbacks`` (interleaved passes), and
+        ``rounds``: per round the p50 of each (ms).
     """
     if not frames:
         raise ValueError("frames must not be empty")
+    if int(rounds) < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     tracker = Tracker(config or TrackerConfig(), fish or FishConfig(), frames[0].shape)
     pick = np.linspace(0, len(frames) - 1, min(background_frames, len(frames))).astype(int)
     tracker.learn_background([frames[i] for i in pick])
@@ -105,33 +113,38 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30):
     for f in frames[: int(warmup)]:
         tracker.track(f)
     tracker.fallbacks = 0
-    out = {"tracker": [], "floor": [], "steps": {s: [] for s in STEPS}, "found": 0, "fallbacks": 0}
+    out = {"tracker": [], "floor": [], "steps": {s: [] for s in STEPS}, "found": 0, "fallbacks": 0,
+           "tracker_warm": [], "floor_warm": [], "rounds": []}
     clock = time.perf_counter
-    for f in frames:
-        t0 = clock()
-        floor_pipeline(background, f, 25)
-        t1 = clock()
-        pose = tracker.track(f)
-        t2 = clock()
-        out["floor"].append((t1 - t0) * 1e3)
-        out["tracker"].append((t2 - t1) * 1e3)
-        for s in STEPS:
-            out["steps"][s].append(tracker.last_timings[s] * 1e3)
-        out["found"] += int(pose.found)
-        out["fallbacks"] += int(tracker.last_fallback)
-    # the same again in alternating blocks of 50 frames, each pipeline on warm caches: what the
-    # tracker's own work costs when no full frame has just gone through the caches before it
-    out["tracker_warm"], out["floor_warm"] = [], []
-    for b in range(0, len(frames), 50):
-        block = frames[b : b + 50]
-        for f in block:
+    for _ in range(int(rounds)):
+        interleaved = {"tracker": [], "floor": [], "tracker_warm": [], "floor_warm": []}
+        for f in frames:
             t0 = clock()
             floor_pipeline(background, f, 25)
-            out["floor_warm"].append((clock() - t0) * 1e3)
-        for f in block:
-            t0 = clock()
-            tracker.track(f)
-            out["tracker_warm"].append((clock() - t0) * 1e3)
+            t1 = clock()
+            pose = tracker.track(f)
+            t2 = clock()
+            interleaved["floor"].append((t1 - t0) * 1e3)
+            interleaved["tracker"].append((t2 - t1) * 1e3)
+            for s in STEPS:
+                out["steps"][s].append(tracker.last_timings[s] * 1e3)
+            out["found"] += int(pose.found)
+            out["fallbacks"] += int(tracker.last_fallback)
+        # the same again in alternating blocks of 50 frames, each pipeline on warm caches: what the
+        # tracker's own work costs when no full frame has just gone through the caches before it
+        for b in range(0, len(frames), 50):
+            block = frames[b : b + 50]
+            for f in block:
+                t0 = clock()
+                floor_pipeline(background, f, 25)
+                interleaved["floor_warm"].append((clock() - t0) * 1e3)
+            for f in block:
+                t0 = clock()
+                tracker.track(f)
+                interleaved["tracker_warm"].append((clock() - t0) * 1e3)
+        for key, times in interleaved.items():
+            out[key] += times
+        out["rounds"].append({key: float(np.median(times)) for key, times in interleaved.items()})
     return out
 
 
@@ -143,9 +156,14 @@ def main(argv=None) -> int:
     parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
     parser.add_argument("--length", type=float, default=200.0, help="fish length in the image (px, default 200)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic frames (default 1)")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="passes over the frames, each interleaved then in warm blocks; the figures pool them and "
+                             "the counts give each round's ratio, a measure of the machine's noise (default 3)")
     args = parser.parse_args(argv)
     if args.frames < 1:
         parser.error("--frames must be >= 1")
+    if args.rounds < 1:
+        parser.error("--rounds must be >= 1")
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -153,10 +171,11 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
     frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
-    result = run(frames)
-    n = len(frames)
-    report = BenchReport("track", {"width": width, "height": height, "frames": n, "fish_length_px": args.length,
-                                   "source": source, "seed": args.seed, "threads": 1, "decode": "excluded (frames rendered beforehand)"})
+    result = run(frames, rounds=args.rounds)
+    n = len(frames) * args.rounds
+    report = BenchReport("track", {"width": width, "height": height, "frames": len(frames), "rounds": args.rounds,
+                                   "fish_length_px": args.length, "source": source, "seed": args.seed, "threads": 1,
+                                   "decode": "excluded (frames rendered beforehand)"})
     report.add_figure("tracker", result["tracker"])
     report.add_figure("floor", result["floor"])
     for s in STEPS:
@@ -167,6 +186,9 @@ def main(argv=None) -> int:
     report.counts["tracker_warm_p50_ms"] = float(np.median(result["tracker_warm"]))
     report.counts["floor_warm_p50_ms"] = float(np.median(result["floor_warm"]))
     report.ratios["tracker_warm/floor_warm"] = report.counts["tracker_warm_p50_ms"] / report.counts["floor_warm_p50_ms"]
+    by_round = [r["tracker"] / r["floor"] for r in result["rounds"]]
+    report.counts["tracker/floor_by_round"] = [round(v, 4) for v in by_round]
+    report.counts["tracker_warm/floor_warm_by_round"] = [round(r["tracker_warm"] / r["floor_warm"], 4) for r in result["rounds"]]
     p99 = report.figures["floor"]["p99"]
     report.counts["tracker_over_floor_p99"] = report.figures["tracker"]["p99"] / p99 if p99 else None
     total = sum(report.figures[s]["mean"] or 0.0 for s in STEPS)

@@ -192,12 +192,16 @@ def test_bench_track_writes_the_report_shape(tmp_path, monkeypatch):
     frames, _ = fish_frames(12)
     monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
     out = tmp_path / "bench.json"
-    assert bench.main(["--frames", "12", "--size", "160x120", "-o", str(out)]) == 0
+    assert bench.main(["--frames", "12", "--size", "160x120", "--rounds", "2", "-o", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["bench"] == "track"
     assert {"tracker", "floor", "segment", "bones"} <= set(r["figures"])
-    assert r["figures"]["tracker"]["n"] == 12 and r["figures"]["tracker"]["unit"] == "ms"
-    assert r["counts"]["frames"] == 12 and 0.0 <= r["counts"]["fallback_share"] <= 1.0
+    # two rounds of 12 frames, pooled; each round's ratio
+    assert r["figures"]["tracker"]["n"] == 24 and r["figures"]["tracker"]["unit"] == "ms"
+    assert r["params"]["frames"] == 12 and r["params"]["rounds"] == 2
+    assert r["counts"]["frames"] == 24 and 0.0 <= r["counts"]["fallback_share"] <= 1.0
+    assert len(r["counts"]["tracker/floor_by_round"]) == 2 and all(v > 0 for v in r["counts"]["tracker/floor_by_round"])
+    assert len(r["counts"]["tracker_warm/floor_warm_by_round"]) == 2
     assert "tracker/floor" in r["ratios"]
     assert r["params"]["threads"] == 1 and r["params"]["width"] == 160
 
