@@ -1,5 +1,6 @@
 """The file source: videos, image folders and patterns, grey conversion, pacing and replay of recordings."""
 
+import logging
 import time
 
 import cv2
@@ -20,6 +21,20 @@ def write_video(path, n=8, size=(64, 48), fps=25.0, colour=False):
         w.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR) if colour else f)
     w.release()
     return frames
+
+
+HEADER = "frame,trigger,t_exposure_ns,t_captured_ns\n"
+
+
+def write_timestamps(path, frames, t0=1_000_000_000, step=5_000_000):
+    """A recorder's timestamp CSV: one row per frame index, trigger = index + 100, exposures ``step`` ns apart."""
+    rows = (f"{fr},{fr + 100},{t0 + k * step},{t0 + k * step + 1000}\n" for k, fr in enumerate(frames))
+    path.write_text(HEADER + "".join(rows))
+
+
+def warnings_of(caplog):
+    """The messages the file source logged at WARNING or above."""
+    return [r.getMessage() for r in caplog.records if r.name == "capture.file_source" and r.levelno >= logging.WARNING]
 
 
 def read_all(src):
@@ -137,3 +152,111 @@ def test_a_recorded_session_replays_across_segments_bit_exact(tmp_path, codec):
     for f, want in zip(got, frames):
         np.testing.assert_array_equal(f.pixels, want)
     np.testing.assert_allclose(np.diff([f.t_exposure_ns for f in got]) / 1e6, np.diff(indices) * 50.0, atol=0.5)
+
+
+def test_a_looped_recording_goes_on_without_a_gap_and_keeps_its_own_drops(tmp_path):
+    write_video(tmp_path / "video_0000.mkv", n=4)
+    write_timestamps(tmp_path / "video_0000.csv", [10, 11, 13, 14])  # the camera dropped frame 12
+    src = FileSource(str(tmp_path / "video_0000.mkv"), realtime=False, loop=True)
+    with src:
+        got = [src.read() for _ in range(10)]
+    assert [f.index for f in got] == [10, 11, 13, 14, 15, 16, 18, 19, 20, 21]
+    assert [f.trigger for f in got] == [110, 111, 113, 114] * 2 + [110, 111]
+
+
+@pytest.mark.parametrize("loop", [False, True])
+def test_a_timestamp_csv_shorter_than_its_video_counts_on_with_one_warning(tmp_path, caplog, loop):
+    write_video(tmp_path / "video_0000.mkv", n=4, fps=25.0)
+    write_timestamps(tmp_path / "video_0000.csv", [10, 11, 12])  # the recording was cut before its last row
+    src = FileSource(str(tmp_path / "video_0000.mkv"), realtime=True, loop=loop)
+    with caplog.at_level(logging.WARNING, logger="capture.file_source"), src:
+        got = [src.read() for _ in range(8 if loop else 4)]
+        if not loop:
+            with pytest.raises(EndOfStream):
+                src.read()
+    assert [f.index for f in got] == list(range(10, 18 if loop else 14))
+    assert [f.trigger for f in got] == [110, 111, 112, -1] * (2 if loop else 1)
+    gaps_ms = np.diff([f.t_exposure_ns for f in got]) / 1e6
+    np.testing.assert_allclose(gaps_ms[:3], [5, 5, 40], atol=0.01)  # the recorded spacing, then 1/25 s
+    (warning,) = warnings_of(caplog)
+    assert "video_0000.csv" in warning and "frame 3 " in warning and "served as frame 13" in warning
+
+
+@pytest.mark.parametrize("layout", ["file", "folder"])
+def test_a_csv_that_is_not_the_recorders_is_ignored_with_one_warning(tmp_path, caplog, layout):
+    """``vfish track fish.avi -o fish.csv`` leaves a poses CSV beside the video: not its timestamps."""
+    frames = write_video(tmp_path / "fish.avi", n=4)
+    (tmp_path / "fish.csv").write_text("frame,t_s,found,confidence\n0,0.0,1,0.9\n")
+    if layout == "folder":  # a recording folder that also holds the video and its poses
+        write_video(tmp_path / "video_0000.mkv", n=3)
+        write_timestamps(tmp_path / "video_0000.csv", [5, 6, 7])
+    path = tmp_path / "fish.avi" if layout == "file" else tmp_path
+    with caplog.at_level(logging.WARNING, logger="capture.file_source"):
+        got = read_all(FileSource(str(path), realtime=False))
+    if layout == "file":
+        assert [f.index for f in got] == [0, 1, 2, 3] and [f.trigger for f in got] == [-1] * 4
+        np.testing.assert_array_equal(got[2].pixels, frames[2])
+    else:
+        assert [f.index for f in got] == [5, 6, 7] and [f.trigger for f in got] == [105, 106, 107]
+    (warning,) = warnings_of(caplog)
+    assert "fish.csv" in warning and "not a timestamp CSV" in warning
+
+
+def test_a_recorders_csv_malformed_further_down_is_a_one_line_error(tmp_path):
+    write_video(tmp_path / "clip.avi", n=3)
+    (tmp_path / "clip.csv").write_text(HEADER + "0,100,1000,2000\n1,101,x,2001\n")
+    with pytest.raises(SourceError, match=r"clip\.csv: line 3: expected four integers$"):
+        FileSource(str(tmp_path / "clip.avi"), realtime=False).open()
+
+
+def test_a_recorders_csv_with_bytes_that_are_not_text_is_a_one_line_error(tmp_path):
+    write_video(tmp_path / "clip.avi", n=3)
+    (tmp_path / "clip.csv").write_bytes(HEADER.encode() + b"0,100,1000,2000\n" + bytes(range(128, 256)) * 40 + b"\n")
+    with pytest.raises(SourceError, match=r"clip\.csv: after line \d+: not a text CSV"):
+        FileSource(str(tmp_path / "clip.avi"), realtime=False).open()
+
+
+@pytest.mark.parametrize("bad", [[1], [0], [0, 2]])
+def test_an_unreadable_image_leaves_a_gap_in_the_indices_and_is_named(tmp_path, caplog, bad):
+    for i in range(4):
+        cv2.imwrite(str(tmp_path / f"img_{i}.png"), np.full((8, 8), i * 50, np.uint8))
+    for i in bad:
+        (tmp_path / f"img_{i}.png").write_bytes(b"corrupt")
+    src = FileSource(str(tmp_path), realtime=False)
+    with caplog.at_level(logging.WARNING, logger="capture.file_source"):
+        got = read_all(src)
+    good = [i for i in range(4) if i not in bad]
+    assert [f.index for f in got] == good
+    assert [int(f.pixels[0, 0]) for f in got] == [i * 50 for i in good]
+    assert src.failed_frames == bad
+    warnings = warnings_of(caplog)
+    assert len(warnings) == len(bad)
+    for i, warning in zip(bad, warnings):
+        assert f"img_{i}.png" in warning and f"frame {i} skipped" in warning
+
+
+def test_a_folder_where_no_image_can_be_read_is_refused_naming_one(tmp_path):
+    for i in range(2):
+        (tmp_path / f"img_{i}.png").write_bytes(b"corrupt")
+    with pytest.raises(SourceError, match=r"none of its 2 images can be read \(e\.g\. .*img_0\.png\)"):
+        FileSource(str(tmp_path), realtime=False).open()
+
+
+@pytest.mark.parametrize("kind", ["video", "images"])
+def test_reads_after_the_end_keep_raising_end_of_stream(tmp_path, kind):
+    if kind == "video":
+        write_video(tmp_path / "clip.avi", n=2)
+        path = tmp_path / "clip.avi"
+    else:
+        for i in range(2):
+            cv2.imwrite(str(tmp_path / f"img_{i}.png"), np.full((8, 8), i, np.uint8))
+        path = tmp_path
+    src = FileSource(str(path), realtime=False)
+    with src:
+        assert [src.read().index for _ in range(2)] == [0, 1]
+        messages = []
+        for _ in range(3):
+            with pytest.raises(EndOfStream) as err:
+                src.read()
+            messages.append(str(err.value))
+    assert messages == [f"{path}: end of input after 2 frames"] * 3
