@@ -27,7 +27,7 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -440,8 +440,11 @@ class Pairing:
         Why a frame was not paired (empty when it was).
     inferred : bool
         The pulse's report was lost; its time is interpolated.
-    skipped : list of int
-        Pulses passed over since the previous pairing (they got no frame: dropped frames).
+    skipped : range
+        Global indices of the pulses passed over since the previous pairing (``last paired + 1`` to
+        ``trigger - 1``, computed from the indices, so exact however long the gap; empty when unpaired).
+        No frame was paired with them: each is a dropped frame or the pulse of a frame left unpaired
+        (:class:`capture.triggered.TriggeredSource` tells the two apart).
     bound_ns : float
         Error bound of ``t_exposure_ns`` from the clock fit (nan when unknown or unpaired).
     """
@@ -450,7 +453,7 @@ class Pairing:
     t_exposure_ns: int
     reason: str = ""
     inferred: bool = False
-    skipped: list = field(default_factory=list)
+    skipped: range = range(0)
     bound_ns: float = float("nan")
 
     def __bool__(self) -> bool:
@@ -474,8 +477,25 @@ class PulsePairer:
        unpaired. Driver timestamps (V4L2) are steady; a simulated camera should stamp its frames as a
        driver does (true exposure plus a fixed readout), not with its arrival time.
     3. Otherwise the frame is unpaired. After ``reacquire_after`` unpaired frames in a row the latency is
-       learnt again, as at the start: the first frame pairs with the earliest pulse after the last one
-       paired that lies before it and within ``max_latency_ns``.
+       learnt again.
+
+    While the latency is not known (the first frame of a run, or after a re-learn) a frame is *acquired*:
+
+    - after a re-learn a previous pairing exists, so the pulse the camera index predicts (the last
+      paired pulse plus the camera index step since that frame) is taken when it is known and
+      plausible: before the frame's stamp and within ``max_latency_ns`` of it. When it is not reported
+      yet but would be plausible on the nominal period (reports held up), the frame is left unpaired
+      rather than guessed, for at most ``reacquire_after`` frames in a row; when it is known to be
+      implausible (the sequence broke: pulses the host never heard, a camera restart), the rule below
+      applies;
+    - at the first frame of a run there is no previous pairing, and the choice is genuinely ambiguous:
+      with periodic pulses and an unknown latency, a camera that missed the first k pulses looks
+      exactly like one with k periods more latency. The frame pairs with the *earliest* pulse after
+      the last one paired that lies before its stamp and within ``max_latency_ns``.
+
+    Every acquisition is recorded in :attr:`acquisitions` (camera index, pulse, learnt latency, how many
+    pulses were plausible, the rule), and an ambiguous one (more than one plausible pulse by the
+    earliest rule) is logged as a warning naming the latency, to compare with the camera's known one.
 
     Parameters
     ----------
@@ -489,7 +509,17 @@ class PulsePairer:
         Pairs in the running latency median.
     reacquire_after : int
         Unpaired frames in a row before the latency is learnt again.
+
+    Attributes
+    ----------
+    acquisitions : deque of dict
+        The last ``ACQUISITIONS_KEPT`` acquisitions, oldest first: ``camera`` (camera index), ``pulse``
+        (global pulse index), ``latency_ms`` (the latency learnt from it), ``candidates`` (pulses that were
+        plausible: before the stamp, within ``max_latency_ns``) and ``rule`` (``"sequence"`` or
+        ``"earliest"``).
     """
+
+    ACQUISITIONS_KEPT = 16
 
     def __init__(self, period_ns: float, tolerance: float = 0.45, sequence_tolerance: float = 0.6,
                  max_latency_ns: int = 200_000_000, latency_window: int = 31, steady: float = 0.25,
@@ -507,12 +537,14 @@ class PulsePairer:
         self.max_latency_ns = int(max_latency_ns)
         self.reacquire_after = int(reacquire_after)
         self._lat: deque = deque(maxlen=int(latency_window))
+        self.acquisitions: deque = deque(maxlen=self.ACQUISITIONS_KEPT)
         self.reset()
 
     def reset(self) -> None:
         self.last_trigger = -1
         self.last_camera = None  # camera index of the last paired frame
         self.unpaired_run = 0
+        self._holds = 0  # frames in a row left unpaired waiting for the pulse the camera index predicts
         self._lat.clear()
 
     @property
@@ -547,11 +579,7 @@ class PulsePairer:
         choice = None
         lat = self.latency_ns
         if lat is None:
-            for p in pulses:
-                if p[1] <= t_frame_ns and t_frame_ns - p[1] <= self.max_latency_ns:
-                    choice = p
-                    break
-            reason = "no pulse before the frame within max latency"
+            choice, reason = self._acquire(camera_index, t_frame_ns, pulses)
         else:
             choice, reason = self._match(camera_index, t_frame_ns - lat, pulses)
             reason = f"{reason}; latency {lat / 1e6:.3f} ms"
@@ -561,13 +589,48 @@ class PulsePairer:
                 self._lat.clear()  # learn the latency again from the next frame
                 self.unpaired_run = 0
             return Pairing(-1, int(t_frame_ns), reason)
-        skipped = [p[0] for p in pulses if p[0] < choice[0]]
+        skipped = range(self.last_trigger + 1, int(choice[0]))  # from the indices: exact however long the gap
         self.last_trigger = choice[0]
         self.last_camera = camera_index
-        self.unpaired_run = 0
+        self.unpaired_run = self._holds = 0
         self._lat.append(t_frame_ns - choice[1])
         bound = float(choice[3]) if len(choice) > 3 else float("nan")
         return Pairing(choice[0], int(choice[1]), "", inferred=not choice[2], skipped=skipped, bound_ns=bound)
+
+    def _acquire(self, camera_index: int, t_frame_ns: int, pulses: list):
+        """(pulse or None, reason) for a frame while the latency is unknown; records the acquisition.
+
+        See the class docstring: the pulse the camera index predicts from the last pairing when there is
+        one and it is plausible, else the earliest plausible pulse.
+        """
+        plausible = [p for p in pulses if p[1] <= t_frame_ns and t_frame_ns - p[1] <= self.max_latency_ns]
+        choice, rule = None, "earliest"
+        if self.last_camera is not None and self.last_trigger >= 0:
+            predicted = self.last_trigger + max(1, camera_index - self.last_camera)
+            choice = next((p for p in plausible if p[0] == predicted), None)
+            if choice is not None:
+                rule = "sequence"
+            elif pulses and pulses[-1][0] < predicted and self._holds < self.reacquire_after:
+                newest = pulses[-1]
+                t_predicted = newest[1] + (predicted - newest[0]) * self.period_ns
+                if t_predicted <= t_frame_ns:
+                    self._holds += 1
+                    return None, (f"pulse {predicted} (the camera index's, from frame {self.last_camera} on pulse "
+                                  f"{self.last_trigger}) not reported yet; latency being learnt again")
+        if choice is None and plausible:
+            choice = plausible[0]
+        if choice is None:
+            return None, f"no pulse before the frame within max latency ({self.max_latency_ns / 1e6:g} ms)"
+        latency_ms = (t_frame_ns - choice[1]) / 1e6
+        self.acquisitions.append({"camera": int(camera_index), "pulse": int(choice[0]),
+                                  "latency_ms": round(latency_ms, 3), "candidates": len(plausible), "rule": rule})
+        if rule == "earliest" and len(plausible) > 1:
+            others = ", ".join(f"{(t_frame_ns - p[1]) / 1e6:.3f}" for p in plausible[1:4])
+            log.warning("trigger: frame %d acquired pulse %d with a latency of %.3f ms, the earliest of %d plausible "
+                        "pulses (the others give %s%s ms); if the camera's latency is known to be shorter, it missed "
+                        "the first triggers and its labels are off by whole periods", camera_index, choice[0],
+                        latency_ms, len(plausible), others, ", ..." if len(plausible) > 4 else "")
+        return choice, ""
 
     def _match(self, camera_index: int, t_exp: float, pulses: list):
         """(pulse or None, reason) for a frame expected to have been exposed at ``t_exp``."""
@@ -626,7 +689,14 @@ class TriggerBox:
     One I/O thread owns the port: it sends ``HELLO`` until the box answers (an Arduino Uno reboots when
     its port opens, for about 1.5 s), then ``PING`` every ``ping_interval_s`` for the clock fit; when the
     port goes away it reopens it with exponential back-off and restores the wanted state (rate, running)
-    in a new epoch.
+    in a new epoch. The back-off carries over lost-and-reopened cycles (a port that opens but fails on
+    every read is reopened at ``backoff_s[0]``, then twice that, ... up to ``backoff_s[1]``) and starts
+    again only once the box has answered on the new connection (its ``HELLO`` reply or a ``PONG``); the
+    warning about it is logged once per back-off step, then at most once a minute.
+    ``reconnects`` counts the reopened connections on which the box answered.
+
+    A greeting (``VFT``) that answers no ``HELLO``, after the first one on a connection, is the box
+    booting again under the open port (watchdog, brown-out), started or not: a new clock and epoch.
 
     Parameters
     ----------
@@ -643,10 +713,17 @@ class TriggerBox:
     backoff_s : (float, float)
         First and longest wait between reopen attempts.
     reply_timeout_s : float
-        How long ``open`` and ``start`` wait for the box.
+        How long ``open`` and ``start`` wait for the box (``start`` also allows the sync round trips:
+        ``reply_timeout_s + sync_pings * ping_interval_s``). ``close`` waits at most
+        ``CLOSE_STOP_WAIT_S`` for ``STOP`` to be confirmed.
     serial_factory : callable, optional
         ``(port, baud) -> serial-like`` (tests).
     """
+
+    CLOSE_STOP_WAIT_S = 0.3  # a node must stop within 1 s of SIGTERM
+    CLOSE_JOIN_S = 0.25  # per join of the I/O thread in close (it reads with a 0.02 s timeout)
+    HELLO_REPLY_WINDOW_S = 0.5  # a greeting this soon after a HELLO may be its reply
+    REPEAT_WARNING_S = 60.0  # at the longest back-off, the reconnect warning at most this often
 
     def __init__(self, port: str, baud: int = 115200, *, ping_interval_s: float = 0.05, sync_pings: int = 8,
                  reconnect: bool = True, backoff_s: tuple = (0.05, 2.0), reply_timeout_s: float = 4.0,
@@ -693,6 +770,14 @@ class TriggerBox:
         self._ping_token = 0
         self._epoch_pongs = 0
         self._thread = None
+        self._hellos: deque = deque(maxlen=64)  # send times (monotonic s) of HELLOs on this connection
+        self._answered = False  # the box answered on the current connection (HELLO reply or PONG)
+        self._reopened = False  # the current connection is a reopen (not the one open() made)
+        self._reopen_wait_s = 0.0  # wait before the next reopen: grows until the box answers again
+        self._warned_wait_s = None  # back-off step of the last reconnect warning
+        self._next_warning = 0.0
+        self._suppressed = 0
+        self._lost_lock = threading.Lock()
 
     # -- public -----------------------------------------------------------------------------
 
@@ -705,6 +790,8 @@ class TriggerBox:
             One line: the port cannot be opened, or nothing answered in ``reply_timeout_s``.
         """
         self._connect_once(raise_errors=True)
+        self._reopened = False
+        self._reopen_wait_s = 0.0
         self._stop_thread.clear()
         self._thread = threading.Thread(target=self._run, name="trigger-box", daemon=True)
         self._thread.start()
@@ -726,25 +813,53 @@ class TriggerBox:
         if self._connected.is_set():
             self._send(cmd)
             self._maybe_start()
-        if not self._started.wait(self.reply_timeout_s + self.sync_pings * self.ping_interval_s):
-            raise TriggerError(f"trigger box {self.port}: START not confirmed within {self.reply_timeout_s:g} s")
+        wait = self.reply_timeout_s + self.sync_pings * self.ping_interval_s
+        if not self._started.wait(wait):
+            with self._start_lock:
+                self._want_running = False  # nobody waits for it any more: the I/O thread must not start it
+            why = self._start_failure()
+            if self._connected.is_set():
+                self._send("STOP")  # in case START got through and only its reply was lost
+            raise TriggerError(f"trigger box {self.port}: START not confirmed within {wait:.3g} s ({why})")
 
-    def stop(self) -> None:
-        """Stop pulses (waits briefly for the box to confirm)."""
+    def _start_failure(self) -> str:
+        """Why ``START`` was not confirmed, in a few words."""
+        if not self._connected.is_set():
+            return "the port is not connected"
+        if self._epoch_pongs < self.sync_pings:
+            return f"{self._epoch_pongs} of {self.sync_pings} clock round trips answered"
+        return "START sent, no OK START"
+
+    def stop(self, timeout_s: float | None = None) -> bool:
+        """Stop pulses; waits up to ``timeout_s`` (default ``reply_timeout_s``) for the box to confirm.
+
+        Returns True when the box confirmed (or the port is not connected: nothing to stop).
+        """
         self._want_running = False
         self._stopped.clear()
-        if self._connected.is_set():
-            self._send("STOP")
-            self._stopped.wait(self.reply_timeout_s)
+        if not self._connected.is_set():
+            return True
+        self._send("STOP")
+        return self._stopped.wait(self.reply_timeout_s if timeout_s is None else float(timeout_s))
 
     def close(self) -> None:
-        """Stop pulses if running, end the I/O thread and close the port."""
+        """Stop pulses if running, end the I/O thread and close the port, in well under a second.
+
+        Waits at most ``CLOSE_STOP_WAIT_S`` for ``OK STOP`` (a hung box is logged, not waited for), then
+        ends the I/O thread (joined for at most ``2 * CLOSE_JOIN_S``) and closes the port.
+        """
         if self._want_running and self._connected.is_set():
-            self.stop()
+            wait = min(self.CLOSE_STOP_WAIT_S, self.reply_timeout_s)
+            if not self.stop(timeout_s=wait):
+                log.warning("trigger box %s: STOP not confirmed within %g s; closing the port anyway (the box may "
+                            "still be pulsing)", self.port, wait)
         self._stop_thread.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(2.0)
-        self._thread = None
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(self.CLOSE_JOIN_S)
+            if thread.is_alive():  # stuck in a read or write: closing the port ends it
+                self._close_port()
+                thread.join(self.CLOSE_JOIN_S)
         self._close_port()
 
     @property
@@ -817,8 +932,10 @@ class TriggerBox:
             return False
         self._new_clock()
         self._buffer = b""
+        self._answered = False
+        self._hellos.clear()
         self._connected.set()
-        self._send("HELLO")
+        self._send_hello()
         self._send("STOP")
         if self.rate_hz > 0:
             self._send(format_rate(self.rate_hz))
@@ -846,6 +963,7 @@ class TriggerBox:
             self._start_sent = -1
             self._new_clock()
             self._hello_conn = self._conn
+            self._hellos.clear()
         with self.pulses.cond:
             self.pulses.cond.notify_all()
 
@@ -859,7 +977,8 @@ class TriggerBox:
                 log.debug("trigger box %s: close: %s", self.port, _short(exc))
 
     def _run(self) -> None:
-        next_ping = next_hello = 0.0
+        next_ping = 0.0
+        next_hello = time.monotonic() + self.hello_interval_s  # the connection has just sent one
         while not self._stop_thread.is_set():
             if not self._connected.is_set():
                 if not self.reconnect:
@@ -872,7 +991,7 @@ class TriggerBox:
             if self._hello_conn != self._conn:
                 # a board that resets when the port opens (Arduino Uno) misses the first HELLO: ask again
                 if now >= next_hello:
-                    self._send("HELLO")
+                    self._send_hello()
                     next_hello = now + self.hello_interval_s
             elif now >= next_ping:
                 self._ping()
@@ -890,21 +1009,55 @@ class TriggerBox:
     def _lost(self, exc) -> None:
         if self._stop_thread.is_set():
             return
-        log.warning("trigger box %s: port lost (%s); reconnecting", self.port, _short(exc))
-        self._started.clear()
-        self._close_port()
+        with self._lost_lock:
+            if not self._connected.is_set():
+                return  # already handled (a read and a write can both fail on one loss)
+            self._started.clear()
+            self._close_port()
+        if self._answered:
+            log.warning("trigger box %s: port lost (%s); reconnecting", self.port, _short(exc))
+        else:
+            self._warn_failing(exc)
         with self.pulses.cond:
             self.pulses.cond.notify_all()
 
+    def _warn_failing(self, exc) -> None:
+        """A reopened port failed before the box answered: warn once per back-off step, then once a minute."""
+        wait, now = self._reopen_wait_s, time.monotonic()
+        if wait == self._warned_wait_s and now < self._next_warning:
+            self._suppressed += 1
+            log.debug("trigger box %s: port failed again (%s)", self.port, _short(exc))
+            return
+        more = f"; {self._suppressed} more failures since the last warning" if self._suppressed else ""
+        log.warning("trigger box %s: port failed again before the box answered (%s); reopening in %.3g s%s",
+                    self.port, _short(exc), wait, more)
+        self._warned_wait_s, self._next_warning, self._suppressed = wait, now + self.REPEAT_WARNING_S, 0
+
+    def _box_answered(self) -> None:
+        """The box answered on the current connection: the back-off starts again from nothing."""
+        if self._answered:
+            return
+        self._answered = True
+        self._reopen_wait_s = 0.0
+        self._warned_wait_s, self._suppressed = None, 0
+        if self._reopened:
+            self.reconnects += 1
+            log.warning("trigger box %s: reconnected (epoch %d)", self.port, self.pulses.epoch)
+
     def _reconnect_loop(self) -> None:
-        wait = self.backoff_s[0]
+        """Reopen the port, waiting the back-off first; it grows with every reopen until the box answers."""
         while not self._stop_thread.is_set():
-            if self._connect_once(raise_errors=False):
-                self.reconnects += 1
-                log.warning("trigger box %s: reconnected (epoch %d)", self.port, self.pulses.epoch)
+            wait = self._reopen_wait_s
+            if wait > 0 and self._stop_thread.wait(wait):
                 return
-            self._stop_thread.wait(wait)
-            wait = min(wait * 2, self.backoff_s[1])
+            self._reopen_wait_s = min(max(2.0 * wait, self.backoff_s[0]), self.backoff_s[1])
+            if self._connect_once(raise_errors=False):
+                if self._stop_thread.is_set():  # close() ran meanwhile: it must not leave this port open
+                    self._close_port()
+                    return
+                self._reopened = True
+                log.debug("trigger box %s: port reopened (epoch %d); waiting for the box", self.port, self.pulses.epoch)
+                return
 
     def _feed(self, data: bytes, t_ns: int) -> None:
         self._buffer += data
@@ -934,6 +1087,7 @@ class TriggerBox:
         elif k == "PONG":
             sent = self._pings.pop(int(f[0]), None)
             if sent is not None:
+                self._box_answered()
                 self.clock.add(int(f[1]), sent, t_ns)
                 self._epoch_pongs += 1
                 self._maybe_start()
@@ -942,9 +1096,11 @@ class TriggerBox:
             box_us = int(f[2])
             self.edges.append(Edge(int(f[0]), int(f[1]), box_us, self.pulses.epoch, fit.to_ns(box_us) if fit else 0))
         elif k == "VFT":
-            if self._hello_conn == self._conn and self._started_epoch == self.pulses.epoch:
-                self._rebooted("it said hello unasked")  # the firmware greets at boot
+            reply = self._hello_reply()
+            if self._hello_conn == self._conn and not reply:
+                self._rebooted("it said hello unasked")  # the firmware greets at boot, started or not
                 return
+            self._box_answered()
             self.version = " ".join(f)
             if f and f[0] != str(PROTOCOL_VERSION):
                 self.error = f"protocol version {f[0]}, expected {PROTOCOL_VERSION}"
@@ -982,6 +1138,23 @@ class TriggerBox:
         self._send(format_rate(self.rate_hz))
         self._send("START")
 
+    def _send_hello(self) -> None:
+        self._hellos.append(time.monotonic())
+        self._send("HELLO")
+
+    def _hello_reply(self) -> bool:
+        """Whether a greeting arriving now answers a ``HELLO`` sent on this connection (consumes that one).
+
+        A ``HELLO`` counts for ``HELLO_REPLY_WINDOW_S``: one a booting board ignored is forgotten then.
+        """
+        now = time.monotonic()
+        while self._hellos and now - self._hellos[0] > self.HELLO_REPLY_WINDOW_S:
+            self._hellos.popleft()
+        if self._hellos:
+            self._hellos.popleft()
+            return True
+        return False
+
     def _ping(self) -> None:
         self._ping_token = (self._ping_token + 1) % 1_000_000
         if len(self._pings) > 64:  # unanswered pings (lost lines): forget the oldest
@@ -996,8 +1169,10 @@ class TriggerBox:
                 return
             try:
                 s.write((line + "\n").encode("ascii"))
+                return
             except Exception as exc:  # port gone while writing
-                self._lost(exc)
+                error = exc
+        self._lost(error)
 
     _buffer = b""
 

@@ -6,20 +6,40 @@ source's own stamp (``t_exposure_ns``: driver timestamp or arrival) only serves 
 frame handed on carries the pulse's instant, mapped to CLOCK_MONOTONIC through the box's clock fit, and
 its global pulse index in ``trigger``. Frames that match no pulse keep the inner stamp and ``trigger = -1``.
 
-Counted and reported exactly (:meth:`TriggeredSource.stats`):
+Counted and reported exactly (:meth:`TriggeredSource.stats`), each event once:
 
 - ``dropped_frames``: pulse indices that got no frame (the camera missed the trigger or the frame was lost);
-- ``camera_gaps``: camera indices missing from the inner source (frames the driver dropped);
+- ``camera_gaps``: camera indices missing from the inner source (frames the driver dropped). Counted from
+  index 0: by the :class:`~capture.source.CapturedFrame` contract a source numbers every frame its camera
+  produced from 0, so a first frame with index k > 0 means frames 0 to k - 1 were lost (the sim camera,
+  whose exposures queued before the first read). The V4L2 source numbers its first delivered frame 0, so
+  frames lost before that one cannot be seen there;
 - ``missed_pulses``: pulse indices whose report never arrived (such frames are paired by interval);
 - ``unpaired_frames``: camera indices of frames that matched no pulse (e.g. exposed while the port was away);
 - ``suspect_frames``: frames paired across a skipped pulse and followed by an unpaired frame: the signature of
   a frame whose stamp was one period late (labelled with the next pulse) rather than of a missed trigger.
   Timing cannot tell the two apart at the time; driver timestamps make it rare;
+- ``acquisitions``: the last pairings that learnt the latency (:attr:`capture.trigger.PulsePairer.acquisitions`):
+  at the first frame of a run the pulse is chosen by the earliest rule, which cannot tell a camera that missed
+  the first triggers from one with whole periods more latency, so compare ``latency_ms`` with the camera's;
 - the clock fit (offset, drift, residual, bound) and the reconnects.
+
+An unpaired frame is not also a dropped frame. Between two paired frames (camera index c0 on pulse p0, c1
+on p1) the pulses p0 + 1 to p1 - 1 got no paired frame, but a frame read in between and left unpaired was
+exposed on one of them (a triggered camera exposes only on a pulse): it is counted once, as unpaired, and
+takes the pulse its camera index gives counted back from the newer pair (``p1 - (c1 - c)``) out of the
+dropped frames. The rest are dropped frames, so their count is the skipped pulses less the unpaired frames
+that fall on them. Which pulse is the dropped one is exact when the camera index and pulse steps agree; when
+the camera also missed a trigger in the same stretch, only the count is. Frames exposed on pulses the host
+never heard (the box pulsing on while its port was away) fall outside the skipped pulses and take none.
+
+Counts and indices are kept as ranges (:class:`IndexSet`), so memory grows with the number of gaps, not their
+length.
 """
 
 from __future__ import annotations
 
+import bisect
 import logging
 
 from capture.source import CapturedFrame, FrameSource, SourceError
@@ -36,6 +56,70 @@ def index_ranges(indices) -> list[list[int]]:
             out[-1][1] = i
         else:
             out.append([i, i])
+    return out
+
+
+class IndexSet:
+    """A set of integer indices kept as sorted, merged inclusive ranges.
+
+    Memory grows with the number of separate ranges, not with the number of indices: a gap of a million
+    pulses is one range.
+    """
+
+    def __init__(self):
+        self._ranges: list[list[int]] = []
+        self._count = 0
+
+    def add(self, first: int, last: int | None = None) -> None:
+        """Add the indices ``first`` to ``last`` inclusive (just ``first`` when ``last`` is None); nothing when
+        ``last < first``."""
+        first = int(first)
+        last = first if last is None else int(last)
+        if last < first:
+            return
+        r = self._ranges
+        if not r or first > r[-1][1] + 1:  # the usual case: after everything so far
+            r.append([first, last])
+            self._count += last - first + 1
+            return
+        lo = bisect.bisect_left(r, first - 1, key=lambda x: x[1])  # first range that ends at or after first - 1
+        hi = bisect.bisect_right(r, last + 1, key=lambda x: x[0])  # ranges from lo to hi - 1 touch the new one
+        merged = [min(first, r[lo][0]) if lo < hi else first, max(last, r[hi - 1][1]) if lo < hi else last]
+        self._count -= sum(b - a + 1 for a, b in r[lo:hi])
+        r[lo:hi] = [merged]
+        self._count += merged[1] - merged[0] + 1
+
+    def clear(self) -> None:
+        self._ranges.clear()
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __bool__(self) -> bool:
+        return self._count > 0
+
+    def ranges(self) -> list[list[int]]:
+        """The indices as sorted inclusive ``[first, last]`` ranges (a copy)."""
+        return [list(x) for x in self._ranges]
+
+
+def without_ranges(first: int, last: int, ranges) -> list[list[int]]:
+    """The indices ``first`` to ``last`` inclusive, less those in ``ranges`` (inclusive ``[a, b]`` pairs, any
+    order, may overlap), as sorted inclusive ranges: ``without_ranges(10, 20, [[12, 13], [19, 30]])`` is
+    ``[[10, 11], [14, 18]]``."""
+    out: list[list[int]] = []
+    at = int(first)
+    for a, b in sorted((int(a), int(b)) for a, b in ranges):
+        if b < at:
+            continue
+        if a > last:
+            break
+        if a > at:
+            out.append([at, a - 1])
+        at = max(at, b + 1)
+    if at <= last:
+        out.append([at, int(last)])
     return out
 
 
@@ -70,10 +154,11 @@ class TriggeredSource(FrameSource):
         self.name = f"{getattr(inner, 'name', 'source')}+trigger"
         self.paired = 0
         self.inferred = 0
-        self.dropped_frames: list[int] = []
-        self.camera_gaps: list[int] = []
-        self.unpaired_frames: list[int] = []
-        self.suspect_frames: list[int] = []
+        self.dropped_frames = IndexSet()  # pulse indices
+        self.camera_gaps = IndexSet()  # camera indices
+        self.unpaired_frames = IndexSet()  # camera indices
+        self.suspect_frames = IndexSet()  # camera indices
+        self._unpaired_since_pair = IndexSet()  # camera indices of the frames left unpaired since the last pair
         self._paired_camera = None
         self._last_jump = None  # camera index of the last frame paired across a skipped pulse
         self._last_camera = None
@@ -87,30 +172,48 @@ class TriggeredSource(FrameSource):
                 self.box.open()
             self.box.start(self.rate_hz)
         except TriggerError as exc:
-            self.inner.close()
-            raise SourceError(str(exc)) from None
+            message = str(exc)
+            try:
+                self.box.close()  # its I/O thread and port too, not only the camera
+            finally:
+                self.inner.close()
+            raise SourceError(message) from None
 
     def read(self) -> CapturedFrame:
         f = self.inner.read()
-        if self._last_camera is not None and f.index > self._last_camera + 1:
-            self.camera_gaps.extend(range(self._last_camera + 1, f.index))
+        first_missing = 0 if self._last_camera is None else self._last_camera + 1
+        self.camera_gaps.add(first_missing, f.index - 1)  # nothing unless the index jumped (or starts above 0)
         self._last_camera = f.index
         out, pr = pair(f, self.box, self.pairer, self.max_wait_s)
         self.last_pairing = pr
-        self.dropped_frames.extend(pr.skipped)
         if not pr:
-            self.unpaired_frames.append(f.index)
+            self.unpaired_frames.add(f.index)
+            self._unpaired_since_pair.add(f.index)
             log.debug("frame %d unpaired: %s", f.index, pr.reason)
             if self._last_jump is not None:
-                self.suspect_frames.append(self._last_jump)
+                self.suspect_frames.add(self._last_jump)
                 log.warning("frame %d may be labelled one pulse late (its stamp late, not a missed trigger)", self._last_jump)
             self._last_jump = None
         else:
+            self._count_dropped(f.index, pr)
             self.paired += 1
             self.inferred += pr.inferred
             self._last_jump = f.index if pr.skipped and f.index == (self._paired_camera + 1 if self._paired_camera is not None else -1) else None
             self._paired_camera = f.index
         return out
+
+    def _count_dropped(self, camera_index: int, pr) -> None:
+        """Count the pulses skipped by the pairing ``pr`` of frame ``camera_index`` that got no frame at all.
+
+        Each frame left unpaired since the last pair takes the pulse its camera index gives, counted back
+        from this pair (module docstring); the skipped pulses left over are dropped frames.
+        """
+        if pr.skipped:
+            taken = [[pr.trigger - (camera_index - a), pr.trigger - (camera_index - b)]
+                     for a, b in self._unpaired_since_pair.ranges()]
+            for a, b in without_ranges(pr.skipped.start, pr.skipped.stop - 1, taken):
+                self.dropped_frames.add(a, b)
+        self._unpaired_since_pair.clear()
 
     def close(self) -> None:
         try:
@@ -126,16 +229,17 @@ class TriggeredSource(FrameSource):
             "paired": self.paired,
             "inferred": self.inferred,
             "dropped_frames": len(self.dropped_frames),
-            "dropped_frame_pulses": index_ranges(self.dropped_frames),
+            "dropped_frame_pulses": self.dropped_frames.ranges(),
             "camera_gaps": len(self.camera_gaps),
-            "camera_gap_frames": index_ranges(self.camera_gaps),
+            "camera_gap_frames": self.camera_gaps.ranges(),
             "missed_pulses": len(missed),
             "missed_pulse_indices": index_ranges(missed),
             "unpaired_frames": len(self.unpaired_frames),
-            "unpaired_frame_indices": index_ranges(self.unpaired_frames),
+            "unpaired_frame_indices": self.unpaired_frames.ranges(),
             "suspect_frames": len(self.suspect_frames),
-            "suspect_frame_indices": index_ranges(self.suspect_frames),
+            "suspect_frame_indices": self.suspect_frames.ranges(),
             "latency_ns": self.pairer.latency_ns,
+            "acquisitions": [dict(a) for a in self.pairer.acquisitions],
             "reconnects": box["reconnects"],
             "clock": box["clock"],
             "box": box,

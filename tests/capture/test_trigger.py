@@ -1,11 +1,13 @@
 """The trigger box host side: protocol, clock fit, pulse log, pairing, and the whole path through the sim box."""
 
+import logging
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from capture.source import CapturedFrame, FrameSource
+from capture.source import CapturedFrame, FrameSource, SourceError
 from capture.trigger import ClockFit, PulseLog, PulsePairer, TriggerBox, TriggerError, fit_clock, format_rate, parse_line
 from capture.triggered import TriggeredSource, index_ranges
 from sim.triggerbox import SimTriggerBox
@@ -140,11 +142,11 @@ def test_pairer_by_sequence_and_interval():
     assert (first.trigger, first.t_exposure_ns) == (0, 0)
     assert p.pair(1, 1_000_000 + lat, pulses).trigger == 1
     r = p.pair(3, 3_000_000 + lat, pulses)  # camera frame 2 lost in the driver: the index jumps by 2
-    assert (r.trigger, r.skipped) == (3, [2])
+    assert (r.trigger, list(r.skipped)) == (3, [2])
     for k in range(4, 10):
         assert p.pair(k, k * 1_000_000 + lat, pulses).trigger == k
     r = p.pair(10, 11_000_000 + lat, pulses)  # camera index +1 but its pulse is 11: the camera missed 10
-    assert (r.trigger, r.skipped) == (11, [10])
+    assert (r.trigger, list(r.skipped)) == (11, [10])
 
 
 def test_pairer_does_not_jump_before_it_knows_the_stamps_are_steady():
@@ -478,3 +480,268 @@ def test_a_box_that_restarts_under_the_host_is_synced_again(simbox):
     check_paired_exactly(sim, box, frames, bounds)
     triggers = [f.trigger for f in frames if f.trigger >= 0]
     assert triggers == sorted(set(triggers)) and stats["unpaired_frames"] == 0
+
+
+# ---------------------------------------------------------------------------------------------- audit fixes
+
+
+def _wait_until(predicate, timeout_s=5.0):
+    """Poll ``predicate`` until it holds or ``timeout_s`` passes; returns whether it held."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+class RecordingEvent(threading.Event):
+    """A threading.Event that records the timeout of every wait on it."""
+
+    def __init__(self):
+        super().__init__()
+        self.waits = []
+
+    def wait(self, timeout=None):
+        self.waits.append(timeout)
+        return super().wait(timeout)
+
+
+class FlakyConnection:
+    """A serial port that opened fine, answers one line (a HELLO reply) when told to, then fails every read (EIO)."""
+
+    in_waiting = 0
+
+    def __init__(self, answer):
+        self.lines = [b"VFT 1 flaky\n"] if answer else []
+        self.is_open = True
+
+    def write(self, data):
+        return len(data)
+
+    def read(self, n):
+        if self.lines:
+            return self.lines.pop()
+        raise OSError(5, "Input/output error")
+
+    def close(self):
+        self.is_open = False
+
+
+def test_a_port_that_fails_every_read_is_reopened_with_growing_back_off(caplog):
+    opens, enough = [], threading.Event()
+
+    def factory(port, baud):  # the box answers on connections 1 and 5 only
+        opens.append(port)
+        if len(opens) >= 10:
+            enough.set()
+        return FlakyConnection(answer=len(opens) in (1, 5))
+
+    box = TriggerBox("/dev/flaky", serial_factory=factory, backoff_s=(0.01, 0.02))
+    box._stop_thread = waits = RecordingEvent()
+    box.open()
+    try:
+        assert enough.wait(10.0)
+    finally:
+        box.close()
+    # lost after an answer: reopened at once; then 0.01, 0.02, 0.02 s until the box answers (connection 5),
+    # which starts the back-off again
+    assert waits.waits[:7] == [0.01, 0.02, 0.02, 0.01, 0.02, 0.02, 0.02]
+    assert box.reconnects == 1  # only connection 5 answered after a reopen
+    warnings = [r.getMessage() for r in caplog.records if r.name == "capture.trigger" and r.levelno == logging.WARNING]
+    assert sum("port lost" in m for m in warnings) == 2 and sum("reconnected" in m for m in warnings) == 1
+    # one line per back-off step: the repeats at the longest wait are not logged
+    steps = [m.split("reopening in ")[1] for m in warnings if "failed again" in m]
+    assert steps == ["0.01 s", "0.02 s", "0.01 s", "0.02 s"]
+
+
+def test_a_start_that_is_not_confirmed_closes_the_box(simbox):
+    sim = simbox(rate_hz=200.0)
+    real = sim._command
+    sim._command = lambda line: None if line == "START" else real(line)  # the box never confirms START
+    box = TriggerBox(sim.port, reply_timeout_s=0.3, ping_interval_s=0.02)
+    box.open()
+    try:
+        # the wait used: the reply timeout and the 8 sync round trips at 0.02 s
+        with pytest.raises(TriggerError, match=r"START not confirmed within 0.46 s \(START sent, no OK START\)"):
+            box.start(200.0)
+        assert not box._want_running  # the I/O thread will not start the box behind the caller's back
+    finally:
+        box.close()
+    box = TriggerBox(sim.port, reply_timeout_s=0.3, ping_interval_s=0.02)
+    src = TriggeredSource(PulsedCamera(sim), box, rate_hz=200.0)
+    with pytest.raises(SourceError, match="START not confirmed within 0.46 s"):
+        src.open()
+    assert box._thread is None and not box.connected and not box._want_running  # closed, not left running
+
+
+def test_close_does_not_wait_long_for_a_stop_the_box_never_confirms(simbox, caplog):
+    sim = simbox(rate_hz=200.0)
+    box = TriggerBox(sim.port, reply_timeout_s=2.0, ping_interval_s=0.02)
+    box._stopped = stopped = RecordingEvent()
+    box.open()
+    box.start(200.0)
+    thread = box._thread
+    real = sim._command
+    sim._command = lambda line: None if line == "STOP" else real(line)  # a hung box
+    box.close()
+    assert len(stopped.waits) == 1 and stopped.waits[0] <= 0.3  # not the 2 s reply timeout
+    assert not thread.is_alive() and not box.connected
+    assert any("STOP not confirmed within 0.3 s" in r.getMessage() for r in caplog.records)
+
+
+def test_a_box_that_reboots_before_start_is_synced_again(simbox):
+    sim = simbox(rate_hz=200.0, boot_offset_us=50_000_000)
+    box = TriggerBox(sim.port, ping_interval_s=0.02)
+    box.open()
+    try:
+        assert _wait_until(lambda: box.fit().ok and box.fit().n >= 4)  # synced, not started
+        sim.reboot()  # a brown-out: its clock starts again from boot_offset_us
+        assert _wait_until(lambda: box.reboots == 1), "the unasked greeting was not taken for a reboot"
+        box.start(200.0)
+        assert _wait_until(lambda: box.pulses.reported >= 10)
+        truth = {(t.run, t.index): t.t_ns for t in sim.fired}
+        for index, t_ns, reported, bound in box.pulse_times():
+            assert abs(t_ns - truth[(0, index - box.epoch_starts[0])]) <= bound + 2_000
+    finally:
+        box.close()
+
+
+P, LAT = 5_000_000, 3_000_000  # 200 Hz; frames stamped 3 ms after exposure
+
+
+class ScriptedBox:
+    """Stands in for a TriggerBox: pulse i at i * P, each reported by the time the frame being read was stamped
+    (or by ``known_ns`` of that frame); at most the newest 1024 are handed out, as by ``TriggerBox.pulse_times``."""
+
+    connected = True
+
+    def __init__(self, n_pulses):
+        self.all = [(i, i * P, True) for i in range(n_pulses)]
+        self.known_ns = 0
+        self.pulses = PulseLog()
+
+    def open(self):
+        pass
+
+    def start(self, rate_hz):
+        pass
+
+    def close(self):
+        pass
+
+    def wait_for_pulse(self, t_ns, timeout_s):
+        return True
+
+    def pulse_times(self, after_index=-1):
+        return [p for p in self.all if p[0] > after_index and p[1] <= self.known_ns][-1024:]
+
+    def stats(self):
+        return {"reconnects": 0, "clock": {}}
+
+
+class ScriptedCamera(FrameSource):
+    """Frames ``(camera index, pulse it was exposed on[, time the box had reported up to])``, stamped LAT after."""
+
+    name = "scripted"
+
+    def __init__(self, box, frames):
+        self.box, self.frames = box, iter(frames)
+        self.shape, self.dtype, self.fps = (2, 2), np.uint8, 0.0
+
+    def open(self):
+        pass
+
+    def read(self):
+        index, pulse, *known = next(self.frames)
+        stamp = pulse * P + LAT
+        self.box.known_ns = known[0] if known else stamp
+        return CapturedFrame(np.zeros((2, 2), np.uint8), index, stamp, stamp)
+
+    def close(self):
+        pass
+
+
+def read_scripted(frames, n_pulses=100):
+    """Read every scripted frame through TriggeredSource; returns (triggers, stats)."""
+    box = ScriptedBox(n_pulses)
+    src = TriggeredSource(ScriptedCamera(box, frames), box, rate_hz=1e9 / P)
+    src.open()
+    triggers = [src.read().trigger for _ in frames]
+    return triggers, src.stats()
+
+
+STEADY = [(k, k) for k in range(10)]  # camera frame k on pulse k
+
+
+@pytest.mark.parametrize(
+    "frames, triggers, dropped, unpaired, gaps",
+    [
+        # frame 10's pulse report came too late (a USB stall): it is unpaired, and pulse 10 did get a frame
+        (STEADY + [(10, 10, 10 * P - 1), (11, 11)], list(range(10)) + [-1, 11], [], [[10, 10]], []),
+        # the camera missed pulse 10: a dropped frame, nothing unpaired
+        (STEADY + [(10, 11), (11, 12)], list(range(10)) + [11, 12], [[10, 10]], [], []),
+        # both in a row: frame 10 unpaired (its pulse was 10), then the camera missed pulse 12
+        (STEADY + [(10, 10, 10 * P - 1), (11, 11), (12, 13)], list(range(10)) + [-1, 11, 13],
+         [[12, 12]], [[10, 10]], []),
+        # the driver lost frame 10: a camera gap, and its pulse got no frame
+        (STEADY + [(11, 11)], list(range(10)) + [11], [[10, 10]], [], [[10, 10]]),
+    ],
+)
+def test_an_unpaired_frame_is_not_also_a_dropped_frame(frames, triggers, dropped, unpaired, gaps):
+    got, stats = read_scripted(frames)
+    assert got == triggers
+    assert stats["dropped_frame_pulses"] == dropped
+    assert stats["unpaired_frame_indices"] == unpaired and stats["camera_gap_frames"] == gaps
+    assert (stats["dropped_frames"], stats["unpaired_frames"]) == (sum(b - a + 1 for a, b in dropped), len(unpaired))
+
+
+def test_dropped_frames_are_counted_exactly_after_a_long_gap():
+    # the camera missed pulses 10 to 2998 (a loose trigger cable for 15 s); only the newest 1024 pulses are handed out
+    p = PulsePairer(P)
+    pulses = [(i, i * P, True) for i in range(3000)]
+    for k in range(10):
+        assert p.pair(k, k * P + LAT, pulses[: k + 1]).trigger == k
+    r = p.pair(10, 2999 * P + LAT, pulses[-1024:])
+    assert (r.trigger, r.skipped) == (2999, range(10, 2999))
+    triggers, stats = read_scripted(STEADY + [(10, 2999)], n_pulses=3000)
+    assert triggers[-1] == 2999
+    assert (stats["dropped_frames"], stats["dropped_frame_pulses"]) == (2989, [[10, 2998]])
+
+
+def test_relearning_the_latency_follows_the_camera_index():
+    p = PulsePairer(P)
+    pulses = [(i, i * P, True) for i in range(40)]
+    for k in range(10):
+        assert p.pair(k, k * P + LAT, pulses[: k + 1]).trigger == k
+    # the reports of pulses 10 on are held up (a USB stall): 8 unpaired frames, and the latency is forgotten
+    for k in range(10, 18):
+        assert not p.pair(k, k * P + LAT, pulses[:10])
+    assert p.latency_ns is None
+    r = p.pair(18, 18 * P + LAT, pulses[:16])  # pulse 18, the camera index's, not reported yet: not guessed
+    assert not r and "pulse 18 (the camera index's, from frame 9 on pulse 9) not reported yet" in r.reason
+    assert [p.pair(k, k * P + LAT, pulses).trigger for k in range(19, 24)] == list(range(19, 24))
+    assert p.latency_ns == LAT
+    assert list(p.acquisitions) == [
+        {"camera": 0, "pulse": 0, "latency_ms": 3.0, "candidates": 1, "rule": "earliest"},
+        {"camera": 19, "pulse": 19, "latency_ms": 3.0, "candidates": 10, "rule": "sequence"},
+    ]
+
+
+@pytest.mark.parametrize(
+    "frames, acquisition, warned",
+    [
+        # one pulse before the first stamp within max latency: no doubt
+        (STEADY, {"camera": 0, "pulse": 0, "latency_ms": 3.0, "candidates": 1, "rule": "earliest"}, False),
+        # the driver lost frames 0 and 1 (first index 2, on pulse 2): three pulses are plausible, the earliest is taken
+        (STEADY[2:], {"camera": 2, "pulse": 0, "latency_ms": 13.0, "candidates": 3, "rule": "earliest"}, True),
+    ],
+)
+def test_the_first_acquisition_is_recorded_and_an_ambiguous_one_warned(frames, acquisition, warned, caplog):
+    triggers, stats = read_scripted(frames)
+    assert triggers == list(range(len(frames)))  # the documented rule, the earliest pulse: here two early, as warned
+    assert stats["acquisitions"] == [acquisition]
+    first = frames[0][0]
+    assert (stats["camera_gaps"], stats["camera_gap_frames"]) == (first, [[0, first - 1]] if first else [])
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any("latency of 13.000 ms, the earliest of 3 plausible pulses" in m for m in warnings) == warned
