@@ -67,7 +67,10 @@ class CaptureNode:
 
     def open_recorder(self, first) -> None:
         """Start the recorder ([record]) at the first frame (a sample for the disk-use estimate); every
-        frame is handed to it before it is published. The disk is checked here and while it records."""
+        frame is handed to it before it is published. The disk is checked here and while it records.
+
+        A restarted node (the launcher restarts one that crashed) or a reused ``[record] dir`` finds the
+        earlier segments there: the recorder numbers on after them and never overwrites one."""
         from capture.recorder import Recorder, RecorderError
 
         rec = self.config.record
@@ -78,6 +81,10 @@ class CaptureNode:
         except RecorderError as exc:
             raise NodeFailure(f"recorder: {exc}") from None
         self.runtime.log.info("recording to %s (%s), about %.1f GB per hour", directory, rec.codec, self.recorder.estimate_gb_per_hour)
+        if self.recorder.first_segment:
+            self.runtime.log.warning("%s already holds segments (a restarted node or a reused folder): they are kept, "
+                                     "this recording starts at segment %04d", directory, self.recorder.first_segment)
+        self.runtime.figures["record_first_segment"] = self.recorder.first_segment
         self._record_error_logged = False
 
     def record(self, captured) -> None:

@@ -7,15 +7,36 @@ folder::
     video_0000.mkv   FFV1 in Matroska, lossless (grey8 or grey16le), or
     video_0000.raw   the raw format below, for rates an encoder cannot hold;
     video_0000.csv   one row per frame in that segment: frame,trigger,t_exposure_ns,t_captured_ns
-                     (written after the frame, flushed at once: always readable)
+                     (written just before the frame, unbuffered: always readable)
+
+Numbering goes on after the highest segment already in the folder (a restarted capture node, or a
+reused ``--record DIR``, adds ``video_0003`` after ``video_0002``), and every file is created exclusively:
+a recording is never truncated or overwritten; a name that exists after all is a one-line
+:class:`RecorderError` naming it. Sorted by name, the segments are in recording order (up to
+``video_9999``, 69 days of 10-minute segments: ``video_10000`` would sort before it).
 
 A segment ends after ``rotate_mb`` MB or ``rotate_s`` seconds of exposures (``[record]``), and then is
 complete. Disk space is checked before starting and every ``check_every_s`` while writing; below
 ``min_free_mb`` the recorder stops cleanly, logs an error and refuses (and counts) further frames. On
-``close()`` (also from a SIGTERM handler, or at interpreter exit) every file is finished. If the writer
-fails, it closes what it has, so everything written stays readable. After a SIGKILL, a raw segment holds
-every whole frame written; an FFV1 segment loses at most the Matroska cluster in flight (a few seconds),
-and its CSV may list those last frames: the video's frames are always the first rows of its CSV.
+``close()`` (also from a SIGTERM handler, or at interpreter exit) every file is finished. After a SIGKILL,
+a raw segment holds every whole frame written; an FFV1 segment loses at most the Matroska data in
+flight (FFmpeg's write buffer and open cluster), and its CSV may list those last frames: the video's
+frames are always the first rows of its CSV.
+
+A write that fails stops the recording the same way (the error names the file; what comes after is
+refused and counted): the frame it failed on is counted as dropped and rolled back (its CSV row and a
+raw record's bytes are cut off again), the files are closed, and what was written stays readable.
+Raw writes loop over short writes, so records stay aligned. FFV1 goes through ``cv2.VideoWriter``, which
+reports nothing: FFmpeg keeps the first write error to itself and writes nothing more, not even the
+trailer. So (cheap, and exact where it matters):
+
+- while writing, a file that has not grown over :func:`ffv1_stall_frames` frames counts as a failed
+  writer (one ``stat`` a frame; the limit is twice the longest a healthy muxer holds data back, so
+  noise-free or dark frames, the smallest FFV1 makes, do not trip it);
+- when a segment is closed, a Matroska file without its trailer (:func:`mkv_is_complete`: the Segment
+  size FFmpeg writes last) is a failed writer too; its frames are counted (:func:`mkv_frame_count`, whole
+  blocks, what a reader decodes), the CSV rows of the frames it lacks are cut off, and those frames move
+  from ``written`` to dropped. Stats and CSV never claim a frame the video lacks.
 
 Raw format (``.raw``, little-endian): a 64-byte header ``magic "VFISHRAW"``, ``u32 version (1)``,
 ``u32 header_bytes (64)``, ``u32 height``, ``u32 width``, ``u32 bytes_per_pixel (1 or 2)``,
@@ -28,9 +49,12 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import errno
 import logging
+import math
 import os
 import queue
+import re
 import resource
 import shutil
 import struct
@@ -172,6 +196,93 @@ def read_csv(path) -> np.ndarray:
     return np.array([[int(v) for v in r.split(",")] for r in rows], dtype=np.int64)
 
 
+_EBML_ID = 0x1A45DFA3
+_MKV_SEGMENT_ID = 0x18538067
+_MKV_CLUSTER_ID = 0x1F43B675
+_MKV_BLOCK_IDS = (0xA3, 0xA0)  # SimpleBlock, BlockGroup: one frame each
+
+
+def _ebml_vint(f, is_id: bool):
+    """The next EBML variable-length integer in ``f``: an element ID (marker bit kept) or a size (marker
+    bit removed; -1 for the all-ones "unknown size"). None at the end of the file or on bytes that are not
+    one."""
+    first = f.read(1)
+    if not first:
+        return None
+    b = first[0]
+    n = 1
+    while n <= 8 and not b & (0x80 >> (n - 1)):
+        n += 1
+    if n > 8 or (is_id and n > 4):
+        return None
+    rest = f.read(n - 1)
+    if len(rest) < n - 1:
+        return None
+    value = b if is_id else b & ((0x80 >> (n - 1)) - 1)
+    for x in rest:
+        value = (value << 8) | x
+    if not is_id and value == (1 << (7 * n)) - 1:
+        return -1
+    return value
+
+
+def _mkv_segment(f):
+    """(data offset, size or -1 when unknown) of the Segment after the EBML header; None if there is none."""
+    if _ebml_vint(f, True) != _EBML_ID:
+        return None
+    size = _ebml_vint(f, False)
+    if size is None or size < 0:
+        return None
+    f.seek(size, os.SEEK_CUR)
+    if _ebml_vint(f, True) != _MKV_SEGMENT_ID:
+        return None
+    size = _ebml_vint(f, False)
+    return None if size is None else (f.tell(), size)
+
+
+def mkv_is_complete(path) -> bool:
+    """Whether a Matroska file was finished: its Segment has a known size ending exactly at the end of the
+    file. FFmpeg writes that size last, in the trailer; a writer that hit a write error (or was killed)
+    leaves it unknown, so False means frames may be missing (count them with :func:`mkv_frame_count`)."""
+    path = Path(path)
+    try:
+        total = path.stat().st_size
+        with open(path, "rb") as f:
+            seg = _mkv_segment(f)
+    except OSError:
+        return False
+    return seg is not None and seg[1] >= 0 and seg[0] + seg[1] == total
+
+
+def mkv_frame_count(path) -> int:
+    """Frames stored whole in a Matroska file, finished or not: SimpleBlocks and BlockGroups that end
+    inside the file, i.e. what FFmpeg's demuxer reads back. Only element headers are read (cheap); 0 for a
+    file that is not Matroska or holds no whole frame."""
+    path = Path(path)
+    try:
+        total = path.stat().st_size
+        f = open(path, "rb")
+    except OSError:
+        return 0
+    n = 0
+    with f:
+        seg = _mkv_segment(f)
+        if seg is None:
+            return 0
+        end = total if seg[1] < 0 else min(total, seg[0] + seg[1])
+        while f.tell() < end:  # flat: a cluster's children are scanned in line, every other element skipped
+            eid, size = _ebml_vint(f, True), _ebml_vint(f, False)
+            if eid is None or size is None:
+                break
+            if eid == _MKV_CLUSTER_ID:
+                continue
+            if size < 0 or f.tell() + size > end:
+                break  # torn at the end of the file: not a frame
+            n += eid in _MKV_BLOCK_IDS
+            f.seek(size, os.SEEK_CUR)
+    return n
+
+
 # ---------------------------------------------------------------------------------------------- estimates
 
 
@@ -224,6 +335,92 @@ def _ffv1_writer(path: Path, fps: float, shape: tuple, dtype):
     return writer
 
 
+# FFmpeg's Matroska muxer (as OpenCV 5.1 bundles it) keeps a cluster open for up to 5 s of stream time
+# and writes through a 256 KiB buffer: a healthy FFV1 file grows in 256 KiB steps, several hundred
+# frames apart for small dark frames (a flat 48x64 frame takes 67 bytes: ~3 900 frames a write; a flat
+# 1280x1024 one 859 bytes: ~300). The stall limit allows twice that, with the buffer taken as 1 MiB (4x)
+# so that another FFmpeg build does not trip it.
+FFV1_CLUSTER_S = 5.0
+FFV1_BUFFER_BYTES = 1024 * 1024
+
+
+def ffv1_min_frame_bytes(shape: tuple, dtype) -> int:
+    """Bytes FFV1 takes for the frame it compresses best (a flat one: every residual zero), per frame,
+    container overhead included: the size difference of 9 and 1 flat frames, over 8.
+
+    Parameters
+    ----------
+    shape : (h, w)
+    dtype : uint8 or uint16
+    """
+    h, w = _check_shape(shape)
+    flat = np.zeros((h, w), dtype=np.dtype(dtype))
+    sizes = []
+    with tempfile.TemporaryDirectory(prefix="vfish-ffv1-") as d:
+        for n in (1, 9):
+            path = Path(d) / f"flat{n}.mkv"
+            writer = _ffv1_writer(path, 30.0, (h, w), flat.dtype)
+            for _ in range(n):
+                writer.write(flat)
+            writer.release()
+            sizes.append(path.stat().st_size)
+    return max(1, (sizes[1] - sizes[0]) // 8)
+
+
+def ffv1_stall_frames(fps: float, shape: tuple, dtype) -> int:
+    """Frames after which an FFV1 file that has not grown counts as a writer that stopped writing.
+
+    Twice the most frames a healthy muxer can hold back: a cluster's 5 s of frames (at ``fps``, the
+    container's rate) plus the write buffer filled with the smallest frames FFV1 makes
+    (:func:`ffv1_min_frame_bytes`), plus 16. At 1280x1024 uint8 and 200 fps that is about 4 400 frames
+    (22 s); noisy frames make the file grow every few frames, but the limit cannot rely on the scene.
+    Where the flat frame cannot be encoded (a full temporary disk), one byte per 8 rows stands in for it
+    (below anything FFV1 makes), which only makes the limit longer.
+    """
+    if not fps > 0:
+        raise ValueError(f"fps: expected > 0, got {fps!r}")
+    h, _ = _check_shape(shape)
+    try:
+        smallest = ffv1_min_frame_bytes(shape, dtype)
+    except (OSError, RecorderError) as exc:
+        log.warning("FFV1 stall limit: cannot encode a flat frame (%s); assuming %d bytes a frame", exc, h // 8 + 1)
+        smallest = h // 8 + 1
+    held = math.ceil(FFV1_CLUSTER_S * fps) + math.ceil(FFV1_BUFFER_BYTES / smallest)
+    return 2 * held + 16
+
+
+def next_segment_number(directory, prefix: str = "video_") -> int:
+    """One more than the highest number of a segment already in ``directory`` (0 if none, or no folder).
+
+    Every file named ``{prefix}{digits}`` with any suffix counts (video, raw, CSV, or a stray one), so a
+    new segment never takes the name of anything there.
+    """
+    pattern = re.compile(re.escape(prefix) + r"(\d+)(\..*)?")
+    try:
+        names = os.listdir(directory)
+    except OSError:
+        return 0
+    numbers = [int(m.group(1)) for m in map(pattern.fullmatch, names) if m]
+    return max(numbers) + 1 if numbers else 0
+
+
+def _write_all(f, data) -> None:
+    """Write every byte of ``data`` to the unbuffered file ``f``, looping over short writes.
+
+    Raises
+    ------
+    OSError
+        From the write (e.g. ENOSPC), or EIO when a write takes no byte at all (it would loop forever).
+    """
+    view = memoryview(data).cast("B")
+    done, total = 0, len(view)
+    while done < total:
+        n = f.write(view[done:])
+        if not n:
+            raise OSError(errno.EIO, f"a write took 0 of the {total - done} bytes left ({done} of {total} written)")
+        done += n
+
+
 def _check_shape(shape) -> tuple:
     if len(shape) != 2 or min(shape) < 1:
         raise ValueError(f"shape: expected (height, width) of positive ints, got {shape!r}")
@@ -235,58 +432,157 @@ def _disk_free_mb(path: Path) -> float:
 
 
 class _Ranges:
-    """Indices kept as inclusive ranges (drops over hours stay small)."""
+    """Indices kept as sorted, merged inclusive ranges (drops over hours stay small); each counted once."""
 
     def __init__(self):
         self.ranges: list[list[int]] = []
         self.count = 0
 
-    def add(self, i: int) -> None:
-        self.count += 1
-        if self.ranges and i == self.ranges[-1][1] + 1:
-            self.ranges[-1][1] = i
+    def add(self, i: int) -> bool:
+        """Add index ``i``; False (nothing counted) when it is already in."""
+        r = self.ranges
+        if not r or i > r[-1][1]:  # the usual case: after everything so far
+            if r and i == r[-1][1] + 1:
+                r[-1][1] = i
+            else:
+                r.append([i, i])
+            self.count += 1
+            return True
+        k = 0
+        while k < len(r) and r[k][1] < i - 1:  # rare (frames lost by a failed writer): linear is fine
+            k += 1
+        if r[k][0] <= i <= r[k][1]:
+            return False
+        if i == r[k][1] + 1:
+            r[k][1] = i
+            if k + 1 < len(r) and r[k + 1][0] == i + 1:
+                r[k][1] = r.pop(k + 1)[1]
+        elif i == r[k][0] - 1:
+            r[k][0] = i
         else:
-            self.ranges.append([i, i])
+            r.insert(k, [i, i])
+        self.count += 1
+        return True
 
 
 # ---------------------------------------------------------------------------------------------- recorder
 
 
+class _SegmentError(Exception):
+    """A write to a segment failed; the message names the file and says why."""
+
+
 class _Segment:
+    """One segment: its video (raw or FFV1) and timestamp CSV, both created exclusively (never truncating
+    a file that exists) and written unbuffered, the CSV row of a frame just before its pixels."""
+
     def __init__(self, base: Path, codec: str, fps: float, shape: tuple, dtype):
         self.video_path = base.with_suffix(SUFFIX[codec])
         self.csv_path = base.with_suffix(".csv")
         self.codec = codec
-        self.frames = 0
+        self.frames = 0  # frames whose row and pixels were both handed over without an error
         self.t_first = None
-        self.bytes = 0
-        if codec == "raw":
-            self.rec_dtype = raw_record_dtype(shape, dtype)
-            self.file = open(self.video_path, "wb", buffering=0)
-            self.file.write(raw_header(shape, dtype, fps))
-            self.bytes = RAW_HEADER_BYTES
-            self.writer = None
-        else:
-            self.file = None
-            self.writer = _ffv1_writer(self.video_path, fps, shape, dtype)
-        self.csv = open(self.csv_path, "w", buffering=1)  # line-buffered: each row reaches the file at once
-        self.csv.write(CSV_HEADER)
+        self.bytes = 0  # raw: bytes in the video file
+        self.csv_bytes = 0  # bytes in the CSV
+        self.grown_size = 0  # FFV1: the file's size when it last grew, and self.frames then
+        self.grown_at = 0
+        self.file = self.writer = self.csv = None
+        self._created: list[Path] = []
+        try:
+            self.csv = self._create(self.csv_path)
+            if codec == "raw":
+                self.rec_dtype = raw_record_dtype(shape, dtype)
+                self.file = self._create(self.video_path)
+                _write_all(self.file, raw_header(shape, dtype, fps))
+                self.bytes = RAW_HEADER_BYTES
+            else:
+                self._create(self.video_path).close()  # claims the name; FFmpeg then opens the empty file
+                self.writer = _ffv1_writer(self.video_path, fps, shape, dtype)
+            _write_all(self.csv, CSV_HEADER.encode())
+            self.csv_bytes = len(CSV_HEADER)
+        except BaseException:
+            self._abandon()
+            raise
 
-    def write(self, frame: CapturedFrame) -> int:
-        """Write one frame and its CSV row; returns the bytes the segment has now (FFV1: as far as known)."""
+    def _create(self, path: Path):
+        f = open(path, "xb", buffering=0)  # exclusive: FileExistsError rather than a truncated recording
+        self._created.append(path)
+        return f
+
+    def _abandon(self) -> None:
+        """A segment that could not be opened: close and remove the files it created (only those)."""
+        for f in (self.csv, self.file):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        if self.writer is not None:
+            self.writer.release()
+        for path in self._created:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+
+    def write(self, frame: CapturedFrame) -> None:
+        """Write one frame's CSV row, then its pixels.
+
+        Raises
+        ------
+        _SegmentError
+            A write failed (naming the file); the row and any part of the record are cut off again, so the
+            files hold exactly the frames before it.
+        """
+        row = f"{frame.index},{frame.trigger},{frame.t_exposure_ns},{frame.t_captured_ns}\n".encode()
+        target = self.csv_path
+        try:
+            _write_all(self.csv, row)  # first: a frame in the video always has its row
+            target = self.video_path
+            if self.codec == "raw":
+                prefix = struct.pack("<qqqq", frame.index, frame.trigger, frame.t_exposure_ns, frame.t_captured_ns)
+                px = np.ascontiguousarray(frame.pixels, dtype=self.rec_dtype["pixels"].base)
+                _write_all(self.file, prefix)
+                _write_all(self.file, px.data)  # unbuffered: a killed writer leaves at most one torn record
+            else:
+                self.writer.write(np.ascontiguousarray(frame.pixels))
+        except OSError as exc:
+            self._roll_back()
+            raise _SegmentError(f"{target}: {exc.strerror or exc}") from exc
+        except Exception:
+            self._roll_back()
+            raise
+        self.csv_bytes += len(row)
         if self.codec == "raw":
-            prefix = struct.pack("<qqqq", frame.index, frame.trigger, frame.t_exposure_ns, frame.t_captured_ns)
-            px = np.ascontiguousarray(frame.pixels, dtype=self.rec_dtype["pixels"].base)
-            self.file.write(prefix)
-            self.file.write(px.data)  # unbuffered: a killed writer leaves at most one torn record
             self.bytes += self.rec_dtype.itemsize
-        else:
-            self.writer.write(np.ascontiguousarray(frame.pixels))
-        self.csv.write(f"{frame.index},{frame.trigger},{frame.t_exposure_ns},{frame.t_captured_ns}\n")
         if self.t_first is None:
             self.t_first = frame.t_exposure_ns
         self.frames += 1
-        return self.bytes
+
+    def _roll_back(self) -> None:
+        """Cut the files back to the frames written whole (best effort: truncating needs no disk space)."""
+        cuts = [(self.csv_path, self.csv_bytes)] + ([(self.video_path, self.bytes)] if self.codec == "raw" else [])
+        for path, size in cuts:
+            try:
+                os.truncate(path, size)
+            except OSError as exc:
+                log.warning("%s: cannot cut a failed write back to %d bytes (%s)", path, size, exc.strerror)
+
+    def frames_since_growth(self) -> int:
+        """FFV1: frames handed to the writer since its file last grew on disk.
+
+        Raises
+        ------
+        _SegmentError
+            The file is gone or cannot be looked at.
+        """
+        try:
+            size = self.video_path.stat().st_size
+        except OSError as exc:
+            raise _SegmentError(f"{self.video_path}: {exc.strerror}") from exc
+        if size != self.grown_size:
+            self.grown_size, self.grown_at = size, self.frames
+        return self.frames - self.grown_at
 
     def size_on_disk(self) -> int:
         try:
@@ -298,16 +594,60 @@ class _Segment:
         except OSError:
             return video
 
-    def close(self) -> None:
+    def frames_in_video(self) -> int:
+        """Whole frames the closed video holds: raw from its size; FFV1 its frame count when the file was
+        not finished (a failed writer), else every frame handed over."""
+        if self.codec == "raw":
+            try:
+                size = self.video_path.stat().st_size
+            except OSError:
+                return 0
+            return max(0, size - RAW_HEADER_BYTES) // self.rec_dtype.itemsize
+        if mkv_is_complete(self.video_path):
+            return self.frames
+        return mkv_frame_count(self.video_path)
+
+    def close(self) -> list[int]:
+        """Finish the files and make the CSV agree with the video. Never raises: every step is tried, and
+        a failure is logged (a full disk fails flushes and trailers).
+
+        Returns
+        -------
+        list of int
+            Frame indices the CSV listed but the video lacks (a writer that stopped writing); their rows
+            are cut off the CSV. Empty for a segment written whole.
+        """
+        for name in ("writer", "file", "csv"):
+            obj = getattr(self, name)
+            setattr(self, name, None)
+            if obj is None:
+                continue
+            try:
+                if name == "writer":
+                    obj.release()
+                else:
+                    obj.close()
+            except Exception as exc:  # noqa: BLE001 - closing on a failing disk: say so, go on
+                log.warning("%s: closing failed (%s)", self.video_path if name != "csv" else self.csv_path, exc)
         try:
-            if self.writer is not None:
-                self.writer.release()
-                self.writer = None
-            if self.file is not None:
-                self.file.close()
-                self.file = None
-        finally:
-            self.csv.close()
+            n = min(self.frames, self.frames_in_video())
+            lost = self._cut_rows(n) if n < self.frames else []
+        except OSError as exc:
+            log.warning("%s: cannot check it against its video (%s)", self.csv_path, exc.strerror)
+            return []
+        self.frames = n
+        return lost
+
+    def _cut_rows(self, n: int) -> list[int]:
+        """Cut the CSV after its first ``n`` rows; the frame indices of the rows cut (up to ``self.frames``)."""
+        with open(self.csv_path, "rb") as f:
+            data = f.read(self.csv_bytes)
+        lines = data.split(b"\n")
+        keep = len(lines[0]) + 1 + sum(len(line) + 1 for line in lines[1 : n + 1])
+        lost = [int(line.split(b",", 1)[0]) for line in lines[n + 1 : self.frames + 1] if line]
+        os.truncate(self.csv_path, keep)
+        self.csv_bytes = keep
+        return lost
 
 
 class Recorder:
@@ -327,20 +667,26 @@ class Recorder:
     sample : ndarray, optional
         A typical frame, to estimate FFV1's disk use up front.
     prefix : str
-        Segment file names: ``{prefix}{n:04d}.mkv``.
+        Segment file names: ``{prefix}{n:04d}.mkv``, ``n`` going on after the highest already in the
+        folder (:attr:`first_segment`).
     disk_free_mb : callable, optional
         ``() -> float`` free MB of the folder's disk (tests); default ``shutil.disk_usage``.
     check_every_s : float
         How often the writer checks the disk (0: before every frame).
+    stall_frames : int, optional
+        FFV1: frames without the file growing after which the writer counts as failed; default
+        :func:`ffv1_stall_frames` (worked out the first time a file has not grown over 64 frames).
 
     Raises
     ------
     RecorderError
-        The folder cannot be made, less than ``min_free_mb`` is free, or the first segment cannot be opened.
+        The folder cannot be made, less than ``min_free_mb`` is free, or the first segment cannot be
+        opened (also: a segment file of that name exists; nothing is ever overwritten).
     """
 
     def __init__(self, directory, config, fps: float, shape: tuple, dtype=np.uint8, *, sample=None,
-                 prefix: str = "video_", disk_free_mb=None, check_every_s: float = 1.0):
+                 prefix: str = "video_", disk_free_mb=None, check_every_s: float = 1.0,
+                 stall_frames: int | None = None):
         if not fps > 0:
             raise ValueError(f"fps: expected > 0, got {fps!r}")
         self.shape = _check_shape(shape)
@@ -354,6 +700,9 @@ class Recorder:
         self.fps = float(fps)
         self.prefix = prefix
         self.check_every_s = float(check_every_s)
+        if stall_frames is not None and stall_frames < 1:
+            raise ValueError(f"stall_frames: expected >= 1, got {stall_frames!r}")
+        self._stall_frames = stall_frames
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -369,6 +718,8 @@ class Recorder:
                  self.estimate_gb_per_hour, " (uncompressed upper bound)" if config.codec == "ffv1" and sample is None else "",
                  free / 1e3, hours)
         self.disk_free_mb = free
+        self.first_segment = next_segment_number(self.directory, prefix)
+        self._next_segment = self.first_segment
         self.segments: list[Path] = []
         self.written = 0
         self.bytes_closed = 0
@@ -516,20 +867,34 @@ class Recorder:
                         continue
                 self._write(frame)
         except Exception as exc:  # the writer failed: keep what was written, say so, count the rest
-            self._stop_for(f"writer failed: {type(exc).__name__}: {exc}")
+            if isinstance(exc, (_SegmentError, RecorderError)):
+                detail = str(exc)
+            else:
+                where = f"{self._segment.video_path}: " if self._segment is not None else ""
+                detail = f"{where}{type(exc).__name__}: {exc}"
+            at = f" at frame {frame.index}" if frame is not None else ""
+            self._stop_for(f"writer failed{at}: {detail}; recording stopped")
             if frame is not None:
                 self._count_dropped(frame, stopped=True)  # the frame it failed on
             self._drain()
         finally:
-            self._close_segment()
+            note = self._close_segment()
+            if note:  # a video found short only now, at the end
+                self._stopped.set()
+                self.error = f"{self.error}; {note}" if self.error else f"writer failed: {note}"
+                log.error("recorder %s: %s", self.directory, self.error)
 
     def _write(self, frame: CapturedFrame) -> None:
         seg = self._segment
         if seg is not None and self._rotate_due(seg, frame):
-            self._close_segment()
+            note = self._close_segment()
+            if note:
+                raise _SegmentError(note)
             seg = None
         if seg is None:
             seg = self._open_segment()
+        if seg.codec == "ffv1":
+            self._check_growing(seg)
         t0 = time.perf_counter_ns()
         self._write_frame(seg, frame)
         self.write_ms.append((time.perf_counter_ns() - t0) / 1e6)
@@ -540,12 +905,28 @@ class Recorder:
         self._t_start = self._t_start or now
         self._t_last = now
 
+    def _check_growing(self, seg: _Segment) -> None:
+        """Raise when the FFV1 file has not grown over the stall limit (see the module docstring)."""
+        held = seg.frames_since_growth()
+        if held < (self._stall_frames or 64):
+            return
+        if self._stall_frames is None:
+            self._stall_frames = ffv1_stall_frames(self.fps, self.shape, self.dtype)
+            log.debug("recorder %s: FFV1 stall limit %d frames", self.directory, self._stall_frames)
+        if held >= self._stall_frames:
+            raise _SegmentError(f"{seg.video_path}: the file has not grown over the last {held} frames "
+                                f"(FFmpeg reports no write errors: a full disk, a quota or an I/O error?)")
+
     def _open_segment(self) -> _Segment:
-        base = self.directory / f"{self.prefix}{len(self.segments):04d}"
+        base = self.directory / f"{self.prefix}{self._next_segment:04d}"
+        self._next_segment += 1
         try:
             seg = _Segment(base, self.config.codec, self.fps, self.shape, self.dtype)
+        except FileExistsError as exc:
+            raise RecorderError(f"{exc.filename}: already exists; the recorder never overwrites a recording "
+                                f"(is another one writing to {self.directory}?)") from None
         except OSError as exc:
-            raise RecorderError(f"{base}: cannot create the segment ({exc.strerror})") from None
+            raise RecorderError(f"{exc.filename or base}: cannot create the segment ({exc.strerror})") from None
         self._segment = seg
         self.segments.append(seg.video_path)
         return seg
@@ -564,21 +945,38 @@ class Recorder:
         size = seg.bytes if seg.codec == "raw" else seg.size_on_disk()
         return size >= self.config.rotate_mb * 1e6
 
-    def _close_segment(self) -> None:
+    def _close_segment(self) -> str:
+        """Close the segment (never raises). When its video turned out to lack frames that its CSV listed
+        (an FFV1 writer that stopped writing), their rows are gone, they move from ``written`` to dropped,
+        and the returned note says so, naming the file; else ""."""
         seg, self._segment = self._segment, None
-        if seg is not None:
-            seg.close()
-            self.bytes_closed += seg.size_on_disk()
+        if seg is None:
+            return ""
+        handed = seg.frames
+        lost = seg.close()
+        self.bytes_closed += seg.size_on_disk()
+        if seg.frames == handed:
+            return ""
+        self.written -= handed - seg.frames
+        for i in lost:
+            self._count_dropped_index(i, stopped=True)
+        return (f"{seg.video_path} holds {seg.frames} of the {handed} frames handed to its writer (it stopped writing "
+                f"without an error: a full disk?); the {handed - seg.frames} others are counted as dropped and "
+                f"their CSV rows removed")
 
     def _stop_for(self, reason: str) -> None:
-        self.error = reason
         self._stopped.set()
-        log.error("recorder %s: %s", self.directory, reason)
-        self._close_segment()
+        note = self._close_segment()
+        self.error = f"{reason}; {note}" if note else reason
+        log.error("recorder %s: %s", self.directory, self.error)
 
     def _count_dropped(self, frame: CapturedFrame, stopped: bool) -> None:
+        self._count_dropped_index(frame.index, stopped)
+
+    def _count_dropped_index(self, index: int, stopped: bool) -> None:
         with self._lock:
-            self._dropped.add(frame.index)
+            if not self._dropped.add(index):
+                return
             if stopped:
                 self._dropped_stopped += 1
             else:

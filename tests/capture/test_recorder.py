@@ -1,6 +1,7 @@
 """The recorder: bit-exact files with timestamps, rotation, drops counted exactly, disk checks, crashes."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -12,11 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import capture.recorder as recorder_module
 from capture.recorder import (
     CSV_HEADER,
     Recorder,
     RecorderError,
+    _Ranges,
     estimate_gb_per_hour,
+    mkv_frame_count,
+    mkv_is_complete,
+    next_segment_number,
     raw_header,
     raw_record_dtype,
     read_csv,
@@ -166,6 +172,288 @@ def test_a_writer_crash_leaves_what_was_written_readable(tmp_path, codec):
     assert "writer failed" in stats["error"] and "No space left" in stats["error"]
     assert stats["written"] == 3 and stats["dropped"] == 3 and stats["dropped_frames"] == [[3, 5]]
     assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+
+
+# ---------------------------------------------------------------------------------------------- restarts
+
+
+SUFFIX = {"ffv1": "mkv", "raw": "raw"}
+
+
+@pytest.mark.parametrize("codec", ["ffv1", "raw"])
+def test_a_second_recorder_in_the_folder_numbers_on_and_a_replay_sees_both_runs_in_order(tmp_path, codec):
+    """A restarted capture node (or a reused --record DIR): the first run's segments stay as they were,
+    the second run's follow them, and the file source replays both, in order, with their own rows."""
+    from capture.file_source import FileSource
+    from capture.source import EndOfStream
+
+    run1 = frames_for(12, fps=10.0, seed=1)  # rotated after 1 s: video_0000 (10 frames), video_0001 (2)
+    rec1 = Recorder(tmp_path, cfg(codec=codec, rotate_s=1.0), 10.0, (48, 64))
+    for f in run1:
+        assert rec1.submit(f)
+    assert rec1.close()["written"] == 12
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    run2 = frames_for(5, fps=10.0, seed=2, t0=2 * 10**12)  # the restarted camera counts from 0 again
+    rec2 = Recorder(tmp_path, cfg(codec=codec, rotate_s=1.0), 10.0, (48, 64))
+    for f in run2:
+        assert rec2.submit(f)
+    assert rec2.close()["written"] == 5
+    assert rec2.first_segment == 2 and rec2.segments == [tmp_path / f"video_0002.{SUFFIX[codec]}"]
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name in before} == before
+    assert_recording_exact(rec2, run2)
+    src = FileSource(str(tmp_path), realtime=False)
+    src.open()
+    got = []
+    try:
+        while True:
+            got.append(src.read())
+    except EndOfStream:
+        pass
+    finally:
+        src.close()
+    want = run1 + run2
+    assert [(f.index, f.trigger) for f in got] == [(f.index, f.trigger) for f in want]
+    for g, w in zip(got, want):
+        np.testing.assert_array_equal(g.pixels, w.pixels)
+
+
+@pytest.mark.parametrize(
+    "names, expect",
+    [
+        ([], 0),
+        (["video_0000.mkv", "video_0000.csv"], 1),
+        (["video_0002.mkv", "video_0007.csv", "video_12.raw", "other_0099.mkv", "video_x.mkv", "notes.txt"], 13),
+        (["video_0003.mkv.part"], 4),
+    ],
+)
+def test_next_segment_number_goes_past_every_file_of_a_segment_name(tmp_path, names, expect):
+    for n in names:
+        (tmp_path / n).write_bytes(b"")
+    assert next_segment_number(tmp_path, "video_") == expect
+
+
+@pytest.mark.parametrize("codec", ["ffv1", "raw"])
+@pytest.mark.parametrize("existing", ["video", "csv"])
+def test_a_segment_name_that_exists_is_refused_and_left_as_it_was(tmp_path, monkeypatch, codec, existing):
+    """Should the numbering ever pick a taken name (another recorder in the folder), the recorder refuses
+    with one line naming the file, and neither the file nor its partner is touched."""
+    taken = tmp_path / (f"video_0000.{SUFFIX[codec]}" if existing == "video" else "video_0000.csv")
+    taken.write_bytes(b"yesterday's recording")
+    monkeypatch.setattr(recorder_module, "next_segment_number", lambda directory, prefix: 0)
+    with pytest.raises(RecorderError, match=rf"^{taken}: already exists; the recorder never overwrites"):
+        Recorder(tmp_path, cfg(codec=codec), 100.0, (48, 64))
+    assert [p.name for p in tmp_path.iterdir()] == [taken.name]
+    assert taken.read_bytes() == b"yesterday's recording"
+
+
+# ---------------------------------------------------------------------------------------------- failing writes
+
+
+@pytest.fixture
+def thread_errors(monkeypatch):
+    """Exceptions that escape a thread (the writer must never die with a traceback)."""
+    seen = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: seen.append(args.exc_value))
+    return seen
+
+
+class FlakyFile:
+    """A file-like stand-in for one of the segment's files: its ``n``-th write (from 1) calls ``fail``;
+    every write takes at most ``chunk`` bytes (short writes), and ``close`` may raise."""
+
+    def __init__(self, f, fail_at=None, fail=None, chunk=None, close_error=None):
+        self.f, self.n, self.fail_at, self.fail, self.chunk, self.close_error = f, 0, fail_at, fail, chunk, close_error
+
+    def write(self, data):
+        self.n += 1
+        if self.n == self.fail_at:
+            return self.fail(self.f, data)
+        if self.chunk is not None:
+            data = memoryview(data).cast("B")[: self.chunk] if not isinstance(data, str) else data[: self.chunk]
+        return self.f.write(data)
+
+    def close(self):
+        self.f.close()
+        if self.close_error is not None:
+            raise self.close_error
+
+
+def enospc_after_half(f, data):
+    """What the kernel does on a disk that fills during a write: part of it lands, then ENOSPC."""
+    f.write(data[: len(data) // 2])
+    raise OSError(28, "No space left on device")
+
+
+def takes_nothing(f, data):
+    return 0
+
+
+class PatchedRecorder(Recorder):
+    """Wraps the segment's raw file and/or CSV in :class:`FlakyFile` before its first frame."""
+
+    video_kw = None
+    csv_kw = None
+
+    def _write_frame(self, seg, frame):
+        if self.video_kw is not None and not isinstance(seg.file, FlakyFile):
+            seg.file = FlakyFile(seg.file, **self.video_kw)
+        if self.csv_kw is not None and not isinstance(seg.csv, FlakyFile):
+            seg.csv = FlakyFile(seg.csv, **self.csv_kw)
+        super()._write_frame(seg, frame)
+
+
+def record_with(tmp_path, codec, n=6, video_kw=None, csv_kw=None, shape=(8, 8)):
+    rec_cls = type("R", (PatchedRecorder,), {"video_kw": video_kw, "csv_kw": csv_kw})
+    frames = frames_for(n, shape=shape)
+    rec = rec_cls(tmp_path, cfg(codec=codec), 100.0, shape)
+    for f in frames:
+        assert rec.submit(f)
+    return rec, frames, rec.close()
+
+
+def test_raw_short_writes_are_completed_so_records_stay_aligned(tmp_path, thread_errors):
+    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(chunk=7), csv_kw=dict(chunk=5))
+    assert (st["written"], st["dropped"], st["error"]) == (6, 0, "")
+    assert read_raw(rec.segments[0]).torn_bytes == 0
+    assert_recording_exact(rec, frames)
+    assert thread_errors == []
+
+
+def test_a_write_that_takes_no_byte_fails_the_recording_and_cuts_the_record_back(tmp_path, thread_errors):
+    # writes: prefix 0, pixels 0, prefix 1, pixels 1, prefix 2, pixels 2 (the 6th) takes nothing
+    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(fail_at=6, fail=takes_nothing))
+    video = rec.segments[0]
+    assert st["error"].startswith(f"writer failed at frame 2: {video}: a write took 0 of the 64 bytes left")
+    assert (st["written"], st["dropped_frames"]) == (2, [[2, 5]])
+    assert read_raw(video).torn_bytes == 0  # frame 2's prefix is cut off again
+    assert_recording_exact(rec, frames, expect_indices=[0, 1])
+    assert thread_errors == []
+
+
+@pytest.mark.parametrize("codec", ["ffv1", "raw"])
+def test_enospc_in_the_middle_of_a_csv_row(tmp_path, codec, thread_errors):
+    """The disk fills while frame 3's row is written: the half row is cut off, the video does not get
+    frame 3, it is counted as dropped, and the error names the CSV."""
+    rec, frames, st = record_with(tmp_path, codec, csv_kw=dict(fail_at=4, fail=enospc_after_half))
+    csv = rec.segments[0].with_suffix(".csv")
+    assert st["error"] == f"writer failed at frame 3: {csv}: No space left on device; recording stopped"
+    assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
+    text = csv.read_text()
+    assert text.endswith("\n") and text.count("\n") == 4
+    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert thread_errors == []
+
+
+def test_enospc_in_the_middle_of_a_raw_record_and_again_at_close(tmp_path, thread_errors):
+    """The disk fills inside frame 3's pixels, and closing the CSV fails as well (a full disk fails
+    flushes): the writer thread survives, frame 3 is counted, the torn record is cut off."""
+    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(fail_at=8, fail=enospc_after_half),
+                                  csv_kw=dict(close_error=OSError(28, "No space left on device")))
+    video = rec.segments[0]
+    assert st["error"] == f"writer failed at frame 3: {video}: No space left on device; recording stopped"
+    assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
+    assert read_raw(video).torn_bytes == 0
+    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert thread_errors == []
+
+
+class StoppingWriter:
+    """A cv2.VideoWriter whose output failed at frame ``fail_at`` as FFmpeg fails on a full disk: nothing
+    reaches the file after that, not even the trailer, and ``write`` reports nothing."""
+
+    def __init__(self, writer, path, fail_at):
+        self.writer, self.path, self.fail_at, self.n, self.size_at_failure = writer, path, fail_at, 0, None
+
+    def write(self, img):
+        if self.n == self.fail_at:
+            self.size_at_failure = self.path.stat().st_size
+        if self.size_at_failure is None:
+            self.writer.write(img)
+        self.n += 1
+
+    def release(self):
+        self.writer.release()
+        if self.size_at_failure is not None:
+            os.truncate(self.path, self.size_at_failure)
+
+
+@pytest.mark.parametrize("stall_frames", [30, 10**9])
+def test_an_ffv1_writer_that_stops_writing_is_a_failure_and_claims_no_frame_it_lacks(tmp_path, monkeypatch, thread_errors,
+                                                                                       stall_frames):
+    """FFmpeg's output fails at frame 40 of 100. With a stall limit of 30 frames (a healthy file of these
+    frames grows every 12) the recorder notices while writing and stops; with none, closing notices (the
+    file has no trailer). Either way written, dropped and the CSV match what the video holds."""
+    real = recorder_module._ffv1_writer
+    monkeypatch.setattr(recorder_module, "_ffv1_writer", lambda path, *a: StoppingWriter(real(path, *a), path, 40))
+    frames = frames_for(100, shape=(256, 256))  # noise: ~70 kB a frame
+    rec = Recorder(tmp_path, cfg(codec="ffv1", queue_frames=100), 100.0, (256, 256), stall_frames=stall_frames)
+    for f in frames:
+        assert rec.submit(f)
+    st = rec.close()
+    video = rec.segments[0]
+    n = sum(1 for _ in read_video(video))
+    assert 0 < n < 40 and mkv_frame_count(video) == n and not mkv_is_complete(video)
+    assert (st["written"], st["dropped"], st["dropped_frames"]) == (n, 100 - n, [[n, 99]])
+    assert f"{video} holds {n} of the " in st["error"] and "\n" not in st["error"]
+    assert_recording_exact(rec, frames, expect_indices=list(range(n)))
+    if stall_frames == 30:
+        m = re.match(rf"writer failed at frame (\d+): {video}: the file has not grown over the last 30 frames", st["error"])
+        assert m and 40 < int(m.group(1)) <= 70, st["error"]
+    else:
+        assert st["error"].startswith(f"writer failed: {video} holds {n} of the 100 frames handed to its writer")
+    assert thread_errors == []
+
+
+def test_flat_frames_do_not_trip_the_ffv1_stall_limit(tmp_path):
+    """Flat 256x256 frames (~120 bytes each): FFmpeg first writes to the file after ~2 000 of them,
+    well past the 64 frames at which the stall limit is worked out and applied."""
+    flat = np.full((256, 256), 9, np.uint8)
+    rec = Recorder(tmp_path, cfg(codec="ffv1", queue_frames=3000), 100.0, (256, 256))
+    for i in range(3000):
+        assert rec.submit(CapturedFrame(flat, i, 10**12 + i * 10**7, 10**12 + i * 10**7 + 1, -1))
+    st = rec.close(timeout_s=120)
+    assert (st["written"], st["dropped"], st["error"]) == (3000, 0, "")
+    video = rec.segments[0]
+    assert mkv_is_complete(video) and mkv_frame_count(video) == 3000 and len(read_csv(video.with_suffix(".csv"))) == 3000
+
+
+@pytest.mark.parametrize("keep", [0.0, 0.001, 0.2, 0.5, 0.93, 1.0])
+def test_mkv_frame_count_is_what_a_reader_decodes_from_a_torn_file(tmp_path, keep):
+    frames = frames_for(12, shape=(128, 128))
+    rec = Recorder(tmp_path / "rec", cfg(codec="ffv1"), 100.0, (128, 128))
+    for f in frames:
+        rec.submit(f)
+    rec.close()
+    data = rec.segments[0].read_bytes()
+    torn = tmp_path / "torn.mkv"
+    torn.write_bytes(data[: int(len(data) * keep)])
+    n = mkv_frame_count(torn)
+    assert n == (sum(1 for _ in read_video(torn)) if keep > 0.01 else 0)
+    assert mkv_is_complete(torn) == (keep == 1.0)
+    assert n == 12 if keep == 1.0 else n < 12
+
+
+def test_mkv_checks_on_files_that_are_not_matroska(tmp_path):
+    p = tmp_path / "x.mkv"
+    p.write_bytes(b"not a video at all")
+    assert (mkv_frame_count(p), mkv_is_complete(p)) == (0, False)
+    assert (mkv_frame_count(tmp_path / "missing.mkv"), mkv_is_complete(tmp_path / "missing.mkv")) == (0, False)
+
+
+@pytest.mark.parametrize(
+    "adds, ranges",
+    [
+        ([1, 2, 3, 7], [[1, 3], [7, 7]]),
+        ([5, 6, 1, 2, 4], [[1, 2], [4, 6]]),
+        ([5, 1, 3, 2, 4], [[1, 5]]),
+        ([3, 3, 1, 3, 1], [[1, 1], [3, 3]]),
+    ],
+)
+def test_dropped_ranges_stay_sorted_merged_and_count_each_index_once(adds, ranges):
+    r = _Ranges()
+    for i in adds:
+        r.add(i)
+    assert r.ranges == ranges and r.count == len(set(adds))
 
 
 def test_submit_checks_the_frame(tmp_path):
