@@ -7,6 +7,27 @@ values empty where the fish was not found. Points are in image coordinates (pixe
 
 A JSON sidecar (``poses.json`` beside ``poses.csv``) holds source, fps, frame size, N, bone lengths,
 version and, for synthetic clips, every generator parameter.
+
+What survives a failure:
+
+- A found row always has finite geometry. :class:`PosesWriter` writes a found pose with a NaN or an
+  infinite geometric value (head, tail, heading, length, area, midline, bones) as *not found*, keeping its
+  frame, time and confidence, logs a warning, and counts it in the sidecar's ``not_finite``
+  (``{"count": n, "first": [[frame, reason], ...]}``, the first 20); the CSV has no reason column. Rejecting
+  the pose instead would stop a whole ``vfish track`` run or a live recording at the first bad pose.
+  ``confidence`` and ``t_s`` are written as they are (``nan``/``inf`` read back the same).
+- A torn last row (the disk filled, or the writer was killed mid-row) is a final line without its
+  newline that does not parse: :func:`read_poses` drops it with a warning naming the file (a row cut
+  inside its last number still parses, and is read with that number shortened). A malformed row
+  anywhere else is a :class:`PosesError` naming the file, line and column.
+- The sidecar is replaced atomically (written beside it, then ``os.replace``), on open, every
+  ``sidecar_s`` seconds at a flush (so its ``frames`` stays near what is on disk after a kill) and on
+  close; its ``frames`` counts the rows flushed to the file. A failed rewrite keeps the previous sidecar.
+- The CSV is self-sufficient (N from its header, times in ``t_s``), so :func:`read_poses` reads it
+  without a sidecar, and with a sidecar that is not a JSON object (damaged from outside): it warns,
+  naming the sidecar, and returns an empty ``sidecar``, as when there is none.
+- A write that fails (ENOSPC, EDQUOT, EIO) raises :class:`PosesWriteError`, one line naming the file;
+  it is also an ``OSError`` with the original ``errno``.
 """
 
 from __future__ import annotations
@@ -14,7 +35,10 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
+import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,11 +47,27 @@ import numpy as np
 from rig.body import K_MIDLINE
 from rig.errors import VfishError
 
+log = logging.getLogger(__name__)
+
 SCALAR_COLUMNS = ["head_x", "head_y", "tail_x", "tail_y", "heading_rad", "length_px", "area_px"]
+NOT_FINITE_KEPT = 20  # frames listed in the sidecar's "not_finite"; the rest are counted
 
 
 class PosesError(VfishError, ValueError):
     """A Poses CSV or its sidecar is malformed; the message names the file, line and column."""
+
+
+class PosesWriteError(PosesError, OSError):
+    """Writing a Poses CSV or its sidecar failed (disk full, quota, I/O error); one line naming the file.
+
+    Also an ``OSError``, with the failed call's ``errno``, so callers that catch ``OSError`` still do.
+    """
+
+
+def _write_error(path, exc: OSError, doing: str = "cannot write") -> PosesWriteError:
+    err = PosesWriteError(f"{path}: {doing} ({exc.strerror or exc})")
+    err.errno = exc.errno
+    return err
 
 
 def columns(n_bones: int, k: int = K_MIDLINE) -> list[str]:
@@ -107,69 +147,201 @@ class Pose:
                    bones=np.asarray(h["bones"], float), length=float(h["length"]), area=float(h["area"]))
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return ""
-    v = float(v)
-    if not math.isfinite(v):
-        return ""
-    return f"{v:.4f}"
+def not_finite(pose: Pose, n_bones: int) -> str:
+    """What is not finite in a found pose's geometry, as ``column=value`` (the first 3); "" when all is.
+
+    Parameters
+    ----------
+    pose : Pose
+        A found pose (a lost one has no geometry: "").
+    n_bones : int
+        N of the file; the bones must have N values and the midline K = 21 points (ValueError otherwise).
+    """
+    return _row(0, 0.0, pose, n_bones)[1]
 
 
 def pose_row(frame: int, t_s: float, pose: Pose, n_bones: int) -> list[str]:
-    """One CSV row for a pose (strings, empty where not found)."""
+    """One CSV row for a pose (strings, empty where not found).
+
+    A found pose whose geometry is not all finite is written as not found (see :func:`not_finite`), so
+    every row this writes, :func:`read_poses` reads.
+    """
+    return _row(frame, t_s, pose, n_bones)[0]
+
+
+def _row(frame, t_s, pose: Pose, n_bones: int) -> tuple[list[str], str]:
+    """The row of :func:`pose_row` and the reason a found pose was written as not found ("" if it was not)."""
+    if isinstance(frame, float) and not frame.is_integer():
+        raise ValueError(f"frame: expected a whole number, got {frame!r}")
     row = [str(int(frame)), f"{float(t_s):.6f}", "1" if pose.found else "0", f"{float(pose.confidence):.4f}"]
+    lost = [""] * (len(SCALAR_COLUMNS) + 2 * K_MIDLINE + n_bones)
     if not pose.found:
-        return row + [""] * (len(SCALAR_COLUMNS) + 2 * K_MIDLINE + n_bones)
+        return row + lost, ""
     mid = np.asarray(pose.midline, dtype=float).reshape(K_MIDLINE, 2)
     bones = np.asarray(pose.bones, dtype=float).reshape(-1)
     if bones.size != n_bones:
         raise ValueError(f"pose has {bones.size} bones, the file has {n_bones}")
     scalars = [pose.head[0], pose.head[1], pose.tail[0], pose.tail[1], pose.heading, pose.length, pose.area]
-    return row + [_fmt(v) for v in scalars] + [_fmt(v) for v in mid[:, 0]] + [_fmt(v) for v in mid[:, 1]] + [
-        _fmt(v) for v in bones
-    ]
+    values = np.concatenate([np.asarray(scalars, dtype=float), mid[:, 0], mid[:, 1], bones])
+    finite = np.isfinite(values)
+    if finite.all():
+        return row + [f"{v:.4f}" for v in values.tolist()], ""
+    bad = np.flatnonzero(~finite)
+    cols = columns(n_bones)[4:]
+    what = ", ".join(f"{cols[j]}={values[j]}" for j in bad[:3]) + (f" and {bad.size - 3} more" if bad.size > 3 else "")
+    row[2] = "0"
+    return row + lost, f"not finite: {what}"
 
 
 class PosesWriter:
-    """Write a Poses CSV row by row (flushed per row, so a killed process leaves whole rows).
+    """Write a Poses CSV row by row, and its sidecar.
 
-    Use as a context manager; the sidecar is written on open and rewritten on close with ``frames``.
+    Use as a context manager. The file is flushed every ``flush_every`` rows (default every row, so a
+    killed process leaves whole rows and at most one torn one), and by :meth:`flush`. The sidecar is
+    replaced atomically on open, at a flush once ``sidecar_s`` seconds have passed since it was last
+    written, and on close; its ``frames`` is the number of rows flushed to the file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV (its folder is created).
+    n_bones : int
+        N, the number of ``bone_rad_`` columns.
+    sidecar : dict, optional
+        The sidecar's content (``n_bones`` and ``frames`` are added).
+    flush_every : int or None
+        Flush every this many rows; None: only by :meth:`flush` and :meth:`close`.
+    sidecar_s : float or None
+        Least seconds between two sidecar rewrites at a flush; None: only on open and close.
+
+    Raises
+    ------
+    PosesWriteError
+        From any method, when the CSV or the sidecar cannot be written; it names the file.
     """
 
-    def __init__(self, path, n_bones: int, sidecar: dict | None = None, flush_every: int = 1):
+    def __init__(self, path, n_bones: int, sidecar: dict | None = None, flush_every: int | None = 1,
+                 sidecar_s: float | None = 5.0):
         self.path = Path(path)
         self.n_bones = int(n_bones)
         self.sidecar = dict(sidecar or {})
         self.sidecar.setdefault("n_bones", self.n_bones)
         self.frames = 0
-        self._flush_every = max(1, int(flush_every))
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(columns(self.n_bones))
-        self._file.flush()
-        self._write_sidecar()
+        self.frames_flushed = 0
+        self.not_finite = {"count": 0, "first": []}
+        self._flush_every = None if flush_every is None else max(1, int(flush_every))
+        self._sidecar_s = None if sidecar_s is None else float(sidecar_s)
+        self._file = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "w", newline="")
+            self._csv = csv.writer(self._file)
+            self._csv.writerow(columns(self.n_bones))
+            self._file.flush()
+        except OSError as exc:
+            if self._file is not None:
+                _close_quietly(self._file)
+            raise _write_error(self.path, exc) from None
+        try:
+            self._write_sidecar()
+        except PosesWriteError:
+            _close_quietly(self._file)
+            raise
 
     def _write_sidecar(self):
-        sidecar_path(self.path).write_text(json.dumps({**self.sidecar, "frames": self.frames}, indent=2) + "\n")
+        """Replace the sidecar atomically: a temp file beside it, then ``os.replace``."""
+        content = {**self.sidecar, "frames": self.frames_flushed}
+        if self.not_finite["count"]:
+            content["not_finite"] = {"count": self.not_finite["count"], "first": list(self.not_finite["first"])}
+        target = sidecar_path(self.path)
+        tmp = target.with_name(target.name + ".tmp")
+        try:
+            with open(tmp, "w") as f:
+                f.write(json.dumps(content, indent=2) + "\n")
+            os.replace(tmp, target)
+        except OSError as exc:
+            try:
+                os.unlink(tmp)
+            except OSError:  # it may not have been created; the error that matters is raised below
+                pass
+            raise _write_error(target, exc, "cannot write the sidecar; the previous one is kept") from None
+        self._sidecar_t = time.monotonic()
 
     def write(self, frame: int, t_s: float, pose: Pose):
-        self._csv.writerow(pose_row(frame, t_s, pose, self.n_bones))
+        """Append one row (a found pose with non-finite geometry is written as not found, see the module)."""
+        row, reason = _row(frame, t_s, pose, self.n_bones)
+        if reason:
+            self._count_not_finite(int(frame), reason)
+        try:
+            self._csv.writerow(row)
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
         self.frames += 1
-        if self.frames % self._flush_every == 0:
+        if self._flush_every is not None and self.frames % self._flush_every == 0:
+            self.flush()
+
+    def _count_not_finite(self, frame: int, reason: str):
+        nf = self.not_finite
+        if nf["count"] == 0:
+            log.warning("%s: frame %d: a found pose written as not found (%s); any later ones are counted in "
+                        "the sidecar's not_finite", self.path, frame, reason)
+        nf["count"] += 1
+        if len(nf["first"]) < NOT_FINITE_KEPT:
+            nf["first"].append([frame, reason])
+
+    def flush(self):
+        """Flush the rows to the file, and rewrite the sidecar if ``sidecar_s`` has passed since the last."""
+        if self._file.closed:
+            return
+        try:
             self._file.flush()
+        except OSError as exc:
+            raise _write_error(self.path, exc) from None
+        self.frames_flushed = self.frames
+        if self._sidecar_s is not None and time.monotonic() - self._sidecar_t >= self._sidecar_s:
+            self._write_sidecar()
 
     def close(self):
-        if not self._file.closed:
-            self._file.close()
+        """Flush and close the CSV, then rewrite the sidecar; both are tried, and their failures reported together."""
+        if self._file.closed:
+            return
+        failures = []
+        try:
+            self._file.flush()
+            self.frames_flushed = self.frames
+        except OSError as exc:
+            failures.append(_write_error(self.path, exc))
+        _close_quietly(self._file)
+        try:
             self._write_sidecar()
+        except PosesWriteError as exc:
+            failures.append(exc)
+        if len(failures) == 1:
+            raise failures[0]
+        if failures:
+            err = PosesWriteError("; ".join(map(str, failures)))
+            err.errno = failures[0].errno
+            raise err
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+            return
+        try:
+            self.close()
+        except PosesWriteError as err:  # the body's exception goes on; this one is said, not lost
+            log.warning("%s", err)
+
+
+def _close_quietly(f) -> None:
+    """Close a file whose last flush may fail (what is still buffered is then lost; the file is closed)."""
+    try:
+        f.close()
+    except OSError:
+        pass
 
 
 @dataclass
@@ -228,6 +400,11 @@ class PoseTable:
 def read_poses(path) -> PoseTable:
     """Read a Poses CSV (and its sidecar, when present).
 
+    A torn last row (a final line without its newline that does not parse: the writer was killed or
+    the disk filled mid-row) is dropped with a warning naming the file. A sidecar that is not a JSON
+    object is ignored with a warning (the CSV alone has N and the times); ``sidecar`` is then ``{}``,
+    as when there is no sidecar.
+
     Raises
     ------
     PosesError
@@ -243,7 +420,8 @@ def read_poses(path) -> PoseTable:
         raise PosesError(f"{path}: not a text CSV file") from None
     except OSError as exc:
         raise PosesError(f"{path}: cannot read ({exc.strerror})") from None
-    reader = csv.reader(io.StringIO(text))
+    body, tail = _split_torn(text)
+    reader = csv.reader(io.StringIO(body if body else tail))
     try:
         header = next(reader)
     except StopIteration:
@@ -261,42 +439,22 @@ def read_poses(path) -> PoseTable:
     if n_bones < 1:
         raise PosesError(f"{path}: line 1: no bone_rad_ columns")
     rows = []
+    lineno = 1
     try:
         for lineno, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(expected):
-                raise PosesError(f"{path}: line {lineno}: expected {len(expected)} values, got {len(row)}")
-            values = np.full(len(expected), np.nan)
-            for j, cell in enumerate(row):
-                if cell == "":
-                    if j < 4:
-                        raise PosesError(f"{path}: line {lineno}: column {expected[j]} is empty")
-                    continue
-                try:
-                    values[j] = float(cell)
-                except ValueError:
-                    raise PosesError(f"{path}: line {lineno}: column {expected[j]}: not a number: {cell[:30]!r}") from None
-            if values[2] not in (0.0, 1.0):
-                raise PosesError(f"{path}: line {lineno}: column found: expected 0 or 1")
-            if values[2] == 1.0 and np.isnan(values[4:]).any():
-                col = expected[4 + int(np.argmax(np.isnan(values[4:])))]
-                raise PosesError(f"{path}: line {lineno}: column {col} is empty in a found row")
-            rows.append(values)
+            if row:
+                rows.append(_parse_row(path, lineno, row, expected))
     except csv.Error as exc:
-        raise PosesError(f"{path}: {exc}") from None
-    arr = np.array(rows, dtype=float).reshape(-1, len(expected))
-    if not np.all(np.isfinite(arr[:, 0])) or np.any(arr[:, 0] != np.round(arr[:, 0])):
-        raise PosesError(f"{path}: column frame: expected whole numbers")
-    sidecar = {}
-    sp = sidecar_path(path)
-    if sp.exists():
+        raise PosesError(f"{path}: line {lineno}: {exc}") from None
+    if body and tail:
+        lineno = body.count("\n") + 1 if body.endswith("\n") else body.count("\r") + 1
         try:
-            sidecar = json.loads(sp.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise PosesError(f"{sp}: not valid JSON ({exc})") from None
-        if not isinstance(sidecar, dict):
-            raise PosesError(f"{sp}: expected a JSON object")
+            rows.append(_parse_row(path, lineno, next(csv.reader([tail])), expected))
+        except (PosesError, csv.Error, StopIteration) as exc:
+            why = str(exc).removeprefix(f"{path}: line {lineno}: ") or "no values"
+            log.warning("%s: line %d: dropped a torn last row (no newline, %s)", path, lineno, why)
+    arr = np.array(rows, dtype=float).reshape(-1, len(expected))
+    sidecar = _read_sidecar(sidecar_path(path), path)
     k = K_MIDLINE
     c0 = 4 + len(SCALAR_COLUMNS)
     return PoseTable(
@@ -313,3 +471,58 @@ def read_poses(path) -> PoseTable:
         bones=arr[:, c0 + 2 * k :],
         sidecar=sidecar,
     )
+
+
+def _split_torn(text: str) -> tuple[str, str]:
+    """Split a CSV's text into its whole lines and a last line without its newline ("" when there is none)."""
+    if text.endswith(("\n", "\r")):
+        return text, ""
+    cut = max(text.rfind("\n"), text.rfind("\r")) + 1
+    return text[:cut], text[cut:]
+
+
+def _parse_row(path: Path, lineno: int, row: list[str], expected: list[str]) -> np.ndarray:
+    """One data row's values (NaN where empty); PosesError naming the file, line and column when malformed."""
+    if len(row) != len(expected):
+        raise PosesError(f"{path}: line {lineno}: expected {len(expected)} values, got {len(row)}")
+    values = np.full(len(expected), np.nan)
+    for j, cell in enumerate(row):
+        if cell == "":
+            if j < 4:
+                raise PosesError(f"{path}: line {lineno}: column {expected[j]} is empty")
+            continue
+        try:
+            values[j] = float(cell)
+        except ValueError:
+            raise PosesError(f"{path}: line {lineno}: column {expected[j]}: not a number: {cell[:30]!r}") from None
+    if not (math.isfinite(values[0]) and values[0] == round(values[0])):
+        raise PosesError(f"{path}: line {lineno}: column frame: expected a whole number, got {row[0][:30]!r}")
+    if values[2] not in (0.0, 1.0):
+        raise PosesError(f"{path}: line {lineno}: column found: expected 0 or 1")
+    if values[2] == 1.0 and not np.isfinite(values[4:]).all():
+        j = 4 + int(np.argmax(~np.isfinite(values[4:])))
+        what = "is empty" if row[j] == "" else f"is not finite ({row[j][:30]!r})"
+        raise PosesError(f"{path}: line {lineno}: column {expected[j]} {what} in a found row")
+    return values
+
+
+def _read_sidecar(sp: Path, csv_path: Path) -> dict:
+    """The sidecar as a dict: {} when there is none, or (with a warning) when it is not a JSON object."""
+    try:
+        text = sp.read_text()
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError) as exc:
+        why = f"cannot read ({exc.strerror})" if isinstance(exc, OSError) else "not text"
+    else:
+        try:
+            sidecar = json.loads(text)
+        except json.JSONDecodeError as exc:
+            why = f"not valid JSON ({exc})"
+        else:
+            if isinstance(sidecar, dict):
+                return sidecar
+            why = "not a JSON object"
+    log.warning("%s: %s; ignored, %s is read without it (N from its header; fps, source and bone lengths "
+                "unknown: rewrite the sidecar to have them)", sp, why, csv_path.name)
+    return {}

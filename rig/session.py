@@ -13,7 +13,17 @@
 - ``stats.jsonl`` — every node's stats messages; ``latency.json`` — the latency histogram and figures;
 - ``summary.json`` — counts and figures at the end; and, when recording is on, the video.
 
-Every CSV is flushed as it goes, so a killed run leaves whole rows.
+Every stream (the CSVs and ``stats.jsonl``) is flushed to the kernel as each message is recorded, so a
+killed run (SIGKILL, OOM: not a power cut, nothing is fsynced) leaves every row, at most the last one
+torn (:func:`rig.poses.read_poses` drops it). Measured on the 2-core development machine (ext4), a
+rig-second of 549 messages (200 poses, 200 stimuli, 144 shown, 5 stats) costs 7.3-8.3 ms of CPU to
+record, of which flushing per message is 0.4-1.0 ms (0.1 % of a core) more than flushing every 0.5 s;
+``flush_s`` > 0 buys that back for a slow filesystem, losing at most that much of the streams on a kill.
+``poses.json`` (its ``frames``: the rows flushed) is rewritten atomically every ``sidecar_s`` (5 s), so
+after a kill it is at most that far behind. Logs are line-buffered.
+
+A file that cannot be written (disk full, quota, I/O error) is a :class:`SessionError`, one line naming
+it; the other files go on.
 """
 
 from __future__ import annotations
@@ -21,10 +31,33 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import json
+import os
+import time
 from pathlib import Path
 
 from rig import version
-from rig.poses import Pose, PosesWriter
+from rig.errors import VfishError
+from rig.poses import Pose, PosesError, PosesWriter
+
+FLUSH_S = 0.0  # every message: measured cheap (module docstring)
+SIDECAR_S = 5.0
+
+
+class SessionError(VfishError, OSError):
+    """A session file cannot be written or closed (disk full, quota, I/O error); one line naming the file(s).
+
+    Also an ``OSError`` with the failed call's ``errno``.
+    """
+
+
+def _session_error(message: str, errno: int | None) -> SessionError:
+    err = SessionError(message)
+    err.errno = errno
+    return err
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
 
 
 def new_session_dir(base: str | Path = "sessions", name: str | None = None) -> Path:
@@ -45,22 +78,81 @@ def stimulus_columns(n_bones: int) -> list[str]:
     ]
 
 
-class _CsvStream:
-    def __init__(self, path: Path, header: list[str]):
-        self.file = open(path, "w", newline="")
-        self.writer = csv.writer(self.file)
-        self.writer.writerow(header)
+def write_atomic(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text`` atomically (a temp file beside it, then ``os.replace``).
+
+    Raises
+    ------
+    SessionError
+        Naming the file; the previous content, if any, is kept.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:  # it may not have been created; the error that matters is raised below
+            pass
+        raise _session_error(f"{path}: cannot write ({_why(exc)})", exc.errno) from None
+
+
+class _Stream:
+    """An append-only text file of the record: CSV rows or lines. Writes are buffered; :meth:`flush` flushes.
+
+    The first failed write closes the file and raises :class:`SessionError` naming it; every later
+    write raises the same error (the file's end is then whatever reached the disk).
+    """
+
+    def __init__(self, path: Path, header: list[str] | None = None):
+        self.path = Path(path)
         self.rows = 0
+        self.error: SessionError | None = None
+        try:
+            self.file = open(self.path, "w", newline="")
+        except OSError as exc:
+            raise _session_error(f"{self.path}: cannot create ({_why(exc)})", exc.errno) from None
+        self.writer = csv.writer(self.file)
+        if header is not None:
+            self._do(self.writer.writerow, header)
+            self._do(self.file.flush)
 
-    def write(self, row):
-        self.writer.writerow(row)
+    def _do(self, fn, *args):
+        if self.error is not None:
+            raise self.error
+        try:
+            fn(*args)
+        except OSError as exc:
+            self.error = _session_error(f"{self.path}: cannot write ({_why(exc)})", exc.errno)
+            try:
+                self.file.close()  # what is still buffered is lost; the file is closed all the same
+            except OSError:
+                pass
+            raise self.error from None
+
+    def write(self, row) -> None:
+        """Append one CSV row."""
+        self._do(self.writer.writerow, row)
         self.rows += 1
-        if self.rows % 50 == 0:
-            self.file.flush()
 
-    def close(self):
+    def write_line(self, line: str) -> None:
+        """Append one line (``line`` without its newline)."""
+        self._do(self.file.write, line + "\n")
+        self.rows += 1
+
+    def flush(self) -> None:
         if not self.file.closed:
-            self.file.close()
+            self._do(self.file.flush)
+
+    def close(self) -> None:
+        """Flush and close; raises the stream's SessionError if it failed now or before."""
+        if not self.file.closed:
+            self._do(self.file.close)
+        if self.error is not None:
+            raise self.error
 
 
 class SessionRecord:
@@ -72,61 +164,105 @@ class SessionRecord:
         The session folder (created).
     config : rig.config.Config
         The effective config (written as ``config.toml``).
+    flush_s : float
+        0 (default): each message is flushed as it is recorded. > 0: every stream is flushed by the first
+        :meth:`add` at least this many seconds after the last flush (and by :meth:`flush` and :meth:`close`);
+        the launcher adds every message, stats included (1 Hz per node), so nothing waits much longer.
+    sidecar_s : float
+        ``poses.json`` is rewritten (atomically, with the rows flushed so far as ``frames``) at a flush at
+        least this many seconds after the last rewrite.
+
+    Raises
+    ------
+    SessionError
+        From any method, when a file cannot be written; one line naming it (all of them from
+        :meth:`close`). A stream that failed stays failed (its messages raise the same error); the
+        others go on.
     """
 
-    def __init__(self, path: Path, config):
+    def __init__(self, path: Path, config, flush_s: float = FLUSH_S, sidecar_s: float = SIDECAR_S):
         self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / "logs").mkdir(exist_ok=True)
         self.config = config
         self.n_bones = config.fish.n_bones
-        (self.path / "config.toml").write_text(config.to_toml())
-        (self.path / "version.txt").write_text(version.describe() + "\n")
+        self.flush_s = float(flush_s)
+        self.sidecar_s = float(sidecar_s)
         self.t0_ns = None
         self._poses = None
-        self._stimulus = _CsvStream(self.path / "stimulus.csv", stimulus_columns(self.n_bones))
-        self._shown = _CsvStream(self.path / "shown.csv", ["t_shown_ns", "frame", "stimulus_seq", "refresh", "missed"])
-        self._control = _CsvStream(self.path / "control.csv", ["t_ns", "command", "args"])
-        self._stats = open(self.path / "stats.jsonl", "w")
+        self._poses_error: SessionError | None = None
         self._logs: dict = {}
+        self._streams: dict = {}
         self.counts = {"pose": 0, "stimulus": 0, "shown": 0, "control": 0, "stats": 0}
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            (self.path / "logs").mkdir(exist_ok=True)
+        except OSError as exc:
+            raise _session_error(f"{self.path}: cannot create the session folder ({_why(exc)})", exc.errno) from None
+        try:
+            write_atomic(self.path / "config.toml", config.to_toml())
+            write_atomic(self.path / "version.txt", version.describe() + "\n")
+            self._stimulus = self._open("stimulus.csv", stimulus_columns(self.n_bones))
+            self._shown = self._open("shown.csv", ["t_shown_ns", "frame", "stimulus_seq", "refresh", "missed"])
+            self._control = self._open("control.csv", ["t_ns", "command", "args"])
+            self._stats = self._open("stats.jsonl", None)
+        except SessionError:
+            for stream in self._streams.values():
+                try:
+                    stream.close()
+                except SessionError:  # the first failure, raised below, is the one to report
+                    pass
+            raise
+        self._flushed_t = time.monotonic()
+
+    def _open(self, name: str, header) -> _Stream:
+        stream = self._streams[name] = _Stream(self.path / name, header)
+        return stream
 
     def write_calibration(self, calibration: dict) -> None:
-        (self.path / "calibration.json").write_text(json.dumps(calibration, indent=2) + "\n")
+        write_atomic(self.path / "calibration.json", json.dumps(calibration, indent=2) + "\n")
 
     def log_line(self, node: str, line: str) -> None:
-        f = self._logs.get(node)
-        if f is None:
-            f = self._logs[node] = open(self.path / "logs" / f"{node}.log", "a", buffering=1)
-        f.write(line.rstrip("\n") + "\n")
+        path = self.path / "logs" / f"{node}.log"
+        try:
+            f = self._logs.get(node)
+            if f is None:
+                f = self._logs[node] = open(path, "a", buffering=1)
+            f.write(line.rstrip("\n") + "\n")
+        except OSError as exc:
+            raise _session_error(f"{path}: cannot write ({_why(exc)})", exc.errno) from None
 
     def add(self, msg) -> None:
         """Record one message of the pose, stimulus, shown, control or stats topics."""
         kind, h = msg.kind, msg.header
         if kind == "pose":
             self._add_pose(h)
+            stream = None
         elif kind == "stimulus":
             bends = list(h["bends"])[: max(0, self.n_bones - 1)]
             bends += [""] * (max(0, self.n_bones - 1) - len(bends))
-            self._stimulus.write([h["t_show"], h["frame"], h["x_mm"], h["y_mm"], h["depth_mm"], h["heading"], h["behaviour"], *bends])
+            stream = self._stimulus
+            stream.write([h["t_show"], h["frame"], h["x_mm"], h["y_mm"], h["depth_mm"], h["heading"], h["behaviour"], *bends])
         elif kind == "shown":
-            self._shown.write([h["t"].get("shown", ""), h["frame"], h["stimulus_seq"], h["refresh"], h["missed"]])
+            stream = self._shown
+            stream.write([h["t"].get("shown", ""), h["frame"], h["stimulus_seq"], h["refresh"], h["missed"]])
         elif kind == "control":
-            self._control.write([h["t"].get("sent", ""), h["command"], json.dumps(h.get("args", {}))])
-            self._control.file.flush()
+            stream = self._control
+            stream.write([h["t"].get("sent", ""), h["command"], json.dumps(h.get("args", {}))])
+            stream.flush()
         elif kind == "stats":
-            self._stats.write(json.dumps({"topic": msg.topic, **{k: v for k, v in h.items() if k not in ("v",)}}) + "\n")
+            stream = self._stats
+            stream.write_line(json.dumps({"topic": msg.topic, **{k: v for k, v in h.items() if k not in ("v",)}}))
         else:
             return
         self.counts[kind] += 1
+        if self.flush_s <= 0:
+            if stream is not None:  # a pose is flushed by its writer (flush_every=1)
+                stream.flush()
+        elif time.monotonic() - self._flushed_t >= self.flush_s:
+            self.flush()
 
     def _add_pose(self, h) -> None:
-        if self._poses is None:
-            self._poses = PosesWriter(
-                self.path / "poses.csv", self.n_bones, flush_every=50,
-                sidecar={"source": "live", "n_bones": self.n_bones, "bone_fractions": self.config.fish.fractions.tolist(),
-                         "fps": self.config.capture.fps, "version": version.describe()},
-            )
+        if self._poses_error is not None:
+            raise self._poses_error
         t = h["t"]
         if self.t0_ns is None:
             self.t0_ns = t.get("exposure", 0)
@@ -134,16 +270,92 @@ class SessionRecord:
         pose = Pose.from_fields(h)
         if pose.found and (len(pose.bones) != self.n_bones or len(pose.midline) != 21):
             pose = Pose.lost("pose does not match the [fish] bone chain", pose.confidence)
-        self._poses.write(h["frame"], t_s, pose)
+        self._poses_do(self._write_pose, h["frame"], t_s, pose)
+
+    def _write_pose(self, frame, t_s, pose) -> None:
+        if self._poses is None:
+            self._poses = PosesWriter(
+                self.path / "poses.csv", self.n_bones, flush_every=1 if self.flush_s <= 0 else None, sidecar_s=self.sidecar_s,
+                sidecar={"source": "live", "n_bones": self.n_bones, "bone_fractions": self.config.fish.fractions.tolist(),
+                         "fps": self.config.capture.fps, "version": version.describe()},
+            )
+        self._poses.write(frame, t_s, pose)
+
+    def _poses_do(self, fn, *args) -> None:
+        """Run a PosesWriter call; its failure (a PosesWriteError) becomes this record's SessionError."""
+        if self._poses_error is not None:
+            raise self._poses_error
+        try:
+            fn(*args)
+        except PosesError as exc:
+            if not isinstance(exc, OSError):
+                raise
+            self._poses_error = _session_error(str(exc), exc.errno)
+            if self._poses is not None:
+                try:
+                    self._poses.close()
+                except PosesError:
+                    pass
+            raise self._poses_error from None
+
+    def flush(self) -> None:
+        """Flush every stream (and rewrite ``poses.json`` if ``sidecar_s`` has passed); each is tried.
+
+        Raises
+        ------
+        SessionError
+            Naming every file that failed now.
+        """
+        self._flushed_t = time.monotonic()
+        failures = []
+        for stream in self._streams.values():
+            if stream.error is None:
+                try:
+                    stream.flush()
+                except SessionError as exc:
+                    failures.append(exc)
+        if self._poses is not None and self._poses_error is None:
+            try:
+                self._poses_do(self._poses.flush)
+            except SessionError as exc:
+                failures.append(exc)
+        _raise_all(failures, f"{self.path}: cannot flush")
 
     def write_json(self, name: str, content: dict) -> None:
-        (self.path / name).write_text(json.dumps(content, indent=2) + "\n")
+        write_atomic(self.path / name, json.dumps(content, indent=2) + "\n")
 
     def close(self) -> None:
-        if self._poses is not None:
-            self._poses.close()
-        for stream in (self._stimulus, self._shown, self._control):
-            stream.close()
-        self._stats.close()
-        for f in self._logs.values():
-            f.close()
+        """Close every file, each in its own try.
+
+        Raises
+        ------
+        SessionError
+            One line naming every file that failed, now or earlier in the run.
+        """
+        failures = []
+        if self._poses_error is not None:
+            failures.append(self._poses_error)
+        elif self._poses is not None:
+            try:
+                self._poses_do(self._poses.close)
+            except SessionError as exc:
+                failures.append(exc)
+        for stream in self._streams.values():
+            try:
+                stream.close()
+            except SessionError as exc:
+                failures.append(exc)
+        for node, f in self._logs.items():
+            try:
+                f.close()
+            except OSError as exc:
+                failures.append(_session_error(f"{self.path / 'logs' / (node + '.log')}: cannot write ({_why(exc)})", exc.errno))
+        _raise_all(failures, f"{self.path}: the session is incomplete")
+
+
+def _raise_all(failures: list, what: str) -> None:
+    """Raise the one failure, or one SessionError naming them all."""
+    if len(failures) == 1:
+        raise failures[0]
+    if failures:
+        raise _session_error(f"{what}: {len(failures)} files failed: " + "; ".join(map(str, failures)), failures[0].errno)

@@ -15,7 +15,7 @@ from capture.file_source import FileSource, read_timestamps
 from capture.source import SourceError
 from rig.config import ConfigError, load_config
 from rig.errors import VfishError
-from rig.poses import Pose, PosesError, PosesWriter, read_poses
+from rig.poses import Pose, PosesError, PosesWriter, columns, read_poses
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
@@ -74,14 +74,28 @@ def test_poses_csv_corrupted_bytes(tmp_path, at, junk):
 @FUZZ
 @given(st.integers(0, 2000))
 def test_poses_csv_truncated(tmp_path, at):
+    """A Poses CSV cut anywhere (a killed writer, a full disk) reads back every whole row, exactly; the torn
+    last row is dropped unless it has all its values (cut inside its last number). A cut inside the header
+    leaves no rows: a PosesError, or no rows."""
     good = _poses_csv(tmp_path)
+    full = read_poses(tmp_path / "good.csv")
+    cut = good[: at % len(good)]
     p = tmp_path / "poses.csv"
-    p.write_bytes(good[: at % len(good)])
-    try:
-        t = read_poses(p)
-        assert len(t) <= 4
-    except PosesError:
-        pass
+    p.write_bytes(cut)
+    if len(cut) < good.index(b"\r\n"):  # a header cut after bone_rad_01 is the header of a 2-bone file
+        try:
+            assert len(read_poses(p)) == 0
+        except PosesError as exc:
+            assert "poses.csv: empty file" in str(exc) or "poses.csv: line 1: " in str(exc)
+        return
+    t = read_poses(p)
+    whole = max(0, cut.count(b"\r\n") + cut.endswith(b"\r") - 1)
+    tail = b"" if cut.endswith((b"\r", b"\n")) or b"\n" not in cut else cut[cut.rfind(b"\n") + 1:]
+    row = good[len(cut) - len(tail):].split(b"\r\n")[0]  # the row the tail was cut from
+    has_all = tail.count(b",") == len(columns(3)) - 1 and (not tail.endswith(b",") or row.endswith(b","))
+    assert len(t) == whole + has_all
+    for name in ("frame", "t_s", "found", "confidence", "head", "midline", "bones"):
+        np.testing.assert_array_equal(getattr(t, name)[:whole], getattr(full, name)[:whole])
 
 
 def _motion_strategy():

@@ -1,11 +1,14 @@
-"""Poses CSV: write, read back, and clear errors for malformed files."""
+"""Poses CSV: write, read back, and clear errors for malformed files; torn rows, full disks, non-finite poses."""
 
+import errno
 import json
+import logging
 
 import numpy as np
 import pytest
 
-from rig.poses import Pose, PosesError, PosesWriter, columns, read_poses, sidecar_path
+from rig.poses import Pose, PosesError, PosesWriteError, PosesWriter, columns, read_poses, sidecar_path
+from tests.rig.diskfull import fail_writes
 
 
 def a_pose(n=8, shift=0.0):
@@ -69,13 +72,205 @@ def test_errors_name_line_and_column(tmp_path):
         read_poses(tmp_path / "missing.csv")
 
 
-def test_bad_sidecar(tmp_path):
+@pytest.mark.parametrize("content", ["{not json", json.dumps([1, 2]), '{"fps": 50.0, "n_bo'])
+def test_a_bad_sidecar_is_ignored_with_a_warning_naming_it(tmp_path, caplog, content):
+    """The CSV has N in its header and the times in t_s: a damaged sidecar costs its metadata, not the poses."""
     p = tmp_path / "poses.csv"
     with PosesWriter(p, 2) as w:
         w.write(0, 0.0, a_pose(2))
-    sidecar_path(p).write_text("{not json")
-    with pytest.raises(PosesError, match="poses.json: not valid JSON"):
+        w.write(1, 0.02, Pose.lost("gone"))
+    sidecar_path(p).write_text(content)
+    with caplog.at_level(logging.WARNING, logger="rig.poses"):
+        t = read_poses(p)
+    assert len(t) == 2 and t.n_bones == 2 and t.sidecar == {}
+    assert f"{sidecar_path(p)}: not " in caplog.text and "ignored" in caplog.text
+
+
+def _three_rows(tmp_path, n=2):
+    """A Poses CSV of frames 0 (found), 1 (lost), 2 (found): its bytes and its lines."""
+    p = tmp_path / "good.csv"
+    with PosesWriter(p, n) as w:
+        w.write(0, 0.0, a_pose(n))
+        w.write(1, 0.02, Pose.lost("gone"))
+        w.write(2, 0.04, a_pose(n, shift=1.5))
+    data = p.read_bytes()
+    return data, data.split(b"\r\n")
+
+
+@pytest.mark.parametrize("keep, why", [
+    (-7, "expected 55 values, got 54"),             # cut just before the last cell's comma
+    (-6, "column bone_rad_01 is empty in a found row"),  # cut just after it
+    (16, "expected 55 values, got 4"),              # cut inside confidence
+    (1, "expected 55 values, got 1"),               # only the frame's first digit
+])
+def test_a_torn_last_row_is_dropped_with_a_warning(tmp_path, caplog, keep, why):
+    _, lines = _three_rows(tmp_path)
+    p = tmp_path / "poses.csv"
+    p.write_bytes(b"\r\n".join(lines[:3]) + b"\r\n" + lines[3][:keep])
+    with caplog.at_level(logging.WARNING, logger="rig.poses"):
+        t = read_poses(p)
+    assert list(t.frame) == [0, 1] and list(t.found) == [True, False]
+    assert t.midline[0, 20, 0] == pytest.approx(100.0)
+    assert f"{p}: line 4: dropped a torn last row (no newline, {why})" in caplog.text
+
+
+def test_a_torn_last_row_cut_inside_its_last_number_still_parses(tmp_path):
+    """The one cut that cannot be told from a whole row: "0.0000" cut to "0.000" reads as that number."""
+    _, lines = _three_rows(tmp_path)
+    p = tmp_path / "poses.csv"
+    p.write_bytes(b"\r\n".join(lines[:3]) + b"\r\n" + lines[3][:-1])
+    t = read_poses(p)
+    assert list(t.frame) == [0, 1, 2] and t.bones[2, 1] == 0.0
+
+
+def test_a_last_row_without_its_newline_that_parses_is_kept(tmp_path, caplog):
+    data, _ = _three_rows(tmp_path)
+    for end in (b"", b"\r"):  # no newline at all, or cut between the \r and the \n
+        p = tmp_path / "poses.csv"
+        p.write_bytes(data[:-2] + end)
+        t = read_poses(p)
+        assert list(t.frame) == [0, 1, 2] and t.midline[2, 0, 0] == pytest.approx(1.5)
+    assert "torn" not in caplog.text
+
+
+def test_a_malformed_row_before_the_last_is_still_an_error(tmp_path):
+    data, lines = _three_rows(tmp_path)
+    bad = lines[2].replace(b"0.020000", b"0.02x000")
+    p = tmp_path / "poses.csv"
+    p.write_bytes(b"\r\n".join([lines[0], lines[1], bad, lines[3][:30]]))  # and a torn last row
+    with pytest.raises(PosesError, match=r"poses.csv: line 3: column t_s: not a number: '0.02x000'$"):
         read_poses(p)
-    sidecar_path(p).write_text(json.dumps([1, 2]))
-    with pytest.raises(PosesError, match="expected a JSON object"):
+    bad = lines[1].split(b",")
+    bad[0] = b"0.5"
+    p.write_bytes(b"\r\n".join([lines[0], b",".join(bad), lines[2], lines[3]]) + b"\r\n")
+    with pytest.raises(PosesError, match=r"line 2: column frame: expected a whole number, got '0.5'"):
         read_poses(p)
+
+
+def test_a_literal_inf_in_a_found_row_is_named(tmp_path):
+    data, lines = _three_rows(tmp_path)
+    cells = lines[1].split(b",")
+    cells[8] = b"inf"
+    p = tmp_path / "poses.csv"
+    p.write_bytes(b"\r\n".join([lines[0], b",".join(cells), lines[2]]) + b"\r\n")
+    with pytest.raises(PosesError, match=r"line 2: column heading_rad is not finite \('inf'\) in a found row"):
+        read_poses(p)
+
+
+GEOMETRY = {  # field -> how to spoil it, and the column it names
+    "head": (lambda p, v: p.head.__setitem__(1, v), "head_y"),
+    "tail": (lambda p, v: p.tail.__setitem__(0, v), "tail_x"),
+    "heading": (lambda p, v: setattr(p, "heading", v), "heading_rad"),
+    "length": (lambda p, v: setattr(p, "length", v), "length_px"),
+    "area": (lambda p, v: setattr(p, "area", v), "area_px"),
+    "midline_x": (lambda p, v: p.midline.__setitem__((20, 0), v), "mid_x_20"),
+    "midline_y": (lambda p, v: p.midline.__setitem__((0, 1), v), "mid_y_00"),
+    "bones": (lambda p, v: p.bones.__setitem__(1, v), "bone_rad_01"),
+}
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("field", sorted(GEOMETRY))
+def test_a_found_pose_with_non_finite_geometry_is_written_as_not_found(tmp_path, caplog, field, value):
+    """Writer and reader agree: the row is kept, not found, with its frame, time and confidence; the reason
+    is in the sidecar; the other rows are untouched."""
+    spoil, col = GEOMETRY[field]
+    bad = a_pose(3)
+    bad.head, bad.tail, bad.midline = bad.head.copy(), bad.tail.copy(), bad.midline.copy()
+    spoil(bad, value)
+    p = tmp_path / "poses.csv"
+    with caplog.at_level(logging.WARNING, logger="rig.poses"):
+        with PosesWriter(p, 3) as w:
+            w.write(0, 0.0, a_pose(3))
+            w.write(1, 0.01, bad)
+            w.write(2, 0.02, a_pose(3, shift=2.0))
+    t = read_poses(p)
+    assert list(t.frame) == [0, 1, 2] and list(t.found) == [True, False, True]
+    assert t.t_s[1] == pytest.approx(0.01) and t.confidence[1] == pytest.approx(0.9)
+    assert np.isnan(t.midline[1]).all() and t.midline[2, 0, 0] == pytest.approx(2.0)
+    reason = f"not finite: {col}={float(value)}"
+    assert t.sidecar["not_finite"] == {"count": 1, "first": [[1, reason]]}
+    assert f"{p}: frame 1: a found pose written as not found ({reason})" in caplog.text
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_confidence_and_time_read_back_as_written(tmp_path, value):
+    """confidence and t_s are not geometry: written as they are, and read back the same."""
+    p = tmp_path / "poses.csv"
+    pose = a_pose(3)
+    pose.confidence = value
+    with PosesWriter(p, 3) as w:
+        w.write(0, value, pose)
+        w.write(1, 0.01, Pose.lost("gone", confidence=value))
+    t = read_poses(p)
+    assert list(t.found) == [True, False]
+    np.testing.assert_array_equal(t.confidence, [value, value])
+    np.testing.assert_array_equal(t.t_s[:1], [value])
+    assert "not_finite" not in t.sidecar
+
+
+def test_the_sidecar_is_replaced_atomically_and_a_failed_rewrite_keeps_the_last(tmp_path, monkeypatch):
+    """The disk fills while the sidecar is rewritten at close: the CSV and the previous sidecar stay readable."""
+    p = tmp_path / "poses.csv"
+    w = PosesWriter(p, 3, sidecar={"source": "clip.mkv", "fps": 100.0})
+    for i in range(20):
+        w.write(i, i / 100, a_pose(3))
+    w.sidecar["failed_frames"] = list(range(0, 20000, 7))
+    state = fail_writes(monkeypatch, "poses.json", budget=100)
+    with pytest.raises(PosesWriteError, match=r"poses.json: cannot write the sidecar; the previous one is kept "
+                                              r"\(No space left on device\)$") as info:
+        w.close()
+    assert info.value.errno == errno.ENOSPC and isinstance(info.value, OSError) and state["failed"] == 1
+    t = read_poses(p)
+    assert len(t) == 20 and t.sidecar == {"source": "clip.mkv", "fps": 100.0, "n_bones": 3, "frames": 0}
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["poses.csv", "poses.json"]
+
+
+def test_the_sidecar_follows_the_rows_flushed_every_sidecar_s(tmp_path):
+    p = tmp_path / "poses.csv"
+    with PosesWriter(p, 3, flush_every=2, sidecar_s=0.0) as w:
+        for i in range(5):
+            w.write(i, i / 100, a_pose(3))
+            assert json.loads(sidecar_path(p).read_text())["frames"] == (i + 1) // 2 * 2
+        w.flush()
+        assert json.loads(sidecar_path(p).read_text())["frames"] == 5
+    with PosesWriter(p, 3, flush_every=2, sidecar_s=None) as w:
+        for i in range(5):
+            w.write(i, i / 100, a_pose(3))
+        assert json.loads(sidecar_path(p).read_text())["frames"] == 0  # only on open and close
+    assert json.loads(sidecar_path(p).read_text())["frames"] == 5
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT, errno.EIO])
+def test_a_failed_csv_write_is_one_line_naming_the_file(tmp_path, monkeypatch, code):
+    p = tmp_path / "poses.csv"
+    state = fail_writes(monkeypatch, "poses.csv", budget=3000, errno=code)
+    w = PosesWriter(p, 3)
+    with pytest.raises(PosesWriteError) as info:
+        for i in range(100):
+            w.write(i, i / 100, a_pose(3))
+    msg = str(info.value)
+    assert msg == f"{p}: cannot write ({__import__('os').strerror(code)})" and info.value.errno == code
+    assert isinstance(info.value, OSError) and "\n" not in msg and state["failed"] == 1
+    state["budget"] = 10**9  # room again: close writes the sidecar, the rows so far read back
+    w.close()
+    t = read_poses(p)
+    assert 0 < len(t) < 100 and list(t.frame) == list(range(len(t)))
+
+
+def test_creating_the_csv_on_a_full_disk_is_one_line(tmp_path, monkeypatch):
+    fail_writes(monkeypatch, "poses.csv", budget=0)
+    with pytest.raises(PosesWriteError, match=r"poses.csv: cannot write \(No space left on device\)$"):
+        PosesWriter(tmp_path / "poses.csv", 3)
+
+
+def test_in_a_with_block_the_first_failure_is_raised_and_the_close_failure_logged(tmp_path, monkeypatch, caplog):
+    p = tmp_path / "poses.csv"
+    fail_writes(monkeypatch, ("poses.csv", "poses.json"), budget=5000)
+    with caplog.at_level(logging.WARNING, logger="rig.poses"):
+        with pytest.raises(PosesWriteError, match=r"poses.csv: cannot write \(No space left on device\)$"):
+            with PosesWriter(p, 3) as w:
+                for i in range(100):
+                    w.write(i, i / 100, a_pose(3))
+    assert "poses.json: cannot write the sidecar; the previous one is kept" in caplog.text
+    assert w._file.closed
