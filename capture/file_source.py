@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import glob
 import logging
+import re
 import time
 from pathlib import Path
 
@@ -181,13 +182,18 @@ class _Segment:
         self._raw = None
 
 
+def _natural_key(path: Path) -> list:
+    """Sort key of a file name with its digit runs as numbers: ``video_9999`` before ``video_10000``."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
 def find_segments(path: str) -> list[_Segment]:
     """What a path names: a video, a raw segment, a recording folder (``video_0000.mkv``, ``video_0001.mkv``
     ... each with its timestamp CSV), a folder of images, or a glob pattern of images."""
     p = Path(path)
     if p.is_dir():
         recorded = []
-        for f in sorted(f for f in p.iterdir() if f.suffix.lower() in (".mkv", ".avi", ".raw")):
+        for f in sorted((f for f in p.iterdir() if f.suffix.lower() in (".mkv", ".avi", ".raw")), key=_natural_key):
             if f.suffix.lower() == ".raw" and f.with_suffix(".csv").exists():
                 recorded.append(_Segment("raw", str(f)))
             elif f.suffix.lower() != ".raw" and (ts := timestamps_path(f)) is not None:

@@ -12,8 +12,8 @@ folder::
 Numbering goes on after the highest segment already in the folder (a restarted capture node, or a
 reused ``--record DIR``, adds ``video_0003`` after ``video_0002``), and every file is created exclusively:
 a recording is never truncated or overwritten; a name that exists after all is a one-line
-:class:`RecorderError` naming it. Sorted by name, the segments are in recording order (up to
-``video_9999``, 69 days of 10-minute segments: ``video_10000`` would sort before it).
+:class:`RecorderError` naming it. In number order the segments are in recording order; the file source
+replays them so (``video_9999`` before ``video_10000``).
 
 A segment ends after ``rotate_mb`` MB or ``rotate_s`` seconds of exposures (``[record]``), and then is
 complete. Disk space is checked before starting and every ``check_every_s`` while writing; below

@@ -260,3 +260,12 @@ def test_reads_after_the_end_keep_raising_end_of_stream(tmp_path, kind):
                 src.read()
             messages.append(str(err.value))
     assert messages == [f"{path}: end of input after 2 frames"] * 3
+
+
+def test_recording_segments_play_in_number_order_past_9999(tmp_path):
+    """The recorder numbers segments video_0000, ...; after 10000 of them a name has five digits."""
+    for n, name in enumerate(["video_9998", "video_9999", "video_10000"]):
+        write_video(tmp_path / f"{name}.mkv", n=1)
+        write_timestamps(tmp_path / f"{name}.csv", [n])
+    got = read_all(FileSource(str(tmp_path), realtime=False))
+    assert [f.index for f in got] == [0, 1, 2]
