@@ -9,6 +9,7 @@ row, interpolating linearly between rows (headings unwrapped first), optionally 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,8 @@ import numpy as np
 
 from rig.body import wrap_angle
 from rig.errors import VfishError
+
+log = logging.getLogger(__name__)
 
 FIXED = ["t_show_ns", "frame", "x_mm", "y_mm", "depth_mm", "heading", "behaviour"]
 
@@ -128,8 +131,13 @@ def read_stimulus(session, n_bends=None) -> StimulusTrack:
         raise PlaybackError(f"{path}: line 1: {len(bend_cols)} bend columns, the [fish] chain has {int(n_bends)}")
     numeric = [c for c in header if c != "behaviour"]
     values, behaviours = [], []
+    # a last line without its newline that does not parse is a row torn by a full disk or a kill
+    torn = len(rows) if not text.endswith("\n") else None
     for lineno, row in enumerate(rows[1:], start=2):
         if not row:
+            continue
+        if lineno == torn and (len(row) != len(header) or not all(_is_number(v) for c, v in zip(header, row) if c != "behaviour")):
+            log.warning("%s: line %d: dropped a torn last row (no newline, %d of %d values)", path, lineno, len(row), len(header))
             continue
         if len(row) != len(header):
             raise PlaybackError(f"{path}: line {lineno}: expected {len(header)} values, got {len(row)}")

@@ -107,3 +107,22 @@ def test_playback_without_a_readable_session(tmp_path):
     with pytest.raises(PlaybackError, match="no such file"):
         a.set_behaviour("playback")
     assert a.behaviour == "cruise"
+
+
+@pytest.mark.parametrize("cut", [5, 40])
+def test_a_torn_last_row_is_dropped_with_a_warning(tmp_path, caplog, cut):
+    """A full disk or a kill leaves the last row without its newline: the rows before it still play."""
+    folder = write_session(tmp_path / "s", three_rows())
+    text = (folder / "stimulus.csv").read_text()
+    (folder / "stimulus.csv").write_text(text + row(1_300_000_000, 3, 30.0, 20.0, -3.0, 0.3)[:cut])
+    with caplog.at_level("WARNING", logger="animator.playback"):
+        tr = read_stimulus(folder, n_bends=7)
+    assert tr.duration_s == pytest.approx(0.2)
+    assert any("torn last row" in r.getMessage() and "line 5" in r.getMessage() for r in caplog.records)
+
+
+def test_a_bad_row_that_is_not_the_last_is_still_an_error(tmp_path):
+    rows = three_rows()
+    rows.insert(1, rows[1][:20])
+    with pytest.raises(PlaybackError, match="line 3: expected 14 values"):
+        read_stimulus(write_session(tmp_path / "s", rows), n_bends=7)
