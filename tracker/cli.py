@@ -118,6 +118,7 @@ def track_main(argv=None) -> int:
                     writer_preview.write(video.draw_overlay(item.pixels, pose, contour, joints))
                 if progress is not None:
                     progress.update(1)
+            found -= writer.not_finite["count"]  # found poses the writer had to write as not found (non-finite)
             writer.sidecar["frames_found"] = found
             writer.sidecar["failed_frames"] = sorted(failed)
             writer.sidecar["fallback_frames"] = tracker.fallbacks
