@@ -114,8 +114,8 @@ class RigConfig:
         default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
     )
     stats_interval_s: float = field(default=1.0, metadata=_meta("how often each node publishes stats (s)", min=0.05, max=60.0))
-    restart_limit: int = field(default=3, metadata=_meta("restarts of a node that dies before the launcher gives up", min=0, max=1000))
-    restart_backoff_s: float = field(default=0.5, metadata=_meta("first restart delay; doubles with each restart (s)", min=0.0, max=60.0))
+    restart_limit: int = field(default=3, metadata=_meta("restarts in a row of a node that dies before the launcher gives up (a node that ran 60 s counts from zero)", min=0, max=1000))
+    restart_backoff_s: float = field(default=0.5, metadata=_meta("first restart delay; doubles with each restart in a row, at most 30 s (s)", min=0.0, max=60.0))
     log_level: str = field(default="info", metadata=_meta("log level of the nodes", choices=["debug", "info", "warning", "error"]))
 
     def __post_init__(self):

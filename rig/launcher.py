@@ -9,16 +9,28 @@ The launcher
    camera starts only when the whole chain listens);
 3. prefixes and forwards their logs (and keeps them in ``logs/``), collects ``stats``, ``pose``,
    ``stimulus``, ``shown`` and ``control`` into the session folder, and prints a one-line live summary;
-4. restarts a node that dies, with back-off, up to ``[rig] restart_limit`` times; past the limit it stops
-   the rig and exits non-zero naming the node;
-5. stops everything on Ctrl-C, SIGTERM or ``--seconds``: SIGTERM to every node, SIGKILL after 2 s.
+4. restarts a node that dies, with back-off (``[rig] restart_backoff_s``, doubling, at most
+   :data:`BACKOFF_CAP_S`), up to ``[rig] restart_limit`` times in a row; a node that had run
+   :data:`STABLE_S` since its last start counts from zero again. Past the limit it stops the rig and
+   exits non-zero naming the node. A node that exits by itself with status 0 (a file source at its end,
+   ``max_frames``, a closed display window) is not a crash: it ends the run, which stops cleanly;
+5. stops everything on Ctrl-C, SIGTERM, SIGHUP or ``--seconds``: SIGTERM to every node, SIGKILL after
+   2 s; a node that then exits with a status other than 0 or death by SIGTERM/SIGINT (it failed while
+   stopping, or had to be killed) makes the run fail, naming it.
+
+The nodes die with the launcher: each is started with Linux's parent-death signal set to SIGTERM, so a
+launcher that is killed (SIGKILL, a crash) leaves no node running. Under systemd the launcher is not
+involved: each node is its own unit (:mod:`rig.systemd`).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import ctypes
 import os
+import queue
+import shutil
 import signal
 import socket
 import subprocess
@@ -37,9 +49,89 @@ from rig.latency import ChainLatency, end_stage_for
 from rig.node import PIPELINE, PUBLISHES
 from rig.nodes import node_available
 from rig.procstat import cpu_seconds, rss_mb
-from rig.session import SessionRecord, new_session_dir
+from rig.session import SessionRecord, claim_session_dir, new_session_dir
 
 MONITOR_TOPICS = ("pose", "stimulus", "shown")
+#: the longest restart back-off (s), however many restarts in a row
+BACKOFF_CAP_S = 30.0
+#: a node that had run this long (s) since its last start when it died counts its restarts from zero
+STABLE_S = 60.0
+#: exit statuses of a node that stopped as asked
+CLEAN_STOP = (0, -signal.SIGTERM, -signal.SIGINT)
+
+
+def restart_delay(backoff_s: float, restarts: int) -> float:
+    """The back-off (s) before restart number ``restarts + 1`` of a node: ``backoff_s`` doubled for each
+    restart in a row before it, at most :data:`BACKOFF_CAP_S` (or ``backoff_s`` where that is longer)."""
+    return min(max(BACKOFF_CAP_S, backoff_s), backoff_s * 2.0 ** min(int(restarts), 64))
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent():
+    """A ``preexec_fn`` that makes the child get SIGTERM when this process dies (Linux), or None.
+
+    ``prctl`` is looked up here, in the parent: the child only calls it. The parent may have died
+    between the fork and the ``prctl`` (the signal would then never come): the child checks that its
+    parent is still the one that forked it, and exits at once if not.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    parent, signum = os.getpid(), int(signal.SIGTERM)
+
+    def preexec():
+        prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return preexec
+
+
+class _Spawner:
+    """Starts child processes from one thread that lives as long as this process.
+
+    Linux sends the parent-death signal when the *thread* that forked the child ends, not the process
+    (prctl(2), PR_SET_PDEATHSIG): a node started from a short-lived thread (a supervisor running in a
+    thread, a test) would get SIGTERM as soon as that thread returned. Every node is forked here instead.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = None
+
+    def popen(self, args, **kwargs) -> subprocess.Popen:
+        """``subprocess.Popen(args, **kwargs)``, run in the spawner thread; raises what Popen raised."""
+        with self._lock:
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._serve, daemon=True, name="vfish-spawner")
+                self._thread.start()
+        done, result = threading.Event(), {}
+        self._requests.put((args, kwargs, result, done))
+        done.wait()
+        if "error" in result:
+            raise result["error"]
+        return result["proc"]
+
+    def _serve(self) -> None:
+        while True:
+            args, kwargs, result, done = self._requests.get()
+            try:
+                result["proc"] = subprocess.Popen(args, preexec_fn=_die_with_parent(), **kwargs)
+            except BaseException as exc:  # handed to the caller
+                result["error"] = exc
+            finally:
+                done.set()
+
+
+_SPAWNER = _Spawner()
 
 
 def calibration_of(config) -> dict:
@@ -70,16 +162,22 @@ class NodeProcess:
         self.ready = False
         self.ready_at = None
         self.started_at = None
-        self.restarts = 0
+        self.restarts = 0  # every restart of the run (the summary's count)
+        self.in_a_row = 0  # restarts since the node last ran STABLE_S (the limit's and back-off's count)
         self.restart_due = None
         self.down_since = None
         self.last_lines = collections.deque(maxlen=5)
+        self.lines_lost = 0  # log lines ``on_line`` failed on
         self._threads: list[threading.Thread] = []
 
+    def command(self) -> list[str]:
+        """The node's command line."""
+        return [sys.executable, "-m", "rig.nodes", self.name, "--config", str(self.config_path)]
+
     def start(self) -> None:
-        cmd = [sys.executable, "-m", "rig.nodes", self.name, "--config", str(self.config_path)]
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     env=self.env, text=True, bufsize=1, start_new_session=True)
+        """Start the node (in a session of its own, dying with this process) and forward its output."""
+        self.proc = _SPAWNER.popen(self.command(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   env=self.env, text=True, errors="replace", bufsize=1, start_new_session=True)
         self.ready = False
         self.started_at = time.monotonic()
         self.restart_due = None
@@ -88,12 +186,27 @@ class NodeProcess:
         self._threads.append(t)
 
     def _forward(self, proc) -> None:
-        for line in proc.stdout:
-            line = line.rstrip("\n")
-            if not line:
-                continue
-            self.last_lines.append(line)
-            self.on_line(self.name, line)
+        """Hand each line of the node's output to ``on_line`` until the node closes it.
+
+        The pipe is drained whatever happens to a line: a node blocked writing to a full pipe would
+        stop working and never see its SIGTERM. Lines ``on_line`` fails on are counted in
+        :attr:`lines_lost`; the first failure is reported on stderr.
+        """
+        try:
+            for line in proc.stdout:
+                line = line.rstrip("\n")
+                if not line:
+                    continue
+                self.last_lines.append(line)
+                try:
+                    self.on_line(self.name, line)
+                except Exception as exc:  # whatever went wrong with one line, the next is read
+                    self.lines_lost += 1
+                    if self.lines_lost == 1:
+                        _print_stderr(f"vfish: forwarding {self.name}'s log failed ({type(exc).__name__}: {exc}); "
+                                      "its lines are counted as lost from here")
+        except (OSError, ValueError):  # the pipe closed under us (the launcher is closing)
+            pass
 
     @property
     def pid(self):
@@ -116,6 +229,13 @@ class NodeProcess:
         return self.last_lines[-1] if self.last_lines else ""
 
 
+def _print_stderr(text: str) -> None:
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
 class Launcher:
     """Runs the rig's nodes as processes and records the session.
 
@@ -131,6 +251,9 @@ class Launcher:
     live : bool
         Print the live summary line.
     """
+
+    #: what runs each node (tests put stand-ins here)
+    process_class = NodeProcess
 
     def __init__(self, config, session_dir: Path, seconds: float = 0.0, nodes=None, live: bool = True, out=sys.stdout):
         self.config = config
@@ -155,7 +278,14 @@ class Launcher:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.procs: dict[str, NodeProcess] = {}
+        self.collector = self.control = self._notify = None
         self.failed_node = None
+        self.ended_node = None  # the node whose exit with status 0 ended the run
+        self.exit_codes: dict = {}  # node -> exit status after stop()
+        self.stop_failures: dict = {}  # node -> exit status, for nodes that did not stop cleanly
+        self._counts_by_pid: dict = {}  # node -> {pid: the counts of that process's last stats}
+        self.lines_lost: dict = {}  # "session log" / "output" -> lines that could not be written there
+        self._lost_lock = threading.Lock()
         self.camera_started = None
         self._exposure_span = None  # (first, last) exposure stamp (ns) seen in the streams
         self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
@@ -168,18 +298,41 @@ class Launcher:
 
     def _on_line(self, node: str, line: str) -> None:
         text = line if line.startswith(f"{node}:") else f"{node}: {line}"
-        self.session.log_line(node, line)
-        with self._lock:
-            if self.live and self.out.isatty():
-                self.out.write("\r\033[K")
-            print(text, file=self.out, flush=True)
+        self._log(node, line)
+        self._print(text)
 
     def say(self, text: str) -> None:
-        self.session.log_line("launcher", text)
-        with self._lock:
-            if self.live and self.out.isatty():
-                self.out.write("\r\033[K")
-            print(f"vfish: {text}", file=self.out, flush=True)
+        self._log("launcher", text)
+        self._print(f"vfish: {text}")
+
+    def _log(self, node: str, line: str) -> None:
+        """One line into the session's ``logs/<node>.log``; a line that cannot be written is counted."""
+        try:
+            self.session.log_line(node, line)
+        except (OSError, ValueError) as exc:  # a full disk, a file closed under us
+            self._lost("session log", exc, lambda text: self._print(f"vfish: {text}"))
+
+    def _print(self, text: str, raw: bool = False) -> None:
+        """One line on the output (``raw``: ``text`` as it is, no newline); failures are counted."""
+        try:
+            with self._lock:
+                if raw:
+                    self.out.write(text)
+                else:
+                    if self.live and self.out.isatty():
+                        self.out.write("\r\033[K")
+                    print(text, file=self.out)
+                self.out.flush()
+        except (OSError, ValueError) as exc:  # a closed pipe or terminal
+            self._lost("output", exc, lambda text: (self._log("launcher", text), _print_stderr(f"vfish: {text}")))
+
+    def _lost(self, sink: str, exc: Exception, report) -> None:
+        """Count a line ``sink`` lost; the first time, ``report`` it elsewhere."""
+        with self._lost_lock:
+            self.lines_lost[sink] = self.lines_lost.get(sink, 0) + 1
+            first = self.lines_lost[sink] == 1
+        if first:
+            report(f"cannot write the {sink} ({exc}); its lines are counted as lost from here (summary.json lines_lost)")
 
     def event(self, kind: str, node: str, **fields) -> None:
         record = {"t_s": round(time.monotonic() - (self.camera_started or time.monotonic()), 3), "event": kind, "node": node, **fields}
@@ -213,7 +366,11 @@ class Launcher:
                         proc.down_since = None
 
     def start(self) -> None:
-        self.config.rig.resolved_runtime_dir().mkdir(parents=True, exist_ok=True, mode=0o700)
+        runtime_dir = self.config.rig.resolved_runtime_dir()
+        try:
+            runtime_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+        except OSError as exc:
+            raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot create it ({exc.strerror or exc})") from None
         self._notify, notify_path = self._notify_socket()
         env = dict(os.environ)
         env.update({
@@ -230,7 +387,7 @@ class Launcher:
         if self.skipped_nodes:
             self.say(f"not in this installation, running without: {', '.join(self.skipped_nodes)}")
         for name in reversed(self.nodes):  # downstream first: each is ready once its downstream listens
-            self.procs[name] = NodeProcess(name, self.config_path, env, self._on_line)
+            self.procs[name] = self.process_class(name, self.config_path, env, self._on_line)
             self.procs[name].start()
         deadline = time.monotonic() + rig.ready_timeout_s + 30.0
         while not all(p.ready for p in self.procs.values()):
@@ -252,9 +409,14 @@ class Launcher:
     # -- run ---------------------------------------------------------------------------------
 
     def _collect(self, timeout_ms: int) -> None:
+        if self.collector is None:  # start() failed before it existed
+            return
         for msg in self.collector.receive_all(timeout_ms=timeout_ms):
             if msg.kind == "stats":
-                self.stats[msg.header["name"]] = msg.header
+                name = msg.header["name"]
+                self.stats[name] = msg.header
+                # counts are per process: each incarnation of a restarted node starts from zero
+                self._counts_by_pid.setdefault(name, {})[msg.header["pid"]] = msg.header["counts"]
             else:
                 self.latency.add(msg.t, msg.frame)
                 self._account_gap(msg.kind, msg.frame)
@@ -287,22 +449,34 @@ class Launcher:
                 if self._stop.is_set():
                     continue
                 p.ready = False
-                p.down_since = p.down_since or now
                 reason = p.reason()
+                if code == 0:  # it ended by itself (end of input, max_frames, window closed): so does the run
+                    self.ended_node = p.name
+                    self.event("ended", p.name, status=code, reason=reason)
+                    self.say(f"node {p.name} ended (exit status 0{': ' + reason if reason else ''}); stopping the rig")
+                    self._stop.set()
+                    return
+                p.down_since = p.down_since or now
                 self.event("exit", p.name, status=code, reason=reason)
                 topic = PUBLISHES.get(p.name)
                 if topic in self._last_frame and topic not in self._gaps:
                     self._gaps[topic] = {"node": p.name, "last_frame": self._last_frame[topic]}
-                if p.restarts >= rig.restart_limit:
+                ran = now - p.started_at if p.started_at is not None else 0.0
+                note = ""
+                if p.in_a_row and ran >= STABLE_S:
+                    p.in_a_row = 0
+                    note = f"; it had run {ran:.0f} s, so its restarts count from zero"
+                if p.in_a_row >= rig.restart_limit:
                     self.failed_node = p.name
                     self.say(f"node {p.name} exited with status {code} ({reason}); restart limit {rig.restart_limit} reached")
                     self._stop.set()
                     return
-                delay = rig.restart_backoff_s * (2 ** p.restarts)
+                delay = restart_delay(rig.restart_backoff_s, p.in_a_row)
                 p.restart_due = now + delay
-                self.say(f"node {p.name} exited with status {code}; restarting in {delay:.2f} s ({p.restarts + 1}/{rig.restart_limit})")
+                self.say(f"node {p.name} exited with status {code}; restarting in {delay:.2f} s ({p.in_a_row + 1}/{rig.restart_limit}){note}")
             elif p.restart_due is not None and now >= p.restart_due:
                 p.restarts += 1
+                p.in_a_row += 1
                 self.event("restart", p.name, attempt=p.restarts)
                 p.start()
 
@@ -351,12 +525,10 @@ class Launcher:
             if self.live and now - last_print >= (1.0 if interactive else 5.0):
                 last_print = now
                 line = self.summary_line()
-                with self._lock:
-                    if interactive:
-                        self.out.write("\r\033[K" + line[: os.get_terminal_size().columns - 1])
-                        self.out.flush()
-                    else:
-                        print(f"vfish: {line}", file=self.out, flush=True)
+                if interactive:
+                    self._print("\r\033[K" + line[: shutil.get_terminal_size().columns - 1], raw=True)
+                else:
+                    self._print(f"vfish: {line}")
             if self.seconds and self.camera_started and now - self.camera_started >= self.seconds:
                 break
         return 1 if self.failed_node else 0
@@ -365,23 +537,42 @@ class Launcher:
         self._stop.set()
 
     def stop(self) -> dict:
-        """SIGTERM every node, SIGKILL after 2 s; returns how long each took to exit (s)."""
+        """SIGTERM every node, SIGKILL after 2 s; returns how long each took to exit (s, 0 for a node
+        that was not running).
+
+        Sets :attr:`exit_codes` (every node's exit status) and :attr:`stop_failures` (the nodes that
+        were running and did not exit with 0 or by SIGTERM/SIGINT: they failed while stopping, or were
+        killed).
+        """
         self._stop.set()
         t0 = time.monotonic()
         self.cpu_end = {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
         self.rss_end = {n: rss_mb(p.pid) for n, p in self.procs.items()}
-        for p in self.procs.values():
+        running = {n: p for n, p in self.procs.items() if p.poll() is None}
+        for p in running.values():
             p.signal(signal.SIGTERM)
-        exit_s = {}
+        exit_s = {n: 0.0 for n in self.procs if n not in running}
         deadline = t0 + 2.0
-        while time.monotonic() < deadline and any(p.poll() is None for p in self.procs.values()):
+        while True:
+            now = time.monotonic()
+            for n, p in running.items():
+                if n not in exit_s and p.poll() is not None:
+                    exit_s[n] = round(now - t0, 3)
+            if len(exit_s) == len(self.procs) or now >= deadline:
+                break
+            if self.collector is None:
+                time.sleep(0.02)
             self._collect(20)
-        for p in self.procs.values():
-            if p.poll() is None:
+        for n, p in running.items():
+            if n not in exit_s:
                 self.say(f"node {p.name} did not stop within 2 s: killed")
                 p.signal(signal.SIGKILL)
                 p.proc.wait(5)
-            exit_s[p.name] = round(time.monotonic() - t0, 3)
+                exit_s[n] = round(time.monotonic() - t0, 3)
+        self.exit_codes = {n: p.poll() for n, p in self.procs.items()}
+        self.stop_failures = {n: self.exit_codes[n] for n in running if self.exit_codes[n] not in CLEAN_STOP}
+        for n, code in self.stop_failures.items():
+            self.event("stop_failed", n, status=code, reason=self.procs[n].reason())
         self._collect(50)
         for p in self.procs.values():
             for t in p._threads:
@@ -391,12 +582,22 @@ class Launcher:
     def finish(self, exit_s: dict) -> dict:
         """Write summary.json and latency.json; return the summary."""
         duration = time.monotonic() - (self.camera_started or time.monotonic())
-        summary = {"duration_s": round(duration, 3), "nodes": self.nodes, "stop_s": exit_s, "events": self.events, "stages": {}}
+        summary = {"duration_s": round(duration, 3), "nodes": self.nodes, "stop_s": exit_s, "exit_codes": dict(self.exit_codes),
+                   "events": self.events, "stages": {}}
+        if self.ended_node:
+            summary["ended_by"] = self.ended_node
+        if self.stop_failures:
+            summary["stop_failures"] = dict(self.stop_failures)
+        lost = {**self.lines_lost, **{f"forwarding {n}": p.lines_lost for n, p in self.procs.items() if p.lines_lost}}
+        if lost:
+            summary["lines_lost"] = lost
         for name in self.nodes:
             s = self.stats.get(name, {})
-            summary["stages"][name] = {"counts": s.get("counts", {}), "figures": s.get("figures", {}), "restarts": self.procs[name].restarts}
+            proc = self.procs.get(name)
+            summary["stages"][name] = {"counts": self.total_counts(name), "figures": s.get("figures", {}),
+                                       "restarts": proc.restarts if proc else 0}
             c0, c1 = self.cpu_start.get(name), self.cpu_end.get(name)
-            if c0 is not None and c1 is not None and duration > 0 and not self.procs[name].restarts:
+            if c0 is not None and c1 is not None and duration > 0 and proc is not None and not proc.restarts:
                 summary["stages"][name]["cpu_percent"] = round(100.0 * (c1 - c0) / duration, 1)
             if self.rss_end.get(name) is not None:
                 summary["stages"][name]["rss_mb"] = round(self.rss_end[name], 1)
@@ -420,19 +621,37 @@ class Launcher:
         self.session.write_json("summary.json", summary)
         return summary
 
+    def total_counts(self, name: str) -> dict:
+        """A node's counts over the whole run: the last stats of each of its processes (a restarted node
+        counts from zero again), summed; a count that is not a number is the newest process's."""
+        by_pid = self._counts_by_pid.get(name) or {None: self.stats.get(name, {}).get("counts", {})}
+        total: dict = {}
+        for counts in by_pid.values():
+            for key, value in counts.items():
+                if isinstance(value, (int, float)) and not isinstance(value, bool) and isinstance(total.get(key, 0), (int, float)):
+                    total[key] = total.get(key, 0) + value
+                else:
+                    total[key] = value
+        return total
+
     def close(self) -> None:
-        for sock in (getattr(self, "collector", None), getattr(self, "control", None)):
+        """Close the sockets and the session folder; raises what closing the session raised (a full
+        disk), once everything else is closed."""
+        for sock in (self.collector, self.control):
             if sock is not None:
                 sock.close()
-        self.session.close()
-        if getattr(self, "_notify", None) is not None:
-            path = self._notify.getsockname()
-            self._notify.close()
-            try:
-                os.unlink(path)
-                os.rmdir(os.path.dirname(path))
-            except OSError:
-                pass
+        try:
+            self.session.close()
+        finally:
+            if self._notify is not None:
+                path = self._notify.getsockname()
+                self._notify.close()
+                self._notify = None
+                try:
+                    os.unlink(path)
+                    os.rmdir(os.path.dirname(path))
+                except OSError:
+                    pass
 
 
 def format_summary(summary: dict) -> str:
@@ -462,9 +681,16 @@ def _size(text: str) -> tuple[int, int]:
 
 def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout, on_tick=None) -> "Launcher":
     """Start, run and stop the rig; returns the launcher (``.status``, ``.summary``, ``.latency``)."""
-    launcher = Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out)
-    previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    status, summary = 1, {}
+    return run_launcher(Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out), on_tick)
+
+
+def run_launcher(launcher: "Launcher", on_tick=None) -> "Launcher":
+    """Start, run and stop ``launcher`` (call it from the main thread: it takes SIGINT, SIGTERM and SIGHUP
+    while it runs); print the summary; raise :class:`CommandError` naming the node when one failed
+    past its restart limit or while stopping. Returns the launcher (``.status``, ``.summary``)."""
+    # SIGHUP: the terminal closed, or the user's session ended
+    previous = {s: signal.signal(s, launcher.request_stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    status, summary, error = 1, {}, None
     try:
         try:
             launcher.start()
@@ -472,21 +698,33 @@ def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=N
         finally:
             exit_s = launcher.stop()
             summary = launcher.finish(exit_s)
-        if launcher.live and launcher.out.isatty():
-            print(file=launcher.out)
-        print(format_summary(summary), file=launcher.out)
+        # below the live line on a terminal, which stays
+        launcher._print(("\n" if launcher.live and launcher.out.isatty() else "") + format_summary(summary) + "\n", raw=True)
         if launcher.failed_node:
             raise CommandError(f"node {launcher.failed_node} failed: {launcher.procs[launcher.failed_node].reason()}")
+        if launcher.stop_failures:
+            raise CommandError("; ".join(f"node {n} " + ("had to be killed" if code == -signal.SIGKILL else f"exited with status {code}")
+                                         + f" while stopping: {launcher.procs[n].reason() or 'no output'}"
+                                         for n, code in launcher.stop_failures.items()))
+    except BaseException as exc:
+        error = exc
+        raise
     finally:
-        launcher.close()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        try:
+            launcher.close()
+        except OSError as exc:  # the session folder could not be completed (a full disk)
+            if error is None:
+                raise
+            _print_stderr(f"vfish: {exc}")  # the run's own error is the one to see
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
     launcher.status, launcher.summary = status, summary
     return launcher
 
 
 def _common_args(parser) -> None:
-    parser.add_argument("--record", metavar="DIR", help="session folder for this run, with the camera recorded (default: ./sessions/<date-time>/, not recorded)")
+    parser.add_argument("--record", metavar="DIR", help="session folder for this run (new or empty), with the camera recorded (default: ./sessions/<date-time>/, not recorded)")
     parser.add_argument("--sessions", metavar="DIR", default="sessions", help="where session folders go (default ./sessions)")
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after this many seconds of camera frames (default: until Ctrl-C)")
     parser.add_argument("--quiet", action="store_true", help="no live summary line")
@@ -513,7 +751,7 @@ def sim_main(argv=None) -> int:
     if args.record:
         overrides["record"] = {"enabled": True}
     config = _load_sim_config(args.config, overrides, args.display_size)
-    session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
+    session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)
     return launch(config, session_dir, args.seconds, live=not args.quiet).status
 
 
@@ -533,5 +771,5 @@ def run_main(argv=None) -> int:
     _common_args(parser)
     args = parser.parse_args(argv)
     config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
-    session_dir = Path(args.record) if args.record else new_session_dir(args.sessions)
+    session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)
     return launch(config, session_dir, args.seconds, live=not args.quiet).status

@@ -12,7 +12,10 @@ only wires a :class:`NodeRuntime` and whose work is in named methods. The runtim
   seconds, node-specific figures) and the systemd watchdog;
 - ``control`` commands from ``vfish control``;
 - clean exit: SIGTERM and SIGINT set :attr:`stop`, every loop polls with short timeouts, so a node is out
-  within a second; :class:`NodeFailure` ends it non-zero with one line;
+  within a second; :class:`NodeFailure` ends it non-zero with one line. Its sockets live in a ZeroMQ
+  context of its own, terminated by :meth:`NodeRuntime.close` after at most :data:`CLOSE_LINGER_MS`:
+  frames still queued zero-copy for a subscriber that stopped reading are dropped there, not freed
+  under ZeroMQ's I/O thread as the interpreter exits (which crashed the process);
 - logging tagged with the node name.
 
 The same node classes run apart under systemd, together under the launcher, or in threads of one process
@@ -40,6 +43,8 @@ PIPELINE = ("capture", "tracker", "animator", "display")
 #: the data topic each node publishes and the one it subscribes to
 PUBLISHES = {"capture": "frame", "tracker": "pose", "animator": "stimulus", "display": "shown"}
 SUBSCRIBES = {"tracker": ("capture", "frame"), "animator": ("tracker", "pose"), "display": ("animator", "stimulus")}
+#: how long (ms) a closing node lets its last messages (the final stats) go out before dropping them
+CLOSE_LINGER_MS = 200
 
 
 class NodeFailure(VfishError):
@@ -145,12 +150,19 @@ class NodeRuntime:
         # a node that works through bursts (``burst`` messages at once) gets queues that hold one,
         # in and out, whatever ``[rig] hwm`` says
         hwm = max(rig.hwm, int(burst))
-        self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote)
-        self.input = None
-        if name in SUBSCRIBES:
-            upstream, topic = SUBSCRIBES[name]
-            self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=hwm, allow_remote=rig.allow_remote)
-        self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote)
+        self._context = wire.new_context()
+        self.input = self.control = None
+        try:
+            self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote, context=self._context)
+            if name in SUBSCRIBES:
+                upstream, topic = SUBSCRIBES[name]
+                self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=hwm, allow_remote=rig.allow_remote,
+                                                   context=self._context)
+            self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote,
+                                                 context=self._context)
+        except BaseException:
+            wire.close_context(self._context, linger_ms=0)
+            raise
         self.control_handlers = {}
         self.counts = {"received": 0, "processed": 0, "published": 0, "skipped": 0, "errors": 0}
         self.figures: dict = {}
@@ -239,9 +251,10 @@ class NodeRuntime:
 
     def publish_stats(self, now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
+        # malformed messages dropped by the wire: upstream data and control commands alike
+        self.counts["errors_wire"] = self.control.errors + (self.input.errors if self.input is not None else 0)
         if self.input is not None:
             self.counts["skipped"] = self.input.skipped()
-            self.counts["errors_wire"] = self.input.errors
             self.figures["first_seq"] = max((c.first_seq for c in self.input.counters.values()), default=-1)
             self.figures["upstream_restarts"] = sum(c.restarts for c in self.input.counters.values())
         t0, base = self._rate_base
@@ -272,7 +285,8 @@ class NodeRuntime:
             self.housekeeping()
 
     def close(self) -> None:
-        """Publish the last stats and close every socket (safe to call twice)."""
+        """Publish the last stats, close every socket and terminate the node's ZeroMQ context, which
+        waits at most :data:`CLOSE_LINGER_MS` for what is still queued (safe to call twice)."""
         if getattr(self, "_closed", False):
             return
         self._closed = True
@@ -284,7 +298,8 @@ class NodeRuntime:
         for sock in (self.input, self.control):
             if sock is not None:
                 sock.close()
-        self.publisher.close(linger_ms=200)
+        self.publisher.close(linger_ms=CLOSE_LINGER_MS)
+        wire.close_context(self._context, linger_ms=0)
 
 
 def run_node(node_cls, argv=None, prog=None) -> int:

@@ -72,6 +72,27 @@ def new_session_dir(base: str | Path = "sessions", name: str | None = None) -> P
     return path
 
 
+def claim_session_dir(path: str | Path) -> Path:
+    """The folder a user named for a run's session (``--record DIR``): created, or an empty one.
+
+    Raises
+    ------
+    SessionError
+        The folder holds anything already (another run's record would be overwritten), or cannot be made.
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        there = sorted(p.name for p in path.iterdir())
+    except OSError as exc:
+        raise _session_error(f"{path}: cannot use it as the session folder ({_why(exc)})", exc.errno) from None
+    if there:
+        shown = ", ".join(there[:3]) + (", ..." if len(there) > 3 else "")
+        raise _session_error(f"{path}: not empty ({shown}); a run writes its session into a new or empty folder, "
+                             "so that no earlier record is overwritten", None)
+    return path
+
+
 def stimulus_columns(n_bones: int) -> list[str]:
     return ["t_show_ns", "frame", "x_mm", "y_mm", "depth_mm", "heading", "behaviour"] + [
         f"bend_{i:02d}" for i in range(max(0, n_bones - 1))

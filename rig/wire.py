@@ -655,6 +655,21 @@ class NewestSubscriber:
         self._sock.close(0)
 
 
+def new_context():
+    """A ZeroMQ context of its own (one I/O thread), for the sockets of one node: see :func:`close_context`."""
+    return zmq.Context()
+
+
+def close_context(context, linger_ms: int = 0) -> None:
+    """Close the sockets still open in ``context`` (with ``linger_ms``) and terminate it.
+
+    Returns once ZeroMQ has sent or dropped every queued message, which takes at most the longest
+    linger of its sockets (closed sockets keep the linger they were closed with). After it no I/O
+    thread holds a zero-copy frame, so the process can free the frames' memory and exit.
+    """
+    context.destroy(linger=int(linger_ms))
+
+
 def Collector(endpoints, topics, hwm: int = 100000, context=None, allow_remote: bool = False) -> NewestSubscriber:
     """A subscriber that keeps every message it can (large high-water mark); use ``receive_all``."""
     return NewestSubscriber(endpoints, topics, hwm=hwm, context=context, allow_remote=allow_remote)

@@ -5,7 +5,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,9 +15,43 @@ import pytest
 from rig.launcher import _load_sim_config, launch
 from rig.nodes import node_available
 from rig.poses import read_poses
-from tests.rig.support import TextSink
+from tests.rig.support import TextSink, wait_for
 
 pytestmark = pytest.mark.slow
+
+
+def follow(stream) -> list:
+    """The lines of ``stream`` as they arrive, read by a thread (a test waits on them with a deadline
+    even when nothing more comes)."""
+    lines = []
+
+    def read():
+        for line in stream:
+            lines.append(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines
+
+
+def children_of(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def running(pid: int) -> bool:
+    """The process exists and has not exited (a zombie that nobody reaped has)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
 
 
 def sim_config(tmp_path, **capture):
@@ -59,19 +95,18 @@ def test_sim_command_line_exits_cleanly_on_sigint(tmp_path):
     env = {**os.environ, "XDG_RUNTIME_DIR": str(tmp_path)}
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sim", "--size", "320x240", "--fps", "50", "--sessions", str(tmp_path / "s"),
                              "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    lines = []
-    deadline = time.monotonic() + 90
-    for line in proc.stdout:
-        lines.append(line)
-        if "rig up" in line or time.monotonic() > deadline:
-            break
-    assert any("rig up" in l for l in lines), "".join(lines)
-    t0 = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    rest, _ = proc.communicate(timeout=20)
-    assert proc.returncode == 0, "".join(lines) + rest
+    lines = follow(proc.stdout)
+    try:
+        assert wait_for(lambda: any("rig up" in l for l in lines), 90), "".join(lines)  # fails on time, output or not
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    finally:
+        proc.kill()
+    rest = "".join(lines)
+    assert proc.returncode == 0, rest
     assert time.monotonic() - t0 < 5
-    assert "latency" in rest and "published" in rest
+    assert wait_for(lambda: "latency" in "".join(lines) and "published" in "".join(lines), 10), "".join(lines)
     summary = json.loads(next((tmp_path / "s").iterdir()).joinpath("summary.json").read_text())
     assert summary["stages"]["capture"]["counts"]["published"] > 0
 
@@ -131,3 +166,57 @@ def test_sim_with_the_simulated_trigger_box_stamps_exposures_from_pulses(tmp_pat
     # exposure (from the pulse, through the box's clock fit) precedes capture by the render time
     lat = launcher.latency.array("capture")
     assert lat.size > 100 and (lat > 0).mean() > 0.95 and float(np.median(lat)) < 50
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
+def test_nodes_do_not_outlive_the_launcher(tmp_path, sig):
+    """SIGHUP (the terminal closed) stops the rig like SIGTERM; a launcher killed outright takes its
+    nodes with it (they get SIGTERM from the kernel)."""
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[rig]\nnodes = ["capture"]\nruntime_dir = "{tmp_path / "run"}"\n'
+                      '[capture]\nsource = "sim"\nwidth = 160\nheight = 120\nfps = 20.0\n')
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "sim", "--config", str(config), "--quiet", "--sessions", str(tmp_path / "s")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = follow(proc.stdout)
+    nodes = []
+    try:
+        assert wait_for(lambda: any("rig up" in l for l in lines), 90), "".join(lines)
+        nodes = children_of(proc.pid)
+        assert nodes and all(running(pid) for pid in nodes)
+        proc.send_signal(sig)
+        proc.wait(20)
+        assert wait_for(lambda: not any(running(pid) for pid in nodes), 20), [Path(f"/proc/{p}/cmdline").read_bytes() for p in nodes if running(p)]
+    finally:
+        proc.kill()
+        for pid in nodes:  # only what this test started
+            if running(pid):
+                os.kill(pid, signal.SIGKILL)
+    if sig == signal.SIGHUP:
+        assert proc.returncode == 0, "".join(lines)
+        summary = json.loads(next((tmp_path / "s").iterdir()).joinpath("summary.json").read_text())
+        assert summary["exit_codes"] == {"capture": 0}
+
+
+def test_a_file_source_at_its_end_ends_the_run_with_status_0(tmp_path):
+    """The clip ends: the capture node exits 0, which ends the run (not a crash: no restart, no
+    failure); the other nodes are stopped as usual."""
+    import cv2
+
+    clip = tmp_path / "clip.avi"
+    w = cv2.VideoWriter(str(clip), cv2.VideoWriter_fourcc(*"FFV1"), 30, (160, 120), False)
+    for i in range(15):
+        frame = np.full((120, 160), 200, np.uint8)
+        cv2.circle(frame, (20 + 8 * i, 60), 8, 30, -1)
+        w.write(frame)
+    w.release()
+    nodes = ["capture", "tracker"] if node_available("tracker") else ["capture"]
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[rig]\nnodes = {json.dumps(nodes)}\nruntime_dir = "{tmp_path / "run"}"\nrestart_limit = 2\nrestart_backoff_s = 0.1\n'
+                      f'[capture]\nsource = "file"\nfile = "{clip}"\nloop = false\n')
+    run = subprocess.run([sys.executable, "-m", "rig.cli", "run", "--config", str(config), "--quiet", "--sessions", str(tmp_path / "s")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "node capture ended (exit status 0" in run.stdout and "restarting" not in run.stdout, run.stdout
+    summary = json.loads(next((tmp_path / "s").iterdir()).joinpath("summary.json").read_text())
+    assert summary["ended_by"] == "capture" and summary["exit_codes"] == {n: 0 for n in nodes}
+    assert summary["stages"]["capture"]["counts"]["published"] == 15

@@ -187,3 +187,52 @@ def test_disk_full_while_recording_stops_the_recording_loudly_and_the_loop_goes_
 
     segments = sorted((tmp_path / "rec").glob("*.raw"))
     assert sum(len(read_raw(s)) for s in segments) == written  # what it had is complete and readable
+
+
+def test_malformed_control_messages_are_counted_in_stats(tmp_path):
+    config = cfg(tmp_path, nodes=["capture", "tracker"])
+    rt = NodeRuntime("capture", config, install_signals=False)  # a node with no upstream: only control
+    control = wire.Publisher(config.rig.endpoint("control"), hwm=100)
+    try:
+        assert control.wait_for_subscribers("control.behaviour", 1, 5)
+        control.send_parts([b"control.behaviour", b"\xc1garbage"])  # 0xc1: never valid msgpack
+        assert wait_for(lambda: rt.housekeeping() or rt.control.errors == 1)
+        rt.publish_stats()
+        assert rt.counts["errors_wire"] == 1
+    finally:
+        rt.close()
+        control.close()
+
+
+#: a capture node that fills the queue of a subscriber that never reads with zero-copy frames, closes
+#: and exits (ZeroMQ's I/O thread was still writing the frames while the interpreter freed them)
+FLOOD_THEN_EXIT = """
+import sys
+import numpy as np
+from rig.config import load_config
+from rig.node import NodeRuntime
+config = load_config(None, {"rig": {"runtime_dir": sys.argv[1], "nodes": ["capture", "tracker"]}})
+rt = NodeRuntime("capture", config, install_signals=False, burst=16)
+assert rt.publisher.wait_for_subscribers("frame", 1, 20)
+px = np.zeros((1024, 1280), np.uint8)
+fields = {"shape": [1024, 1280], "dtype": "uint8", "trigger": -1, "source": "test"}
+for i in range(200):
+    rt.publish("frame", fields, i, {}, px)
+rt.close()
+"""
+
+
+def test_a_node_exits_cleanly_with_frames_queued_for_a_subscriber_that_stopped_reading(tmp_path):
+    import subprocess
+    import sys
+
+    config = cfg(tmp_path, nodes=["capture", "tracker"])
+    results = []
+    for _ in range(4):  # the crash was a race: without the fix most of these runs died of SIGABRT/SIGSEGV
+        stalled = wire.NewestSubscriber([config.rig.endpoint("capture")], ["frame"], hwm=16)  # never reads
+        try:
+            run = subprocess.run([sys.executable, "-c", FLOOD_THEN_EXIT, str(tmp_path)], capture_output=True, text=True, timeout=60)
+        finally:
+            stalled.close()
+        results.append((run.returncode, run.stderr.strip()[-200:]))
+    assert results == [(0, "")] * 4

@@ -16,6 +16,7 @@ import pytest
 from rig.config import load_config
 from rig.errors import VfishError
 from rig.poses import read_poses
+from rig import session
 from rig.session import SessionError, SessionRecord
 from tests.rig.diskfull import fail_writes
 
@@ -188,3 +189,28 @@ def test_a_full_disk_at_the_start_and_for_the_json_files_is_one_line(tmp_path, m
         rec.log_line("tracker", "a line longer than five characters")
     monkeypatch.undo()
     rec.close()
+
+
+def test_a_record_folder_must_be_new_or_empty(tmp_path):
+    """``--record DIR`` of an earlier run would have its CSVs overwritten: refused, naming what is there."""
+    fresh = session.claim_session_dir(tmp_path / "a" / "b")
+    assert fresh.is_dir() and not any(fresh.iterdir())
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert session.claim_session_dir(empty) == empty
+    (empty / "poses.csv").write_text("frame\n")
+    with pytest.raises(session.SessionError, match=r"empty: not empty \(poses\.csv\)"):
+        session.claim_session_dir(empty)
+    assert (empty / "poses.csv").read_text() == "frame\n"
+
+
+def test_vfish_sim_refuses_a_record_folder_that_holds_a_session(tmp_path, capsys):
+    from rig.cli import main
+
+    used = tmp_path / "run1"
+    used.mkdir()
+    (used / "stimulus.csv").write_text("t_show_ns\n")
+    assert main(["sim", "--seconds", "1", "--record", str(used)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "run1: not empty (stimulus.csv)" in err
+    assert (used / "stimulus.csv").read_text() == "t_show_ns\n"
