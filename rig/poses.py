@@ -70,6 +70,28 @@ def _write_error(path, exc: OSError, doing: str = "cannot write") -> PosesWriteE
     return err
 
 
+def replace_text(path, text: str) -> None:
+    """Replace the file ``path`` with ``text`` atomically: a temp file beside it, then ``os.replace``.
+
+    Raises
+    ------
+    OSError
+        As the write or the rename raised it; the temp file is removed and ``path`` keeps what it had.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:  # it may not have been created; the error that matters is re-raised
+            pass
+        raise
+
+
 def columns(n_bones: int, k: int = K_MIDLINE) -> list[str]:
     """The header row of a Poses CSV with N bones."""
     return (
@@ -254,16 +276,9 @@ class PosesWriter:
         if self.not_finite["count"]:
             content["not_finite"] = {"count": self.not_finite["count"], "first": list(self.not_finite["first"])}
         target = sidecar_path(self.path)
-        tmp = target.with_name(target.name + ".tmp")
         try:
-            with open(tmp, "w") as f:
-                f.write(json.dumps(content, indent=2) + "\n")
-            os.replace(tmp, target)
+            replace_text(target, json.dumps(content, indent=2) + "\n")
         except OSError as exc:
-            try:
-                os.unlink(tmp)
-            except OSError:  # it may not have been created; the error that matters is raised below
-                pass
             raise _write_error(target, exc, "cannot write the sidecar; the previous one is kept") from None
         self._sidecar_t = time.monotonic()
 

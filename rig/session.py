@@ -31,13 +31,12 @@ from __future__ import annotations
 import csv
 import datetime as dt
 import json
-import os
 import time
 from pathlib import Path
 
 from rig import version
 from rig.errors import VfishError
-from rig.poses import Pose, PosesError, PosesWriter
+from rig.poses import Pose, PosesError, PosesWriter, replace_text
 
 FLUSH_S = 0.0  # every message: measured cheap (module docstring)
 SIDECAR_S = 5.0
@@ -108,16 +107,9 @@ def write_atomic(path: Path, text: str) -> None:
         Naming the file; the previous content, if any, is kept.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        with open(tmp, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        replace_text(path, text)
     except OSError as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:  # it may not have been created; the error that matters is raised below
-            pass
         raise _session_error(f"{path}: cannot write ({_why(exc)})", exc.errno) from None
 
 
