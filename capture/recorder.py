@@ -67,6 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.indexset import IndexSet
 from capture.source import CapturedFrame
 from rig.errors import VfishError
 
@@ -431,40 +432,6 @@ def _disk_free_mb(path: Path) -> float:
     return shutil.disk_usage(path).free / 1e6
 
 
-class _Ranges:
-    """Indices kept as sorted, merged inclusive ranges (drops over hours stay small); each counted once."""
-
-    def __init__(self):
-        self.ranges: list[list[int]] = []
-        self.count = 0
-
-    def add(self, i: int) -> bool:
-        """Add index ``i``; False (nothing counted) when it is already in."""
-        r = self.ranges
-        if not r or i > r[-1][1]:  # the usual case: after everything so far
-            if r and i == r[-1][1] + 1:
-                r[-1][1] = i
-            else:
-                r.append([i, i])
-            self.count += 1
-            return True
-        k = 0
-        while k < len(r) and r[k][1] < i - 1:  # rare (frames lost by a failed writer): linear is fine
-            k += 1
-        if r[k][0] <= i <= r[k][1]:
-            return False
-        if i == r[k][1] + 1:
-            r[k][1] = i
-            if k + 1 < len(r) and r[k + 1][0] == i + 1:
-                r[k][1] = r.pop(k + 1)[1]
-        elif i == r[k][0] - 1:
-            r[k][0] = i
-        else:
-            r.insert(k, [i, i])
-        self.count += 1
-        return True
-
-
 # ---------------------------------------------------------------------------------------------- recorder
 
 
@@ -726,7 +693,7 @@ class Recorder:
         self.error = ""
         self.write_ms: list[float] = []
         self._queue: queue.Queue = queue.Queue(maxsize=int(config.queue_frames))
-        self._dropped = _Ranges()
+        self._dropped = IndexSet()
         self._dropped_full = 0
         self._dropped_stopped = 0
         self._lock = threading.Lock()
@@ -805,7 +772,7 @@ class Recorder:
     def stats(self) -> dict:
         """written, dropped (with index ranges and why), bytes, MB/s, disk free, GB per hour, CPU, error."""
         with self._lock:
-            dropped, ranges = self._dropped.count, [list(r) for r in self._dropped.ranges]
+            dropped, ranges = len(self._dropped), self._dropped.ranges()
             full, stopped = self._dropped_full, self._dropped_stopped
         seg = self._segment
         nbytes = self.bytes_closed + (seg.size_on_disk() if seg is not None else 0)

@@ -33,15 +33,15 @@ that fall on them. Which pulse is the dropped one is exact when the camera index
 the camera also missed a trigger in the same stretch, only the count is. Frames exposed on pulses the host
 never heard (the box pulsing on while its port was away) fall outside the skipped pulses and take none.
 
-Counts and indices are kept as ranges (:class:`IndexSet`), so memory grows with the number of gaps, not their
+Counts and indices are kept as ranges (:class:`capture.indexset.IndexSet`), so memory grows with the number of gaps, not their
 length.
 """
 
 from __future__ import annotations
 
-import bisect
 import logging
 
+from capture.indexset import IndexSet
 from capture.source import CapturedFrame, FrameSource, SourceError
 from capture.trigger import PulsePairer, TriggerBox, TriggerError, pair
 
@@ -57,51 +57,6 @@ def index_ranges(indices) -> list[list[int]]:
         else:
             out.append([i, i])
     return out
-
-
-class IndexSet:
-    """A set of integer indices kept as sorted, merged inclusive ranges.
-
-    Memory grows with the number of separate ranges, not with the number of indices: a gap of a million
-    pulses is one range.
-    """
-
-    def __init__(self):
-        self._ranges: list[list[int]] = []
-        self._count = 0
-
-    def add(self, first: int, last: int | None = None) -> None:
-        """Add the indices ``first`` to ``last`` inclusive (just ``first`` when ``last`` is None); nothing when
-        ``last < first``."""
-        first = int(first)
-        last = first if last is None else int(last)
-        if last < first:
-            return
-        r = self._ranges
-        if not r or first > r[-1][1] + 1:  # the usual case: after everything so far
-            r.append([first, last])
-            self._count += last - first + 1
-            return
-        lo = bisect.bisect_left(r, first - 1, key=lambda x: x[1])  # first range that ends at or after first - 1
-        hi = bisect.bisect_right(r, last + 1, key=lambda x: x[0])  # ranges from lo to hi - 1 touch the new one
-        merged = [min(first, r[lo][0]) if lo < hi else first, max(last, r[hi - 1][1]) if lo < hi else last]
-        self._count -= sum(b - a + 1 for a, b in r[lo:hi])
-        r[lo:hi] = [merged]
-        self._count += merged[1] - merged[0] + 1
-
-    def clear(self) -> None:
-        self._ranges.clear()
-        self._count = 0
-
-    def __len__(self) -> int:
-        return self._count
-
-    def __bool__(self) -> bool:
-        return self._count > 0
-
-    def ranges(self) -> list[list[int]]:
-        """The indices as sorted inclusive ``[first, last]`` ranges (a copy)."""
-        return [list(x) for x in self._ranges]
 
 
 def without_ranges(first: int, last: int, ranges) -> list[list[int]]:

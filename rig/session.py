@@ -274,8 +274,6 @@ class SessionRecord:
             self.flush()
 
     def _add_pose(self, h) -> None:
-        if self._poses_error is not None:
-            raise self._poses_error
         t = h["t"]
         if self.t0_ns is None:
             self.t0_ns = t.get("exposure", 0)

@@ -18,7 +18,6 @@ from capture.recorder import (
     CSV_HEADER,
     Recorder,
     RecorderError,
-    _Ranges,
     estimate_gb_per_hour,
     mkv_frame_count,
     mkv_is_complete,
@@ -438,22 +437,6 @@ def test_mkv_checks_on_files_that_are_not_matroska(tmp_path):
     p.write_bytes(b"not a video at all")
     assert (mkv_frame_count(p), mkv_is_complete(p)) == (0, False)
     assert (mkv_frame_count(tmp_path / "missing.mkv"), mkv_is_complete(tmp_path / "missing.mkv")) == (0, False)
-
-
-@pytest.mark.parametrize(
-    "adds, ranges",
-    [
-        ([1, 2, 3, 7], [[1, 3], [7, 7]]),
-        ([5, 6, 1, 2, 4], [[1, 2], [4, 6]]),
-        ([5, 1, 3, 2, 4], [[1, 5]]),
-        ([3, 3, 1, 3, 1], [[1, 1], [3, 3]]),
-    ],
-)
-def test_dropped_ranges_stay_sorted_merged_and_count_each_index_once(adds, ranges):
-    r = _Ranges()
-    for i in adds:
-        r.add(i)
-    assert r.ranges == ranges and r.count == len(set(adds))
 
 
 def test_submit_checks_the_frame(tmp_path):
