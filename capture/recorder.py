@@ -314,14 +314,19 @@ def estimate_gb_per_hour(fps: float, shape: tuple, dtype, codec: str, sample: np
 
 def ffv1_frame_bytes(sample: np.ndarray) -> int:
     """Bytes FFV1 takes for one grey frame (encoded 4 times to a temporary file, container overhead shared)."""
-    sample = np.ascontiguousarray(sample)
+    return _ffv1_file_bytes(sample, 4) // 4
+
+
+def _ffv1_file_bytes(frame: np.ndarray, n: int) -> int:
+    """Size (bytes) of a temporary FFV1 file holding ``n`` copies of ``frame``, container included."""
+    frame = np.ascontiguousarray(frame)
     with tempfile.TemporaryDirectory(prefix="vfish-ffv1-") as d:
         path = Path(d) / "sample.mkv"
-        w = _ffv1_writer(path, 30.0, sample.shape, sample.dtype)
-        for _ in range(4):
-            w.write(sample)
-        w.release()
-        return path.stat().st_size // 4
+        writer = _ffv1_writer(path, 30.0, frame.shape, frame.dtype)
+        for _ in range(n):
+            writer.write(frame)
+        writer.release()
+        return path.stat().st_size
 
 
 def _ffv1_writer(path: Path, fps: float, shape: tuple, dtype):
@@ -354,18 +359,8 @@ def ffv1_min_frame_bytes(shape: tuple, dtype) -> int:
     shape : (h, w)
     dtype : uint8 or uint16
     """
-    h, w = _check_shape(shape)
-    flat = np.zeros((h, w), dtype=np.dtype(dtype))
-    sizes = []
-    with tempfile.TemporaryDirectory(prefix="vfish-ffv1-") as d:
-        for n in (1, 9):
-            path = Path(d) / f"flat{n}.mkv"
-            writer = _ffv1_writer(path, 30.0, (h, w), flat.dtype)
-            for _ in range(n):
-                writer.write(flat)
-            writer.release()
-            sizes.append(path.stat().st_size)
-    return max(1, (sizes[1] - sizes[0]) // 8)
+    flat = np.zeros(_check_shape(shape), dtype=np.dtype(dtype))
+    return max(1, (_ffv1_file_bytes(flat, 9) - _ffv1_file_bytes(flat, 1)) // 8)
 
 
 def ffv1_stall_frames(fps: float, shape: tuple, dtype) -> int:
