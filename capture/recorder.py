@@ -721,17 +721,13 @@ class Recorder:
         if px.shape != self.shape or px.dtype != self.dtype:
             raise ValueError(f"frame {frame.index}: expected {self.shape} {self.dtype.name}, got {px.shape} {px.dtype.name}")
         if self._stopped.is_set():
-            with self._lock:
-                self._dropped.add(frame.index)
-                self._dropped_stopped += 1
+            self._count_dropped(frame, stopped=True)
             return False
         try:
             self._queue.put_nowait(frame)
             return True
         except queue.Full:
-            with self._lock:
-                self._dropped.add(frame.index)
-                self._dropped_full += 1
+            self._count_dropped(frame, stopped=False)
             return False
 
     def close(self, timeout_s: float = 30.0) -> dict:
