@@ -20,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.recorder import CSV_HEADER
 from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
 
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm"}
-TIMESTAMP_COLUMNS = ["frame", "trigger", "t_exposure_ns", "t_captured_ns"]
+TIMESTAMP_COLUMNS = CSV_HEADER.strip().split(",")  # the recorder's
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
@@ -104,7 +105,7 @@ def read_timestamps(path: Path) -> list[tuple[int, int, int, int]]:
             reader = csv.reader(f)
             header = next(reader, None)
             if not _is_timestamp_header(header):
-                raise SourceError(f"{path}: line 1: expected the header frame,trigger,t_exposure_ns,t_captured_ns")
+                raise SourceError(f"{path}: line 1: expected the header {','.join(TIMESTAMP_COLUMNS)}")
             for lineno, row in enumerate(reader, start=2):
                 if not row:
                     continue
