@@ -95,6 +95,11 @@ def difference(background, frame, box, polarity="dark"):
     x0, y0, x1, y1 = box
     b = background[y0:y1, x0:x1]
     f = frame[y0:y1, x0:x1]
+    if not f.flags.c_contiguous:
+        # a region of interest is a view of short rows far apart: OpenCV's arithmetic walks such views
+        # row by row and waits on memory for each, numpy's copy streams them (fresh frame: a 98 x 240
+        # region takes 50 us straight, 20 us copied first); same values
+        b, f = b.copy(), f.copy()
     return cv2.subtract(b, f) if polarity == "dark" else cv2.subtract(f, b)
 
 

@@ -10,6 +10,13 @@ tracker thus runs right after a full frame went through the caches, as it does i
 receiving one. A second pass in alternating blocks of 50 frames gives both on warm caches
 (``tracker_warm_p50_ms``, ``floor_warm_p50_ms`` and their ratio).
 
+A last pass, the node's (``--wire-fps``, default 200; 0 leaves it out), sends the frames on the rig's
+``frame`` topic from a second process at the camera's rate and times both pipelines on the frames as
+the tracker node receives them (``copy=False``, a view of the received message), in alternating blocks
+of 50 (in the floor's blocks the tracker also runs, untimed, so that it goes on tracking):
+``tracker_wire_p50_ms``, ``floor_wire_p50_ms``, their ratio ``tracker_wire/floor_wire``, and the
+frames received and skipped. Between frames each process waits for the next, as the nodes do.
+
 Both passes are repeated ``--rounds`` times (default 3). Figures (ms per frame, all rounds pooled):
 ``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`); counts: frames timed, found,
 full-frame fallbacks and their share, the p99 ratio, the warm medians, and both ratios round by round
@@ -20,7 +27,10 @@ ratios: ``tracker/floor`` (p50) and ``tracker_warm/floor_warm``.
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
+import os
 import sys
+import tempfile
 import time
 
 import cv2
@@ -80,7 +90,7 @@ def floor_pipeline(background, frame, threshold):
     return contours
 
 
-def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=1):
+def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=1, wire_fps=0.0):
     """Time the tracker and the floor on pre-decoded frames.
 
     Parameters
@@ -94,13 +104,15 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=
         Frames sampled across the clip to learn the background (as ``vfish track`` does).
     rounds : int
         Passes over the frames, each interleaved, then in warm blocks (>= 1).
+    wire_fps : float
+        Rate of the node's pass (:func:`run_wire`, after the rounds); 0: none.
 
     Returns
     -------
     dict
         ``tracker`` and ``floor`` (lists of ms, all rounds), ``steps`` (step -> list of ms),
         ``tracker_warm`` and ``floor_warm`` (ms), ``found``, ``fallbacks`` (interleaved passes), and
-        ``rounds``: per round the p50 of each (ms).
+        ``rounds``: per round the p50 of each (ms); with ``wire_fps``, ``wire``: :func:`run_wire`'s result.
     """
     if not frames:
         raise ValueError("frames must not be empty")
@@ -145,6 +157,95 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=
         for key, times in interleaved.items():
             out[key] += times
         out["rounds"].append({key: float(np.median(times)) for key, times in interleaved.items()})
+    if wire_fps > 0:
+        out["wire"] = run_wire(frames, tracker, background, wire_fps)
+    return out
+
+
+def _send_frames(frames, endpoint, fps, subscribed, done):
+    """Publisher process of :func:`run_wire`: every frame on the ``frame`` topic, ``fps`` a second."""
+    from rig import wire
+
+    pub = wire.Publisher(endpoint, hwm=len(frames) + 1)
+    try:
+        if not pub.wait_for_subscribers("frame", 1, timeout_s=10.0):
+            return
+        subscribed.wait(10.0)
+        time.sleep(0.1)  # the subscription has reached the publisher's side of the socket
+        fields = {"shape": list(frames[0].shape), "dtype": "uint8", "trigger": -1, "source": "bench"}
+        period = 1.0 / fps
+        next_t = time.monotonic()
+        for i, f in enumerate(frames):
+            wait = next_t - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            next_t += period
+            pub.publish("frame", fields, frame=i, t={"captured": time.monotonic_ns()}, pixels=f)
+        done.wait(30.0)
+    finally:
+        pub.close()
+
+
+def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
+    """Both pipelines on the frames as the tracker node receives them (see the module docstring).
+
+    Parameters
+    ----------
+    frames : list of ndarray (h, w) uint8
+    tracker : Tracker
+        Tracks on from its present state.
+    background : ndarray (h, w) uint8
+        The floor's fixed background.
+    fps : float
+        Rate of the publisher (Hz, > 0).
+    block : int
+        Frames per block of one pipeline (at most half the frames, so both get some).
+
+    Returns
+    -------
+    dict
+        ``tracker`` and ``floor`` (lists of ms), ``received``, ``skipped`` (lost on the way: ZeroMQ
+        high-water marks) and ``sent`` (frames published).
+    """
+    from rig import wire
+
+    if fps <= 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    block = max(1, min(int(block), len(frames) // 2))
+    timeout_s = timeout_s if timeout_s is not None else 10.0 + 2.0 * len(frames) / fps
+    ctx = mp.get_context("fork")  # the publisher shares the rendered frames instead of pickling them
+    out = {"tracker": [], "floor": [], "received": 0, "skipped": 0, "sent": len(frames)}
+    with tempfile.TemporaryDirectory(prefix="vfish-bench-") as tmp:
+        endpoint = f"ipc://{os.path.join(tmp, 'frame')}"
+        subscribed, done = ctx.Event(), ctx.Event()
+        sender = ctx.Process(target=_send_frames, args=(frames, endpoint, float(fps), subscribed, done), daemon=True)
+        sender.start()
+        sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=len(frames) + 1, context=wire.new_context())
+        clock = time.perf_counter
+        try:
+            subscribed.set()
+            deadline = time.monotonic() + timeout_s
+            last = -1
+            while last < len(frames) - 1 and time.monotonic() < deadline:
+                for msg in sub.receive_all(timeout_ms=200, limit=len(frames)):
+                    last = msg.frame
+                    if (msg.frame // block) % 2 == 0:
+                        t0 = clock()
+                        tracker.track(msg.pixels)
+                        out["tracker"].append((clock() - t0) * 1e3)
+                    else:
+                        t0 = clock()
+                        floor_pipeline(background, msg.pixels, 25)
+                        out["floor"].append((clock() - t0) * 1e3)
+                        tracker.track(msg.pixels)
+            out["received"] = sub.received("frame")
+            out["skipped"] = len(frames) - out["received"]
+        finally:
+            done.set()
+            sub.close()
+            sender.join(5.0)
+            if sender.is_alive():
+                sender.terminate()
     return out
 
 
@@ -159,11 +260,16 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=3,
                         help="passes over the frames, each interleaved then in warm blocks; the figures pool them and "
                              "the counts give each round's ratio, a measure of the machine's noise (default 3)")
+    parser.add_argument("--wire-fps", type=float, default=200.0,
+                        help="rate (Hz) of the node's pass, the frames sent on the rig's frame topic and timed as the "
+                             "tracker node receives them; 0 leaves the pass out (default 200)")
     args = parser.parse_args(argv)
     if args.frames < 1:
         parser.error("--frames must be >= 1")
     if args.rounds < 1:
         parser.error("--rounds must be >= 1")
+    if args.wire_fps < 0:
+        parser.error("--wire-fps must be >= 0")
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -171,11 +277,11 @@ def main(argv=None) -> int:
     cv2.setNumThreads(1)
     print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
     frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
-    result = run(frames, rounds=args.rounds)
+    result = run(frames, rounds=args.rounds, wire_fps=args.wire_fps)
     n = len(frames) * args.rounds
     report = BenchReport("track", {"width": width, "height": height, "frames": len(frames), "rounds": args.rounds,
                                    "fish_length_px": args.length, "source": source, "seed": args.seed, "threads": 1,
-                                   "decode": "excluded (frames rendered beforehand)"})
+                                   "decode": "excluded (frames rendered beforehand)", "wire_fps": args.wire_fps})
     report.add_figure("tracker", result["tracker"])
     report.add_figure("floor", result["floor"])
     for s in STEPS:
@@ -189,6 +295,15 @@ def main(argv=None) -> int:
     by_round = [r["tracker"] / r["floor"] for r in result["rounds"]]
     report.counts["tracker/floor_by_round"] = [round(v, 4) for v in by_round]
     report.counts["tracker_warm/floor_warm_by_round"] = [round(r["tracker_warm"] / r["floor_warm"], 4) for r in result["rounds"]]
+    if "wire" in result:
+        w = result["wire"]
+        report.counts["wire_frames_sent"] = w["sent"]
+        report.counts["wire_frames_received"] = w["received"]
+        report.counts["wire_frames_skipped"] = w["skipped"]
+        if w["tracker"] and w["floor"]:
+            report.counts["tracker_wire_p50_ms"] = float(np.median(w["tracker"]))
+            report.counts["floor_wire_p50_ms"] = float(np.median(w["floor"]))
+            report.ratios["tracker_wire/floor_wire"] = report.counts["tracker_wire_p50_ms"] / report.counts["floor_wire_p50_ms"]
     p99 = report.figures["floor"]["p99"]
     report.counts["tracker_over_floor_p99"] = report.figures["tracker"]["p99"] / p99 if p99 else None
     total = sum(report.figures[s]["mean"] or 0.0 for s in STEPS)

@@ -76,6 +76,30 @@ def _heading(bone0):
     return float(math.pi - ((math.pi - (bone0 + math.pi)) % (2.0 * math.pi)))
 
 
+def blur(image, size):
+    """``cv2.GaussianBlur(image, (size, size), 0)`` of a 2-D uint8 image, the same pixels, done on its
+    transpose when it is taller than wide.
+
+    OpenCV's separable filter costs about 0.16 us per image row beyond the pixels themselves, so a region
+    of interest 240 rows high and 98 wide blurs in twice the time of its 98-row transpose. Both passes
+    of the 8-bit Gaussian are exact fixed-point sums rounded once, and the border rule is the same on
+    all four sides, so blurring the transpose and transposing back gives the same pixels.
+
+    Parameters
+    ----------
+    image : ndarray (h, w) uint8
+    size : int
+        Odd kernel size (px).
+
+    Returns
+    -------
+    ndarray (h, w) uint8
+    """
+    if image.shape[0] > image.shape[1]:
+        return cv2.transpose(cv2.GaussianBlur(cv2.transpose(image), (size, size), 0))
+    return cv2.GaussianBlur(image, (size, size), 0)
+
+
 def decimate(points, step):
     """Every ``step``-th point of a polyline, keeping its last point, shape (ceil(M / step) [+ 1], 2)."""
     if int(step) < 1:
@@ -227,7 +251,7 @@ class Tracker:
         c = self.config
         diff = self.background.difference(frame, roi)
         if c.blur_px > 1:
-            diff = cv2.GaussianBlur(diff, (c.blur_px | 1, c.blur_px | 1), 0)
+            diff = blur(diff, c.blur_px | 1)
         if c.threshold > 0 or c.background == "mog2":
             thr = self._thresholds(None)
         elif self._roi_threshold is not None and self.frames % 4:

@@ -204,6 +204,39 @@ def test_bench_track_writes_the_report_shape(tmp_path, monkeypatch):
     assert len(r["counts"]["tracker_warm/floor_warm_by_round"]) == 2
     assert "tracker/floor" in r["ratios"]
     assert r["params"]["threads"] == 1 and r["params"]["width"] == 160
+    # the node's pass: every frame sent on the frame topic came back, both pipelines timed on them
+    assert r["params"]["wire_fps"] == 200.0
+    assert r["counts"]["wire_frames_sent"] == 12
+    assert r["counts"]["wire_frames_received"] + r["counts"]["wire_frames_skipped"] == 12
+    assert r["counts"]["wire_frames_received"] >= 10
+    assert r["ratios"]["tracker_wire/floor_wire"] > 0
+
+
+def test_bench_wire_pass_times_both_pipelines_on_received_frames():
+    frames, _ = fish_frames(16)
+    from rig.config import FishConfig
+    from tracker.config import TrackerConfig
+    from tracker.pipeline import Tracker
+
+    tracker = Tracker(TrackerConfig(), FishConfig(), frames[0].shape)
+    tracker.learn_background(frames)
+    w = bench.run_wire(frames, tracker, tracker.background.model.copy(), fps=100.0, block=4)
+    assert w["sent"] == 16 and w["received"] + w["skipped"] == 16
+    # blocks of 4: frames 0-3, 8-11 to the tracker, 4-7, 12-15 to the floor (the tracker also runs there)
+    assert w["received"] == 16 and len(w["tracker"]) == 8 and len(w["floor"]) == 8
+    assert tracker.frames == 16
+    assert all(t > 0 for t in w["tracker"] + w["floor"])
+    with pytest.raises(ValueError, match="fps"):
+        bench.run_wire(frames, tracker, tracker.background.model, fps=0)
+
+
+def test_bench_track_can_leave_the_wire_pass_out(tmp_path, monkeypatch):
+    frames, _ = fish_frames(6)
+    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    out = tmp_path / "bench.json"
+    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert "wire_frames_sent" not in r["counts"] and "tracker_wire/floor_wire" not in r["ratios"]
 
 
 def test_bench_hand_built_frames_without_sim(monkeypatch):

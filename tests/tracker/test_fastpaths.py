@@ -16,7 +16,8 @@ from tracker import confidence as conf
 from tracker import midcurve as mc
 from tracker import segment as seg
 from tracker import vertices as vx
-from tracker.pipeline import _heading, _thin_middle_index, smooth_closed
+from tracker.background import difference
+from tracker.pipeline import _heading, _thin_middle_index, blur, smooth_closed
 
 
 def random_contour(rng, grid=False):
@@ -234,3 +235,27 @@ def test_thin_middle_index_keeps_both_ends_and_thins_the_middle(m, k1, k2, step,
     idx, pos = _thin_middle_index(m, k1, k2, step)
     assert idx.tolist() == expected
     np.testing.assert_allclose(pos, np.array(expected) / (m - 1))
+
+
+@pytest.mark.parametrize("shape", [(240, 98), (98, 240), (64, 64), (5, 40), (40, 5), (1, 9)])
+@pytest.mark.parametrize("size", [3, 5, 7])
+def test_blur_by_the_transpose_gives_opencvs_gaussian_pixels(shape, size):
+    rng = np.random.default_rng(size * 1000 + shape[0])
+    img = rng.integers(0, 256, shape, dtype=np.uint8)
+    img[: shape[0] // 2] //= 8  # a step as well as noise
+    assert np.array_equal(blur(img, size), cv2.GaussianBlur(img, (size, size), 0))
+
+
+@pytest.mark.parametrize("polarity", ["dark", "bright"])
+def test_difference_of_a_region_of_interest_is_the_saturated_difference(polarity):
+    rng = np.random.default_rng(4)
+    model = rng.integers(0, 256, (300, 400), dtype=np.uint8)
+    frame = rng.integers(0, 256, (300, 400), dtype=np.uint8)
+    signed = model.astype(int) - frame.astype(int)
+    if polarity == "bright":
+        signed = -signed
+    for box in ((0, 0, 400, 300), (17, 33, 115, 273), (399, 0, 400, 300), (0, 299, 400, 300)):
+        x0, y0, x1, y1 = box
+        got = difference(model, frame, box, polarity)
+        assert got.dtype == np.uint8 and got.shape == (y1 - y0, x1 - x0)
+        assert np.array_equal(got, np.clip(signed[y0:y1, x0:x1], 0, 255))
