@@ -162,16 +162,16 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=
     return out
 
 
-def _send_frames(frames, endpoint, fps, subscribed, done):
-    """Publisher process of :func:`run_wire`: every frame on the ``frame`` topic, ``fps`` a second."""
+def _send_frames(frames, endpoint, fps, done):
+    """Publisher process of :func:`run_wire`: every frame on the ``frame`` topic, ``fps`` a second, once
+    the subscriber's subscription has arrived."""
     from rig import wire
 
-    pub = wire.Publisher(endpoint, hwm=len(frames) + 1)
+    context = wire.new_context()
+    pub = wire.Publisher(endpoint, hwm=len(frames) + 1, context=context)
     try:
         if not pub.wait_for_subscribers("frame", 1, timeout_s=10.0):
             return
-        subscribed.wait(10.0)
-        time.sleep(0.1)  # the subscription has reached the publisher's side of the socket
         fields = {"shape": list(frames[0].shape), "dtype": "uint8", "trigger": -1, "source": "bench"}
         period = 1.0 / fps
         next_t = time.monotonic()
@@ -184,6 +184,7 @@ def _send_frames(frames, endpoint, fps, subscribed, done):
         done.wait(30.0)
     finally:
         pub.close()
+        wire.close_context(context)
 
 
 def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
@@ -217,17 +218,20 @@ def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
     out = {"tracker": [], "floor": [], "received": 0, "skipped": 0, "sent": len(frames)}
     with tempfile.TemporaryDirectory(prefix="vfish-bench-") as tmp:
         endpoint = f"ipc://{os.path.join(tmp, 'frame')}"
-        subscribed, done = ctx.Event(), ctx.Event()
-        sender = ctx.Process(target=_send_frames, args=(frames, endpoint, float(fps), subscribed, done), daemon=True)
+        done = ctx.Event()
+        sender = ctx.Process(target=_send_frames, args=(frames, endpoint, float(fps), done), daemon=True)
         sender.start()
-        sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=len(frames) + 1, context=wire.new_context())
+        context = wire.new_context()
+        sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=len(frames) + 1, context=context)
         clock = time.perf_counter
         try:
-            subscribed.set()
             deadline = time.monotonic() + timeout_s
             last = -1
             while last < len(frames) - 1 and time.monotonic() < deadline:
-                for msg in sub.receive_all(timeout_ms=200, limit=len(frames)):
+                received = sub.receive_all(timeout_ms=200, limit=len(frames))
+                if not received and not sender.is_alive():
+                    break  # the publisher has ended (or never started): what did not come is counted as skipped
+                for msg in received:
                     last = msg.frame
                     if (msg.frame // block) % 2 == 0:
                         t0 = clock()
@@ -243,6 +247,7 @@ def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
         finally:
             done.set()
             sub.close()
+            wire.close_context(context)
             sender.join(5.0)
             if sender.is_alive():
                 sender.terminate()

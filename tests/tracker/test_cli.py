@@ -275,3 +275,15 @@ def test_track_refuses_a_bad_config_key(tmp_path):
 
     with pytest.raises(ConfigError, match="noise_kk"):
         cli.track_main(["x.mkv", "-o", str(tmp_path / "p.csv"), "--config", str(cfg)])
+
+
+def test_bench_wire_pass_counts_every_frame_skipped_when_the_publisher_sends_none(monkeypatch):
+    frames, _ = fish_frames(6)
+    from rig.config import FishConfig
+    from tracker.config import TrackerConfig
+    from tracker.pipeline import Tracker
+
+    monkeypatch.setattr(bench, "_send_frames", lambda frames, endpoint, fps, done: None)  # forked: runs in the child
+    tracker = Tracker(TrackerConfig(), FishConfig(), frames[0].shape)
+    w = bench.run_wire(frames, tracker, frames[0], fps=100.0)
+    assert w == {"tracker": [], "floor": [], "received": 0, "skipped": 6, "sent": 6}
