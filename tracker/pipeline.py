@@ -81,9 +81,9 @@ def blur(image, size):
     transpose when it is taller than wide.
 
     OpenCV's separable filter costs about 0.16 us per image row beyond the pixels themselves, so a region
-    of interest 240 rows high and 98 wide blurs in twice the time of its 98-row transpose. Both passes
-    of the 8-bit Gaussian are exact fixed-point sums rounded once, and the border rule is the same on
-    all four sides, so blurring the transpose and transposing back gives the same pixels.
+    of interest 240 rows high and 98 wide blurs in twice the time of its 98-row transpose. OpenCV's 8-bit
+    Gaussian is bit-exact, with the same kernel and border rule along both axes, so blurring the
+    transpose and transposing back gives the same pixels (tested for every size ``blur_px`` allows).
 
     Parameters
     ----------

@@ -238,7 +238,7 @@ def test_thin_middle_index_keeps_both_ends_and_thins_the_middle(m, k1, k2, step,
 
 
 @pytest.mark.parametrize("shape", [(240, 98), (98, 240), (64, 64), (5, 40), (40, 5), (1, 9)])
-@pytest.mark.parametrize("size", [3, 5, 7])
+@pytest.mark.parametrize("size", range(3, 32, 2))  # every odd size [tracker] blur_px allows
 def test_blur_by_the_transpose_gives_opencvs_gaussian_pixels(shape, size):
     rng = np.random.default_rng(size * 1000 + shape[0])
     img = rng.integers(0, 256, shape, dtype=np.uint8)
