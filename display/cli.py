@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.cli import positive
 from rig.errors import CommandError
 
 BUILTIN = "builtin"
@@ -34,19 +35,6 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(kind):
-    def parse(text):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-        return v
-
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vfish render",
@@ -57,14 +45,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", dest="motion_opt", metavar="MOTION", help=f"the same as the positional argument (e.g. --motion {BUILTIN})")
     p.add_argument("-o", "--output", type=Path, help="video file to write (.mp4 or .avi)")
     p.add_argument("--frames", type=Path, metavar="DIR", help="also write every frame as a PNG into DIR")
-    p.add_argument("--seconds", type=_positive(float), default=4.0, help="length of the clip (s, default 4)")
-    p.add_argument("--fps", type=_positive(float), default=30.0, help="frame rate of the clip (Hz, default 30)")
+    p.add_argument("--seconds", type=positive(float), default=4.0, help="length of the clip (s, default 4)")
+    p.add_argument("--fps", type=positive(float), default=30.0, help="frame rate of the clip (Hz, default 30)")
     p.add_argument("--size", type=parse_size, default=None, help="WxH in pixels (default: the [display] resolution)")
     p.add_argument("--config", type=Path, help="rig config (TOML) for [fish] and [display]")
     p.add_argument("--speed", type=float, default=0.0, help="swimming speed along the glass (body lengths/s, default 0: in place)")
     p.add_argument("--depth", type=float, default=0.0, help="depth behind the glass (mm, default 0)")
     p.add_argument("--heading", type=float, default=0.0, help="heading (rad; 0 swims to the right, default 0)")
-    p.add_argument("--zoom", type=_positive(float), default=1.0, help="magnification: show the scene as on a monitor ZOOM times smaller (default 1, life-size)")
+    p.add_argument("--zoom", type=positive(float), default=1.0, help="magnification: show the scene as on a monitor ZOOM times smaller (default 1, life-size)")
     return p
 
 

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from rig.benchreport import BenchReport
+from rig.cli import positive
 from rig.launcher import _load_sim_config, _size, launch
 
 STAGES = ("capture", "tracker", "animator", "display", "end_to_end")
@@ -49,8 +50,8 @@ def plot_latency(report: BenchReport, path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench latency", description="Latency of the whole loop on the sim camera, per stage and end to end.")
-    parser.add_argument("--seconds", type=float, default=20.0, help="how long to run (default 20)")
-    parser.add_argument("--fps", type=float, default=200.0, help="camera rate (default 200)")
+    parser.add_argument("--seconds", type=positive(float), default=20.0, help="how long to run (default 20)")
+    parser.add_argument("--fps", type=positive(float), default=200.0, help="camera rate (default 200)")
     parser.add_argument("--size", type=_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
     parser.add_argument("--trigger", choices=["none", "sim"], default="none", help="exposures from the simulated trigger box")
     parser.add_argument("--config", help="rig config TOML (default: every default)")

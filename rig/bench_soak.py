@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.benchreport import BenchReport
+from rig.cli import positive
 from rig.launcher import _load_sim_config, _size, launch
 from rig.procstat import cpu_seconds, rss_mb
 
@@ -68,10 +69,10 @@ def plot_soak(sampler: Sampler, nodes, path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench soak", description="The loop on the sim camera for a long run: memory and CPU per node over time.")
-    parser.add_argument("--minutes", type=float, default=30.0, help="how long to run (default 30)")
-    parser.add_argument("--warmup", type=float, default=1.0, help="minutes of warm-up before memory growth is measured (default 1)")
-    parser.add_argument("--every", type=float, default=5.0, help="seconds between samples (default 5)")
-    parser.add_argument("--fps", type=float, default=200.0, help="camera rate (default 200)")
+    parser.add_argument("--minutes", type=positive(float), default=30.0, help="how long to run (default 30)")
+    parser.add_argument("--warmup", type=positive(float, zero=True), default=1.0, help="minutes of warm-up before memory growth is measured (default 1)")
+    parser.add_argument("--every", type=positive(float), default=5.0, help="seconds between samples (default 5)")
+    parser.add_argument("--fps", type=positive(float), default=200.0, help="camera rate (default 200)")
     parser.add_argument("--size", type=_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
     parser.add_argument("--config", help="rig config TOML")
     parser.add_argument("--session", help="session folder (default: a temporary one)")

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from rig.benchreport import BenchReport
+from rig.cli import positive
 
 _BARE_HEADER = struct.Struct("<qq")
 
@@ -158,13 +159,13 @@ def run_block(mode: str, n: int, rate_hz: float, hwm: int, shape, transport: str
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench wire", description="One-way latency of a camera frame: our wire against bare pyzmq, same run.")
-    parser.add_argument("--frames", type=int, default=1500, help="measured frames per transport (default 1500)")
-    parser.add_argument("--blocks", type=int, default=6, help="alternating blocks per transport (default 6)")
-    parser.add_argument("--rate", type=float, default=200.0, help="send rate (Hz, default 200)")
+    parser.add_argument("--frames", type=positive(int), default=1500, help="measured frames per transport (default 1500)")
+    parser.add_argument("--blocks", type=positive(int), default=6, help="alternating blocks per transport (default 6)")
+    parser.add_argument("--rate", type=positive(float, zero=True), default=200.0, help="send rate (Hz, default 200; 0: as fast as possible)")
     parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
-    parser.add_argument("--hwm", type=int, default=4, help="high-water mark on both sides (default 4, the rig's)")
+    parser.add_argument("--hwm", type=positive(int), default=4, help="high-water mark on both sides (default 4, the rig's)")
     parser.add_argument("--transport", choices=["ipc", "tcp"], default="ipc", help="transport (default ipc, the rig's)")
-    parser.add_argument("--slow-frames", type=int, default=400, help="frames sent in the slowed-subscriber phase (0: skip it)")
+    parser.add_argument("--slow-frames", type=positive(int, zero=True), default=400, help="frames sent in the slowed-subscriber phase (0: skip it)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     args = parser.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))

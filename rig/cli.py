@@ -7,6 +7,7 @@ when called, so ``vfish --help`` stays fast and ``rig`` imports no other package
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import os
 import sys
@@ -28,6 +29,22 @@ COMMANDS = {
     "config": ("rig.config_cli:main", "show the effective config or check a config file"),
     "systemd": ("rig.systemd:main", "install systemd units for the rig's nodes"),
 }
+
+
+def positive(kind, zero=False):
+    """An argparse ``type`` for a number that must be > 0, or >= 0 with ``zero`` (``kind`` is ``int`` or
+    ``float``): a bad value is refused with a one-line message naming it (NaN and infinity too)."""
+
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'a whole' if kind is int else 'a'} number, got {text!r}") from None
+        if not (value >= 0 if zero else value > 0) or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"expected a {'non-negative' if zero else 'positive'} number, got {text!r}")
+        return value
+
+    return parse
 
 
 def resolve(target: str):

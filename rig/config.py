@@ -85,7 +85,8 @@ class RigConfig:
     """[rig]: where the nodes meet. Endpoints left empty become ipc sockets in the runtime directory."""
 
     runtime_dir: str = field(
-        default="", metadata=_meta("folder for the ipc sockets (empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
+        default="", metadata=_meta("folder for the ipc sockets, one rig at a time: a second rig with the same folder is refused "
+                                   "(empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
     )
     capture_endpoint: str = field(default="", metadata=_meta("where the capture node publishes frame and stats"))
     tracker_endpoint: str = field(default="", metadata=_meta("where the tracker node publishes pose and stats"))

@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rig import wire
+from rig import lockfile, wire
+from rig.cli import positive
 from rig.config import load_config
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
@@ -255,7 +256,19 @@ class Launcher:
     #: what runs each node (tests put stand-ins here)
     process_class = NodeProcess
 
-    def __init__(self, config, session_dir: Path, seconds: float = 0.0, nodes=None, live: bool = True, out=sys.stdout):
+    def __init__(self, config, session_dir: Path, seconds: float = 0.0, nodes=None, live: bool = True, out=sys.stdout,
+                 rig_lock: int | None = None):
+        # the runtime directory's rig.lock (claim_rig), held while this rig runs: taken before anything
+        # is written, so that a refused second rig leaves the first one's session and sockets alone
+        self._rig_lock = rig_lock if rig_lock is not None else claim_rig(config)
+        try:
+            self._setup(config, session_dir, seconds, nodes, live, out)
+        except BaseException:
+            os.close(self._rig_lock)
+            self._rig_lock = None
+            raise
+
+    def _setup(self, config, session_dir, seconds, nodes, live, out) -> None:
         self.config = config
         self.seconds = float(seconds)
         self.live = live
@@ -366,11 +379,6 @@ class Launcher:
                         proc.down_since = None
 
     def start(self) -> None:
-        runtime_dir = self.config.rig.resolved_runtime_dir()
-        try:
-            runtime_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
-        except OSError as exc:
-            raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot create it ({exc.strerror or exc})") from None
         self._notify, notify_path = self._notify_socket()
         env = dict(os.environ)
         env.update({
@@ -640,6 +648,9 @@ class Launcher:
         for sock in (self.collector, self.control):
             if sock is not None:
                 sock.close()
+        if self._rig_lock is not None:
+            os.close(self._rig_lock)
+            self._rig_lock = None
         try:
             self.session.close()
         finally:
@@ -679,9 +690,38 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1280x1024, got {text!r}") from None
 
 
-def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout, on_tick=None) -> "Launcher":
-    """Start, run and stop the rig; returns the launcher (``.status``, ``.summary``, ``.latency``)."""
-    return run_launcher(Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out), on_tick)
+def claim_rig(config) -> int:
+    """Create the ``[rig]`` runtime directory and take its ``rig.lock``: one rig per runtime directory.
+
+    A second rig would bind the first one's ipc paths (each node refuses that as well, see
+    :func:`rig.wire._claim_ipc`, but only once it has started). Returns the lock's descriptor; closing
+    it gives the lock up.
+
+    Raises
+    ------
+    CommandError
+        Another rig holds the lock (its pid is named), or the directory cannot be made or locked.
+    """
+    runtime_dir = config.rig.resolved_runtime_dir()
+    try:
+        runtime_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    except OSError as exc:
+        raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot create it ({exc.strerror or exc})") from None
+    try:
+        return lockfile.claim(runtime_dir / "rig.lock")
+    except lockfile.LockBusy as exc:
+        raise CommandError(f"another rig (pid {exc.holder}) is running with [rig] runtime_dir {runtime_dir}: stop it "
+                           f"first, or give this one a runtime_dir of its own") from None
+    except OSError as exc:
+        raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot lock rig.lock ({exc.strerror or exc})") from None
+
+
+def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout, on_tick=None,
+           rig_lock: int | None = None) -> "Launcher":
+    """Start, run and stop the rig; returns the launcher (``.status``, ``.summary``, ``.latency``).
+    ``rig_lock``: from :func:`claim_rig`, when the caller took it before making the session folder."""
+    return run_launcher(Launcher(config, session_dir, seconds=seconds, live=live, nodes=nodes, out=out, rig_lock=rig_lock),
+                        on_tick)
 
 
 def run_launcher(launcher: "Launcher", on_tick=None) -> "Launcher":
@@ -726,7 +766,8 @@ def run_launcher(launcher: "Launcher", on_tick=None) -> "Launcher":
 def _common_args(parser) -> None:
     parser.add_argument("--record", metavar="DIR", help="session folder for this run (new or empty), with the camera recorded (default: ./sessions/<date-time>/, not recorded)")
     parser.add_argument("--sessions", metavar="DIR", default="sessions", help="where session folders go (default ./sessions)")
-    parser.add_argument("--seconds", type=float, default=0.0, help="stop after this many seconds of camera frames (default: until Ctrl-C)")
+    parser.add_argument("--seconds", type=positive(float, zero=True), default=0.0,
+                        help="stop after this many seconds of camera frames (default 0: until Ctrl-C)")
     parser.add_argument("--quiet", action="store_true", help="no live summary line")
 
 
@@ -751,8 +792,7 @@ def sim_main(argv=None) -> int:
     if args.record:
         overrides["record"] = {"enabled": True}
     config = _load_sim_config(args.config, overrides, args.display_size)
-    session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)
-    return launch(config, session_dir, args.seconds, live=not args.quiet).status
+    return _launch_session(config, args)
 
 
 def _load_sim_config(path, overrides, display_size):
@@ -771,5 +811,15 @@ def run_main(argv=None) -> int:
     _common_args(parser)
     args = parser.parse_args(argv)
     config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
-    session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)
-    return launch(config, session_dir, args.seconds, live=not args.quiet).status
+    return _launch_session(config, args)
+
+
+def _launch_session(config, args) -> int:
+    """``vfish sim`` and ``vfish run`` after their config: the rig lock, then the session folder, then the run."""
+    rig_lock = claim_rig(config)
+    try:
+        session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)
+    except BaseException:
+        os.close(rig_lock)
+        raise
+    return launch(config, session_dir, args.seconds, live=not args.quiet, rig_lock=rig_lock).status

@@ -40,6 +40,7 @@ import msgpack
 import numpy as np
 import zmq
 
+from rig import lockfile
 from rig.errors import VfishError
 
 VERSION = 1
@@ -393,6 +394,23 @@ def _prepare_ipc(endpoint: str):
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
 
 
+def _claim_ipc(endpoint: str):
+    """Lock ``PATH.lock`` beside an ipc endpoint for as long as the returned descriptor is open (None for
+    tcp): binding an ipc path replaces the socket file of whoever bound it before, so a second rig with
+    the same runtime directory would silently take over the first one's endpoints, and remove them when
+    it stops. The lock refuses it instead (:mod:`rig.lockfile`)."""
+    if not endpoint.startswith("ipc://"):
+        return None
+    lock_path = endpoint[len("ipc://") :] + ".lock"
+    try:
+        return lockfile.claim(lock_path)
+    except lockfile.LockBusy as exc:
+        raise WireError(f"cannot bind {endpoint}: another process (pid {exc.holder}) publishes there; is a second "
+                        f"rig running with the same [rig] runtime_dir?") from None
+    except OSError as exc:
+        raise WireError(f"cannot bind {endpoint}: cannot lock {lock_path}: {exc.strerror or exc}") from None
+
+
 class Publisher:
     """A node's one publishing socket (XPUB bound to its endpoint). Lossy at the high-water mark.
 
@@ -416,9 +434,15 @@ class Publisher:
         self._sock.setsockopt(zmq.XPUB_VERBOSER, 1)
         _prepare_ipc(self.endpoint)
         try:
+            self._lock = _claim_ipc(self.endpoint)
+        except WireError:
+            self._sock.close(0)
+            raise
+        try:
             self._sock.bind(self.endpoint)
         except zmq.ZMQError as exc:
             self._sock.close(0)
+            self._release()
             raise WireError(f"cannot bind {self.endpoint}: {exc}") from None
         self.subscriptions: dict[str, int] = {}
         self._seq: dict[str, int] = {}
@@ -494,11 +518,18 @@ class Publisher:
 
     def close(self, linger_ms: int = 0) -> None:
         self._sock.close(linger_ms)
-        if self.endpoint.startswith("ipc://"):
+        if self.endpoint.startswith("ipc://") and self._lock is not None:
             try:
                 os.unlink(self.endpoint[len("ipc://") :])
             except OSError:
                 pass
+        self._release()
+
+    def _release(self) -> None:
+        """Give up the endpoint's lock (:func:`_claim_ipc`); the lock file stays for the next rig."""
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
 
 @dataclass

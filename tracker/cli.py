@@ -16,6 +16,7 @@ from pathlib import Path
 
 import cv2
 
+from rig.cli import positive
 from rig.config import FishConfig, load_config
 from rig.errors import CommandError
 from rig.poses import Pose, PosesWriter
@@ -31,8 +32,8 @@ def _parser():
     p.add_argument("--bones", type=int, help="number of bones N (default: [fish] n_bones of the config, 8)")
     p.add_argument("--preview", help="also write an overlay video (contour, midline, joints, head) here, e.g. overlay.mp4")
     p.add_argument("--config", help="rig config TOML ([tracker] and [fish] sections are used)")
-    p.add_argument("--fps", type=float, help="frame rate for t_s when the file has none (default: the file's, else 1)")
-    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--fps", type=positive(float), help="frame rate (Hz) for t_s when the file has none (default: the file's, else 1)")
+    p.add_argument("--max-frames", type=positive(int), help="stop after this many frames (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 

@@ -1,5 +1,8 @@
 """The wire format: round trips, every malformed branch, and fuzzing that only WireError escapes."""
 
+import os
+import socket
+
 import msgpack
 import numpy as np
 import pytest
@@ -186,5 +189,52 @@ def test_publisher_refuses_pixels_that_do_not_match_the_header(tmp_path):
     try:
         with pytest.raises(wire.WireError, match=r"header says \[4, 6\] uint8, pixels are \[4, 6\] uint16"):
             pub.publish("frame", {"shape": [4, 6], "dtype": "uint8", "trigger": -1, "source": "t"}, 0, {}, np.zeros((4, 6), np.uint16))
+    finally:
+        pub.close()
+
+
+def test_a_second_publisher_on_an_ipc_path_is_refused_and_the_first_keeps_its_socket(tmp_path):
+    endpoint = f"ipc://{tmp_path}/tracker.sock"
+    first = wire.Publisher(endpoint)
+    try:
+        with pytest.raises(wire.WireError, match=rf"cannot bind {endpoint}: another process \(pid {os.getpid()}\) publishes there; "
+                                                 r"is a second rig running with the same \[rig\] runtime_dir\?"):
+            wire.Publisher(endpoint)
+        # the refused one neither replaced nor removed the first one's socket: a subscriber still gets its messages
+        assert (tmp_path / "tracker.sock").exists()
+        sub = wire.NewestSubscriber([endpoint], ["frame"])
+        try:
+            assert first.wait_for_subscribers("frame", 1, timeout_s=5.0)
+            first.publish("frame", {"shape": [2, 3], "dtype": "uint8", "trigger": -1, "source": "t"}, 3, {"captured": 1},
+                          np.zeros((2, 3), np.uint8))
+            msg = sub.receive_newest(timeout_ms=2000)
+            assert msg is not None and msg.frame == 3
+        finally:
+            sub.close()
+    finally:
+        first.close()
+    assert not (tmp_path / "tracker.sock").exists()
+    again = wire.Publisher(endpoint)  # the lock went with the first publisher
+    again.close()
+
+
+def test_a_lock_file_left_by_a_dead_rig_does_not_block_the_endpoint(tmp_path):
+    (tmp_path / "capture.sock.lock").write_text("999999\n")
+    (tmp_path / "capture.sock").write_text("")  # a stale socket file
+    pub = wire.Publisher(f"ipc://{tmp_path}/capture.sock")
+    try:
+        assert (tmp_path / "capture.sock.lock").read_text() == f"{os.getpid()}\n"
+    finally:
+        pub.close()
+
+
+def test_tcp_publishers_take_no_lock():
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    pub = wire.Publisher(f"tcp://127.0.0.1:{port}")
+    try:
+        assert pub._lock is None
     finally:
         pub.close()

@@ -287,3 +287,16 @@ def test_bench_wire_pass_counts_every_frame_skipped_when_the_publisher_sends_non
     tracker = Tracker(TrackerConfig(), FishConfig(), frames[0].shape)
     w = bench.run_wire(frames, tracker, frames[0], fps=100.0)
     assert w == {"tracker": [], "floor": [], "received": 0, "skipped": 6, "sent": 6}
+
+
+@pytest.mark.parametrize("option, value", [("--fps", "-5"), ("--fps", "0"), ("--max-frames", "0"), ("--max-frames", "-2"),
+                                           ("--max-frames", "x")])
+def test_track_refuses_a_rate_or_frame_count_that_is_not_positive(tmp_path, capsys, option, value):
+    frames, _ = fish_frames(3)
+    clip = tmp_path / "clip.mkv"
+    write_video(clip, frames)
+    with pytest.raises(SystemExit) as err:
+        cli.track_main([str(clip), "-o", str(tmp_path / "p.csv"), option, value, "--no-progress"])
+    assert err.value.code == 2
+    assert f"argument {option}: expected a" in capsys.readouterr().err
+    assert not (tmp_path / "p.csv").exists()
