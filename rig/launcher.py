@@ -708,12 +708,26 @@ def claim_rig(config) -> int:
     except OSError as exc:
         raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot create it ({exc.strerror or exc})") from None
     try:
-        return lockfile.claim(runtime_dir / "rig.lock")
+        lock = lockfile.claim(runtime_dir / "rig.lock")
     except lockfile.LockBusy as exc:
         raise CommandError(f"another rig (pid {exc.holder}) is running with [rig] runtime_dir {runtime_dir}: stop it "
                            f"first, or give this one a runtime_dir of its own") from None
     except OSError as exc:
         raise CommandError(f"[rig] runtime_dir {runtime_dir}: cannot lock rig.lock ({exc.strerror or exc})") from None
+    # nodes run without a launcher (systemd, by hand) hold their endpoints' locks but not rig.lock
+    for name in config.rig.nodes:
+        endpoint = config.rig.endpoint(name)
+        if not endpoint.startswith("ipc://"):
+            continue
+        try:
+            os.close(lockfile.claim(endpoint[len("ipc://") :] + ".lock"))
+        except lockfile.LockBusy as exc:
+            os.close(lock)
+            raise CommandError(f"{endpoint}: another process (pid {exc.holder}) publishes there, a {name} node outside "
+                               f"this launcher (systemd?): stop it first, or give this rig a runtime_dir of its own") from None
+        except OSError:
+            pass  # the node says what is wrong with its endpoint when it binds it
+    return lock
 
 
 def launch(config, session_dir: Path, seconds: float, live: bool = True, nodes=None, out=sys.stdout, on_tick=None,

@@ -83,3 +83,20 @@ def test_positive_argument_types(kind, zero, text, ok):
     else:
         value = parse(text)
         assert value == ok and type(value) is kind
+
+
+def test_a_rig_is_refused_where_a_node_outside_a_launcher_holds_its_endpoint(tmp_path):
+    from rig import wire
+
+    cfg = _config_file(tmp_path)
+    config = load_config(str(cfg))
+    (tmp_path / "run").mkdir()
+    node = wire.Publisher(config.rig.endpoint("capture"))  # as a capture node started by systemd would
+    try:
+        with pytest.raises(CommandError, match=rf"capture.sock: another process \(pid {os.getpid()}\) publishes there, a capture "
+                                                r"node outside this launcher"):
+            sim_main(["--config", str(cfg), "--sessions", str(tmp_path / "sessions"), "--seconds", "1", "--quiet"])
+    finally:
+        node.close()
+    assert not (tmp_path / "sessions").exists()
+    os.close(claim_rig(config))  # and free once that node has gone
