@@ -28,13 +28,26 @@ from rig.cli import positive
 _BARE_HEADER = struct.Struct("<qq")
 
 
+def paced(n: int, rate_hz: float):
+    """Yield 0, 1, ... n - 1, each at its slot of a fixed-rate schedule started now (a late one is not
+    made up for by the next: the slots stay where they were); ``rate_hz`` 0 yields them at once."""
+    period = 1.0 / rate_hz if rate_hz > 0 else 0.0
+    next_t = time.monotonic()
+    for i in range(n):
+        if period:
+            wait = next_t - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            next_t += period
+        yield i
+
+
 def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, started, done):
     import zmq
 
     from rig import wire
 
     pixels = np.random.default_rng(0).integers(0, 255, size=shape, dtype=np.uint8)
-    period = 1.0 / rate_hz if rate_hz > 0 else 0.0
     if mode == "ours":
         pub = wire.Publisher(endpoint, hwm=hwm)
         fields = {"shape": list(shape), "dtype": "uint8", "trigger": -1, "source": "bench"}
@@ -59,13 +72,7 @@ def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, s
         send(-1, time.monotonic_ns())
         started.wait(0.01)
     time.sleep(0.05)
-    next_t = time.monotonic()
-    for i in range(n):
-        if period:
-            wait = next_t - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            next_t += period
+    for i in paced(n, rate_hz):
         send(i, time.monotonic_ns())
     done.wait(30)
     pub.close()

@@ -717,10 +717,11 @@ def claim_rig(config) -> int:
     # nodes run without a launcher (systemd, by hand) hold their endpoints' locks but not rig.lock
     for name in config.rig.nodes:
         endpoint = config.rig.endpoint(name)
-        if not endpoint.startswith("ipc://"):
+        lock_path = wire.ipc_lock_path(endpoint)
+        if lock_path is None:
             continue
         try:
-            os.close(lockfile.claim(endpoint[len("ipc://") :] + ".lock"))
+            os.close(lockfile.claim(lock_path))
         except lockfile.LockBusy as exc:
             os.close(lock)
             raise CommandError(f"{endpoint}: another process (pid {exc.holder}) publishes there, a {name} node outside "

@@ -394,14 +394,19 @@ def _prepare_ipc(endpoint: str):
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
 
 
+def ipc_lock_path(endpoint: str) -> str | None:
+    """The lock file of an ipc endpoint, ``PATH.lock`` beside its socket (None for tcp)."""
+    return endpoint[len("ipc://") :] + ".lock" if endpoint.startswith("ipc://") else None
+
+
 def _claim_ipc(endpoint: str):
     """Lock ``PATH.lock`` beside an ipc endpoint for as long as the returned descriptor is open (None for
     tcp): binding an ipc path replaces the socket file of whoever bound it before, so a second rig with
     the same runtime directory would silently take over the first one's endpoints, and remove them when
     it stops. The lock refuses it instead (:mod:`rig.lockfile`)."""
-    if not endpoint.startswith("ipc://"):
+    lock_path = ipc_lock_path(endpoint)
+    if lock_path is None:
         return None
-    lock_path = endpoint[len("ipc://") :] + ".lock"
     try:
         return lockfile.claim(lock_path)
     except lockfile.LockBusy as exc:
@@ -518,7 +523,7 @@ class Publisher:
 
     def close(self, linger_ms: int = 0) -> None:
         self._sock.close(linger_ms)
-        if self.endpoint.startswith("ipc://") and self._lock is not None:
+        if self._lock is not None:  # ipc, and still ours: nobody else can have bound the path since
             try:
                 os.unlink(self.endpoint[len("ipc://") :])
             except OSError:

@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from rig.benchreport import BenchReport
+from rig.cli import positive
 from rig.config import FishConfig
 from tracker.config import TrackerConfig
 from tracker.pipeline import STEPS, Tracker
@@ -166,6 +167,7 @@ def _send_frames(frames, endpoint, fps, done):
     """Publisher process of :func:`run_wire`: every frame on the ``frame`` topic, ``fps`` a second, once
     the subscriber's subscription has arrived."""
     from rig import wire
+    from rig.bench_wire import paced
 
     context = wire.new_context()
     pub = wire.Publisher(endpoint, hwm=len(frames) + 1, context=context)
@@ -173,14 +175,8 @@ def _send_frames(frames, endpoint, fps, done):
         if not pub.wait_for_subscribers("frame", 1, timeout_s=10.0):
             return
         fields = {"shape": list(frames[0].shape), "dtype": "uint8", "trigger": -1, "source": "bench"}
-        period = 1.0 / fps
-        next_t = time.monotonic()
-        for i, f in enumerate(frames):
-            wait = next_t - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-            next_t += period
-            pub.publish("frame", fields, frame=i, t={"captured": time.monotonic_ns()}, pixels=f)
+        for i in paced(len(frames), fps):
+            pub.publish("frame", fields, frame=i, t={"captured": time.monotonic_ns()}, pixels=frames[i])
         done.wait(30.0)
     finally:
         pub.close()
@@ -258,23 +254,17 @@ def main(argv=None) -> int:
     """``vfish bench track``: print the table and optionally write the JSON report."""
     parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.")
     parser.add_argument("-o", "--output", help="write the JSON report here")
-    parser.add_argument("--frames", type=int, default=600, help="frames to time (rendered beforehand; default 600)")
+    parser.add_argument("--frames", type=positive(int), default=600, help="frames to time (rendered beforehand; default 600)")
     parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
     parser.add_argument("--length", type=float, default=200.0, help="fish length in the image (px, default 200)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic frames (default 1)")
-    parser.add_argument("--rounds", type=int, default=3,
+    parser.add_argument("--rounds", type=positive(int), default=3,
                         help="passes over the frames, each interleaved then in warm blocks; the figures pool them and "
                              "the counts give each round's ratio, a measure of the machine's noise (default 3)")
-    parser.add_argument("--wire-fps", type=float, default=200.0,
+    parser.add_argument("--wire-fps", type=positive(float, zero=True), default=200.0,
                         help="rate (Hz) of the node's pass, the frames sent on the rig's frame topic and timed as the "
                              "tracker node receives them; 0 leaves the pass out (default 200)")
     args = parser.parse_args(argv)
-    if args.frames < 1:
-        parser.error("--frames must be >= 1")
-    if args.rounds < 1:
-        parser.error("--rounds must be >= 1")
-    if args.wire_fps < 0:
-        parser.error("--wire-fps must be >= 0")
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
