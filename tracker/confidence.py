@@ -39,8 +39,10 @@ def combine(factors, low=0.5):
 
     Parameters
     ----------
-    factors : list of (float, str)
-        (factor in [0, 1], reason).
+    factors : list of (float, str or callable)
+        (factor in [0, 1], reason); a reason may be a function of no arguments returning the text, called
+        only when its factor is the one reported (a reason with numbers in it costs its formatting only
+        on the frames that need it).
     low : float
         Below this confidence a reason is returned.
 
@@ -55,7 +57,9 @@ def combine(factors, low=0.5):
         score *= v
         if v < worst:
             worst, why = v, reason
-    return score, (why if score < low else "")
+    if score >= low:
+        return score, ""
+    return score, (why() if callable(why) else why)
 
 
 class RunningMedian:

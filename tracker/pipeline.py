@@ -530,8 +530,8 @@ class Tracker:
         timings["bones"] += t_ - t
         t = t_
         factors = [
-            (ratio_factor(blob.area, self.area_median.value, 0.35), f"area {blob.area:.0f} px^2 far from its running median"),
-            (ratio_factor(length, self.length_median.value, self._length_tolerance()), f"length {length:.0f} px far from its running median"),
+            (ratio_factor(blob.area, self.area_median.value, 0.35), lambda: f"area {blob.area:.0f} px^2 far from its running median"),
+            (ratio_factor(length, self.length_median.value, self._length_tolerance()), lambda: f"length {length:.0f} px far from its running median"),
             (min(1.0, min(fins.kept_fraction_a, fins.kept_fraction_b) / 0.2), "sides barely match"),
             (1.0 if v1.ok else 0.6, "a vertex did not refine"),
             (1.0 if v2.ok else 0.6, "a vertex did not refine"),

@@ -2,6 +2,7 @@
 touching the edge, an empty frame; and its per-frame behaviour (ROI, fallback, reset, dtypes)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -137,6 +138,22 @@ def test_tracks_a_moving_fish_in_its_roi_without_flips():
         assert set(tr.last_timings) == set(STEPS)
     assert np.abs(heads).max() < 1.5  # the head is always the snout tip, never the tail
     assert tr.fallbacks == 1  # only the first frame searched the whole frame
+
+
+def test_a_fish_much_longer_than_its_running_median_is_low_confidence_with_the_length_in_the_reason():
+    tr = make_tracker()
+    for i in range(20):
+        img = shapes.add_noise(shapes.blank(), 3.0, seed=i)
+        shapes.tapered_fish(img, (60 + 2 * i, 120), 0.0, 150, head_radius=12)
+        pose = tr.track(img)
+        assert pose.found and pose.reason == ""
+    img = shapes.add_noise(shapes.blank(), 3.0, seed=99)
+    shapes.tapered_fish(img, (100, 120), 0.0, 210, head_radius=12)
+    pose = tr.track(img)
+    assert pose.found and pose.confidence < 0.5
+    m = re.fullmatch(r"length (\d+) px far from its running median", pose.reason)
+    assert m is not None, pose.reason
+    assert int(m.group(1)) == pytest.approx(pose.length, abs=1)
 
 
 def test_resting_fish_does_not_melt_into_the_background():

@@ -463,6 +463,21 @@ def test_ratio_factor_and_combine():
     assert conf.combine([(0.9, "a")], low=0.5) == (0.9, "")
 
 
+def test_combine_formats_a_callable_reason_only_when_it_is_reported():
+    formatted = []
+
+    def reason(text):
+        def fmt():
+            formatted.append(text)
+            return text
+        return fmt
+
+    assert conf.combine([(0.9, reason("a")), (0.95, reason("b"))], low=0.5) == (pytest.approx(0.855), "")
+    assert formatted == []
+    score, why = conf.combine([(0.9, reason("a")), (0.2, reason("b")), (0.8, "c")], low=0.5)
+    assert why == "b" and formatted == ["b"]
+
+
 def test_running_median():
     m = conf.RunningMedian(3)
     assert m.value is None
