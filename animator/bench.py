@@ -17,6 +17,7 @@ import numpy as np
 from animator.behaviour import Animator
 from animator.config import AnimatorConfig
 from rig.benchreport import BenchReport
+from rig.cli import positive
 from rig.config import FishConfig
 from rig.poses import Pose
 
@@ -61,7 +62,7 @@ def measure(n=2000, behaviours=("cruise", "approach", "follow", "court", "avoid"
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m animator.bench", description="Cost of on_pose + stimulus per behaviour.")
-    p.add_argument("-n", type=int, default=2000, help="poses per behaviour")
+    p.add_argument("-n", type=positive(int), default=2000, help="poses per behaviour (default 2000)")
     p.add_argument("-o", "--output", help="report JSON to write")
     args = p.parse_args(argv)
     rep = BenchReport("animator", {"n": args.n, "rate_hz": 120.0, "n_bones": FishConfig().n_bones})

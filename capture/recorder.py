@@ -69,6 +69,7 @@ import numpy as np
 
 from capture.indexset import IndexSet
 from capture.source import CapturedFrame
+from rig.cli import frame_size, positive
 from rig.errors import VfishError
 
 log = logging.getLogger(__name__)
@@ -1033,19 +1034,16 @@ def bench(width: int = 640, height: int = 512, fps: float = 200.0, seconds: floa
 def bench_main(argv=None) -> int:
     """``vfish bench record``: recorder throughput at a size and rate, FFV1 or raw."""
     p = argparse.ArgumentParser(prog="vfish bench record", description="Recorder write throughput, CPU and disk use per hour on sim frames.")
-    p.add_argument("--size", default="640x512", help="frame size WxH (default 640x512)")
-    p.add_argument("--fps", type=float, default=200.0, help="frame rate to submit at (default 200)")
-    p.add_argument("--seconds", type=float, default=20.0, help="length of the run (default 20 s; the issue's soak is 600)")
+    p.add_argument("--size", type=frame_size, default=(640, 512), help="frame size WxH (default 640x512)")
+    p.add_argument("--fps", type=positive(float), default=200.0, help="frame rate to submit at (default 200)")
+    p.add_argument("--seconds", type=positive(float), default=20.0, help="length of the run (default 20 s; the issue's soak is 600)")
     p.add_argument("--codec", choices=sorted(SUFFIX), default="ffv1", help="video codec (default ffv1)")
     p.add_argument("--dir", default=None, help="where to write (default a temporary folder, removed after)")
-    p.add_argument("--queue", type=int, default=256, help="recorder queue length in frames (default 256)")
+    p.add_argument("--queue", type=positive(int), default=256, help="recorder queue length in frames (default 256)")
     p.add_argument("--verify", action="store_true", help="read every frame back after the run and compare bit for bit")
     p.add_argument("-o", "--output", default=None, help="write the JSON report here")
     a = p.parse_args(argv)
-    try:
-        w, h = (int(v) for v in a.size.lower().split("x"))
-    except ValueError:
-        p.error(f"--size: expected WxH, got {a.size!r}")
+    w, h = a.size
     import cv2
 
     cv2.setNumThreads(1)

@@ -16,6 +16,7 @@ import sys
 import time
 
 from rig.benchreport import BenchReport
+from rig.cli import positive
 
 SIZES = ((1280, 720), (1920, 1080))
 
@@ -23,8 +24,8 @@ SIZES = ((1280, 720), (1920, 1080))
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vfish bench render", description="Frame time (render + finish) of the display, headless.")
     p.add_argument("-o", "--output", help="write the JSON report here")
-    p.add_argument("--frames", type=int, default=300, help="timed frames per figure (default 300)")
-    p.add_argument("--warmup", type=int, default=20, help="untimed frames before each figure (default 20)")
+    p.add_argument("--frames", type=positive(int), default=300, help="timed frames per figure (default 300)")
+    p.add_argument("--warmup", type=positive(int, zero=True), default=20, help="untimed frames before each figure (default 20)")
     p.add_argument("--config", help="rig config (TOML) for [fish] and [display] (default: the defaults)")
     return p
 
@@ -43,9 +44,6 @@ def _time_frames(ctx, frames: int, warmup: int, step) -> list[float]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.frames < 1 or args.warmup < 0:
-        print("vfish bench render: --frames must be >= 1 and --warmup >= 0", file=sys.stderr)
-        return 2
     from display.cli import load_motion_source, stimulus_at
     from display.context import create_surface
     from display.scene import FishScene

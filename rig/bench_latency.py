@@ -14,8 +14,8 @@ import tempfile
 from pathlib import Path
 
 from rig.benchreport import BenchReport
-from rig.cli import positive
-from rig.launcher import _load_sim_config, _size, launch
+from rig.cli import frame_size, positive
+from rig.launcher import _load_sim_config, launch
 
 STAGES = ("capture", "tracker", "animator", "display", "end_to_end")
 
@@ -52,10 +52,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench latency", description="Latency of the whole loop on the sim camera, per stage and end to end.")
     parser.add_argument("--seconds", type=positive(float), default=20.0, help="how long to run (default 20)")
     parser.add_argument("--fps", type=positive(float), default=200.0, help="camera rate (default 200)")
-    parser.add_argument("--size", type=_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
     parser.add_argument("--trigger", choices=["none", "sim"], default="none", help="exposures from the simulated trigger box")
     parser.add_argument("--config", help="rig config TOML (default: every default)")
-    parser.add_argument("--display-size", type=_size, default=(960, 540), help="headless display pixels (default 960x540)")
+    parser.add_argument("--display-size", type=frame_size, default=(960, 540), help="headless display pixels (default 960x540)")
     parser.add_argument("--session", help="session folder (default: a temporary one)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     parser.add_argument("--plot", help="write a PNG of the latency histograms and the end-to-end trace")

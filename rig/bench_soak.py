@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from rig.benchreport import BenchReport
-from rig.cli import positive
-from rig.launcher import _load_sim_config, _size, launch
+from rig.cli import frame_size, positive
+from rig.launcher import _load_sim_config, launch
 from rig.procstat import cpu_seconds, rss_mb
 
 
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=positive(float, zero=True), default=1.0, help="minutes of warm-up before memory growth is measured (default 1)")
     parser.add_argument("--every", type=positive(float), default=5.0, help="seconds between samples (default 5)")
     parser.add_argument("--fps", type=positive(float), default=200.0, help="camera rate (default 200)")
-    parser.add_argument("--size", type=_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="camera frame size WxH (default 1280x1024)")
     parser.add_argument("--config", help="rig config TOML")
     parser.add_argument("--session", help="session folder (default: a temporary one)")
     parser.add_argument("-o", "--output", help="write the JSON report here")

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from rig.benchreport import BenchReport
-from rig.cli import positive
+from rig.cli import frame_size, positive
 
 _BARE_HEADER = struct.Struct("<qq")
 
@@ -169,16 +169,16 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=positive(int), default=1500, help="measured frames per transport (default 1500)")
     parser.add_argument("--blocks", type=positive(int), default=6, help="alternating blocks per transport (default 6)")
     parser.add_argument("--rate", type=positive(float, zero=True), default=200.0, help="send rate (Hz, default 200; 0: as fast as possible)")
-    parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="frame size WxH (default 1280x1024)")
     parser.add_argument("--hwm", type=positive(int), default=4, help="high-water mark on both sides (default 4, the rig's)")
     parser.add_argument("--transport", choices=["ipc", "tcp"], default="ipc", help="transport (default ipc, the rig's)")
     parser.add_argument("--slow-frames", type=positive(int, zero=True), default=400, help="frames sent in the slowed-subscriber phase (0: skip it)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     args = parser.parse_args(argv)
-    w, h = (int(v) for v in args.size.lower().split("x"))
+    w, h = args.size
     shape = (h, w)
     per_block = max(1, args.frames // args.blocks)
-    report = BenchReport("wire", {"size": args.size, "frames": per_block * args.blocks, "blocks": args.blocks,
+    report = BenchReport("wire", {"size": f"{w}x{h}", "frames": per_block * args.blocks, "blocks": args.blocks,
                                   "rate_hz": args.rate, "hwm": args.hwm, "transport": args.transport})
     samples = {"ours": [], "bare_pyzmq": []}
     lost = {"ours": 0, "bare_pyzmq": 0}

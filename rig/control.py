@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from rig import wire
+from rig.cli import positive
 from rig.config import load_config
 from rig.errors import CommandError
 
@@ -19,7 +20,7 @@ def main(argv=None) -> int:
     b = sub.add_parser("behaviour", help="switch the virtual fish's behaviour (cruise, approach, follow, court, avoid, playback, static, hover)")
     b.add_argument("name", help="behaviour name")
     b.add_argument("--config", help="the running rig's config TOML (for its control endpoint)")
-    b.add_argument("--wait", type=float, default=3.0, help="how long to wait for the nodes to be reachable (s)")
+    b.add_argument("--wait", type=positive(float, zero=True), default=3.0, help="how long to wait for the nodes to be reachable (s)")
     args = parser.parse_args(argv)
     config = load_config(args.config)
     reached = wire.send_control(config.rig.endpoint("control"), "behaviour", {"name": args.name}, wait_s=args.wait,

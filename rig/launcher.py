@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from rig import lockfile, wire
-from rig.cli import positive
+from rig.cli import frame_size, positive
 from rig.config import load_config
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
@@ -682,14 +682,6 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = text.lower().split("x")
-        return int(w), int(h)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1280x1024, got {text!r}") from None
-
-
 def claim_rig(config) -> int:
     """Create the ``[rig]`` runtime directory and take its ``rig.lock``: one rig per runtime directory.
 
@@ -790,15 +782,15 @@ def sim_main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish sim", description="Run the whole loop on the simulated camera: "
                                      "capture (sim) -> tracker -> animator -> display (headless), with a live summary.")
     parser.add_argument("--config", help="rig config TOML (default: every default)")
-    parser.add_argument("--fps", type=float, help="camera rate (Hz), default [capture] fps (200)")
-    parser.add_argument("--size", type=_size, help="camera frame size WxH, default [capture] width x height (1280x1024)")
+    parser.add_argument("--fps", type=positive(float), help="camera rate (Hz), default [capture] fps (200)")
+    parser.add_argument("--size", type=frame_size, help="camera frame size WxH, default [capture] width x height (1280x1024)")
     parser.add_argument("--trigger", choices=["none", "sim"], help="drive exposures from the simulated trigger box")
-    parser.add_argument("--display-size", type=_size, default=(960, 540),
+    parser.add_argument("--display-size", type=frame_size, default=(960, 540),
                         help="pixels of the headless display (default 960x540; the monitor's mm from [display] are kept)")
     _common_args(parser)
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim"}}
-    if args.fps:
+    if args.fps is not None:
         overrides["capture"]["fps"] = args.fps
     if args.size:
         overrides["capture"]["width"], overrides["capture"]["height"] = args.size

@@ -12,6 +12,7 @@ import sys
 import time
 
 from rig import wire
+from rig.cli import positive
 from rig.config import load_config
 from rig.node import PIPELINE
 
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish status", description="Live stats of a running rig, refreshed in place (Ctrl-C to quit).")
     parser.add_argument("--config", help="the running rig's config TOML (for its endpoints)")
     parser.add_argument("--once", action="store_true", help="print one table after --wait seconds and exit")
-    parser.add_argument("--wait", type=float, default=2.5, help="with --once: how long to listen first (s)")
+    parser.add_argument("--wait", type=positive(float, zero=True), default=2.5, help="with --once: how long to listen first (s)")
     args = parser.parse_args(argv)
     config = load_config(args.config)
     nodes = [n for n in PIPELINE if n in config.rig.nodes]

@@ -55,14 +55,14 @@ def main(argv=None) -> int:
 
     from rig.benchreport import BenchReport
     from sim.camera import SimCamera
-    from sim.synth import _size
+    from rig.cli import frame_size, positive
 
     p = argparse.ArgumentParser(prog="vfish bench sim", description="Cost of a synthetic camera frame.")
-    p.add_argument("--frames", type=int, default=400, help="frames to time (default 400)")
-    p.add_argument("--size", type=_size, default=(1280, 1024), metavar="WxH", help="frame size (default 1280x1024)")
-    p.add_argument("--fps", type=float, default=200.0, help="frame rate (default 200)")
+    p.add_argument("--frames", type=positive(int), default=400, help="frames to time (default 400)")
+    p.add_argument("--size", type=frame_size, default=(1280, 1024), metavar="WxH", help="frame size (default 1280x1024)")
+    p.add_argument("--fps", type=positive(float), default=200.0, help="frame rate (default 200)")
     p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--threads", type=int, default=1, help="OpenCV threads (default 1)")
+    p.add_argument("--threads", type=positive(int), default=1, help="OpenCV threads (default 1)")
     p.add_argument("-o", "--output", help="write the JSON report here")
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
     cv2.setNumThreads(args.threads)

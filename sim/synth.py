@@ -19,6 +19,7 @@ import sys
 import zlib
 from pathlib import Path
 
+from rig.cli import frame_size
 from rig.errors import CommandError, VfishError
 
 LOSSLESS_SUFFIXES = (".mkv", ".avi")
@@ -29,16 +30,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise CommandError(message)
-
-
-def _size(text: str):
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x1024, got {text!r}") from None
-    if not (16 <= w <= 16384 and 16 <= h <= 16384):
-        raise argparse.ArgumentTypeError(f"frame size must be 16..16384 each way, got {text!r}")
-    return w, h
 
 
 def _ranged(kind, lo, hi, what):
@@ -65,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="clip duration in s (default 10)")
     p.add_argument("--fps", type=_ranged(float, 0.1, 5000.0, "--fps"), default=None,
                    help="frame rate in Hz (default [capture] fps: 200)")
-    p.add_argument("--size", type=_size, default=None, metavar="WxH",
+    p.add_argument("--size", type=frame_size, default=None, metavar="WxH",
                    help="frame size in px (default [capture] width x height: 1280x1024)")
     p.add_argument("--seed", type=_ranged(int, 0, 2**31 - 1, "--seed"), default=None, help="random seed (default [capture] seed: 1)")
     p.add_argument("--length", type=_ranged(float, 10.0, 4000.0, "--length"), default=None, metavar="PX",

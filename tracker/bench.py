@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from rig.benchreport import BenchReport
-from rig.cli import positive
+from rig.cli import frame_size, positive
 from rig.config import FishConfig
 from tracker.config import TrackerConfig
 from tracker.pipeline import STEPS, Tracker
@@ -255,8 +255,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     parser.add_argument("--frames", type=positive(int), default=600, help="frames to time (rendered beforehand; default 600)")
-    parser.add_argument("--size", default="1280x1024", help="frame size WxH (default 1280x1024)")
-    parser.add_argument("--length", type=float, default=200.0, help="fish length in the image (px, default 200)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="frame size WxH (default 1280x1024)")
+    parser.add_argument("--length", type=positive(float), default=200.0, help="fish length in the image (px, default 200)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic frames (default 1)")
     parser.add_argument("--rounds", type=positive(int), default=3,
                         help="passes over the frames, each interleaved then in warm blocks; the figures pool them and "
@@ -265,10 +265,7 @@ def main(argv=None) -> int:
                         help="rate (Hz) of the node's pass, the frames sent on the rig's frame topic and timed as the "
                              "tracker node receives them; 0 leaves the pass out (default 200)")
     args = parser.parse_args(argv)
-    try:
-        width, height = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        parser.error(f"--size must be WxH, got {args.size!r}")
+    width, height = args.size
     cv2.setNumThreads(1)
     print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
     frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
