@@ -481,7 +481,7 @@ class Tracker:
             pair = estimate_rect(dec)
         else:
             # the orientation of the (integer) contour is that of its thinned, smoothed copy
-            pair = _vertex_pair(dec, cv2.contourArea(blob.contour, oriented=True), c.centre_broad_ends)
+            pair = _vertex_pair(dec, blob.oriented_area, c.centre_broad_ends)
         if not pair:
             return self._lost(pair.reason)
         t_ = time.perf_counter()

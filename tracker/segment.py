@@ -172,6 +172,9 @@ class Blob:
         Contour points (x, y) in frame pixels, Suzuki-Abe order.
     area : float
         Pixel area (px^2): contour area plus half the perimeter (the boundary pixels' outer halves).
+    oriented_area : float
+        The contour's signed polygon area (px^2, ``cv2.contourArea(contour, oriented=True)``): its sign
+        is the contour's orientation.
     centroid : ndarray (2,)
         (x, y) of the contour's area centroid.
     box : tuple (x0, y0, x1, y1)
@@ -188,6 +191,7 @@ class Blob:
     reason: str = ""
     contour: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int32))
     area: float = 0.0
+    oriented_area: float = 0.0
     centroid: np.ndarray = field(default_factory=lambda: np.zeros(2))
     box: tuple = (0, 0, 0, 0)
     touches_edge: bool = False
@@ -233,7 +237,8 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
     for c in contours:
         if len(c) < min_len:
             continue
-        area = cv2.contourArea(c) + 0.5 * len(c)
+        oriented = cv2.contourArea(c, oriented=True)
+        area = abs(oriented) + 0.5 * len(c)
         if area < min_area or area > max_area:
             continue
         n += 1
@@ -250,17 +255,17 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
         else:
             key = -area
         if best_key is None or key < best_key:
-            best, best_key = (c, area, cen), key
+            best, best_key = (c, area, oriented, cen), key
     if best is None:
         return Blob(False, reason=f"no blob with area in [{min_area:.0f}, {max_area:.0f}] px^2", candidates=0)
-    c, area, cen = best
+    c, area, oriented, cen = best
     pts = c.reshape(-1, 2)
     x, y, bw, bh = cv2.boundingRect(c)
     box = (x, y, x + bw, y + bh)
     touches_edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
     rx0, ry0, rx1, ry1 = region
     touches_roi = (x <= rx0 and rx0 > 0) or (y <= ry0 and ry0 > 0) or (x + bw >= rx1 and rx1 < w) or (y + bh >= ry1 and ry1 < h)
-    return Blob(True, contour=pts, area=float(area), centroid=cen, box=box, touches_edge=bool(touches_edge),
+    return Blob(True, contour=pts, area=float(area), oriented_area=float(oriented), centroid=cen, box=box, touches_edge=bool(touches_edge),
                 touches_roi=bool(touches_roi), candidates=n)
 
 
