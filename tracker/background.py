@@ -134,6 +134,10 @@ class RunningBackground:
         self.close_px = int(close_px)
         self.model: np.ndarray | None = None
         self._row = 0
+        # each visit's step toward the frame for every excess e (0-255): ceil(e / 2**decay_shift) as
+        # ((e - 1) >> shift) + 1, saturating at 0 (it is 1 instead of 0 where e is 0, but there the frame
+        # already wins the max (min) in update); one cv2.LUT call per stripe
+        self._step = ((np.maximum(np.arange(256) - 1, 0) >> self.decay_shift) + 1).astype(np.uint8)
 
     def reset(self):
         """Forget the model (the next frame starts a new one)."""
@@ -176,18 +180,10 @@ class RunningBackground:
         self._row = 0 if r1 >= h else r1
         old = self.model[r0:r1]
         cur = frame[r0:r1]
-        # step = ceil(excess / 2**shift) in uint8 as ((excess - 1) >> shift) + 1 (saturating): it is 1
-        # instead of 0 where the excess is 0, but there the frame already wins the max (min) below
         if self.polarity == "dark":
-            step = cv2.subtract(cv2.subtract(old, cur), 1)
-            step >>= self.decay_shift
-            step += 1
-            new = cv2.max(cur, cv2.subtract(old, step))
+            new = cv2.max(cur, cv2.subtract(old, cv2.LUT(cv2.subtract(old, cur), self._step)))
         else:
-            step = cv2.subtract(cv2.subtract(cur, old), 1)
-            step >>= self.decay_shift
-            step += 1
-            new = cv2.min(cur, cv2.add(old, step))
+            new = cv2.min(cur, cv2.add(old, cv2.LUT(cv2.subtract(cur, old), self._step)))
         if keep_box is not None:
             x0, y0, x1, y1 = keep_box
             ya, yb = max(y0, r0) - r0, min(y1, r1) - r0
