@@ -123,7 +123,10 @@ def _thin_middle_index(m, k1, k2, step):
 
 
 def smooth_closed(points, window):
-    """Circular moving average of a closed contour (x, y), shape kept; takes the edge off pixel staircases."""
+    """Circular moving average of a closed contour (x, y), shape kept; takes the edge off pixel staircases.
+
+    Point i becomes the mean of points i - w // 2 to i - w // 2 + w - 1 (centred for an odd window w).
+    """
     w = int(window)
     if w < 1:
         raise ValueError(f"window must be >= 1, got {window}")
@@ -132,8 +135,9 @@ def smooth_closed(points, window):
         return points
     # window sums from one cumulative sum of the contour extended by `half` points of wrap-around
     c = np.add.accumulate(np.concatenate((points[-half:], points, points[:half])), axis=0)
-    out = c[w - 1 :].copy()
-    out[1:] -= c[:-w]
+    p = points.shape[0]
+    out = c[w - 1 : w - 1 + p].copy()  # an even window sums one point fewer than the extension holds
+    out[1:] -= c[: p - 1]
     out *= 1.0 / w
     return out
 

@@ -209,6 +209,17 @@ def test_smooth_closed_and_heading():
         assert _heading(a) == body.heading_from_bones(np.array([a]))
 
 
+@pytest.mark.parametrize("window", [1, 2, 3, 4, 5, 6, 7])
+def test_smooth_closed_keeps_the_shape_for_every_window(window):
+    rng = np.random.default_rng(window)
+    pts = rng.integers(0, 50, (23, 2)).astype(float)
+    out = smooth_closed(pts, window)
+    half = window // 2
+    expected = np.array([pts[[(i - half + j) % 23 for j in range(window)]].mean(axis=0) for i in range(23)])
+    assert out.shape == pts.shape
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+
+
 def test_width_evidence_of_a_sorted_profile_equals_the_masked_one():
     from tracker import headtail as ht
 
