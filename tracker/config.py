@@ -99,3 +99,7 @@ class TrackerConfig:
     )
     # confidence
     low_confidence: float = field(default=0.5, metadata=_meta("confidence below which a reason is given", min=0.0, max=1.0))
+
+    def __post_init__(self):
+        if self.min_area_px > self.max_area_px:
+            raise ValueError(f"min_area_px: expected <= max_area_px ({self.max_area_px:g}), got {self.min_area_px:g}")

@@ -271,3 +271,12 @@ def test_debris_touching_the_snout_lowers_the_confidence():
     pose = tr.track(img)
     assert pose.found and pose.confidence < 0.5
     assert "length" in pose.reason or "head jumped" in pose.reason
+
+
+def test_config_refuses_a_smallest_blob_larger_than_the_largest():
+    from rig.config import ConfigError, build_section
+
+    with pytest.raises(ConfigError, match=r"f.toml: \[tracker\] min_area_px: expected <= max_area_px \(1000\), got 5000"):
+        build_section("tracker", {"min_area_px": 5000.0, "max_area_px": 1000.0}, "f.toml")
+    assert build_section("tracker", {"min_area_px": 1000.0, "max_area_px": 1000.0}, "f.toml").min_area_px == 1000.0
+
