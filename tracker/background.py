@@ -14,6 +14,8 @@ exclusive, in image coordinates (x right, y down, (0, 0) the centre of the top-l
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -196,29 +198,93 @@ class RunningBackground:
         return difference(self.model, frame, box, self.polarity)
 
 
-class Mog2Background:
-    """OpenCV's MOG2 as an offline option: the foreground probability as a difference image.
+def noise_sigma(frames):
+    """The camera's noise (grey levels) from frames sampled across a video: a robust sigma of the
+    differences of consecutive frames on every 4th row and column, over at most 5 pairs (the fish, far
+    off in a few pixels, does not move it); 0.5 at the least, 0 for fewer than two frames.
 
-    Slow (tens of ms a frame at 1280x1024), full frame only; ``difference`` returns 255 on foreground,
-    0 elsewhere (shadows off), so any threshold in (0, 255) selects the foreground.
+    Parameters
+    ----------
+    frames : sequence of ndarray (h, w) uint8
+
+    Returns
+    -------
+    float
+    """
+    frames = list(frames)
+    if len(frames) < 2:
+        return 0.0
+    pairs = [(frames[i], frames[i + 1]) for i in range(min(5, len(frames) - 1))]
+    d = np.concatenate([(b[::4, ::4].astype(np.int16) - a[::4, ::4]).ravel() for a, b in pairs])
+    mad = float(np.median(np.abs(d - np.median(d))))
+    return max(0.5, 1.4826 * mad / math.sqrt(2.0))
+
+
+class Mog2Background:
+    """OpenCV's MOG2 as an offline option: its foreground mask as the difference image.
+
+    Slow (two MOG2 passes a frame, about 40 ms at 1280x1024), full frame only; ``difference`` returns
+    255 on foreground and 0 elsewhere (shadows off), so any threshold in (0, 255) selects the foreground.
+
+    Like the running model it learns nothing where the fish is: each frame is first classified
+    (learning rate 0), then learned with the box around the tracked fish filled from the fish-free
+    background, so a fish that rests or swims slowly does not fade into the model. It is primed from
+    frames sampled across the video with the fish taken out, so it knows the camera's noise (primed from
+    a noise-free image, MOG2 takes that noise for foreground in a third of the frame).
+
+    Parameters
+    ----------
+    history, var_threshold : OpenCV's MOG2 parameters
+    learning_rate : float
+        MOG2's learning rate per frame while tracking.
+    polarity : {"dark", "bright"}
+        Which way the fish differs from the tank (only for taking it out of the priming frames).
     """
 
-    def __init__(self, history=500, var_threshold=16.0, learning_rate=0.002):
+    def __init__(self, history=500, var_threshold=16.0, learning_rate=0.002, polarity="dark"):
+        if polarity not in ("dark", "bright"):
+            raise ValueError(f"polarity must be 'dark' or 'bright', got {polarity!r}")
         self._args = (int(history), float(var_threshold))
         self.learning_rate = float(learning_rate)
+        self.polarity = polarity
         self.reset()
 
     def reset(self):
         self._mog = cv2.createBackgroundSubtractorMOG2(self._args[0], self._args[1], False)
         self._mask = None
         self._last = None
+        self._still = None
         self.model = None
 
-    def set(self, background):
-        """Prime the model with a learned background, shape (h, w) uint8."""
+    def set(self, background, samples=None):
+        """Prime the model.
+
+        Parameters
+        ----------
+        background : ndarray (h, w) uint8
+            The fish-free background (:func:`learn_background` of ``samples``).
+        samples : sequence of ndarray (h, w) uint8, optional
+            The frames it was learned from. Each is fed to MOG2 with the fish taken out: pixels more
+            than 4 noise sigmas (:func:`noise_sigma`) darker than ``background`` (lighter, for a bright
+            fish) are brought to that bound. Without samples, or with one, ``background`` itself.
+        """
         bg = _check_grey(background, "background")
-        for i in range(20):
-            self._mog.apply(bg, learningRate=1.0 / (i + 1))
+        samples = [_check_grey(f, f"samples[{i}]") for i, f in enumerate(samples or ())]
+        sigma = noise_sigma(samples)
+        if sigma > 0:
+            bound = int(round(4.0 * sigma))
+            if self.polarity == "dark":
+                floor = cv2.subtract(bg, bound)
+                primers = [cv2.max(f, floor) for f in samples]
+            else:
+                ceiling = cv2.add(bg, bound)
+                primers = [cv2.min(f, ceiling) for f in samples]
+        else:
+            primers = [bg]
+        # at least 20 passes (cycling through the primers), each weighted as a running mean
+        for i in range(max(20, len(primers))):
+            self._mog.apply(primers[i % len(primers)], learningRate=1.0 / (i + 1))
+        self._still = self._mog.getBackgroundImage()
         self.model = bg
 
     def start(self, frame):
@@ -226,13 +292,25 @@ class Mog2Background:
 
     def _apply(self, frame):
         if self._last is not frame:
-            self._mask = self._mog.apply(_check_grey(frame), learningRate=self.learning_rate if self.model is not None else -1)
+            # classify only: the frame is learned in update, without the fish
+            self._mask = self._mog.apply(_check_grey(frame), learningRate=0.0 if self.model is not None else -1)
             self._last = frame
             self.model = frame
 
     def update(self, frame, keep_box=None):
-        """Feed one frame to MOG2 (once per frame, whichever of update/difference comes first)."""
+        """Classify the frame (once, whichever of update/difference comes first), then learn it with
+        ``keep_box`` (x0, y0, x1, y1; the tracked fish and a margin) filled from the fish-free background."""
+        first = self.model is None
         self._apply(frame)
+        if first:
+            return
+        learn = frame
+        if keep_box is not None and self._still is not None:
+            x0, y0, x1, y1 = keep_box
+            if x1 > x0 and y1 > y0:
+                learn = frame.copy()
+                learn[y0:y1, x0:x1] = self._still[y0:y1, x0:x1]
+        self._mog.apply(learn, learningRate=self.learning_rate)
 
     def difference(self, frame, box):
         """MOG2 foreground (255) in ``box``, shape (y1 - y0, x1 - x0) uint8."""

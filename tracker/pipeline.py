@@ -175,7 +175,7 @@ class Tracker:
         self.fractions = self.fish.fractions
         c = self.config
         if c.background == "mog2":
-            self.background = Mog2Background()
+            self.background = Mog2Background(polarity=c.polarity)
         else:
             self.background = RunningBackground(c.polarity, c.stripe_rows, c.decay_shift, c.background_close_px)
         self.headtail = HeadTail(c.flip_frames, c.lost_frames)
@@ -223,7 +223,11 @@ class Tracker:
         frames : sequence of ndarray (h, w) uint8 or uint16
         """
         frames = [self._as8(f) for f in frames]
-        self.background.set(learn_background(frames, self.config.polarity))
+        model = learn_background(frames, self.config.polarity)
+        if isinstance(self.background, Mog2Background):
+            self.background.set(model, frames)  # MOG2 learns the camera's noise from the frames too
+        else:
+            self.background.set(model)
 
     def _as8(self, frame):
         if isinstance(frame, np.ndarray) and frame.dtype == np.uint16 and self._bits is None:

@@ -280,3 +280,17 @@ def test_config_refuses_a_smallest_blob_larger_than_the_largest():
         build_section("tracker", {"min_area_px": 5000.0, "max_area_px": 1000.0}, "f.toml")
     assert build_section("tracker", {"min_area_px": 1000.0, "max_area_px": 1000.0}, "f.toml").min_area_px == 1000.0
 
+
+
+def test_mog2_option_keeps_a_resting_fish():
+    samples = [shapes.add_noise(shapes.blank(), 2.0, seed=s) for s in range(10)]
+    for i, img in enumerate(samples):
+        shapes.tapered_fish(img, (60 + 20 * i, 60 + 12 * i), 0.3, 120, head_radius=10)
+    tr = Tracker(TrackerConfig(background="mog2"), FishConfig(), (240, 320))
+    tr.learn_background(samples)
+    for i in range(600):  # 3 s at 200 fps in one place: MOG2 alone takes it into the background in ~50 frames
+        img = shapes.add_noise(shapes.blank(), 2.0, seed=100 + i)
+        shapes.tapered_fish(img, (90, 150), 0.0, 150, head_radius=12)
+        pose = tr.track(img)
+        assert pose.found, f"lost the resting fish at frame {i}: {pose.reason}"
+    assert pose.head[0] == pytest.approx(90 - 12, abs=1.5)

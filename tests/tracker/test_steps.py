@@ -121,6 +121,52 @@ def test_running_background_checks_parameters(kw, match):
         bgm.RunningBackground(**kw)
 
 
+def _noisy(shape, sigma, seed, level=180):
+    rng = np.random.default_rng(seed)
+    return np.clip(rng.normal(level, sigma, shape), 0, 255).round().astype(np.uint8)
+
+
+def test_noise_sigma_of_frames_with_known_noise():
+    frames = [_noisy((120, 160), 3.0, seed) for seed in range(6)]
+    frames[2][40:60, 20:120] = 40  # a fish in one frame moves the estimate little
+    assert bgm.noise_sigma(frames) == pytest.approx(3.0, rel=0.1)
+    assert bgm.noise_sigma(frames[:1]) == 0.0
+    assert bgm.noise_sigma([np.full((40, 40), 100, np.uint8)] * 3) == 0.5
+
+
+def test_mog2_primed_from_noisy_samples_does_not_take_the_noise_for_foreground():
+    samples = [_noisy((120, 160), 4.0, seed) for seed in range(20)]
+    for i, f in enumerate(samples):  # the fish, somewhere else in each sample
+        f[50:62, 5 + 7 * i : 45 + 7 * i] = 60
+    background = bgm.learn_background(samples)
+    frame = _noisy((120, 160), 4.0, 99)
+    frame[80:92, 40:100] = 60
+    primed = bgm.Mog2Background()
+    primed.set(background, samples)
+    mask = primed.difference(frame, (0, 0, 160, 120))
+    assert (mask[80:92, 40:100] == 255).mean() > 0.95  # the fish is foreground
+    noise = np.ones(mask.shape, bool)
+    noise[78:94, 38:102] = False
+    assert (mask[noise] == 255).mean() < 0.01  # the tank is not
+    bare = bgm.Mog2Background()
+    bare.set(background)  # a noise-free image: MOG2 learns no variance
+    assert (bare.difference(frame, (0, 0, 160, 120))[noise] == 255).mean() > 0.1
+
+
+def test_mog2_learns_nothing_inside_the_keep_box():
+    samples = [_noisy((80, 100), 2.0, seed) for seed in range(10)]
+    mog = bgm.Mog2Background(learning_rate=0.05)
+    mog.set(bgm.learn_background(samples), samples)
+    frame = _noisy((80, 100), 2.0, 50)
+    frame[30:40, 20:70] = 60  # a fish that rests for 200 frames
+    for _ in range(200):
+        mog.update(frame, keep_box=(15, 25, 75, 45))
+    assert (mog.difference(frame.copy(), (0, 0, 100, 80))[30:40, 20:70] == 255).mean() > 0.95
+    for _ in range(200):
+        mog.update(frame)  # without the box it fades into the model
+    assert (mog.difference(frame.copy(), (0, 0, 100, 80))[30:40, 20:70] == 255).mean() < 0.05
+
+
 def test_difference_saturates_at_zero():
     b = np.array([[100, 100]], np.uint8)
     f = np.array([[40, 130]], np.uint8)
