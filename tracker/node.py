@@ -32,6 +32,9 @@ class TrackerNode:
                                    burst=config.rig.catch_up_frames)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
+        if config.tracker.background == "mog2":
+            self.runtime.log.warning('[tracker] background = "mog2" is the offline option (two MOG2 passes a frame, '
+                                     "about 40 ms at 1280x1024): at the camera's rate this node will skip frames")
 
     def step(self) -> None:
         for msg in self.runtime.receive_latest(self.config.rig.catch_up_frames, timeout_ms=50):

@@ -52,3 +52,16 @@ def test_a_burst_of_frames_is_tracked_in_order_with_nothing_skipped(tmp_path):
     got, processed, skipped = _burst_then_track(tmp_path, catch_up=16)
     assert got == list(range(12)) and (processed, skipped) == (12, 0)
 
+
+
+def test_a_node_with_the_offline_mog2_option_warns_that_it_will_skip_frames(tmp_path, caplog):
+    mog2 = load_config(None, {"rig": {"runtime_dir": str(tmp_path), "nodes": ["capture", "tracker"]},
+                              "tracker": {"background": "mog2"}})
+    warnings = []
+    for config in (mog2, _config(tmp_path, 4)):
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="vfish.tracker"):
+            TrackerNode(config, stop=threading.Event(), install_signals=False).close()
+        warnings.append([r.getMessage() for r in caplog.records if r.name == "vfish.tracker"])
+    assert len(warnings[0]) == 1 and "offline option" in warnings[0][0] and "skip frames" in warnings[0][0]
+    assert warnings[1] == []
