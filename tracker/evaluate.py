@@ -220,6 +220,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     poses = read_poses(args.poses)
     truth = read_poses(args.truth)
+    # vfish synth's truth names its generator in the sidecar, vfish track's poses their [tracker] settings
+    if "generator" in poses.sidecar and "generator" not in truth.sidecar and "tracker" in truth.sidecar:
+        raise EvalError(f"{args.poses} is ground truth (from {poses.sidecar['generator']}) and {args.truth} is tracked "
+                        "poses: the order is vfish eval POSES TRUTH")
     report = evaluate(poses, truth)
     report["poses"] = str(args.poses)
     report["truth"] = str(args.truth)

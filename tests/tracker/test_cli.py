@@ -178,6 +178,16 @@ def test_eval_refuses_a_different_number_of_bones(tmp_path):
         evaluate.main([str(tmp_path / "poses.csv"), str(tmp_path / "truth.csv")])
 
 
+def test_eval_names_files_given_the_wrong_way_round(tmp_path):
+    mid = np.stack([np.linspace(10, 110, 21), np.full(21, 50.0)], axis=-1)
+    pose = _pose(mid, FishConfig().fractions)
+    _write_truth(tmp_path / "truth.csv", [pose], 8, {"source": "sim", "generator": "sim.camera.SimCamera"})
+    _write_truth(tmp_path / "poses.csv", [pose], 8, {"source": "clip.mkv", "tracker": {"polarity": "dark"}})
+    with pytest.raises(evaluate.EvalError, match=r"truth.csv is ground truth .*/poses.csv is tracked poses: the order is vfish eval POSES TRUTH"):
+        evaluate.main([str(tmp_path / "truth.csv"), str(tmp_path / "poses.csv")])
+    assert evaluate.main([str(tmp_path / "poses.csv"), str(tmp_path / "truth.csv")]) == 0
+
+
 def test_table_from_poses_round_trips_through_evaluate():
     fr = FishConfig().fractions
     mid = np.stack([np.linspace(0, 100, 21), np.linspace(0, 50, 21)], axis=-1)
