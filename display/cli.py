@@ -12,27 +12,19 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from rig.cli import positive
+from rig.cli import frame_size, positive
 from rig.errors import CommandError
 
 BUILTIN = "builtin"
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """``"WxH"`` -> (width, height) in pixels."""
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(text))
-    if not m:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, got {text!r}")
-    w, h = int(m.group(1)), int(m.group(2))
-    if not (16 <= w <= 16384 and 16 <= h <= 16384):
-        raise argparse.ArgumentTypeError(f"expected 16..16384 pixels each way, got {text!r}")
-    return w, h
+#: ``"WxH"`` -> (width, height) in pixels: the frame-size parser every command shares
+parse_size = frame_size
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -56,7 +56,7 @@ def frame_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x1024, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, such as 1280x1024, got {text!r}") from None
     lo, hi = FRAME_SIZE_RANGE
     if not (lo <= w <= hi and lo <= h <= hi):
         raise argparse.ArgumentTypeError(f"frame size must be {lo} to {hi} pixels each way, got {text!r}")
