@@ -146,8 +146,10 @@ class RunningBackground:
         self.model = None
         self._row = 0
 
-    def set(self, background):
-        """Use a learned background (e.g. :func:`learn_background`), shape (h, w) uint8."""
+    def set(self, background, samples=None):
+        """Use a learned background (e.g. :func:`learn_background`), shape (h, w) uint8. ``samples``, the
+        frames it was learned from, are not needed here (:meth:`Mog2Background.set` learns the noise from
+        them)."""
         self.model = _check_grey(background, "background").copy()
         self._row = 0
 

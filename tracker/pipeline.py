@@ -223,11 +223,7 @@ class Tracker:
         frames : sequence of ndarray (h, w) uint8 or uint16
         """
         frames = [self._as8(f) for f in frames]
-        model = learn_background(frames, self.config.polarity)
-        if isinstance(self.background, Mog2Background):
-            self.background.set(model, frames)  # MOG2 learns the camera's noise from the frames too
-        else:
-            self.background.set(model)
+        self.background.set(learn_background(frames, self.config.polarity), frames)
 
     def _as8(self, frame):
         if isinstance(frame, np.ndarray) and frame.dtype == np.uint16 and self._bits is None:
