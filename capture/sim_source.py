@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from capture.source import CapturedFrame, FrameSource, SourceError
+from rig.config import ConfigError
 
 
 class SimSource(FrameSource):
@@ -59,7 +60,9 @@ class SimSource(FrameSource):
                 fish=self.fish, sim=self.sim_config,
             )
         except ValueError as exc:
-            raise SourceError(f"sim camera: {exc}") from None
+            # a size, rate or seed out of range, or a fish too long for the tank: the config, which no
+            # restart of the node can change
+            raise ConfigError(f"sim camera: {exc}") from None
         self._next = 0
         self._t0 = time.monotonic_ns()
 

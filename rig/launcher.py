@@ -13,7 +13,9 @@ The launcher
    :data:`BACKOFF_CAP_S`), up to ``[rig] restart_limit`` times in a row; a node that had run
    :data:`STABLE_S` since its last start counts from zero again. Past the limit it stops the rig and
    exits non-zero naming the node. A node that exits by itself with status 0 (a file source at its end,
-   ``max_frames``, a closed display window) is not a crash: it ends the run, which stops cleanly;
+   ``max_frames``, a closed display window) is not a crash: it ends the run, which stops cleanly. A
+   node that exits with :data:`rig.node.EXIT_CONFIG` (its config is wrong) is not restarted either: the
+   rig stops at once and the run fails, naming it;
 5. stops everything on Ctrl-C, SIGTERM, SIGHUP or ``--seconds``: SIGTERM to every node, SIGKILL after
    2 s; a node that then exits with a status other than 0 or death by SIGTERM/SIGINT (it failed while
    stopping, or had to be killed) makes the run fail, naming it.
@@ -47,7 +49,7 @@ from rig.cli import frame_size, positive
 from rig.config import load_config
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
-from rig.node import PIPELINE, PUBLISHES
+from rig.node import EXIT_CONFIG, PIPELINE, PUBLISHES
 from rig.nodes import node_available
 from rig.procstat import cpu_seconds, rss_mb
 from rig.session import SessionRecord, claim_session_dir, new_session_dir
@@ -474,6 +476,11 @@ class Launcher:
                 if p.in_a_row and ran >= STABLE_S:
                     p.in_a_row = 0
                     note = f"; it had run {ran:.0f} s, so its restarts count from zero"
+                if code == EXIT_CONFIG:  # the config is wrong: every restart would fail the same way
+                    self.failed_node = p.name
+                    self.say(f"node {p.name} exited with status {code} ({reason}); the config is wrong, so it is not restarted")
+                    self._stop.set()
+                    return
                 if p.in_a_row >= rig.restart_limit:
                     self.failed_node = p.name
                     self.say(f"node {p.name} exited with status {code} ({reason}); restart limit {rig.restart_limit} reached")

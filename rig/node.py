@@ -47,6 +47,10 @@ SUBSCRIBES = {"tracker": ("capture", "frame"), "animator": ("tracker", "pose"), 
 CLOSE_LINGER_MS = 200
 
 
+#: exit status of a node whose config is wrong (sysexits.h's EX_CONFIG): not restarted
+EXIT_CONFIG = 78
+
+
 class NodeFailure(VfishError):
     """The node cannot work (no camera, no GL, bad input); the process exits non-zero with this line."""
 
@@ -305,11 +309,13 @@ class NodeRuntime:
 def run_node(node_cls, argv=None, prog=None) -> int:
     """The ``main`` of every node: parse ``--config``, build the node, run it, exit cleanly.
 
-    Exit status 0 after SIGTERM/SIGINT, 1 with a one-line reason when the node cannot work.
+    Exit status 0 after SIGTERM/SIGINT; with a one-line reason, :data:`EXIT_CONFIG` when the config
+    is what is wrong (no restart can help: the launcher and systemd do not restart it), 1 when the node
+    cannot work otherwise (no camera, no display: a restart may find it).
     """
     import argparse
 
-    from rig.config import load_config
+    from rig.config import ConfigError, load_config
 
     parser = argparse.ArgumentParser(prog=prog or f"vfish node {node_cls.name}", description=(node_cls.__doc__ or "").strip().splitlines()[0])
     parser.add_argument("--config", help="rig config TOML (default: every default)")
@@ -320,13 +326,13 @@ def run_node(node_cls, argv=None, prog=None) -> int:
         node = node_cls(config)
     except VfishError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
     try:
         node.run()
     except VfishError as exc:
         node.runtime.log.error("%s", exc)
         print(f"{name}: error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
     finally:
         node.close()
     return 0

@@ -5,7 +5,8 @@ What it writes (into ``--dir DIR``, or the system's unit folder ``/etc/systemd/s
 
 - ``vfish-node@.service``: a template, one instance per node (``vfish-node@tracker.service``):
   ``ExecStart = vfish node %i --config F``, ``Type=notify`` (each node says READY once the next node
-  downstream has subscribed) with a watchdog the node feeds, ``Restart=on-failure`` with a start limit,
+  downstream has subscribed) with a watchdog the node feeds, ``Restart=on-failure`` with a start limit
+  (but not after exit status 78, a wrong config: ``RestartPreventExitStatus``),
   logs to the journal (``journalctl -u vfish-node@tracker``), and the runtime directory ``vfish`` for the
   ipc sockets (``$RUNTIME_DIRECTORY``, which the nodes use).
 - ``vfish-node@NAME.service.d/vfish.conf``: per node, the start order (each node after the one downstream
@@ -36,7 +37,7 @@ from pathlib import Path
 
 from rig.config import load_config
 from rig.errors import CommandError
-from rig.node import PIPELINE
+from rig.node import EXIT_CONFIG, PIPELINE
 
 TEMPLATE = """\
 # Virtual fish: one node of the rig (the instance name is the node: capture, tracker, animator, display).
@@ -53,6 +54,7 @@ Type=notify
 NotifyAccess=main
 ExecStart={exe} node %i --config {config}
 Restart=on-failure
+RestartPreventExitStatus={exit_config}
 RestartSec=1
 WatchdogSec={watchdog}
 TimeoutStartSec={start_timeout}
@@ -135,7 +137,7 @@ def install(config_path: str, directory: Path, user: bool = False, cores: int | 
     template.write_text(TEMPLATE.format(
         user=u, doc=Path(__file__).resolve(), exe=vfish_executable(), config=config_file,
         burst=max(1, config.rig.restart_limit + 2), watchdog=10,
-        start_timeout=int(config.rig.ready_timeout_s + 30),
+        start_timeout=int(config.rig.ready_timeout_s + 30), exit_config=EXIT_CONFIG,
     ))
     written.append(template)
     for name in nodes:

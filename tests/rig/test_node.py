@@ -10,7 +10,8 @@ from capture.node import CaptureNode
 from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
 from rig import wire
 from rig.config import load_config
-from rig.node import NodeFailure, NodeRuntime, sd_notify
+from rig.config import ConfigError
+from rig.node import EXIT_CONFIG, NodeFailure, NodeRuntime, run_node, sd_notify
 from tests.rig.support import wait_for
 
 
@@ -100,6 +101,37 @@ def test_source_failure_ends_the_node_with_one_line(tmp_path):
             node.run()
     finally:
         node.close()
+
+
+@pytest.mark.parametrize("error, status", [
+    (ConfigError("sim camera: fish_length_px 4000 is too long for a tank of 1152x922 px"), EXIT_CONFIG),
+    (NodeFailure("camera: /dev/video9 not found"), 1),
+])
+@pytest.mark.parametrize("where", ["init", "run"])
+def test_run_node_exits_78_for_a_wrong_config_and_1_otherwise(tmp_path, capsys, error, status, where):
+    """The launcher and systemd restart a node that exits 1 (a camera may come back), not one that exits 78."""
+    config_file = tmp_path / "rig.toml"
+    config_file.write_text(f'[rig]\nruntime_dir = "{tmp_path}"\n')
+
+    class Failing:
+        """A node that fails."""
+
+        name = "capture"
+
+        def __init__(self, config):
+            self.runtime = NodeRuntime(self.name, config, install_signals=False)
+            if where == "init":
+                self.runtime.close()
+                raise error
+
+        def run(self):
+            raise error
+
+        def close(self):
+            self.runtime.close()
+
+    assert run_node(Failing, ["--config", str(config_file)]) == status
+    assert f"capture: error: {error}" in capsys.readouterr().err
 
 
 def test_node_stops_within_a_second_of_stop(tmp_path):

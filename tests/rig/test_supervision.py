@@ -219,6 +219,26 @@ def test_a_node_that_ran_long_enough_counts_its_restarts_from_zero(tmp_path, mon
         assert "restarting in 0.05 s (1/1)" in out.text  # the back-off starts again too
 
 
+@pytest.mark.parametrize("when", ["while starting", "while running"])
+def test_a_node_whose_config_is_wrong_is_not_restarted(tmp_path, when):
+    """Exit status 78 (EX_CONFIG): every restart would fail the same way, so the rig stops at once,
+    with the node's one-line reason, however many restarts the config allows."""
+    before = "" if when == "while starting" else "signal.signal(signal.SIGTERM, on_sigterm)\nready()\ntime.sleep(0.2)\n"
+    scripts = {
+        "capture": before + "print('capture: error: sim camera: fish_length_px 4000 is too long for a tank of 1152x922 px', flush=True)\nsys.exit(78)\n",
+        "tracker": WAIT_FOR_SIGTERM.format(name="tracker"),
+    }
+    out = TextSink()
+    la = scripted(scripts)(config_for(tmp_path, scripts, restart_limit=5), tmp_path / "s", live=False, out=out)
+    with pytest.raises(CommandError, match="node capture .*fish_length_px 4000 is too long"):
+        run_launcher(la)
+    assert la.failed_node == "capture"
+    assert "the config is wrong, so it is not restarted" in out.text
+    assert "restarting" not in out.text
+    assert not any(e["event"] == "restart" for e in la.events)
+    assert la.procs["tracker"].poll() is not None  # the others were stopped
+
+
 class BrokenOutput(TextSink):
     """An output whose reader went away (``vfish sim | head``)."""
 

@@ -23,7 +23,8 @@ def test_units_are_written_for_every_node(units):
     directory, config = units
     template = (directory / "vfish-node@.service").read_text()
     assert f"node %i --config {config.resolve()}" in template
-    for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "StartLimitBurst=", "RuntimeDirectory=vfish", "StandardOutput=journal"):
+    for key in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "StartLimitBurst=", "RuntimeDirectory=vfish", "StandardOutput=journal",
+                "RestartPreventExitStatus=78"):
         assert key in template
     target = (directory / "vfish.target").read_text()
     for node in ("capture", "tracker", "animator", "display"):
