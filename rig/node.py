@@ -329,8 +329,7 @@ def run_node(node_cls, argv=None, prog=None) -> int:
         return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
     try:
         node.run()
-    except VfishError as exc:
-        node.runtime.log.error("%s", exc)
+    except VfishError as exc:  # one line on stderr (the node's log goes there too, so it is not logged twice)
         print(f"{name}: error: {exc}", file=sys.stderr)
         return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
     finally:
