@@ -13,9 +13,20 @@ from __future__ import annotations
 import time
 
 from animator.behaviour import Animator
+from rig.config import ConfigError
+from rig.errors import VfishError
 from rig.node import NodeRuntime, run_node
 from rig.poses import Pose
 from rig.wire import now_ns
+
+
+def check(config) -> None:
+    """Raise ConfigError where the animator cannot work with ``config``: its motion file, behaviour and
+    limits, built as the node builds them (no sockets); run by ``vfish config check`` and before a rig starts."""
+    try:
+        Animator(config.animator, config.fish)
+    except VfishError as exc:
+        raise ConfigError(f"[animator] {exc}") from None
 
 
 class AnimatorNode:

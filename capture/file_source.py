@@ -22,6 +22,7 @@ import numpy as np
 
 from capture.recorder import CSV_HEADER
 from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
+from rig.config import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -257,6 +258,17 @@ class FileSource(FrameSource):
     @classmethod
     def from_config(cls, config):
         return cls(config.file, realtime=config.realtime, loop=config.loop, fps=0.0)
+
+    @classmethod
+    def check_config(cls, config) -> None:
+        """``[capture] file`` names something to read: a file, a recording or image folder, or a pattern
+        that matches files (whether its frames decode shows when it is read)."""
+        if not config.capture.file:
+            raise ConfigError('[capture] file: no file given (source = "file")')
+        try:
+            find_segments(config.capture.file)
+        except SourceError as exc:
+            raise ConfigError(f"[capture] file: {exc}") from None
 
     def open(self) -> None:
         self._segments = find_segments(self.path)

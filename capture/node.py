@@ -41,6 +41,12 @@ def make_source(config, realtime: bool | None = None):
     return src
 
 
+def check(config) -> None:
+    """Raise ConfigError where the capture node cannot work with ``config`` (its camera source's
+    :meth:`~capture.source.FrameSource.check_config`); run by ``vfish config check`` and before a rig starts."""
+    source_class(config.capture.source).check_config(config)
+
+
 class CaptureNode:
     """Capture node: camera frames to ``frame`` messages."""
 

@@ -51,6 +51,17 @@ class SimSource(FrameSource):
         self._next = 0
         self._t0 = 0
 
+    @classmethod
+    def check_config(cls, config) -> None:
+        """The sim camera's settings from ``[capture]`` and ``[sim]`` (a fish too long for the tank)."""
+        from sim.camera import check_settings
+
+        cap = config.capture
+        try:
+            check_settings(cap.width, cap.height, cap.fps, cap.seed, config.sim)
+        except ValueError as exc:
+            raise ConfigError(f"sim camera: {exc}") from None
+
     def open(self) -> None:
         from sim.camera import SimCamera
 

@@ -69,6 +69,12 @@ class FrameSource:
     dtype = np.uint8
     fps: float = 0.0
 
+    @classmethod
+    def check_config(cls, config) -> None:
+        """Raise ConfigError where the rig ``config`` cannot work with this backend, before anything is
+        started (``vfish config check``, ``vfish sim``/``run``); what only opening the device can tell
+        (a camera that is not plugged in yet) is left to ``open()``. Default: nothing to check."""
+
     def open(self) -> None:
         raise NotImplementedError
 

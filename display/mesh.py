@@ -48,6 +48,8 @@ def _read_mask(path, mirror: bool = False) -> np.ndarray:
     import cv2
 
     p = Path(path)
+    if not p.is_file():
+        raise ProfileError(f"{p}: no such silhouette image file")
     img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ProfileError(f"{p}: cannot read the silhouette image")

@@ -16,7 +16,26 @@ from __future__ import annotations
 from display.context import DisplayError, create_surface
 from display.scene import FishScene
 from display.timing import RefreshClock
+from rig.config import ConfigError
+from rig.errors import VfishError
 from rig.node import NodeFailure, NodeRuntime, run_node
+
+
+def check(config) -> None:
+    """Raise ConfigError where the display cannot work with ``config``: its image files (texture,
+    background, silhouettes) and body outline, read as the node reads them (no window, no GL); run by
+    ``vfish config check`` and before a rig starts."""
+    from display.mesh import FishShape
+    from display.texture import read_image
+
+    d = config.display
+    try:
+        FishShape.from_config(d)
+        for key, what in (("texture", "texture"), ("background_image", "background")):
+            if getattr(d, key):
+                read_image(getattr(d, key), what)
+    except VfishError as exc:
+        raise ConfigError(f"[display] {exc}") from None
 
 
 class DisplayNode:

@@ -187,6 +187,8 @@ def read_image(path, what: str = "texture") -> np.ndarray:
     import cv2
 
     p = Path(path)
+    if not p.is_file():
+        raise TextureError(f"{p}: no such {what} image file")
     img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise TextureError(f"{p}: cannot read the {what} image")

@@ -13,12 +13,16 @@ def main(argv=None) -> int:
     show = sub.add_parser("show", help="print the effective config (every key, defaults filled in) as TOML")
     show.add_argument("file", nargs="?", help="config TOML (default: every default)")
     show.add_argument("--help-lines", action="store_true", help="precede every key with its help text and range")
-    check = sub.add_parser("check", help="validate a config file: unknown keys, wrong types, values out of range")
+    check = sub.add_parser("check", help="validate a config file: unknown keys, wrong types, values out of range, "
+                           "settings the nodes cannot work with (a sim fish too long for its frame)")
     check.add_argument("file", help="config TOML")
     args = parser.parse_args(argv)
     config = load_config(args.file)
     if args.action == "show":
         print(config.to_toml(with_help=args.help_lines), end="")
     else:
+        from rig.nodes import check_nodes
+
+        check_nodes(config, source=args.file)
         print(f"{args.file}: ok")
     return 0

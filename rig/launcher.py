@@ -50,7 +50,7 @@ from rig.config import load_config
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
 from rig.node import EXIT_CONFIG, PIPELINE, PUBLISHES
-from rig.nodes import node_available
+from rig.nodes import check_nodes, node_available
 from rig.procstat import cpu_seconds, rss_mb
 from rig.session import SessionRecord, claim_session_dir, new_session_dir
 
@@ -829,7 +829,9 @@ def run_main(argv=None) -> int:
 
 
 def _launch_session(config, args) -> int:
-    """``vfish sim`` and ``vfish run`` after their config: the rig lock, then the session folder, then the run."""
+    """``vfish sim`` and ``vfish run`` after their config: the nodes' config checks, the rig lock, then the
+    session folder, then the run."""
+    check_nodes(config, source=args.config)  # refused before anything is written or started
     rig_lock = claim_rig(config)
     try:
         session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)

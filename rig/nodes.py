@@ -23,6 +23,31 @@ def node_available(name: str) -> bool:
         return False
 
 
+def check_nodes(config, names=None, source=None) -> None:
+    """Run each node's ``check(config)`` (where its module has one) for ``names`` (default: ``[rig]
+    nodes`` that exist in this installation): what no node could work with, found before anything
+    starts (a sim fish too long for its frame, a motion file that is not there).
+
+    Raises
+    ------
+    ConfigError
+        The first node's complaint, after ``source`` (the config file's name) when given.
+    """
+    from rig.config import ConfigError
+
+    names = [n for n in config.rig.nodes if n in NODES and node_available(n)] if names is None else names
+    for name in names:
+        check = getattr(importlib.import_module(NODES[name].partition(":")[0]), "check", None)
+        if check is None:
+            continue
+        try:
+            check(config)
+        except ConfigError as exc:
+            if source is None:
+                raise
+            raise ConfigError(f"{source}: {exc}") from None
+
+
 def node_main(argv=None) -> int:
     from rig.cli import dispatch
 

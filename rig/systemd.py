@@ -38,6 +38,7 @@ from pathlib import Path
 from rig.config import load_config
 from rig.errors import CommandError
 from rig.node import EXIT_CONFIG, PIPELINE
+from rig.nodes import check_nodes
 
 TEMPLATE = """\
 # Virtual fish: one node of the rig (the instance name is the node: capture, tracker, animator, display).
@@ -129,6 +130,7 @@ def install(config_path: str, directory: Path, user: bool = False, cores: int | 
     config_file = Path(config_path).resolve()
     config = load_config(config_file)  # refuse to install a config that does not load
     nodes = [n for n in PIPELINE if n in config.rig.nodes]
+    check_nodes(config, source=config_file)  # or that a node cannot work with (a missing motion file)
     cores = (os.cpu_count() or 1) if cores is None else cores
     directory.mkdir(parents=True, exist_ok=True)
     u = " --user" if user else ""

@@ -32,7 +32,7 @@ from rig.config import FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
 from sim.config import SimConfig, fish_length_for
-from sim.swim import SWIM_DT, DriftPath, SwimPath, SwimState, Tank, make_wave, wave_travelling_index
+from sim.swim import SWIM_DT, DriftPath, SwimPath, SwimState, Tank, check_fits, make_wave, wave_travelling_index
 
 #: extra rows and columns of the noise bank beyond the frame: 64 x 64 distinct windows
 NOISE_BANK_PAD = 64
@@ -117,6 +117,32 @@ def blur_kernel(blur_sigma: float):
     return 2 * int(math.ceil(2.5 * s)) + 1, s
 
 
+def check_settings(width, height, fps, seed, sim: SimConfig | None = None) -> None:
+    """Raise ValueError, naming the value, where :class:`SimCamera` cannot film with these settings: a
+    size, rate or seed out of range, or a fish too long for the tank. Renders nothing.
+
+    Parameters
+    ----------
+    width, height : int
+        Frame size (px).
+    fps : float
+        Frame rate (Hz).
+    seed : int
+    sim : SimConfig, optional
+        Default ``SimConfig()``.
+    """
+    if int(width) != width or not 16 <= int(width) <= 16384:
+        raise ValueError(f"width must be an integer in [16, 16384], got {width!r}")
+    if int(height) != height or not 16 <= int(height) <= 16384:
+        raise ValueError(f"height must be an integer in [16, 16384], got {height!r}")
+    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    sim = sim if sim is not None else SimConfig()
+    check_fits(fish_length_for(int(width), int(height), sim), Tank.for_frame(int(width), int(height), sim.tank_margin))
+
+
 class SimCamera:
     """A synthetic top-view camera filming one swimming fish, with its ground truth.
 
@@ -141,14 +167,7 @@ class SimCamera:
 
     def __init__(self, width: int = 1280, height: int = 1024, fps: float = 200.0, seed: int = 1,
                  fish: FishConfig | None = None, sim: SimConfig | None = None):
-        if int(width) != width or not 16 <= int(width) <= 16384:
-            raise ValueError(f"width must be an integer in [16, 16384], got {width!r}")
-        if int(height) != height or not 16 <= int(height) <= 16384:
-            raise ValueError(f"height must be an integer in [16, 16384], got {height!r}")
-        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-            raise ValueError(f"fps must be a positive number, got {fps!r}")
-        if int(seed) != seed or seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        check_settings(width, height, fps, seed, sim)
         self.width, self.height, self.fps, self.seed = int(width), int(height), float(fps), int(seed)
         self.fish = fish if fish is not None else FishConfig()
         sim = sim if sim is not None else SimConfig()

@@ -134,6 +134,22 @@ class SwimState:
         return SwimState(self.t, self.x + dx, self.y + dy, self.heading, self.speed, self.activity, self.bend, self.mode)
 
 
+def wall_margin(length: float) -> float:
+    """How far from the walls (px) a fish ``length`` px long may start: 0.8 body lengths, so that it fits
+    whichever way it faces."""
+    return 0.8 * float(length)
+
+
+def check_fits(length: float, tank: Tank) -> None:
+    """Raise ValueError when a fish ``length`` px long does not fit ``tank`` (1.6 body lengths each way)."""
+    margin = wall_margin(length)
+    if tank.x1 - tank.x0 < 2 * margin or tank.y1 - tank.y0 < 2 * margin:
+        raise ValueError(
+            f"fish_length_px {float(length):g} is too long for a tank of "
+            f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.6 body lengths each way)"
+        )
+
+
 class SwimPath:
     """A seeded swim path: runs, turns, pauses and one long rest, avoiding the tank walls.
 
@@ -167,12 +183,8 @@ class SwimPath:
         if not self.length > 0:
             raise ValueError("fish_length_px is 0 (auto): resolve it for the frame with sim.config.fish_length_for first")
         #: where the fish may start: this far from the walls (px), so it fits whichever way it faces
-        self.margin = 0.8 * self.length
-        if tank.x1 - tank.x0 < 2 * self.margin or tank.y1 - tank.y0 < 2 * self.margin:
-            raise ValueError(
-                f"fish_length_px {self.length:g} is too long for a tank of "
-                f"{tank.x1 - tank.x0:.0f}x{tank.y1 - tank.y0:.0f} px (needs 1.6 body lengths each way)"
-            )
+        self.margin = wall_margin(self.length)
+        check_fits(self.length, tank)
         self.seed = int(seed)
         self.rng = np.random.default_rng([self.seed, 0x5717])
         self.n_turns = 0

@@ -81,6 +81,33 @@ def test_check_reports_one_line(tmp_path, capsys):
     assert err.count("\n") == 0 and "n_bones" in err and str(bad) in err
 
 
+@pytest.mark.parametrize("text, message", [
+    ("[sim]\nfish_length_px = 4000\n", "sim camera: fish_length_px 4000 is too long for a tank of 1152x922 px"),
+    ("[capture]\nwidth = 320\nheight = 240\n[sim]\nfish_length_px = 200\n", "fish_length_px 200 is too long for a tank of 288x216 px"),
+    ('[capture]\nsource = "file"\nfile = "/nonexistent/clip.avi"\n', "[capture] file: /nonexistent/clip.avi: no such file"),
+    ('[capture]\nsource = "file"\n', "[capture] file: no file given"),
+    ('[animator]\nmotion_file = "/nonexistent/motion.json"\n', "[animator] /nonexistent/motion.json: no such motion file"),
+    ('[display]\ntexture = "/nonexistent/molly.png"\n', "[display] /nonexistent/molly.png: no such texture image file"),
+    ('[display]\nbackground_image = "/nonexistent/sand.png"\n', "[display] /nonexistent/sand.png: no such background image file"),
+    ('[display]\nside_silhouette = "/nonexistent/side.png"\n', "[display] /nonexistent/side.png: no such silhouette image file"),
+])
+def test_check_asks_the_nodes_what_they_cannot_work_with(tmp_path, capsys, text, message):
+    """Settings that load but that no node can run with (they only show with two sections together)."""
+    bad = write(tmp_path, text)
+    assert vfish(["config", "check", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err and str(bad) in err
+
+
+@pytest.mark.parametrize("text", ["[sim]\nfish_length_px = 300\n", '[capture]\nsource = "file"\nfile = "{data}"\n'])
+def test_check_passes_configs_the_nodes_can_work_with(tmp_path, capsys, text):
+    clip = tmp_path / "clip.png"
+    clip.write_bytes(b"not decoded by the check")
+    ok = write(tmp_path, text.format(data=clip))
+    assert vfish(["config", "check", str(ok)]) == 0
+    assert capsys.readouterr().out.strip() == f"{ok}: ok"
+
+
 def test_example_config_is_true_to_the_code(capsys):
     """The example in the repo is exactly what `vfish config show --help-lines` prints."""
     assert vfish(["config", "show", "--help-lines"]) == 0

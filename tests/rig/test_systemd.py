@@ -67,3 +67,12 @@ def test_systemd_analyze_verify_is_clean(units):
     proc = subprocess.run(["systemd-analyze", "verify", "--man=no", *names], cwd=directory, env=env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.strip() == "", proc.stderr  # systemd prints parse problems as warnings with status 0
+
+
+def test_install_refuses_a_config_a_node_cannot_work_with(tmp_path, capsys):
+    config = tmp_path / "rig.toml"
+    config.write_text('[animator]\nmotion_file = "/nonexistent/motion.json"\n')
+    assert vfish(["systemd", "install", "--config", str(config), "--dir", str(tmp_path / "units")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(config) in err and "no such motion file" in err
+    assert not (tmp_path / "units").exists()

@@ -9,7 +9,7 @@ from scipy.ndimage import map_coordinates
 
 from rig import body
 from rig.config import FishConfig
-from sim.camera import SimCamera, _mix64
+from sim.camera import SimCamera, _mix64, check_settings
 from sim.config import SimConfig
 from sim.swim import REST, TURN
 
@@ -213,6 +213,17 @@ def test_sidecar_records_every_generator_parameter(real):
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SimCamera(**kwargs)
+    # the check that vfish config check and the launcher run, rendering nothing, says the same
+    settings = {"width": 1280, "height": 1024, "fps": 200.0, "seed": 1, "sim": None, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        check_settings(**settings)
+
+
+def test_check_settings_passes_what_the_camera_can_film():
+    check_settings(1280, 1024, 200.0, 1, SimConfig(fish_length_px=570.0))  # 1.6 L = 912 px fits 922 px
+    SimCamera(1280, 1024, 200.0, sim=SimConfig(fish_length_px=570.0))
+    with pytest.raises(ValueError, match="too long"):
+        check_settings(1280, 1024, 200.0, 1, SimConfig(fish_length_px=580.0))
 
 
 @pytest.mark.parametrize("size,length", [((1280, 1024), 200.0), ((640, 512), 100.0), ((640, 480), 93.75), ((2560, 2048), 400.0)])
