@@ -23,7 +23,7 @@ class TrackerConfig:
         default="running",
         metadata=_meta(
             "background model: running (brightest value over time for a dark fish, kept up a stripe per frame) "
-            "or mog2 (OpenCV MOG2, full frame, offline only: slow)",
+            "or mog2 (OpenCV MOG2, full frame, slow: vfish track only, the tracker node refuses it)",
             choices=["running", "mog2"],
         ),
     )

@@ -13,9 +13,21 @@ from __future__ import annotations
 
 import cv2
 
+from rig.config import ConfigError
 from rig.node import NodeRuntime, run_node
 from rig.wire import now_ns
 from tracker.pipeline import Tracker
+
+
+def check(config) -> None:
+    """Raise ConfigError where the tracker node cannot work with ``config``: MOG2, the offline option.
+
+    ``vfish track`` primes MOG2 from frames sampled across the whole video, with the fish taken out;
+    a live camera has no such frames, and unprimed MOG2 finds the fish in about one frame in six (and
+    costs two MOG2 passes, about 40 ms, a frame at 1280x1024)."""
+    if config.tracker.background == "mog2":
+        raise ConfigError('[tracker] background: "mog2" is for vfish track only (it is primed from frames sampled '
+                          'across the whole video, which a live camera has not got); the tracker node needs "running"')
 
 
 class TrackerNode:
@@ -24,6 +36,7 @@ class TrackerNode:
     name = "tracker"
 
     def __init__(self, config, stop=None, install_signals=True):
+        check(config)  # before any socket is opened
         cv2.setNumThreads(1)
         self.config = config
         # the frame queue holds the burst the node catches up on after a hold-up, the pose queue the
@@ -32,9 +45,6 @@ class TrackerNode:
                                    burst=config.rig.catch_up_frames)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
-        if config.tracker.background == "mog2":
-            self.runtime.log.warning('[tracker] background = "mog2" is the offline option (two MOG2 passes a frame, '
-                                     "about 40 ms at 1280x1024): at the camera's rate this node will skip frames")
 
     def step(self) -> None:
         for msg in self.runtime.receive_latest(self.config.rig.catch_up_frames, timeout_ms=50):

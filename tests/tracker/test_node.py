@@ -3,9 +3,11 @@
 import threading
 
 import numpy as np
+import pytest
 
 from rig import wire
-from rig.config import load_config
+from rig.config import ConfigError, load_config
+from rig.nodes import check_nodes
 from tests.rig.support import wait_for
 from tracker.node import TrackerNode
 
@@ -54,14 +56,13 @@ def test_a_burst_of_frames_is_tracked_in_order_with_nothing_skipped(tmp_path):
 
 
 
-def test_a_node_with_the_offline_mog2_option_warns_that_it_will_skip_frames(tmp_path, caplog):
+def test_the_node_refuses_the_offline_mog2_option_as_a_config_error(tmp_path):
+    """Unprimed (no frames sampled across a video), MOG2 found the sim fish in 53 of 300 frames at 640x512:
+    the node refuses it at start, and vfish config check / vfish sim say so before anything starts."""
     mog2 = load_config(None, {"rig": {"runtime_dir": str(tmp_path), "nodes": ["capture", "tracker"]},
                               "tracker": {"background": "mog2"}})
-    warnings = []
-    for config in (mog2, _config(tmp_path, 4)):
-        caplog.clear()
-        with caplog.at_level("WARNING", logger="vfish.tracker"):
-            TrackerNode(config, stop=threading.Event(), install_signals=False).close()
-        warnings.append([r.getMessage() for r in caplog.records if r.name == "vfish.tracker"])
-    assert len(warnings[0]) == 1 and "offline option" in warnings[0][0] and "skip frames" in warnings[0][0]
-    assert warnings[1] == []
+    with pytest.raises(ConfigError, match='background: "mog2" is for vfish track only'):
+        TrackerNode(mog2, stop=threading.Event(), install_signals=False)
+    with pytest.raises(ConfigError, match='"mog2" is for vfish track only'):
+        check_nodes(mog2)
+    TrackerNode(_config(tmp_path, 4), stop=threading.Event(), install_signals=False).close()
