@@ -20,13 +20,19 @@ from rig.poses import Pose
 from rig.wire import now_ns
 
 
-def check(config) -> None:
-    """Raise ConfigError where the animator cannot work with ``config``: its motion file, behaviour and
-    limits, built as the node builds them (no sockets); run by ``vfish config check`` and before a rig starts."""
+def build_animator(config) -> Animator:
+    """The animator of ``config`` (its motion file, behaviour and limits), with no sockets; ConfigError
+    where it cannot be built (the node then exits 78 and is not restarted)."""
     try:
-        Animator(config.animator, config.fish)
+        return Animator(config.animator, config.fish)
     except VfishError as exc:
         raise ConfigError(f"[animator] {exc}") from None
+
+
+def check(config) -> None:
+    """Raise ConfigError where the animator cannot work with ``config`` (:func:`build_animator`); run by
+    ``vfish config check`` and before a rig starts."""
+    build_animator(config)
 
 
 class AnimatorNode:
@@ -36,8 +42,9 @@ class AnimatorNode:
 
     def __init__(self, config, stop=None, install_signals=True):
         self.config = config
+        animator = build_animator(config)  # before any socket is opened
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
-        self.animator = Animator(config.animator, config.fish)
+        self.animator = animator
         self.period_ns = int(round(1e9 / config.display.refresh_hz))
         self.runtime.control_handlers["behaviour"] = self.switch_behaviour
         self._next_ns = None

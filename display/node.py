@@ -44,6 +44,7 @@ class DisplayNode:
     name = "display"
 
     def __init__(self, config, stop=None, install_signals=True):
+        check(config)  # a missing image is the config's fault: exit 78, not restarted (before any window or socket)
         self.config = config
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         dc = config.display

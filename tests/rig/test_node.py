@@ -134,6 +134,25 @@ def test_run_node_exits_78_for_a_wrong_config_and_1_otherwise(tmp_path, capsys, 
     assert f"capture: error: {error}" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("node, section", [
+    ("animator.node:AnimatorNode", '[animator]\nmotion_file = "/nonexistent/motion.json"\n'),
+    ("display.node:DisplayNode", '[display]\nmode = "headless"\ntexture = "/nonexistent/molly.png"\n'),
+    ("tracker.node:TrackerNode", '[tracker]\nbackground = "mog2"\n'),
+    ("capture.node:CaptureNode", '[capture]\nsource = "sim"\n[sim]\nfish_length_px = 4000\n'),
+])
+def test_the_real_nodes_exit_78_on_a_config_they_cannot_work_with(tmp_path, capsys, node, section):
+    import importlib
+
+    module, _, cls = node.partition(":")
+    config_file = tmp_path / "rig.toml"
+    config_file.write_text(f'[rig]\nruntime_dir = "{tmp_path}"\nready_timeout_s = 2.0\n' + section)
+    assert run_node(getattr(importlib.import_module(module), cls), ["--config", str(config_file)]) == EXIT_CONFIG
+    # the capture node finds it when it opens its camera, after waiting for its subscriber (a warning)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err and (": error: [" in err[-1] or ": error: sim camera:" in err[-1]), err
+    assert len(err) == (2 if cls == "CaptureNode" else 1) and not any("error" in line for line in err[:-1]), err
+
+
 def test_node_stops_within_a_second_of_stop(tmp_path):
     config = cfg(tmp_path, nodes=["capture"])
     stop = threading.Event()
