@@ -216,7 +216,8 @@ def test_vfish_sim_refuses_a_record_folder_that_holds_a_session(tmp_path, capsys
     assert (used / "stimulus.csv").read_text() == "t_show_ns\n"
 
 
-@pytest.mark.parametrize("command", ["sim", "run"])
+@pytest.mark.parametrize("command", [["sim", "--quiet", "--sessions"], ["run", "--quiet", "--sessions"],
+                                     ["bench", "latency", "--session"], ["bench", "soak", "--minutes", "1", "--session"]])
 def test_a_config_no_node_can_work_with_is_refused_before_anything_is_written(tmp_path, capsys, command):
     """A sim fish too long for its frame: one line, and no session folder, no node started."""
     from rig.cli import main
@@ -224,7 +225,8 @@ def test_a_config_no_node_can_work_with_is_refused_before_anything_is_written(tm
     config = tmp_path / "rig.toml"
     config.write_text(f'[rig]\nruntime_dir = "{tmp_path / "run"}"\n[capture]\nsource = "sim"\n[sim]\nfish_length_px = 4000\n')
     sessions = tmp_path / "sessions"
-    assert main([command, "--config", str(config), "--seconds", "1", "--quiet", "--sessions", str(sessions)]) == 2
+    seconds = [] if "soak" in command else ["--seconds", "1"]
+    assert main([*command[:-1], "--config", str(config), *seconds, command[-1], str(sessions)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "fish_length_px 4000 is too long for a tank" in err
     assert not sessions.exists() and not (tmp_path / "run").exists()
