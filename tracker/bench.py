@@ -1,4 +1,4 @@
-"""``vfish bench track [-o report.json] [--frames N]``: time per frame of the tracker, step by step.
+"""``vfish bench track [-o report.json] [--frames N] [--config F]``: time per frame of the tracker, step by step.
 
 Frames of one fish at 1280x1024 are rendered beforehand (the sim camera at its default difficulty; a
 hand-built moving fish where the sim is not installed), so decoding and rendering are excluded. The
@@ -17,6 +17,10 @@ of 50 (in the floor's blocks the tracker also runs, untimed, so that it goes on 
 ``tracker_wire_p50_ms``, ``floor_wire_p50_ms``, their ratio ``tracker_wire/floor_wire``, and the
 frames received and skipped. Between frames each process waits for the next, as the nodes do.
 
+The tracker runs with every default, or with the ``[tracker]`` and ``[fish]`` sections of ``--config``
+(the keys that differ from the defaults are in ``params``, ``tracker_settings``); the floor is the same
+either way. MOG2 is refused, as the tracker node refuses it.
+
 Both passes are repeated ``--rounds`` times (default 3). Figures (ms per frame, all rounds pooled):
 ``tracker``, ``floor`` and one per step (:data:`tracker.pipeline.STEPS`); counts: frames timed, found,
 full-frame fallbacks and their share, the p99 ratio, the warm medians, and both ratios round by round
@@ -27,6 +31,7 @@ ratios: ``tracker/floor`` (p50) and ``tracker_warm/floor_warm``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing as mp
 import os
 import sys
@@ -38,7 +43,8 @@ import numpy as np
 
 from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
-from rig.config import FishConfig
+from rig.config import FishConfig, load_config
+from rig.nodes import check_nodes
 from tracker.config import TrackerConfig
 from tracker.pipeline import STEPS, Tracker
 
@@ -250,6 +256,13 @@ def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
     return out
 
 
+def _changed_settings(tracker_config):
+    """The ``[tracker]`` keys that differ from their defaults, key -> value (empty: every default)."""
+    default = TrackerConfig()
+    return {f.name: getattr(tracker_config, f.name) for f in dataclasses.fields(TrackerConfig)
+            if getattr(tracker_config, f.name) != getattr(default, f.name)}
+
+
 def main(argv=None) -> int:
     """``vfish bench track``: print the table and optionally write the JSON report."""
     parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.")
@@ -264,16 +277,22 @@ def main(argv=None) -> int:
     parser.add_argument("--wire-fps", type=positive(float, zero=True), default=200.0,
                         help="rate (Hz) of the node's pass, the frames sent on the rig's frame topic and timed as the "
                              "tracker node receives them; 0 leaves the pass out (default 200)")
+    parser.add_argument("--config", help="rig config TOML whose [tracker] and [fish] sections the tracker runs with "
+                                         "(default: every default); the floor is the same either way")
     args = parser.parse_args(argv)
+    config = load_config(args.config)
+    check_nodes(config, ["tracker"], source=args.config)  # MOG2: the node refuses it, so the bench does
     width, height = args.size
     cv2.setNumThreads(1)
     print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
     frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
-    result = run(frames, rounds=args.rounds, wire_fps=args.wire_fps)
+    result = run(frames, config.tracker, config.fish, rounds=args.rounds, wire_fps=args.wire_fps)
     n = len(frames) * args.rounds
     report = BenchReport("track", {"width": width, "height": height, "frames": len(frames), "rounds": args.rounds,
                                    "fish_length_px": args.length, "source": source, "seed": args.seed, "threads": 1,
-                                   "decode": "excluded (frames rendered beforehand)", "wire_fps": args.wire_fps})
+                                   "decode": "excluded (frames rendered beforehand)", "wire_fps": args.wire_fps,
+                                   "config": args.config, "n_bones": config.fish.n_bones,
+                                   "tracker_settings": _changed_settings(config.tracker)})
     report.add_figure("tracker", result["tracker"])
     report.add_figure("floor", result["floor"])
     for s in STEPS:

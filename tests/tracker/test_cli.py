@@ -11,7 +11,7 @@ import pytest
 
 from rig import body
 from rig import cli as rig_cli
-from rig.config import FishConfig
+from rig.config import ConfigError, FishConfig
 from rig.poses import Pose, PosesWriter, read_poses
 from tests.tracker import shapes
 from tracker import bench, cli, evaluate, video
@@ -247,6 +247,46 @@ def test_bench_track_can_leave_the_wire_pass_out(tmp_path, monkeypatch):
     assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
     r = json.loads(out.read_text())
     assert "wire_frames_sent" not in r["counts"] and "tracker_wire/floor_wire" not in r["ratios"]
+
+
+def test_bench_track_runs_the_tracker_with_the_config_file(tmp_path, monkeypatch):
+    frames, _ = fish_frames(6)
+    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    seen = {}
+    real_run = bench.run
+
+    def spy(frames, config=None, fish=None, **kwargs):
+        seen["config"], seen["fish"] = config, fish
+        return real_run(frames, config, fish, **kwargs)
+
+    monkeypatch.setattr(bench, "run", spy)
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text("[tracker]\ncontour_points = 100\ncentre_broad_ends = false\n\n[fish]\nn_bones = 5\n")
+    out = tmp_path / "bench.json"
+    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "--config", str(cfg), "-o", str(out)]) == 0
+    assert seen["config"].contour_points == 100 and seen["config"].centre_broad_ends is False and seen["fish"].n_bones == 5
+    r = json.loads(out.read_text())
+    assert r["params"]["config"] == str(cfg) and r["params"]["n_bones"] == 5
+    assert r["params"]["tracker_settings"] == {"contour_points": 100, "centre_broad_ends": False}
+    assert r["counts"]["found"] > 0
+    # without a file: every default, nothing listed
+    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["params"]["config"] is None and r["params"]["tracker_settings"] == {} and r["params"]["n_bones"] == 8
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[tracker]\nbackground = "mog2"\n', "mog2"),
+    ("[tracker]\ncontour_point = 100\n", "contour_point"),
+    ("[tracker]\ncontour_points = 5\n", "contour_points"),
+])
+def test_bench_track_refuses_a_config_the_tracker_node_cannot_run(tmp_path, monkeypatch, text, message):
+    monkeypatch.setattr(bench, "synthetic_frames", lambda *a: pytest.fail("frames rendered for a config that was refused"))
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    with pytest.raises(ConfigError, match=message) as err:
+        bench.main(["--config", str(cfg)])
+    assert "bad.toml" in str(err.value)
 
 
 def test_bench_hand_built_frames_without_sim(monkeypatch):
