@@ -19,6 +19,8 @@ import math
 import cv2
 import numpy as np
 
+from tracker.segment import robust_level
+
 
 def _check_grey(frame, name="frame"):
     if not isinstance(frame, np.ndarray) or frame.ndim != 2 or frame.dtype != np.uint8:
@@ -218,8 +220,8 @@ def noise_sigma(frames):
         return 0.0
     pairs = [(frames[i], frames[i + 1]) for i in range(min(5, len(frames) - 1))]
     d = np.concatenate([(b[::4, ::4].astype(np.int16) - a[::4, ::4]).ravel() for a, b in pairs])
-    mad = float(np.median(np.abs(d - np.median(d))))
-    return max(0.5, 1.4826 * mad / math.sqrt(2.0))
+    # a difference of two frames has sqrt(2) times the noise of one
+    return max(0.5, robust_level(d)[1] / math.sqrt(2.0))
 
 
 class Mog2Background:
