@@ -34,6 +34,22 @@ def _compile():
         sys.exit("compiled_refine.py: numba is not installed (pip install numba, in a scratch environment)")
 
     @numba.njit(cache=True)
+    def first_parallel(ext, c, step, span, tol):
+        """Walking from the vertex ext[c] along ``step`` (+1 ahead, -1 behind), the first point (>= 1)
+        whose nearest point on the other side is not among that side's first ``tol`` + 1; -1 if none."""
+        for i in range(1, span + 1):
+            best, nearest = np.inf, 0
+            for j in range(span + 1):
+                dx = ext[c + step * i, 0] - ext[c - step * j, 0]
+                dy = ext[c + step * i, 1] - ext[c - step * j, 1]
+                d = dx * dx + dy * dy
+                if d < best:
+                    best, nearest = d, j
+            if nearest > tol:
+                return i
+        return -1
+
+    @numba.njit(cache=True)
     def refine_compiled(ext, arc, p, m, index, span, tol, iterations):
         """tracker.vertices._refine on a _Contour's arrays: (ok, index, forward, backward)."""
         idx = index % p
@@ -41,32 +57,8 @@ def _compile():
         lft = -1
         for _ in range(max(1, iterations)):
             c = idx + m
-            # r: the first point ahead whose nearest point behind is not among the first tol + 1
-            r = -1
-            for i in range(1, span + 1):
-                best, nearest = np.inf, 0
-                for j in range(span + 1):
-                    dx = ext[c + i, 0] - ext[c - j, 0]
-                    dy = ext[c + i, 1] - ext[c - j, 1]
-                    d = dx * dx + dy * dy
-                    if d < best:
-                        best, nearest = d, j
-                if nearest > tol:
-                    r = i
-                    break
-            # l: the same walking backward
-            lft = -1
-            for j in range(1, span + 1):
-                best, nearest = np.inf, 0
-                for i in range(span + 1):
-                    dx = ext[c + i, 0] - ext[c - j, 0]
-                    dy = ext[c + i, 1] - ext[c - j, 1]
-                    d = dx * dx + dy * dy
-                    if d < best:
-                        best, nearest = d, i
-                if nearest > tol:
-                    lft = j
-                    break
+            r = first_parallel(ext, c, 1, span, tol)
+            lft = first_parallel(ext, c, -1, span, tol)
             if r < 0 or lft < 0:
                 return False, idx, max(r, 0), max(lft, 0)
             s0 = arc[c]
