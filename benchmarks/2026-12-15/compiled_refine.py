@@ -1,7 +1,7 @@
 """One geometry step compiled with numba against the tracker's numpy code, after a floor pass: what option 2 buys.
 
-    pip install numba   # into a scratch environment: numba is not a dependency of vfish
-    python benchmarks/2026-12-15/compiled_refine.py [--frames 400] [--rounds 3]
+    .venv/bin/pip install --no-deps --target /tmp/numba numba llvmlite   # a scratch folder: numba is not a dependency of vfish
+    PYTHONPATH=/tmp/numba .venv/bin/python benchmarks/2026-12-15/compiled_refine.py [--frames 400] [--rounds 3]
 
 Renders sim frames at 1280x1024 (as ``vfish bench track``), tracks them and keeps, for every frame, the
 inputs the tracker gave its vertex refinement (step 4): the thinned, smoothed contour with its
@@ -31,7 +31,7 @@ def _compile():
     try:
         import numba
     except ImportError:
-        sys.exit("compiled_refine.py: numba is not installed (pip install numba, in a scratch environment)")
+        sys.exit("compiled_refine.py: numba is not importable (.venv/bin/pip install --no-deps --target /tmp/numba numba llvmlite, then PYTHONPATH=/tmp/numba)")
 
     @numba.njit(cache=True)
     def first_parallel(ext, c, step, span, tol):
