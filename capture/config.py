@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rig.config import FRAME_SIZE_RANGE
 from rig.config import meta as _meta
 
 
@@ -12,8 +13,8 @@ class CaptureConfig:
     """[capture]: the camera source and the trigger box."""
 
     source: str = field(default="sim", metadata=_meta("camera backend", choices=["sim", "file", "v4l2"]))
-    width: int = field(default=1280, metadata=_meta("frame width (px) for sim and v4l2", min=16, max=16384))
-    height: int = field(default=1024, metadata=_meta("frame height (px) for sim and v4l2", min=16, max=16384))
+    width: int = field(default=1280, metadata=_meta("frame width (px) for sim and v4l2", min=FRAME_SIZE_RANGE[0], max=FRAME_SIZE_RANGE[1]))
+    height: int = field(default=1024, metadata=_meta("frame height (px) for sim and v4l2", min=FRAME_SIZE_RANGE[0], max=FRAME_SIZE_RANGE[1]))
     fps: float = field(default=200.0, metadata=_meta("frame rate (Hz) for sim and v4l2", min=0.1, max=5000.0))
     seed: int = field(default=1, metadata=_meta("random seed of the sim camera", min=0, max=2**31 - 1))
     file: str = field(default="", metadata=_meta("video file or image folder/pattern for the file source"))

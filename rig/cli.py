@@ -47,16 +47,14 @@ def positive(kind, zero=False):
     return parse
 
 
-#: the frame sizes the commands accept, pixels each way
-FRAME_SIZE_RANGE = (16, 16384)
-
-
 def frame_size(text: str) -> tuple[int, int]:
     """An argparse ``type`` for a frame size ``WIDTHxHEIGHT`` (pixels, 16 to 16384 each way), as (w, h)."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, such as 1280x1024, got {text!r}") from None
+    from rig.config import FRAME_SIZE_RANGE  # here: rig.config loads numpy, which --help does not need
+
     lo, hi = FRAME_SIZE_RANGE
     if not (lo <= w <= hi and lo <= h <= hi):
         raise argparse.ArgumentTypeError(f"frame size must be {lo} to {hi} pixels each way, got {text!r}")

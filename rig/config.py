@@ -42,6 +42,11 @@ SECTIONS = {
 }
 
 
+#: camera frame sizes the rig accepts, pixels each way: the [capture] keys, the sim camera and every
+#: command's ``--size``
+FRAME_SIZE_RANGE = (16, 16384)
+
+
 class ConfigError(VfishError, ValueError):
     """A config file, section or key is wrong; the message names which and what was expected."""
 

@@ -28,7 +28,7 @@ import math
 import cv2
 import numpy as np
 
-from rig.config import FishConfig
+from rig.config import FRAME_SIZE_RANGE, FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
 from sim.config import SimConfig, fish_length_for
@@ -131,10 +131,10 @@ def check_settings(width, height, fps, seed, sim: SimConfig | None = None) -> No
     sim : SimConfig, optional
         Default ``SimConfig()``.
     """
-    if int(width) != width or not 16 <= int(width) <= 16384:
-        raise ValueError(f"width must be an integer in [16, 16384], got {width!r}")
-    if int(height) != height or not 16 <= int(height) <= 16384:
-        raise ValueError(f"height must be an integer in [16, 16384], got {height!r}")
+    lo, hi = FRAME_SIZE_RANGE
+    for name, value in (("width", width), ("height", height)):
+        if int(value) != value or not lo <= int(value) <= hi:
+            raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     if int(seed) != seed or seed < 0:
