@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rig.cli import examples
 from rig.errors import CommandError
 
 
@@ -17,7 +18,7 @@ def build_parser():
     p.add_argument("--config", metavar="F", help="rig config (TOML); its [animator] section sets the fit")
     p.add_argument("--generator", choices=["auto", "standing", "travelling"], help="override [animator] generator")
     p.add_argument("--degree", type=int, help="override [animator] degree (0: cross-validation)")
-    return p
+    return examples(p, "vfish learn poses.csv -o motion.json --plots figures/   fit, with the figures to check the fit")
 
 
 def learn_main(argv=None) -> int:

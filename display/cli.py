@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.cli import frame_size, positive
+from rig.cli import examples, frame_size, positive
 from rig.errors import CommandError
 
 BUILTIN = "builtin"
@@ -45,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=float, default=0.0, help="depth behind the glass (mm, default 0)")
     p.add_argument("--heading", type=float, default=0.0, help="heading (rad; 0 swims to the right, default 0)")
     p.add_argument("--zoom", type=positive(float), default=1.0, help="magnification: show the scene as on a monitor ZOOM times smaller (default 1, life-size)")
-    return p
+    return examples(p, "vfish render motion.json -o clip.mp4 --seconds 4     the learned motion, life-size",
+                    f"vfish render {BUILTIN} -o clip.mp4 --frames png/      the built-in wave, every frame as a PNG too")
 
 
 def load_motion_source(name: str):

@@ -14,8 +14,8 @@ import sys
 
 #: subcommand -> (module:function, one-line help)
 COMMANDS = {
-    "sim": ("rig.launcher:sim_main", "run the whole loop on the simulated camera"),
-    "run": ("rig.launcher:run_main", "run the whole loop on the configured hardware"),
+    "sim": ("rig.launch_cli:sim_main", "run the whole loop on the simulated camera"),
+    "run": ("rig.launch_cli:run_main", "run the whole loop on the configured hardware"),
     "node": ("rig.nodes:node_main", "run one node (what a systemd unit runs)"),
     "synth": ("sim.synth:main", "write a synthetic fish video and its ground truth"),
     "track": ("tracker.cli:track_main", "track a fish in a video file offline"),
@@ -45,6 +45,23 @@ def positive(kind, zero=False):
         return value
 
     return parse
+
+
+class _ExamplesFormatter(argparse.HelpFormatter):
+    """argparse's help layout, except that an ``examples:`` epilog keeps its lines as written."""
+
+    def _fill_text(self, text, width, indent):
+        if text.startswith("examples:"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def examples(parser: argparse.ArgumentParser, *lines: str) -> argparse.ArgumentParser:
+    """End ``parser``'s ``--help`` with an ``examples:`` block, one command line per entry (a command and
+    what it does may be separated by two spaces or more; they are shown on one line)."""
+    parser.epilog = "examples:\n" + "\n".join(f"  {line}" for line in lines)
+    parser.formatter_class = _ExamplesFormatter
+    return parser
 
 
 def frame_size(text: str) -> tuple[int, int]:
@@ -121,12 +138,29 @@ def main(argv=None) -> int:
     from rig.errors import VfishError
 
     try:
-        return int(func(rest) or 0)
+        status = int(func(rest) or 0)
+        sys.stdout.flush()  # here, where a closed pipe is caught, not at the interpreter's exit
+        return status
+    except BrokenPipeError:
+        return closed_pipe()
     except KeyboardInterrupt:
         return 130
     except VfishError as exc:
         print(f"vfish {name}: {exc}", file=sys.stderr)
         return 2
+
+
+def closed_pipe() -> int:
+    """The reader of our output went away (``vfish eval ... | head -1``): end quietly, with the status of
+    a process killed by SIGPIPE (141), as ``cat`` would. stdout is pointed at /dev/null so that the
+    interpreter's last flush at exit does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # no real stdout (a test's capture): nothing will be flushed at exit
+        pass
+    return 128 + 13
 
 
 if __name__ == "__main__":

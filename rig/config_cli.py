@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from rig.cli import examples
 from rig.config import load_config
 
 
@@ -16,6 +17,8 @@ def main(argv=None) -> int:
     check = sub.add_parser("check", help="validate a config file: unknown keys, wrong types, values out of range, "
                            "settings the nodes cannot work with (a sim fish too long for its frame)")
     check.add_argument("file", help="config TOML")
+    examples(parser, "vfish config show --help-lines > rig.toml   every key with its help, to edit",
+             "vfish config check rig.toml")
     args = parser.parse_args(argv)
     config = load_config(args.file)
     if args.action == "show":

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 
 from rig import wire
-from rig.cli import positive
+from rig.cli import examples, positive
 from rig.config import load_config
 from rig.errors import CommandError
 
@@ -21,6 +21,7 @@ def main(argv=None) -> int:
     b.add_argument("name", help="behaviour name")
     b.add_argument("--config", help="the running rig's config TOML (for its control endpoint)")
     b.add_argument("--wait", type=positive(float, zero=True), default=3.0, help="how long to wait for the nodes to be reachable (s)")
+    examples(parser, "vfish control behaviour court --config /etc/vfish/rig.toml")
     args = parser.parse_args(argv)
     config = load_config(args.config)
     reached = wire.send_control(config.rig.endpoint("control"), "behaviour", {"name": args.name}, wait_s=args.wait,

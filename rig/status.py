@@ -38,11 +38,32 @@ def format_table(stats: dict, seen: dict, now: float, interval: float, nodes) ->
     return "\n".join(lines)
 
 
+def no_rig_message(config, nodes, waited_s: float) -> str:
+    """What ``vfish status`` says when no node of the rig answered: where it listened, and for how long."""
+    endpoints = [config.rig.endpoint(n) for n in nodes]
+    where = config.rig.resolved_runtime_dir()
+    if all(e.startswith(f"ipc://{where}/") for e in endpoints):
+        place = f"in the runtime directory {where}"
+    else:
+        place = "on " + ", ".join(endpoints)
+    return (f"no rig is running: no stats from {', '.join(nodes)} within {waited_s:g} s {place}; "
+            "is it running with this config (--config)?")
+
+
+EXAMPLES = """examples:
+  vfish status --config /etc/vfish/rig.toml          refreshed in place until Ctrl-C
+  vfish status --config rig.toml --once --wait 5     one table after listening 5 s (exit 1: no rig)"""
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="vfish status", description="Live stats of a running rig, refreshed in place (Ctrl-C to quit).")
-    parser.add_argument("--config", help="the running rig's config TOML (for its endpoints)")
+    parser = argparse.ArgumentParser(prog="vfish status", description="Live stats of a running rig, refreshed in place (Ctrl-C to quit).",
+                                     epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", help="the running rig's config TOML (for its endpoints; the one `vfish systemd install` "
+                                         "wrote, for a rig under systemd)")
     parser.add_argument("--once", action="store_true", help="print one table after --wait seconds and exit")
-    parser.add_argument("--wait", type=positive(float, zero=True), default=2.5, help="with --once: how long to listen first (s)")
+    parser.add_argument("--wait", type=positive(float, zero=True), default=2.5,
+                        help="how long to listen for the first stats before saying no rig is running; with --once, "
+                             "how long to listen before the table (s, default 2.5)")
     args = parser.parse_args(argv)
     config = load_config(args.config)
     nodes = [n for n in PIPELINE if n in config.rig.nodes]
@@ -58,10 +79,15 @@ def main(argv=None) -> int:
                 stats[msg.header["name"]] = msg.header
                 seen[msg.header["name"]] = time.monotonic()
             now = time.monotonic()
+            if not stats:
+                if now - start >= args.wait:  # nothing answered: say so once, not a table of "down" forever
+                    print(f"vfish status: {no_rig_message(config, nodes, args.wait)}", file=sys.stderr)
+                    return 1
+                continue
             if args.once:
                 if now - start >= args.wait:
                     print(format_table(stats, seen, now, interval, nodes))
-                    return 0 if stats else 1
+                    return 0
                 continue
             if now - last >= interval:
                 last = now

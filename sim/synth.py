@@ -19,7 +19,7 @@ import sys
 import zlib
 from pathlib import Path
 
-from rig.cli import frame_size
+from rig.cli import examples, frame_size
 from rig.errors import CommandError, VfishError
 
 LOSSLESS_SUFFIXES = (".mkv", ".avi")
@@ -71,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a drifting distractor blob in the tank (default on)")
     p.add_argument("--verify", action="store_true", help="read the clip back and check every frame is bit-exact")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
+    return examples(p, "vfish synth -o clip.mkv --truth truth.csv --seconds 10   10 s of the realistic defaults",
+                    "vfish synth -o clean.mkv --truth clean.csv --noise 0 --no-distractor --seed 1")
 
 
 def _settings(args):

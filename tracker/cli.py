@@ -16,7 +16,7 @@ from pathlib import Path
 
 import cv2
 
-from rig.cli import positive
+from rig.cli import examples, positive
 from rig.config import FishConfig, load_config
 from rig.errors import CommandError
 from rig.poses import Pose, PosesWriter
@@ -35,7 +35,8 @@ def _parser():
     p.add_argument("--fps", type=positive(float), help="frame rate (Hz) for t_s when the file has none (default: the file's, else 1)")
     p.add_argument("--max-frames", type=positive(int), help="stop after this many frames (>= 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
+    return examples(p, "vfish track clip.mkv -o poses.csv                       track a video, sidecar poses.json beside it",
+                    "vfish track clip.mkv -o poses.csv --preview overlay.mp4  and an overlay video to check it by eye")
 
 
 def _fish(config, bones):

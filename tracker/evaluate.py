@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.body import wrap_angle
+from rig.cli import examples
 from rig.errors import VfishError
 from rig.poses import PoseTable, read_poses
 
@@ -217,6 +218,8 @@ def main(argv=None) -> int:
     parser.add_argument("poses", help="tracked Poses CSV (vfish track)")
     parser.add_argument("truth", help="ground-truth Poses CSV (vfish synth --truth)")
     parser.add_argument("-o", "--output", help="write the report (with per-frame errors) as JSON here")
+    examples(parser, "vfish synth -o clip.mkv --truth truth.csv && vfish track clip.mkv -o poses.csv",
+             "vfish eval poses.csv truth.csv -o report.json")
     args = parser.parse_args(argv)
     poses = read_poses(args.poses)
     truth = read_poses(args.truth)
