@@ -15,7 +15,8 @@ from pathlib import Path
 
 from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
-from rig.launcher import _load_sim_config, launch
+from rig.launch_cli import load_sim_config
+from rig.launcher import launch
 from rig.nodes import check_nodes
 
 STAGES = ("capture", "tracker", "animator", "display", "end_to_end")
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
     parser.add_argument("--plot", help="write a PNG of the latency histograms and the end-to-end trace")
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim", "fps": args.fps, "width": args.size[0], "height": args.size[1], "trigger": args.trigger}}
-    config = _load_sim_config(args.config, overrides, args.display_size)
+    config = load_sim_config(args.config, overrides, args.display_size)
     check_nodes(config, source=args.config)  # before a session folder is made or a node started
     session = Path(args.session) if args.session else Path(tempfile.mkdtemp(prefix="vfish-bench-latency-"))
     launcher = launch(config, session, args.seconds, live=False)

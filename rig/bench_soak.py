@@ -16,7 +16,8 @@ import numpy as np
 
 from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
-from rig.launcher import _load_sim_config, launch
+from rig.launch_cli import load_sim_config
+from rig.launcher import launch
 from rig.nodes import check_nodes
 from rig.procstat import cpu_seconds, rss_mb
 
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
     parser.add_argument("--plot", help="write a PNG of memory and CPU over time")
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim", "fps": args.fps, "width": args.size[0], "height": args.size[1]}}
-    config = _load_sim_config(args.config, overrides, (960, 540))
+    config = load_sim_config(args.config, overrides, (960, 540))
     check_nodes(config, source=args.config)  # before a session folder is made or a node started
     session = Path(args.session) if args.session else Path(tempfile.mkdtemp(prefix="vfish-soak-"))
     sampler = Sampler(args.every)

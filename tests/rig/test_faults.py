@@ -11,7 +11,8 @@ import time
 
 import pytest
 
-from rig.launcher import Launcher, _load_sim_config
+from rig.launch_cli import load_sim_config
+from rig.launcher import Launcher
 from rig.nodes import node_available
 from tests.rig.support import TextSink, wait_for
 
@@ -20,7 +21,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.skipif(not node_available("tracker"), reason="the tracker node is not in this installation")
 def test_sigkilled_tracker_is_restarted_and_poses_flow_again(tmp_path):
-    config = _load_sim_config(None, {"capture": {"source": "sim", "fps": 100.0, "width": 640, "height": 480},
+    config = load_sim_config(None, {"capture": {"source": "sim", "fps": 100.0, "width": 640, "height": 480},
                                      "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.1, "nodes": ["capture", "tracker"]}},
                               (320, 180))
     out = TextSink()
@@ -63,7 +64,7 @@ def test_camera_that_is_missing_then_appears_is_restarted_and_frames_resume(tmp_
     import numpy as np
 
     clip = tmp_path / "camera.avi"
-    config = _load_sim_config(None, {"capture": {"source": "file", "file": str(clip), "loop": True},
+    config = load_sim_config(None, {"capture": {"source": "file", "file": str(clip), "loop": True},
                                      "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.3, "restart_limit": 20,
                                              "nodes": ["capture", "tracker"]}}, None)
     out = TextSink()

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rig.launcher import _load_sim_config, launch
+from rig.launch_cli import load_sim_config
+from rig.launcher import launch
 from rig.nodes import node_available
 from rig.poses import read_poses
 from tests.rig.support import TextSink, wait_for
@@ -57,7 +58,7 @@ def running(pid: int) -> bool:
 def sim_config(tmp_path, **capture):
     overrides = {"capture": {"source": "sim", "fps": 100.0, "width": 640, "height": 480, **capture},
                  "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.2}}
-    return _load_sim_config(None, overrides, (320, 180))
+    return load_sim_config(None, overrides, (320, 180))
 
 
 def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):

@@ -11,7 +11,8 @@ from rig import lockfile
 from rig.cli import positive
 from rig.config import load_config
 from rig.errors import CommandError
-from rig.launcher import claim_rig, run_main, sim_main
+from rig.launch_cli import run_main, sim_main
+from rig.riglock import claim_rig
 
 
 def test_claim_refuses_a_second_holder_and_names_the_first(tmp_path):

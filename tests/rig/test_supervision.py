@@ -18,7 +18,8 @@ import rig.launcher as launcher_module
 from rig import wire
 from rig.config import load_config
 from rig.errors import CommandError, VfishError
-from rig.launcher import Launcher, NodeProcess, launch, restart_delay, run_launcher
+from rig.launcher import Launcher, launch, restart_delay, run_launcher
+from rig.process import NodeProcess
 from tests.rig.support import TextSink, wait_for
 
 #: what every stand-in starts with: ``ready()`` says READY=1 to the launcher, ``stopping`` is set by

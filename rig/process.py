@@ -1,0 +1,168 @@
+"""The rig's node processes under the launcher: started from one long-lived thread, dying with the
+launcher (Linux's parent-death signal), their output forwarded line by line."""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent():
+    """A ``preexec_fn`` that makes the child get SIGTERM when this process dies (Linux), or None.
+
+    ``prctl`` is looked up here, in the parent: the child only calls it. The parent may have died
+    between the fork and the ``prctl`` (the signal would then never come): the child checks that its
+    parent is still the one that forked it, and exits at once if not.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    parent, signum = os.getpid(), int(signal.SIGTERM)
+
+    def preexec():
+        prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return preexec
+
+
+class _Spawner:
+    """Starts child processes from one thread that lives as long as this process.
+
+    Linux sends the parent-death signal when the *thread* that forked the child ends, not the process
+    (prctl(2), PR_SET_PDEATHSIG): a node started from a short-lived thread (a supervisor running in a
+    thread, a test) would get SIGTERM as soon as that thread returned. Every node is forked here instead.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._requests: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = None
+
+    def popen(self, args, **kwargs) -> subprocess.Popen:
+        """``subprocess.Popen(args, **kwargs)``, run in the spawner thread; raises what Popen raised."""
+        with self._lock:
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._serve, daemon=True, name="vfish-spawner")
+                self._thread.start()
+        done, result = threading.Event(), {}
+        self._requests.put((args, kwargs, result, done))
+        done.wait()
+        if "error" in result:
+            raise result["error"]
+        return result["proc"]
+
+    def _serve(self) -> None:
+        while True:
+            args, kwargs, result, done = self._requests.get()
+            try:
+                result["proc"] = subprocess.Popen(args, preexec_fn=_die_with_parent(), **kwargs)
+            except BaseException as exc:  # handed to the caller
+                result["error"] = exc
+            finally:
+                done.set()
+
+
+_SPAWNER = _Spawner()
+
+
+class NodeProcess:
+    """One node's process under the launcher: start, forward its log lines, restart."""
+
+    def __init__(self, name: str, config_path: Path, env: dict, on_line):
+        self.name = name
+        self.config_path = config_path
+        self.env = env
+        self.on_line = on_line
+        self.proc: subprocess.Popen | None = None
+        self.ready = False
+        self.ready_at = None
+        self.started_at = None
+        self.restarts = 0  # every restart of the run (the summary's count)
+        self.in_a_row = 0  # restarts since the node last ran STABLE_S (the limit's and back-off's count)
+        self.restart_due = None
+        self.down_since = None
+        self.last_lines = collections.deque(maxlen=5)
+        self.lines_lost = 0  # log lines ``on_line`` failed on
+        self._threads: list[threading.Thread] = []
+
+    def command(self) -> list[str]:
+        """The node's command line."""
+        return [sys.executable, "-m", "rig.nodes", self.name, "--config", str(self.config_path)]
+
+    def start(self) -> None:
+        """Start the node (in a session of its own, dying with this process) and forward its output."""
+        self.proc = _SPAWNER.popen(self.command(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                   env=self.env, text=True, errors="replace", bufsize=1, start_new_session=True)
+        self.ready = False
+        self.started_at = time.monotonic()
+        self.restart_due = None
+        t = threading.Thread(target=self._forward, args=(self.proc,), daemon=True, name=f"log-{self.name}")
+        t.start()
+        self._threads.append(t)
+
+    def _forward(self, proc) -> None:
+        """Hand each line of the node's output to ``on_line`` until the node closes it.
+
+        The pipe is drained whatever happens to a line: a node blocked writing to a full pipe would
+        stop working and never see its SIGTERM. Lines ``on_line`` fails on are counted in
+        :attr:`lines_lost`; the first failure is reported on stderr.
+        """
+        try:
+            for line in proc.stdout:
+                line = line.rstrip("\n")
+                if not line:
+                    continue
+                self.last_lines.append(line)
+                try:
+                    self.on_line(self.name, line)
+                except Exception as exc:  # whatever went wrong with one line, the next is read
+                    self.lines_lost += 1
+                    if self.lines_lost == 1:
+                        print_stderr(f"vfish: forwarding {self.name}'s log failed ({type(exc).__name__}: {exc}); "
+                                      "its lines are counted as lost from here")
+        except (OSError, ValueError):  # the pipe closed under us (the launcher is closing)
+            pass
+
+    @property
+    def pid(self):
+        return self.proc.pid if self.proc else None
+
+    def poll(self):
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, signum) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def reason(self) -> str:
+        for line in reversed(self.last_lines):
+            if "error" in line.lower() or "Error" in line:
+                return line
+        return self.last_lines[-1] if self.last_lines else ""
+
+
+def print_stderr(text: str) -> None:
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
