@@ -69,7 +69,11 @@ class CaptureNode:
             self.source.open()
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
-        self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps})
+        # this capture start's epoch: the frame indices of a restarted node begin at 0 again, and
+        # (epoch, frame) keeps them apart downstream; monotonic, so a later start has a larger epoch
+        self.runtime.epoch = time.monotonic_ns()
+        self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps,
+                                     "epoch": self.runtime.epoch})
 
     def open_recorder(self, first) -> None:
         """Start the recorder ([record]) at the first frame (a sample for the disk-use estimate); every
@@ -117,6 +121,7 @@ class CaptureNode:
         if self._last_index is not None and captured.index > self._last_index + 1:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
+        captured.epoch = self.runtime.epoch
         if self.config.record.enabled and self.recorder is None and not self._record_closed:
             self.open_recorder(captured)
         if self.recorder is not None:

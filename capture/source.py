@@ -48,6 +48,9 @@ class CapturedFrame:
         When the frame was in our hands.
     trigger : int
         Trigger-box pulse index, -1 without a trigger box.
+    epoch : int
+        The capture start the frame belongs to (set by the capture node: a restarted node counts its
+        frames from 0 again, so (epoch, index) names a frame); 0 from a source on its own.
     """
 
     pixels: np.ndarray
@@ -55,6 +58,7 @@ class CapturedFrame:
     t_exposure_ns: int
     t_captured_ns: int
     trigger: int = -1
+    epoch: int = 0
 
 
 class FrameSource:

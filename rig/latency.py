@@ -6,6 +6,9 @@ camera frame: exposure -> ``shown`` of the first stimulus that descends from it.
 show the same frame's descendants are repeats, reported as staleness (shown - exposure of the frame on
 screen), not latency. Without a display the chain ends at the last stage present, named in
 ``end_stage``.
+
+Frames are keyed on (epoch, frame): a restarted capture node counts its frames from 0 again in a new,
+larger epoch (the monotonic ns of its start), so its frame 0 is a new frame, not an old one.
 """
 
 from __future__ import annotations
@@ -37,19 +40,21 @@ class ChainLatency:
     def __init__(self, end_stage: str = "shown", maxlen: int = 2_000_000):
         self.end_stage = end_stage
         self.samples = {name: collections.deque(maxlen=maxlen) for name in (*STAGE_PAIRS, "end_to_end", "staleness")}
-        self._last_frame = {name: -1 << 62 for name in (*STAGE_PAIRS, "end_to_end")}
+        self._last_frame = {name: (-1 << 62, -1 << 62) for name in (*STAGE_PAIRS, "end_to_end")}
         self.frames_ended = 0
 
-    def add(self, t: dict, frame: int) -> None:
-        """Account for one message's stage stamps ``t`` (ns) descending from camera frame ``frame``."""
+    def add(self, t: dict, frame: int, epoch: int = 0) -> None:
+        """Account for one message's stage stamps ``t`` (ns) descending from camera frame ``frame`` of the
+        capture start ``epoch``."""
+        key = (epoch, frame)
         for stage, (a, b) in STAGE_PAIRS.items():
-            if a in t and b in t and frame > self._last_frame[stage]:
-                self._last_frame[stage] = frame
+            if a in t and b in t and key > self._last_frame[stage]:
+                self._last_frame[stage] = key
                 self.samples[stage].append((t[b] - t[a]) / 1e6)
         end = t.get(self.end_stage)
         if end is not None and "exposure" in t:
-            if frame > self._last_frame["end_to_end"]:
-                self._last_frame["end_to_end"] = frame
+            if key > self._last_frame["end_to_end"]:
+                self._last_frame["end_to_end"] = key
                 self.samples["end_to_end"].append((end - t["exposure"]) / 1e6)
                 self.frames_ended += 1
             elif self.end_stage == "shown":

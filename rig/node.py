@@ -109,16 +109,40 @@ def setup_logging(name: str, level: str = "info") -> logging.Logger:
 
 
 def nodes_in_run(config) -> list[str]:
-    """The nodes of this run in pipeline order (``[rig] nodes``)."""
-    return [n for n in PIPELINE if n in config.rig.nodes]
+    """The nodes of this run in pipeline order (``[rig] nodes``), the display as one node
+    ``display.NAME`` per name of ``[rig] displays``."""
+    out = []
+    for n in PIPELINE:
+        if n in config.rig.nodes:
+            out += [f"display.{d}" for d in config.rig.displays] if n == "display" else [n]
+    return out
+
+
+def node_kind(name: str) -> str:
+    """``display.left`` -> ``display``; the other node names are their own kind."""
+    return name.partition(".")[0]
+
+
+def topics_of(name: str, config) -> tuple[list[str], tuple[str, str] | None]:
+    """The data topics node ``name`` publishes, and the (upstream node, topic) it subscribes to:
+    the animator publishes ``stimulus.NAME`` for every display, ``display.NAME`` takes ``stimulus.NAME``
+    and publishes ``shown.NAME``."""
+    kind, _, display = name.partition(".")
+    if kind == "display":
+        display = display or config.rig.displays[0]
+        return [f"shown.{display}"], ("animator", f"stimulus.{display}")
+    if kind == "animator":
+        return [f"stimulus.{d}" for d in config.rig.displays], SUBSCRIBES[kind]
+    return [PUBLISHES[kind]], SUBSCRIBES.get(kind)
 
 
 def downstream_of(name: str, config) -> str | None:
-    present = nodes_in_run(config)
-    if name not in present:
+    kinds = [n for n in PIPELINE if n in config.rig.nodes]
+    kind = node_kind(name)
+    if kind not in kinds:
         return None
-    i = present.index(name)
-    return present[i + 1] if i + 1 < len(present) else None
+    i = kinds.index(kind)
+    return kinds[i + 1] if i + 1 < len(kinds) else None
 
 
 class NodeRuntime:
@@ -158,8 +182,9 @@ class NodeRuntime:
         self.input = self.control = None
         try:
             self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote, context=self._context)
-            if name in SUBSCRIBES:
-                upstream, topic = SUBSCRIBES[name]
+            self.topics, subscribes = topics_of(name, config)
+            if subscribes is not None:
+                upstream, topic = subscribes
                 self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=hwm, allow_remote=rig.allow_remote,
                                                    context=self._context)
             self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote,
@@ -168,6 +193,9 @@ class NodeRuntime:
             wire.close_context(self._context, linger_ms=0)
             raise
         self.control_handlers = {}
+        #: the capture start (``epoch`` of the wire) the node's newest frame descends from: the capture
+        #: node sets its own at each start, the others take it from what they receive
+        self.epoch = 0
         self.counts = {"received": 0, "processed": 0, "published": 0, "skipped": 0, "errors": 0}
         self.figures: dict = {}
         self.latency = LatencyWindow()
@@ -191,16 +219,18 @@ class NodeRuntime:
         (with a warning naming who is missing) when they did not in time — the node then starts anyway,
         and the missing start shows in the downstream node's ``first_seq``.
         """
-        topic = PUBLISHES[self.name]
         nxt = downstream_of(self.name, self.config)
-        monitored = topic in os.environ.get("VFISH_MONITOR_TOPICS", "").split(",")
-        needed = (1 if nxt else 0) + (1 if monitored else 0)
-        if needed == 0:
-            return True
-        ok = self.publisher.wait_for_subscribers(topic, needed, self.config.rig.ready_timeout_s, stop=self.stop)
-        if not ok and not self.stop.is_set():
-            self.log.warning("%d of %d %s subscribers after %.0f s (%s): starting anyway", self.publisher.subscribers(topic),
-                             needed, topic, self.config.rig.ready_timeout_s, nxt or "monitor")
+        ok = True
+        for topic in self.topics:  # the animator: each display's stimulus.NAME, by that display
+            monitored = topic.partition(".")[0] in os.environ.get("VFISH_MONITOR_TOPICS", "").split(",")
+            needed = (1 if nxt else 0) + (1 if monitored else 0)
+            if needed == 0:
+                continue
+            if not self.publisher.wait_for_subscribers(topic, needed, self.config.rig.ready_timeout_s, stop=self.stop):
+                ok = False
+                if not self.stop.is_set():
+                    self.log.warning("%d of %d %s subscribers after %.0f s (%s): starting anyway", self.publisher.subscribers(topic),
+                                     needed, topic, self.config.rig.ready_timeout_s, nxt or "monitor")
         return ok
 
     def ready(self) -> None:
@@ -211,10 +241,12 @@ class NodeRuntime:
     # -- the loop ------------------------------------------------------------------------------
 
     def receive(self, timeout_ms: int = 50):
-        """The newest upstream message (or None after ``timeout_ms``), counted."""
+        """The newest upstream message (or None after ``timeout_ms``), counted; its ``epoch`` becomes the
+        node's (:attr:`epoch`)."""
         msg = self.input.receive_newest(timeout_ms)
         if msg is not None:
             self.counts["received"] += 1
+            self.epoch = msg.epoch
         return msg
 
     def receive_latest(self, limit: int, timeout_ms: int = 50) -> list:
@@ -224,8 +256,10 @@ class NodeRuntime:
         self.counts["received"] += len(msgs)
         return msgs
 
-    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
-        header = self.publisher.publish(topic, fields, frame, t, pixels)
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None) -> dict:
+        """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults
+        to the node's :attr:`epoch` (the capture start of the newest upstream message)."""
+        header = self.publisher.publish(topic, fields, frame, t, pixels, epoch=self.epoch if epoch is None else epoch)
         self.counts["published"] += 1
         return header
 

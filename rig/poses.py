@@ -5,6 +5,12 @@ length_px, area_px, mid_x_00 .. mid_x_20, mid_y_00 .. mid_y_20, bone_rad_00 .. b
 values empty where the fish was not found. Points are in image coordinates (pixels, x right, y down,
 (0, 0) the centre of the top-left pixel); angles in radians.
 
+Two optional columns: ``epoch`` after ``frame`` (the capture start a frame of a live session or a
+recording came from; a restarted camera counts its frames from 0 again, so (epoch, frame) names a
+frame), and ``reason`` after ``found`` (why a row has no pose: ``lost``, tracked with no fish found;
+``skipped``, the live loop took a newer frame; ``dropped``, the frame's ring slot was rewritten before
+it was read). :func:`read_poses` reads files with and without them.
+
 A JSON sidecar (``poses.json`` beside ``poses.csv``) holds source, fps, frame size, N, bone lengths,
 version and, for synthetic clips, every generator parameter.
 
@@ -13,7 +19,7 @@ What survives a failure:
 - A found row always has finite geometry. :class:`PosesWriter` writes a found pose with a NaN or an
   infinite geometric value (head, tail, heading, length, area, midline, bones) as *not found*, keeping its
   frame, time and confidence, logs a warning, and counts it in the sidecar's ``not_finite``
-  (``{"count": n, "first": [[frame, reason], ...]}``, the first 20); the CSV has no reason column. Rejecting
+  (``{"count": n, "first": [[frame, reason], ...]}``, the first 20); a ``reason`` column says ``lost``. Rejecting
   the pose instead would stop a whole ``vfish track`` run or a live recording at the first bad pose.
   ``confidence`` and ``t_s`` are written as they are (``nan``/``inf`` read back the same).
 - A torn last row (the disk filled, or the writer was killed mid-row) is a final line without its
@@ -92,10 +98,14 @@ def replace_text(path, text: str) -> None:
         raise
 
 
-def columns(n_bones: int, k: int = K_MIDLINE) -> list[str]:
-    """The header row of a Poses CSV with N bones."""
+#: what a ``reason`` cell may say (empty in a found row)
+REASONS = ("lost", "skipped", "dropped")
+
+
+def columns(n_bones: int, k: int = K_MIDLINE, epoch: bool = False, reason: bool = False) -> list[str]:
+    """The header row of a Poses CSV with N bones (with the optional ``epoch`` and ``reason`` columns)."""
     return (
-        ["frame", "t_s", "found", "confidence"]
+        ["frame"] + (["epoch"] if epoch else []) + ["t_s", "found"] + (["reason"] if reason else []) + ["confidence"]
         + SCALAR_COLUMNS
         + [f"mid_x_{i:02d}" for i in range(k)]
         + [f"mid_y_{i:02d}" for i in range(k)]
@@ -182,20 +192,34 @@ def not_finite(pose: Pose, n_bones: int) -> str:
     return _row(0, 0.0, pose, n_bones)[1]
 
 
-def pose_row(frame: int, t_s: float, pose: Pose, n_bones: int) -> list[str]:
-    """One CSV row for a pose (strings, empty where not found).
+def row_reason(pose: Pose) -> str:
+    """The ``reason`` cell of a pose's row: "" when found, ``skipped`` or ``dropped`` where the pose says
+    so, else ``lost``."""
+    if pose.found:
+        return ""
+    return pose.reason if pose.reason in ("skipped", "dropped") else "lost"
+
+
+def pose_row(frame: int, t_s: float, pose: Pose, n_bones: int, epoch: int | None = None, reason: bool = False) -> list[str]:
+    """One CSV row for a pose (strings, empty where not found), with an ``epoch`` cell when one is given
+    and a ``reason`` cell (:func:`row_reason`) with ``reason``.
 
     A found pose whose geometry is not all finite is written as not found (see :func:`not_finite`), so
     every row this writes, :func:`read_poses` reads.
     """
-    return _row(frame, t_s, pose, n_bones)[0]
+    return _row(frame, t_s, pose, n_bones, epoch, reason)[0]
 
 
-def _row(frame, t_s, pose: Pose, n_bones: int) -> tuple[list[str], str]:
+def _row(frame, t_s, pose: Pose, n_bones: int, epoch=None, reason: bool = False) -> tuple[list[str], str]:
     """The row of :func:`pose_row` and the reason a found pose was written as not found ("" if it was not)."""
     if isinstance(frame, float) and not frame.is_integer():
         raise ValueError(f"frame: expected a whole number, got {frame!r}")
-    row = [str(int(frame)), f"{float(t_s):.6f}", "1" if pose.found else "0", f"{float(pose.confidence):.4f}"]
+    row = [str(int(frame))] + ([] if epoch is None else [str(int(epoch))])
+    row += [f"{float(t_s):.6f}", "1" if pose.found else "0"]
+    at_reason = len(row)
+    if reason:
+        row.append(row_reason(pose))
+    row.append(f"{float(pose.confidence):.4f}")
     lost = [""] * (len(SCALAR_COLUMNS) + 2 * K_MIDLINE + n_bones)
     if not pose.found:
         return row + lost, ""
@@ -211,7 +235,9 @@ def _row(frame, t_s, pose: Pose, n_bones: int) -> tuple[list[str], str]:
     bad = np.flatnonzero(~finite)
     cols = columns(n_bones)[4:]
     what = ", ".join(f"{cols[j]}={values[j]}" for j in bad[:3]) + (f" and {bad.size - 3} more" if bad.size > 3 else "")
-    row[2] = "0"
+    row[at_reason - 1] = "0"
+    if reason:
+        row[at_reason] = "lost"
     return row + lost, f"not finite: {what}"
 
 
@@ -235,6 +261,10 @@ class PosesWriter:
         Flush every this many rows; None: only by :meth:`flush` and :meth:`close`.
     sidecar_s : float or None
         Least seconds between two sidecar rewrites at a flush; None: only on open and close.
+    epoch : bool
+        Write the ``epoch`` column (live sessions and recordings); :meth:`write` then needs ``epoch``.
+    reason : bool
+        Write the ``reason`` column (:func:`row_reason`).
 
     Raises
     ------
@@ -243,9 +273,11 @@ class PosesWriter:
     """
 
     def __init__(self, path, n_bones: int, sidecar: dict | None = None, flush_every: int | None = 1,
-                 sidecar_s: float | None = 5.0):
+                 sidecar_s: float | None = 5.0, epoch: bool = False, reason: bool = False):
         self.path = Path(path)
         self.n_bones = int(n_bones)
+        self.with_epoch = bool(epoch)
+        self.with_reason = bool(reason)
         self.sidecar = dict(sidecar or {})
         self.sidecar.setdefault("n_bones", self.n_bones)
         self.frames = 0
@@ -258,7 +290,7 @@ class PosesWriter:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "w", newline="")
             self._csv = csv.writer(self._file)
-            self._csv.writerow(columns(self.n_bones))
+            self._csv.writerow(columns(self.n_bones, epoch=self.with_epoch, reason=self.with_reason))
             self._file.flush()
         except OSError as exc:
             if self._file is not None:
@@ -282,9 +314,12 @@ class PosesWriter:
             raise _write_error(target, exc, "cannot write the sidecar; the previous one is kept") from None
         self._sidecar_t = time.monotonic()
 
-    def write(self, frame: int, t_s: float, pose: Pose):
-        """Append one row (a found pose with non-finite geometry is written as not found, see the module)."""
-        row, reason = _row(frame, t_s, pose, self.n_bones)
+    def write(self, frame: int, t_s: float, pose: Pose, epoch: int | None = None):
+        """Append one row (a found pose with non-finite geometry is written as not found, see the module);
+        ``epoch`` is needed exactly when the file has the column."""
+        if (epoch is not None) != self.with_epoch:
+            raise ValueError(f"{self.path}: epoch: {'expected one' if self.with_epoch else 'this file has no epoch column'}")
+        row, reason = _row(frame, t_s, pose, self.n_bones, epoch, self.with_reason)
         if reason:
             self._count_not_finite(int(frame), reason)
         try:
@@ -374,6 +409,10 @@ class PoseTable:
     midline : ndarray (F, K, 2)
     bones : ndarray (F, N)
     sidecar : dict
+    epoch : ndarray (F,) int, or None
+        The capture start of each frame, where the file has the ``epoch`` column.
+    reason : ndarray (F,) str, or None
+        Why a row has no pose (:data:`REASONS`; "" in found rows), where the file has the ``reason`` column.
     """
 
     frame: np.ndarray
@@ -388,6 +427,8 @@ class PoseTable:
     midline: np.ndarray
     bones: np.ndarray
     sidecar: dict
+    epoch: np.ndarray | None = None
+    reason: np.ndarray | None = None
 
     @property
     def n_bones(self) -> int:
@@ -398,7 +439,7 @@ class PoseTable:
 
     def pose(self, i: int) -> Pose:
         if not self.found[i]:
-            return Pose.lost("not found", float(self.confidence[i]))
+            return Pose.lost(str(self.reason[i]) if self.reason is not None else "not found", float(self.confidence[i]))
         return Pose(
             found=True,
             confidence=float(self.confidence[i]),
@@ -445,7 +486,8 @@ def read_poses(path) -> PoseTable:
         raise PosesError(f"{path}: line 1: {exc}") from None
     bone_cols = [c for c in header if c.startswith("bone_rad_")]
     n_bones = len(bone_cols)
-    expected = columns(n_bones)
+    with_epoch, with_reason = "epoch" in header, "reason" in header
+    expected = columns(n_bones, epoch=with_epoch, reason=with_reason)
     if header != expected:
         missing = [c for c in expected if c not in header]
         extra = [c for c in header if c not in expected]
@@ -453,22 +495,34 @@ def read_poses(path) -> PoseTable:
         raise PosesError(f"{path}: line 1: not a Poses CSV header ({what})")
     if n_bones < 1:
         raise PosesError(f"{path}: line 1: no bone_rad_ columns")
-    rows = []
+    # the optional columns are read apart (reason is text, epoch a whole number); the rest as numbers
+    i_epoch = 1 if with_epoch else None
+    i_reason = expected.index("reason") if with_reason else None
+    rows, epochs, reasons = [], [], []
+
+    def parse(lineno, row):
+        rows.append(_parse_row(path, lineno, row, expected, i_epoch, i_reason))
+        if with_epoch:
+            epochs.append(int(row[i_epoch]))
+        if with_reason:
+            reasons.append(row[i_reason])
+
     lineno = 1
     try:
         for lineno, row in enumerate(reader, start=2):
             if row:
-                rows.append(_parse_row(path, lineno, row, expected))
+                parse(lineno, row)
     except csv.Error as exc:
         raise PosesError(f"{path}: line {lineno}: {exc}") from None
     if body and tail:
         lineno = body.count("\n") + 1 if body.endswith("\n") else body.count("\r") + 1
         try:
-            rows.append(_parse_row(path, lineno, next(csv.reader([tail])), expected))
+            parse(lineno, next(csv.reader([tail])))
         except (PosesError, csv.Error, StopIteration) as exc:
             why = str(exc).removeprefix(f"{path}: line {lineno}: ") or "no values"
             log.warning("%s: line %d: dropped a torn last row (no newline, %s)", path, lineno, why)
-    arr = np.array(rows, dtype=float).reshape(-1, len(expected))
+    numeric = [j for j, c in enumerate(expected) if c not in ("epoch", "reason")]
+    arr = np.array(rows, dtype=float).reshape(-1, len(expected))[:, numeric]
     sidecar = _read_sidecar(sidecar_path(path), path)
     k = K_MIDLINE
     c0 = 4 + len(SCALAR_COLUMNS)
@@ -485,6 +539,8 @@ def read_poses(path) -> PoseTable:
         midline=np.stack([arr[:, c0 : c0 + k], arr[:, c0 + k : c0 + 2 * k]], axis=-1),
         bones=arr[:, c0 + 2 * k :],
         sidecar=sidecar,
+        epoch=np.array(epochs, dtype=np.int64) if with_epoch else None,
+        reason=np.array(reasons, dtype=str) if with_reason else None,
     )
 
 
@@ -496,15 +552,23 @@ def _split_torn(text: str) -> tuple[str, str]:
     return text[:cut], text[cut:]
 
 
-def _parse_row(path: Path, lineno: int, row: list[str], expected: list[str]) -> np.ndarray:
-    """One data row's values (NaN where empty); PosesError naming the file, line and column when malformed."""
+def _parse_row(path: Path, lineno: int, row: list[str], expected: list[str], i_epoch=None, i_reason=None) -> np.ndarray:
+    """One data row's values (NaN where empty, and in the ``epoch`` and ``reason`` cells, which are
+    checked here and read by the caller); PosesError naming the file, line and column when malformed."""
     if len(row) != len(expected):
         raise PosesError(f"{path}: line {lineno}: expected {len(expected)} values, got {len(row)}")
     values = np.full(len(expected), np.nan)
+    first_geometric = expected.index("confidence") + 1
     for j, cell in enumerate(row):
+        if j == i_reason:
+            continue
         if cell == "":
-            if j < 4:
+            if j < first_geometric:
                 raise PosesError(f"{path}: line {lineno}: column {expected[j]} is empty")
+            continue
+        if j == i_epoch:
+            if not cell.lstrip("-").isdigit():
+                raise PosesError(f"{path}: line {lineno}: column epoch: expected a whole number, got {cell[:30]!r}")
             continue
         try:
             values[j] = float(cell)
@@ -512,10 +576,17 @@ def _parse_row(path: Path, lineno: int, row: list[str], expected: list[str]) -> 
             raise PosesError(f"{path}: line {lineno}: column {expected[j]}: not a number: {cell[:30]!r}") from None
     if not (math.isfinite(values[0]) and values[0] == round(values[0])):
         raise PosesError(f"{path}: line {lineno}: column frame: expected a whole number, got {row[0][:30]!r}")
-    if values[2] not in (0.0, 1.0):
+    i_found = expected.index("found")
+    if values[i_found] not in (0.0, 1.0):
         raise PosesError(f"{path}: line {lineno}: column found: expected 0 or 1")
-    if values[2] == 1.0 and not np.isfinite(values[4:]).all():
-        j = 4 + int(np.argmax(~np.isfinite(values[4:])))
+    if i_reason is not None:
+        allowed = ("",) if values[i_found] == 1.0 else REASONS
+        if row[i_reason] not in allowed:
+            raise PosesError(f"{path}: line {lineno}: column reason: expected "
+                             + ("nothing in a found row" if values[i_found] == 1.0 else f"one of {', '.join(REASONS)}")
+                             + f", got {row[i_reason][:30]!r}")
+    if values[i_found] == 1.0 and not np.isfinite(values[first_geometric:]).all():
+        j = first_geometric + int(np.argmax(~np.isfinite(values[first_geometric:])))
         what = "is empty" if row[j] == "" else f"is not finite ({row[j][:30]!r})"
         raise PosesError(f"{path}: line {lineno}: column {expected[j]} {what} in a found row")
     return values

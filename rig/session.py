@@ -4,8 +4,9 @@
 
 - ``config.toml`` — the effective config; ``version.txt`` — the software version; ``calibration.json``;
 - ``logs/<node>.log`` — every node's log lines;
-- ``poses.csv`` (+ ``poses.json``) — the live pose stream as a Poses CSV, ``t_s`` the exposure time
-  from the start of the run;
+- ``poses.csv`` (+ ``poses.json``) — the live pose stream as a Poses CSV with the ``epoch`` and
+  ``reason`` columns (frames keyed on (epoch, frame): a restarted camera counts from 0 again), ``t_s``
+  the exposure time from the start of the run;
 - ``stimulus.csv`` — ``t_show_ns, frame, x_mm, y_mm, depth_mm, heading, behaviour, bend_00 .. bend_{N-2}``,
   what ``playback`` replays as a yoked control;
 - ``shown.csv`` — ``t_shown_ns, frame, stimulus_seq, refresh, missed``;
@@ -281,16 +282,17 @@ class SessionRecord:
         pose = Pose.from_fields(h)
         if pose.found and (len(pose.bones) != self.n_bones or len(pose.midline) != 21):
             pose = Pose.lost("pose does not match the [fish] bone chain", pose.confidence)
-        self._poses_do(self._write_pose, h["frame"], t_s, pose)
+        self._poses_do(self._write_pose, h.get("epoch", 0), h["frame"], t_s, pose)
 
-    def _write_pose(self, frame, t_s, pose) -> None:
+    def _write_pose(self, epoch, frame, t_s, pose) -> None:
         if self._poses is None:
             self._poses = PosesWriter(
                 self.path / "poses.csv", self.n_bones, flush_every=1 if self.flush_s <= 0 else None, sidecar_s=self.sidecar_s,
                 sidecar={"source": "live", "n_bones": self.n_bones, "bone_fractions": self.config.fish.fractions.tolist(),
                          "fps": self.config.capture.fps, "version": version.describe()},
+                epoch=True, reason=True,
             )
-        self._poses.write(frame, t_s, pose)
+        self._poses.write(frame, t_s, pose, epoch=epoch)
 
     def _poses_do(self, fn, *args) -> None:
         """Run a PosesWriter call; its failure (a PosesWriteError) becomes this record's SessionError."""

@@ -7,9 +7,11 @@ Every message is a ZeroMQ multipart ``[topic][header][buffer ...]``:
 - ``topic``: UTF-8, dotted, so subscribers filter by prefix: ``frame``, ``pose``, ``stimulus``,
   ``shown``, ``stats.<node>``, ``control.<command>``.
 - ``header``: a msgpack map. Every header has ``v`` (schema version, :data:`VERSION`), ``seq`` (per-topic
-  counter of the publisher), ``frame`` (the camera frame index the message descends from) and ``t``, a
-  map of stage timestamps in integer nanoseconds of CLOCK_MONOTONIC (``exposure``, ``captured``,
-  ``tracked``, ``animated``, ``shown``). Small arrays (midline, bones, bends) are msgpack lists.
+  counter of the publisher), ``frame`` (the camera frame index the message descends from), ``epoch`` (the
+  capture start that frame came from: a restarted camera counts its frames from 0 again, so frames are
+  keyed on (epoch, frame); 0 where no camera frame is involved) and ``t``, a map of stage timestamps in
+  integer nanoseconds of CLOCK_MONOTONIC (``exposure``, ``captured``, ``tracked``, ``received``,
+  ``animated``, ``shown``). Small arrays (midline, bones, bends) are msgpack lists.
 - ``buffer``: only ``frame`` has one, the raw pixels (C order, ``shape`` and ``dtype`` in the header),
   sent and received zero-copy.
 
@@ -186,6 +188,7 @@ def check_header(kind: str, header, buffers=()):
         raise WireError(f"v: unknown schema version {header.get('v')!r}, expected {VERSION}")
     _check(_is_int(header.get("seq")) and header["seq"] >= 0, "seq: expected a non-negative integer")
     _check(_is_int(header.get("frame")), "frame: expected an integer")
+    _check(_is_int(header.get("epoch", 0)), "epoch: expected an integer")
     t = header.get("t")
     _check(isinstance(t, dict), "t: expected a map of stage timestamps")
     _check(all(isinstance(k, str) and _is_int(v) for k, v in t.items()), "t: expected integer nanoseconds per stage")
@@ -218,6 +221,11 @@ class Message:
     @property
     def frame(self) -> int:
         return self.header["frame"]
+
+    @property
+    def epoch(self) -> int:
+        """The capture start the message's camera frame came from (0 when its publisher set none)."""
+        return self.header.get("epoch", 0)
 
     @property
     def t(self) -> dict:
@@ -491,9 +499,9 @@ class Publisher:
         except zmq.Again:
             pass
 
-    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None) -> dict:
-        """Stamp ``v`` and ``seq``, encode and send. Returns the header sent (a new dict)."""
-        header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "t": dict(t)}
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int = 0) -> dict:
+        """Stamp ``v``, ``seq`` and ``epoch``, encode and send. Returns the header sent (a new dict)."""
+        header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "epoch": int(epoch), "t": dict(t)}
         if pixels is None:
             self.send_parts(encode(topic, header))
             return header

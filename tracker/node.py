@@ -53,7 +53,7 @@ class TrackerNode:
     def track(self, msg) -> None:
         pose = self.tracker.track(msg.pixels)
         t = {**msg.t, "tracked": now_ns()}
-        self.runtime.publish("pose", pose.to_fields(), frame=msg.frame, t=t)
+        self.runtime.publish("pose", pose.to_fields(), frame=msg.frame, t=t, epoch=msg.epoch)
         self.runtime.counts["processed"] += 1
         if not pose.found:
             self.lost += 1

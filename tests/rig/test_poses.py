@@ -38,6 +38,66 @@ def test_header_has_the_architecture_columns():
     assert cols[11] == "mid_x_00" and cols[31] == "mid_x_20" and cols[32] == "mid_y_00" and cols[-1] == "bone_rad_02"
 
 
+def test_live_session_columns_epoch_after_frame_and_reason_after_found_round_trip(tmp_path):
+    p = tmp_path / "poses.csv"
+    with PosesWriter(p, 2, epoch=True, reason=True) as w:
+        w.write(0, 0.0, a_pose(2), epoch=11)
+        w.write(1, 0.01, Pose.lost("skipped"), epoch=11)
+        w.write(2, 0.02, Pose.lost("dropped"), epoch=11)
+        w.write(3, 0.03, Pose.lost("no blob"), epoch=11)
+        w.write(0, 0.5, a_pose(2, shift=2.0), epoch=17)  # the camera restarted: frame 0 of a new epoch
+    assert p.read_text().splitlines()[0].startswith("frame,epoch,t_s,found,reason,confidence,head_x,")
+    assert p.read_text().splitlines()[2].startswith("1,11,0.010000,0,skipped,0.0000,,")
+    t = read_poses(p)
+    assert list(t.frame) == [0, 1, 2, 3, 0] and list(t.epoch) == [11, 11, 11, 11, 17]
+    assert list(t.reason) == ["", "skipped", "dropped", "lost", ""]
+    assert list(t.found) == [True, False, False, False, True] and list(t.confidence) == [0.9, 0.0, 0.0, 0.0, 0.9]
+    np.testing.assert_allclose(t.midline[4, :, 0], np.linspace(0, 100, 21) + 2.0, atol=1e-4)
+    assert t.pose(1).reason == "skipped"
+    plain = read_poses(_plain(tmp_path))
+    assert plain.epoch is None and plain.reason is None
+
+
+def _plain(tmp_path):
+    p = tmp_path / "plain.csv"
+    with PosesWriter(p, 2) as w:
+        w.write(0, 0.0, a_pose(2))
+    return p
+
+
+def test_the_epoch_is_given_exactly_when_the_file_has_its_column(tmp_path):
+    with PosesWriter(tmp_path / "a.csv", 2, epoch=True) as w:
+        with pytest.raises(ValueError, match="epoch: expected one"):
+            w.write(0, 0.0, a_pose(2))
+    with PosesWriter(tmp_path / "b.csv", 2) as w:
+        with pytest.raises(ValueError, match="this file has no epoch column"):
+            w.write(0, 0.0, a_pose(2), epoch=3)
+
+
+@pytest.mark.parametrize("cells, match", [
+    ("0,x1,0.0,0,lost", "line 2: column epoch: expected a whole number, got 'x1'"),
+    ("0,,0.0,0,lost", "line 2: column epoch is empty"),
+    ("0,4,0.0,0,late", "line 2: column reason: expected one of lost, skipped, dropped, got 'late'"),
+    ("0,4,0.0,0,", "line 2: column reason: expected one of lost, skipped, dropped, got ''"),
+])
+def test_a_bad_epoch_or_reason_cell_is_named(tmp_path, cells, match):
+    header = ",".join(columns(2, epoch=True, reason=True))
+    rest = ",0.0000" + "," * (len(columns(2)) - 4)
+    p = _write(tmp_path, header + "\n" + cells + rest + "\n0,4,0.0,0,lost" + rest + "\n")
+    with pytest.raises(PosesError, match=match):
+        read_poses(p)
+
+
+def test_a_found_row_with_a_reason_is_refused(tmp_path):
+    good = tmp_path / "good.csv"
+    with PosesWriter(good, 2, epoch=True, reason=True) as w:
+        w.write(0, 0.0, a_pose(2), epoch=1)
+    lines = good.read_text().splitlines()
+    p = _write(tmp_path, lines[0] + "\n" + lines[1].replace(",1,,", ",1,skipped,", 1) + "\n")
+    with pytest.raises(PosesError, match="line 2: column reason: expected nothing in a found row, got 'skipped'"):
+        read_poses(p)
+
+
 def _write(tmp_path, text):
     p = tmp_path / "bad.csv"
     p.write_text(text)
