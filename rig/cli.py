@@ -28,6 +28,7 @@ COMMANDS = {
     "capture": ("capture.cli:main", "camera tools: list V4L2 devices and formats"),
     "config": ("rig.config_cli:main", "show the effective config or check a config file"),
     "systemd": ("rig.systemd:main", "install systemd units for the rig's nodes"),
+    "calibrate": ("rig.calibrate_cli:main", "measure the camera's and displays' millimetres into calibration.toml"),
 }
 
 
