@@ -32,7 +32,12 @@ class DisplayConfig:
     height_px: int = field(default=1080, metadata=_meta("monitor resolution, vertical (pixels): the headless size; a fullscreen window takes the monitor's own mode", min=16, max=16384))
     width_mm: float = field(default=531.3, metadata=_meta("visible width of the monitor's picture (mm); 531.3 is a 24-inch 16:9", min=10.0, max=10000.0))
     height_mm: float = field(default=298.9, metadata=_meta("visible height of the monitor's picture (mm); 298.9 is a 24-inch 16:9", min=10.0, max=10000.0))
-    refresh_hz: float = field(default=60.0, metadata=_meta("refresh rate: headless pacing and the expected swap interval (Hz)", min=1.0, max=1000.0))
+    refresh_hz: float = field(default=60.0, metadata=_meta("refresh rate headless (Hz); a window paces on its monitor's mode and measured swaps", min=1.0, max=1000.0))
+    latch_margin_ms: float = field(default=1.0, metadata=_meta("least margin between the finish of a render and its refresh (ms): the display latches the newest stimulus render p99 + margin before each refresh, the margin growing by itself after a missed refresh", min=0.0, max=100.0))
+    # --- the photodiode marker (vfish bench photon)
+    marker: bool = field(default=False, metadata=_meta("draw a square in a corner that turns white and black in turn with each new stimulus, for a photodiode (vfish bench photon)"))
+    marker_px: int = field(default=32, metadata=_meta("side of the photodiode marker (pixels)", min=1, max=4096))
+    marker_corner: str = field(default="bottom-left", metadata=_meta("corner of the photodiode marker", choices=["top-left", "top-right", "bottom-left", "bottom-right"]))
     # --- the view
     viewing_distance_mm: float = field(default=250.0, metadata=_meta("distance of the perspective camera (the live fish's eye) in front of the glass (mm)", min=10.0, max=10000.0))
     tank_depth_mm: float = field(default=1000.0, metadata=_meta("how deep the virtual tank reaches behind the glass (far plane, mm)", min=10.0, max=100000.0))

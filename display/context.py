@@ -64,6 +64,8 @@ class Surface:
         self._owned = list(owned)
         self._readback = None
         self._closed = False
+        #: the monitor's refresh rate from its video mode (Hz; window mode), None where unknown
+        self.refresh_hz = None
 
     def swap(self) -> int:
         """Show what was drawn: swap buffers (window) and wait for the GL to finish.
@@ -202,6 +204,7 @@ def _window(size, monitor, vsync, fullscreen) -> Surface:
         else:
             mon = None
             width, height = size
+            mode = glfw.get_video_mode(monitors[monitor]) if 0 <= monitor < len(monitors) else None
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 2)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
@@ -226,7 +229,9 @@ def _window(size, monitor, vsync, fullscreen) -> Surface:
         _check_version(ctx)
         fb_size = tuple(glfw.get_framebuffer_size(window))
         fbo = ctx.detect_framebuffer()
-        return Surface(ctx, fbo, fb_size, "window", window=window, glfw=glfw)
+        surface = Surface(ctx, fbo, fb_size, "window", window=window, glfw=glfw)
+        surface.refresh_hz = float(mode.refresh_rate) if mode is not None and mode.refresh_rate > 0 else None
+        return surface
     except BaseException:
         glfw.terminate()
         raise

@@ -1,119 +1,155 @@
-"""The display node: renders the newest stimulus at every refresh and reports what reached the screen.
+"""The display node ``display.NAME``: one monitor; at every refresh the newest stimulus, latched late.
 
-Subscribes: ``stimulus`` (newest only; never queued).
-Publishes: ``shown`` after each buffer swap (and finish): the ``seq`` of the stimulus shown, ``refresh``
-(display frame counter), ``missed`` (refreshes missed so far), and the stimulus's whole ``t`` chain plus
-``t.shown``; and ``stats.display``.
-Config: ``[display]`` (mode window|headless, monitor, size in pixels and mm, refresh rate, look),
-``[fish]``, ``[rig]``.
+Subscribes: ``stimulus.NAME`` (newest only; never queued).
+Publishes: ``shown.NAME`` once per refresh, when the picture reached the screen: ``stimulus_seq`` of the
+stimulus on it (-1 before the first), ``refresh`` (display frame counter), ``missed`` (refreshes missed
+so far), ``t_next`` and ``t_latch`` of the next refresh (when it reaches the screen; when the display
+takes the newest stimulus for it), ``marker`` (the photodiode marker's level, where ``[display] marker``
+is on), and the stimulus's ``frame`` and ``t`` chain plus ``t.shown``; and ``stats.display.NAME``
+(figures ``missed.NAME``, ``render_ms_p99``, ``lead_ms``, ``refresh_hz``).
+Config: ``[display.NAME]`` over ``[display]`` (mode window|headless, monitor, size, refresh rate, latch
+margin, marker, look), ``[fish]``, ``[rig]``.
 
-Window mode swaps once per refresh with vsync and detects missed refreshes from the swap intervals;
-headless mode (tests, CI, ``vfish sim``) is paced by the clock.
+The refresh loop is :class:`display.presenter.Presenter`'s: plan the next refresh, sleep until its latch,
+take the newest stimulus, draw, swap, publish. A stimulus that decodes but cannot be drawn (a bad field)
+is counted in ``errors``, logged and not shown; the last good picture stays up.
 """
 
 from __future__ import annotations
 
 from display.context import DisplayError, create_surface
-from display.scene import FishScene
-from display.timing import RefreshClock
+from display.presenter import Presenter
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.node import NodeFailure, NodeRuntime, run_node
 
+#: the display a plain ``vfish node display`` runs
+DEFAULT_DISPLAY = "main"
+
 
 def check(config) -> None:
-    """Raise ConfigError where the display cannot work with ``config``: its image files (texture,
-    background, silhouettes) and body outline, read as the node reads them (no window, no GL); run by
-    ``vfish config check`` and before a rig starts."""
+    """Raise ConfigError where a display cannot work with ``config``: its image files (texture,
+    background, silhouettes) and body outline, read as the node reads them (no window, no GL), for each
+    display of ``[rig] displays``; run by ``vfish config check`` and before a rig starts."""
     from display.mesh import FishShape
     from display.texture import read_image
 
-    d = config.display
-    try:
-        FishShape.from_config(d)
-        for key, what in (("texture", "texture"), ("background_image", "background")):
-            if getattr(d, key):
-                read_image(getattr(d, key), what)
-    except VfishError as exc:
-        raise ConfigError(f"[display] {exc}") from None
+    for name in config.rig.displays:
+        d = config.named("display", name)
+        where = "[display]" if len(config.rig.displays) == 1 else f"[display.{name}]"
+        try:
+            FishShape.from_config(d)
+            for key, what in (("texture", "texture"), ("background_image", "background")):
+                if getattr(d, key):
+                    read_image(getattr(d, key), what)
+        except VfishError as exc:
+            raise ConfigError(f"{where} {exc}") from None
 
 
 class DisplayNode:
-    """Display node: ``stimulus`` messages to pictures on the monitor and ``shown`` messages."""
+    """Display node: ``stimulus.NAME`` messages to pictures on one monitor and ``shown.NAME`` messages."""
 
     name = "display"
 
-    def __init__(self, config, stop=None, install_signals=True):
+    def __init__(self, config, stop=None, install_signals=True, display: str = DEFAULT_DISPLAY):
+        if display not in config.rig.displays:
+            raise ConfigError(f"display {display!r}: not in [rig] displays ({', '.join(config.rig.displays)})")
         check(config)  # a missing image is the config's fault: exit 78, not restarted (before any window or socket)
         self.config = config
+        self.display = display
+        self.name = f"display.{display}"
+        self.topic = f"shown.{display}"
+        self.stimulus_topic = f"stimulus.{display}"
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
-        dc = config.display
+        self.presenter = None  # made by run(), in the thread that draws: a GL context is current in one thread
+        self.current = None  # the stimulus message on the screen
+
+    def open(self) -> None:
+        """Make the window (or the headless surface) and the presenter; NodeFailure without a display or GL."""
+        dc = self.config.named("display", self.display)
         try:
-            self.surface = create_surface(dc.mode, (dc.width_px, dc.height_px), monitor=dc.monitor, vsync=dc.vsync,
-                                          fullscreen=dc.fullscreen)
-            self.scene = FishScene(self.surface, dc, config.fish)
+            surface = create_surface(dc.mode, (dc.width_px, dc.height_px), monitor=dc.monitor, vsync=dc.vsync,
+                                     fullscreen=dc.fullscreen)
+            try:
+                self.presenter = Presenter(dc, self.config.fish, surface=surface)
+            except BaseException:
+                surface.close()
+                raise
         except DisplayError as exc:
-            self.runtime.close()
-            raise NodeFailure(f"display: {exc}") from None
-        self.clock = RefreshClock(dc.refresh_hz)
-        self.headless = dc.mode == "headless"
-        self.current = None
-        self._last_frame_shown = None
+            raise NodeFailure(f"{self.name}: {exc}") from None
 
     def step(self) -> None:
-        if self.headless:
-            self.clock.wait()
+        """One refresh: wait for the latch, take the newest stimulus, show it, publish ``shown.NAME``."""
+        p = self.presenter
+        if not p.wait_for_latch(self.runtime.stop):
+            return
         msg = self.runtime.receive(timeout_ms=0)
+        if msg is not None and msg.topic != self.stimulus_topic:  # a display whose name starts with ours
+            msg = None
+        stimulus = None
         if msg is not None:
-            self.current = msg
-        if self.current is None:
-            if not self.headless:  # keep the swap chain going at the monitor's rate
-                self.scene.background.draw(self.surface.fbo)
-                self.clock.on_swap(self.surface.swap())
-            return
-        stim = self.current
+            stimulus = msg.header
+            if stimulus.get("blank"):
+                stimulus = None
         try:
-            self.scene.draw(stim.header)
-        except ValueError as exc:  # a stimulus that decodes but cannot be drawn: counted, dropped
+            shown = p.show(stimulus)
+            if msg is not None:
+                self.current = msg
+                self.runtime.counts["processed"] += 1
+        except ValueError as exc:  # a stimulus that decodes but cannot be drawn: counted, not shown
             self.runtime.counts["errors"] += 1
-            self.runtime.log.warning("stimulus %d dropped: %s", stim.seq, exc)
-            self.current = None
-            return
-        t_shown = self.surface.swap()
-        if not self.headless:
-            self.clock.on_swap(t_shown)
-        if self.surface.should_close:
+            self.runtime.log.warning("stimulus %d not shown: %s", msg.seq, exc)
+            shown = p.show(None)
+        if p.should_close:
             self.runtime.stop.set()
-        t = {**stim.t, "shown": t_shown}
-        self.runtime.publish("shown", {"stimulus_seq": stim.seq, "refresh": self.clock.refresh, "missed": self.clock.missed},
-                             frame=stim.frame, t=t)
-        if msg is not None:
-            self.runtime.counts["processed"] += 1
-            if "animated" in stim.t:
-                self.runtime.latency.add((t_shown - stim.t["animated"]) / 1e6)
-        self.runtime.figures["missed"] = self.clock.missed
-        self.runtime.figures["refresh"] = self.clock.refresh
-
-    def warm_up(self, frames: int = 3) -> None:
-        """Draw the fish at rest a few times, then the empty tank, without a swap (nothing reaches the
-        screen): the renderer compiles its shaders here, before READY, not on the first stimuli of
-        the run (llvmpipe took 100-200 ms over its first few frames)."""
-        rest = {"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "bends": [0.0] * (self.config.fish.n_bones - 1)}
-        for _ in range(int(frames)):
-            self.scene.draw(rest)
-            self.surface.ctx.finish()
-        self.scene.background.draw(self.surface.fbo)
-        self.surface.ctx.finish()
+        stim = self.current
+        nxt = p.plan()
+        fields = {"stimulus_seq": stim.seq if stim is not None else -1, "refresh": shown.refresh, "missed": shown.missed_total,
+                  "t_next": nxt.t_next, "t_latch": nxt.t_latch}
+        if shown.marker is not None:
+            fields["marker"] = shown.marker
+        t = {**(stim.t if stim is not None else {}), "shown": shown.t_shown_ns}
+        self.runtime.publish(self.topic, fields, frame=stim.frame if stim is not None else -1, t=t)
+        if msg is not None and "animated" in msg.t:
+            self.runtime.latency.add((shown.t_shown_ns - msg.t["animated"]) / 1e6)
+        f = self.runtime.figures
+        f[f"missed.{self.display}"] = shown.missed_total
+        f["refresh"] = shown.refresh
+        f["refresh_hz"] = round(1e9 / p.clock.period_ns, 3)
+        f["render_ms_p99"] = round(p.timer.p99_ns / 1e6, 3)
+        f["lead_ms"] = round((nxt.t_next - nxt.t_latch) / 1e6, 3)
 
     def run(self) -> None:
-        self.warm_up()
-        self.runtime.serve(self.step)
+        """Open the display, warm up, serve until stopped; the GL is released here, by the thread that made it."""
+        self.open()
+        try:
+            self.presenter.warm_up()
+            self.runtime.serve(self.step)
+        finally:
+            self.presenter.close()
+            self.presenter = None
 
     def close(self) -> None:
-        self.scene.release()
-        self.surface.close()
+        if self.presenter is not None:
+            self.presenter.close()
+            self.presenter = None
         self.runtime.close()
 
 
 def main(argv=None) -> int:
-    return run_node(DisplayNode, argv)
+    """``vfish node display [--display NAME]`` (also ``vfish node display.NAME``)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--display", default=DEFAULT_DISPLAY)
+    known, rest = parser.parse_known_args(argv)
+    name = known.display
+
+    class Named(DisplayNode):
+        __doc__ = DisplayNode.__doc__
+
+        def __init__(self, config, stop=None, install_signals=True):
+            super().__init__(config, stop=stop, install_signals=install_signals, display=name)
+
+    Named.name = f"display.{name}"
+    return run_node(Named, rest, prog=f"vfish node display.{name}")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import os
+import re
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -41,6 +42,11 @@ SECTIONS = {
     "display": "display.config:DisplayConfig",
 }
 
+
+#: what a display name may be ([rig] displays): it names a node, a config table, topics and a unit
+DISPLAY_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,31}")
+#: sections with named tables per display, ``[display.NAME]`` over ``[display]``
+NAMED_SECTIONS = ("display", "animator")
 
 #: camera frame sizes the rig accepts, pixels each way: the [capture] keys, the sim camera and every
 #: command's ``--size``
@@ -102,6 +108,12 @@ class RigConfig:
         default_factory=lambda: ["capture", "tracker", "animator", "display"],
         metadata=_meta("the nodes of this rig, from: capture, tracker, animator, display"),
     )
+    displays: list[str] = field(
+        default_factory=lambda: ["main"],
+        metadata=_meta("the displays, one display node display.NAME each (e.g. [\"left\", \"right\"]); [display.NAME] and "
+                       "[animator.NAME] override [display] and [animator] for one of them. With several, display_endpoint's "
+                       "ipc path gets .NAME before .sock and a tcp port counts up from the first display's"),
+    )
     allow_remote: bool = field(
         default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
     )
@@ -129,6 +141,13 @@ class RigConfig:
         for n in self.nodes:
             if n not in known:
                 raise ValueError(f"nodes: unknown node {n!r}, expected some of {', '.join(known)}")
+        if not self.displays:
+            raise ValueError("displays: expected at least one display name")
+        for n in self.displays:
+            if not DISPLAY_NAME.fullmatch(n):
+                raise ValueError(f"displays: {n!r} is not a display name (letters, digits, - and _, starting with a letter)")
+        if len(set(self.displays)) != len(self.displays):
+            raise ValueError("displays: a name appears twice")
 
     def resolved_runtime_dir(self) -> Path:
         if self.runtime_dir:
@@ -139,8 +158,36 @@ class RigConfig:
             return Path(os.environ["XDG_RUNTIME_DIR"]) / "vfish"
         return Path(f"/tmp/vfish-{os.getuid()}")
 
+    def resolved_state_dir(self) -> Path:
+        """Where state that must outlive a restart lives (the console's token): ``state_dir``, else
+        ``$STATE_DIRECTORY`` (systemd's ``StateDirectory=``), ``$XDG_STATE_HOME/vfish``, ``~/.local/state/vfish``."""
+        if self.state_dir:
+            return Path(self.state_dir)
+        if os.environ.get("STATE_DIRECTORY"):
+            return Path(os.environ["STATE_DIRECTORY"].split(":")[0])
+        if os.environ.get("XDG_STATE_HOME"):
+            return Path(os.environ["XDG_STATE_HOME"]) / "vfish"
+        return Path.home() / ".local" / "state" / "vfish"
+
     def endpoint(self, node: str) -> str:
-        """The endpoint a node (``capture``, ``tracker``, ``animator``, ``display``, ``control``) binds."""
+        """The endpoint a node (``capture``, ``tracker``, ``animator``, ``display.NAME``, ``control``) binds.
+
+        With one display, ``display.NAME`` (and plain ``display``) binds ``display_endpoint``; with
+        several, display number i of ``displays`` binds its ipc path with ``.NAME`` before ``.sock``, or
+        its tcp port plus i.
+        """
+        kind, _, display = node.partition(".")
+        if kind == "display":
+            if display and display not in self.displays:
+                raise KeyError(f"no display {display!r} in [rig] displays")
+            value = self.display_endpoint or f"ipc://{self.resolved_runtime_dir() / 'display.sock'}"
+            if len(self.displays) == 1 or not display:
+                return value
+            if value.startswith("tcp://"):
+                host, _, port = value[len("tcp://"):].rpartition(":")
+                return f"tcp://{host}:{int(port) + self.displays.index(display)}"
+            root, dot, ext = value.rpartition(".")
+            return f"{root}.{display}.{ext}" if dot and "/" not in ext else f"{value}.{display}"
         value = getattr(self, f"{node}_endpoint", None)
         if value is None:
             raise KeyError(f"no endpoint for node {node!r}")
@@ -207,9 +254,9 @@ def section_class(name: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def build_section(name: str, table: dict, source: str = "<config>"):
-    """Validate one TOML table against its section dataclass and build it."""
-    cls = section_class(name)
+def build_section(name: str, table: dict, source: str = "<config>", cls=None):
+    """Validate one TOML table against its section dataclass (default: that of ``name``) and build it."""
+    cls = section_class(name) if cls is None else cls
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     values = {}
@@ -237,9 +284,11 @@ def build_section(name: str, table: dict, source: str = "<config>"):
 class Config:
     """The effective rig configuration: one attribute per section (``config.fish``, ``config.tracker``)."""
 
-    def __init__(self, sections: dict, source: str = "<defaults>"):
+    def __init__(self, sections: dict, source: str = "<defaults>", named: dict | None = None):
         self._sections = dict(sections)
         self.source = source
+        #: (section, display name) -> the keys of ``[section.NAME]`` (validated), applied over ``[section]``
+        self._named = dict(named or {})
 
     def __getattr__(self, name):
         sections = self.__dict__.get("_sections", {})
@@ -254,14 +303,30 @@ class Config:
         """A copy with some keys of one section changed (validated like the file's keys)."""
         current = dataclasses.asdict(getattr(self, section))
         built = build_section(section, {**current, **changes}, self.source)
-        return Config({**self._sections, section: built}, self.source)
+        return Config({**self._sections, section: built}, self.source, self._named)
+
+    def named(self, section: str, display: str):
+        """The section as display ``display`` sees it: ``[section.NAME]``'s keys over ``[section]``
+        (``display`` or ``animator``; the plain section where there is no such table)."""
+        base = getattr(self, section)
+        keys = self._named.get((section, display))
+        if not keys:
+            return base
+        return dataclasses.replace(base, **keys)
+
+    def named_tables(self, section: str) -> dict:
+        """``{display name: {key: value}}`` of the ``[section.NAME]`` tables."""
+        return {d: dict(keys) for (s, d), keys in self._named.items() if s == section}
 
     def section_names(self):
         return list(SECTIONS)
 
     def to_dict(self) -> dict:
         """Every section and key with its effective value (TOML-ready)."""
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        out = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        for (section, display), keys in self._named.items():
+            out[section][display] = dict(keys)
+        return out
 
     def to_toml(self, with_help: bool = False) -> str:
         return dumps_toml(self, with_help=with_help)
@@ -305,13 +370,25 @@ def load_config(path=None, overrides: dict | None = None) -> Config:
             continue
         tables[name] = {**tables[name], **table}
     sections = {}
+    per_display = {}
     for name, table in tables.items():
         if name not in SECTIONS:
             raise ConfigError(f"{source}: [{name}]: unknown section (known: {', '.join(SECTIONS)})")
         if not isinstance(table, dict):
             raise ConfigError(f"{source}: {name}: expected a [{name}] table, got {table!r}")
+        if name in NAMED_SECTIONS:
+            per_display.update({(name, k): v for k, v in table.items() if isinstance(v, dict)})
+            table = {k: v for k, v in table.items() if not isinstance(v, dict)}
         sections[name] = build_section(name, table, source)
-    return Config(sections, source)
+    displays = sections["rig"].displays if "rig" in sections else RigConfig().displays
+    named = {}
+    for (name, display), table in per_display.items():
+        if display not in displays:
+            raise ConfigError(f"{source}: [{name}.{display}]: no display {display!r} in [rig] displays ({', '.join(displays)})")
+        base = dataclasses.asdict(sections[name]) if name in sections else {}
+        built = build_section(f"{name}.{display}", {**base, **table}, source, cls=section_class(name))
+        named[(name, display)] = {k: getattr(built, k) for k in table}
+    return Config(sections, source, named)
 
 
 def _toml_value(v) -> str:
@@ -345,4 +422,8 @@ def dumps_toml(config: Config, with_help: bool = False) -> str:
                 lines.append(f"# {f.metadata['help']}{extra}")
             lines.append(f"{f.name} = {_toml_value(getattr(section, f.name))}")
         lines.append("")
+        for display, keys in config.named_tables(name).items():
+            lines.append(f"[{name}.{display}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in keys.items()]
+            lines.append("")
     return "\n".join(lines)

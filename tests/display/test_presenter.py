@@ -1,22 +1,28 @@
-"""Presenter: one refresh per show(), newest stimulus, t.shown after the finish, missed refreshes."""
+"""Presenter, the display's one refresh loop: late latching, t.shown, missed refreshes, validation, marker.
 
-import time
+Real GL (the session's EGL surface) on a fake clock: the render "takes" what the test says.
+"""
+
+import threading
 
 import numpy as np
 import pytest
 
 from display.presenter import Presenter
-from display.timing import RefreshClock
+from display.timing import HeadlessClock
 from rig.config import FishConfig
 
 pytestmark = pytest.mark.gl
 
 STIM = {"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "bends": [0.0] * 7, "t_show": 0}
+P = 10_000_000  # 100 Hz
+MS = 1_000_000
 
 
 class FakeTime:
     def __init__(self):
         self.t = 10**12
+        self.render_ns = 2 * MS
 
     def clock(self):
         return self.t
@@ -28,39 +34,111 @@ class FakeTime:
 @pytest.fixture
 def presenter(gl_surface, small_config):
     ft = FakeTime()
-    p = Presenter(small_config, FishConfig(), surface=gl_surface, clock=RefreshClock(100.0, clock=ft.clock, sleep=ft.sleep))
+    small_config.latch_margin_ms = 1.0
+    p = Presenter(small_config, FishConfig(), surface=gl_surface, clock=HeadlessClock(100.0, clock=ft.clock), sleep=ft.sleep)
+    draw = p.scene.draw
+
+    def slow_draw(stimulus):
+        draw(stimulus)
+        ft.t += ft.render_ns
+
+    p.scene.draw = slow_draw
     p.fake_time = ft
     yield p
     p.scene.release()  # the session's surface stays open
 
 
+def refresh(p, stimulus=None):
+    plan = p.plan()
+    assert p.wait_for_latch()
+    assert p.fake_time.t == plan.t_latch
+    return plan, p.show(stimulus)
+
+
 def test_background_until_the_first_stimulus_then_the_fish(presenter, gl_surface):
-    first = presenter.show(None)
+    presenter.fake_time.render_ns = MS // 2  # within the 1 ms margin
+    _, first = refresh(presenter)
     assert not first.drew and first.refresh == 1
     blank = gl_surface.read_rgb()
     assert np.ptp(blank.reshape(-1, 3), axis=0).max() == 0  # only the wall
-    before = time.monotonic_ns()
-    shown = presenter.show(STIM)
+    _, shown = refresh(presenter, STIM)
     assert shown.drew and shown.refresh == 2 and shown.missed == 0
-    assert before <= shown.t_shown_ns <= time.monotonic_ns()
     with_fish = gl_surface.read_rgb()
     assert np.abs(with_fish.astype(int) - blank).max() > 50
-    again = presenter.show(None)  # the last stimulus again
+    _, again = refresh(presenter)  # the last stimulus again
     assert again.drew
     np.testing.assert_array_equal(gl_surface.read_rgb(), with_fish)
 
 
+def test_latches_render_p99_plus_margin_before_the_refresh_and_shows_at_it(presenter):
+    ft = presenter.fake_time
+    start = ft.t
+    plan = presenter.plan()
+    assert plan.t_next == start + P  # the grid starts one period on
+    assert plan.t_latch == plan.t_next - 1 * MS  # no render measured yet: the margin alone
+    _, shown = refresh(presenter, STIM)
+    # ready 2 ms after the latch, 1 ms after its refresh: late, so t.shown is the finish and the
+    # refresh is missed; the margin grows by what it was late by
+    assert shown.t_shown_ns == plan.t_latch + 2 * MS
+    assert shown.late_ms == pytest.approx(1.0) and shown.missed == 0  # nothing was on the screen before it
+    assert presenter.timer.margin_ns == 2 * MS
+    plan2, shown2 = refresh(presenter, STIM)
+    # the late picture reached the screen at start + 2P; the next refresh is start + 3P, latched
+    # render p99 (2 ms) + margin (2 ms) before it
+    assert plan2.t_next == start + 3 * P and plan2.t_latch == plan2.t_next - 4 * MS
+    assert shown2.t_shown_ns == plan2.t_next  # ready 2 ms early: shown at the refresh
+    assert shown2.missed == 0 and shown2.missed_total == 0
+    assert ft.t == plan2.t_next  # the loop slept until the refresh, as a swap blocks
+    plan3, shown3 = refresh(presenter, STIM)
+    assert plan3.t_next == start + 4 * P and shown3.t_shown_ns == plan3.t_next and shown3.missed == 0
+    assert shown3.render_ms == pytest.approx(2.0)
+
+
+def test_a_slow_refresh_counts_the_refreshes_it_missed(presenter):
+    refresh(presenter, STIM)
+    refresh(presenter, STIM)
+    presenter.fake_time.render_ns = 37 * MS  # 3.7 periods
+    plan, slow = refresh(presenter, STIM)
+    assert slow.t_shown_ns == plan.t_latch + 37 * MS
+    # ready 3.3 periods after its refresh: it and the next three kept the old picture
+    assert slow.missed == 4 and slow.late_ms == pytest.approx(33.0)
+    presenter.fake_time.render_ns = 2 * MS
+    _, back = refresh(presenter, STIM)
+    assert back.missed == 0 and back.missed_total == slow.missed_total
+
+
 def test_a_bad_stimulus_raises_before_drawing(presenter):
-    presenter.show(STIM)
+    refresh(presenter, STIM)
+    t = presenter.fake_time.t
     with pytest.raises(ValueError, match="heading"):
         presenter.show(dict(STIM, heading=None))
+    assert presenter.fake_time.t == t  # nothing drawn
     assert presenter.last is STIM
-    assert presenter.show(None).drew
+    _, shown = refresh(presenter)
+    assert shown.drew
 
 
-def test_headless_missed_refreshes_are_counted(presenter):
-    presenter.show(STIM)
-    presenter.fake_time.t += 37_000_000  # 3.7 periods at 100 Hz: instants +1, +2, +3 are gone
-    shown = presenter.show(STIM)
-    assert shown.missed == 3 and shown.missed_total == 3
-    assert presenter.show(STIM).missed == 0
+def test_wait_for_latch_ends_when_asked_to_stop(presenter):
+    stop = threading.Event()
+    stop.set()
+    assert presenter.wait_for_latch(stop) is False
+
+
+def test_the_photodiode_marker_flips_with_each_new_stimulus(gl_surface, small_config):
+    small_config.marker = True
+    small_config.marker_px = 8
+    small_config.marker_corner = "top-left"
+    ft = FakeTime()
+    p = Presenter(small_config, FishConfig(), surface=gl_surface, clock=HeadlessClock(100.0, clock=ft.clock), sleep=ft.sleep)
+    try:
+        levels, corners = [], []
+        for stim in (None, STIM, None, STIM, STIM):
+            p.wait_for_latch()
+            levels.append(p.show(stim).marker)
+            img = gl_surface.read_rgb()
+            corners.append((int(img[0, 0, 0]), int(img[7, 7, 0]), int(img[8, 8, 0]) not in (0, 255)))
+        assert levels == [0, 1, 1, 0, 1]
+        assert [c[:2] for c in corners] == [(0, 0), (255, 255), (255, 255), (0, 0), (255, 255)]
+        assert all(c[2] for c in corners)  # the square is 8 px: the wall beyond it
+    finally:
+        p.scene.release()

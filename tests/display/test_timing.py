@@ -1,25 +1,19 @@
-"""RefreshClock: missed refreshes from swap intervals, and headless pacing, on a fake clock."""
+"""RefreshClock and LatchTimer: refresh instants, missed refreshes and the latch lead, on a fake clock."""
 
 import pytest
 
-from display.timing import RefreshClock
+from display.timing import HeadlessClock, LatchTimer, RefreshClock
 
 P = 10_000_000  # 100 Hz: 10 ms in ns
+MS = 1_000_000
 
 
 class FakeTime:
-    """A clock that only moves when told to, and a sleep that moves it."""
-
     def __init__(self, t=1_000_000_000):
         self.t = t
-        self.sleeps = []
 
     def clock(self):
         return self.t
-
-    def sleep(self, seconds):
-        self.sleeps.append(seconds)
-        self.t += int(round(seconds * 1e9))
 
 
 @pytest.mark.parametrize(
@@ -34,8 +28,7 @@ def test_on_swap_counts_refreshes_and_misses():
     rc = RefreshClock(100.0)
     t = 5 * P
     swaps = [t, t + P, t + 2 * P, t + 4 * P, t + 5 * P, t + 9 * P]
-    missed = [rc.on_swap(s) for s in swaps]
-    assert missed == [0, 0, 0, 1, 0, 3]
+    assert [rc.on_swap(s) for s in swaps] == [0, 0, 0, 1, 0, 3]
     assert rc.missed == 4
     assert rc.refresh == 6 + 4
     assert rc.last_interval_ns == 4 * P
@@ -46,33 +39,75 @@ def test_on_swap_counts_refreshes_and_misses():
     assert (rc.refresh, rc.missed, rc.last_interval_ns) == (0, 0, None)
 
 
-def test_wait_paces_at_the_refresh_rate():
-    ft = FakeTime()
-    rc = RefreshClock(100.0, clock=ft.clock, sleep=ft.sleep)
-    start = ft.t
-    ticks = []
-    for _ in range(4):
-        ticks.append(rc.wait())
-        ft.t += P // 4  # the frame's work takes a quarter period
-    assert ticks == [start, start + P, start + 2 * P, start + 3 * P]
-    assert ft.sleeps == [pytest.approx(0.75 * P / 1e9)] * 3
-    assert rc.missed == 0 and rc.refresh == 4
+def test_window_mode_measures_the_monitors_real_period():
+    # the video mode says 100 Hz, the monitor really refreshes every 10.4 ms (96.15 Hz)
+    rc = RefreshClock(100.0)
+    real = 10_400_000
+    for i in range(20):
+        rc.on_swap(i * real)
+    assert rc.period_ns == real
+    assert rc.missed == 0
+    # the next refresh follows the last swap by whole real periods
+    last = 19 * real
+    assert rc.next_refresh(last + 1) == last + real
+    assert rc.next_refresh(last + real + 5) == last + 2 * real
+    # and a miss is counted against the real period: 2 real periods later is one missed refresh
+    assert rc.on_swap(last + 2 * real) == 1
 
 
-def test_wait_counts_and_skips_missed_refreshes():
+def test_window_mode_before_the_first_swap_draws_at_once():
+    rc = RefreshClock(60.0)
+    assert rc.next_refresh(12345) == 12345
+
+
+def test_headless_grid_and_missed_refreshes():
     ft = FakeTime()
-    rc = RefreshClock(100.0, clock=ft.clock, sleep=ft.sleep)
-    start = rc.wait()
-    ft.t += int(3.2 * P)  # a slow frame: instants +1P and +2P are gone, +3P is 0.2 P late
-    tick = rc.wait()
-    assert tick == start + 3 * P
-    assert rc.missed == 2 and rc.refresh == 4
-    assert ft.sleeps == []  # late instants are used at once, never slept for
-    ft.t += int(0.1 * P)
-    assert rc.wait() == start + 4 * P  # back on schedule, no burst
-    assert rc.missed == 2
+    rc = HeadlessClock(100.0, clock=ft.clock)
+    t0 = ft.t
+    first = rc.next_refresh()
+    assert first == t0 + P  # the grid starts one period from the first question
+    assert rc.next_refresh(first - 1) == first and rc.next_refresh(first) == first + P
+    assert rc.on_shown(first - 2 * MS) == 0  # ready before its refresh: shown at the refresh
+    assert rc.on_shown(first + P - MS) == 0
+    # ready 3.5 ms after refresh first + 2P: it reaches the screen at first + 3P; 2P was missed
+    assert rc.on_shown(first + 2 * P + 3 * MS + 500_000) == 1
+    assert rc.refresh == 4 and rc.missed == 1
+    assert rc.last_interval_ns == 2 * P
 
 
 def test_refresh_rate_must_be_positive():
     with pytest.raises(ValueError, match="refresh_hz"):
         RefreshClock(0.0)
+
+
+def test_latch_lead_is_the_render_p99_plus_the_margin():
+    lt = LatchTimer(1 * MS)
+    assert lt.p99_ns == 0 and lt.lead_ns(P) == 1 * MS
+    for r in (2 * MS, 3 * MS, 2 * MS):
+        lt.add(r)
+    assert lt.p99_ns == 3 * MS  # the maximum below 100 renders
+    assert lt.lead_ns(P) == 4 * MS
+    for _ in range(200):
+        lt.add(2 * MS)
+    lt.add(9 * MS)  # two slower renders in 204 do not move the p99
+    assert lt.p99_ns == 2 * MS
+    assert lt.lead_ns(2 * MS) == 2 * MS  # never more than a period
+
+
+def test_latch_margin_grows_after_a_miss_and_settles_back():
+    lt = LatchTimer(1 * MS, settle=10)
+    lt.on_refresh(late_ns=2 * MS, period_ns=P)
+    assert lt.margin_ns == 3 * MS  # the floor plus twice the excess (0) plus what it was late by
+    lt.on_refresh(late_ns=1 * MS, period_ns=P)
+    assert lt.margin_ns == 1 * MS + 2 * (2 * MS) + 1 * MS
+    lt.on_refresh(late_ns=50 * MS, period_ns=P)
+    assert lt.margin_ns == P  # at most a period
+    for _ in range(10):
+        lt.on_refresh(late_ns=-1, period_ns=P)
+    assert lt.margin_ns == P - (P - 1 * MS) // 4
+    for _ in range(10 * 200):
+        lt.on_refresh(late_ns=0, period_ns=P)
+    assert lt.margin_ns < 1 * MS + 4  # back to the floor, never below it
+    assert lt.margin_ns >= 1 * MS
+    with pytest.raises(ValueError, match="margin_ns"):
+        LatchTimer(-1)

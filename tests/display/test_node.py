@@ -1,0 +1,97 @@
+"""The display node display.NAME in a thread: stimulus.NAME in, shown.NAME out, once per refresh."""
+
+import threading
+
+import pytest
+
+from display.node import DisplayNode
+from rig import wire
+from rig.config import ConfigError, load_config
+from tests.rig.support import wait_for
+
+pytestmark = pytest.mark.gl
+
+STIM = {"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "bends": [0.0] * 7, "behaviour": "static", "t_show": 0}
+
+
+def config_for(tmp_path, **rig):
+    return load_config(None, {
+        "rig": {"runtime_dir": str(tmp_path), "nodes": ["animator", "display"], "stats_interval_s": 0.2, **rig},
+        "display": {"mode": "headless", "width_px": 64, "height_px": 36, "refresh_hz": 50.0, "marker": True},
+    })
+
+
+@pytest.fixture
+def running(tmp_path, gl_surface):
+    nodes = []
+
+    def start(display="main", **rig):
+        config = config_for(tmp_path, **rig)
+        animator = wire.Publisher(config.rig.endpoint("animator"), hwm=100)
+        node = DisplayNode(config, install_signals=False, display=display)
+        sub = wire.Collector([config.rig.endpoint(f"display.{display}")], ["shown.", "stats."])
+        thread = threading.Thread(target=node.run)
+        thread.start()
+        nodes.append((node, thread, animator, sub))
+        return node, animator, sub
+
+    yield start
+    for node, thread, animator, sub in nodes:
+        node.runtime.stop.set()
+        thread.join(5)
+        node.close()
+        animator.close()
+        sub.close()
+    gl_surface.make_current()
+
+
+def test_shown_every_refresh_with_the_next_latch_and_the_newest_stimulus(running):
+    node, animator, sub = running()
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or sum(m.topic == "shown.main" for m in got) >= 3)
+    before = [m for m in got if m.topic == "shown.main"]
+    assert all(m.header["stimulus_seq"] == -1 for m in before)  # the empty tank until the first stimulus
+    for m in before:
+        h = m.header
+        assert h["t_latch"] < h["t_next"] and h["t_next"] > m.t["shown"]
+        assert h["t_next"] - h["t_latch"] <= 20_000_000  # at most a period at 50 Hz
+    # a stimulus published just before the announced latch is the one shown at that refresh
+    last = before[-1].header
+    wait_for(lambda: wire.now_ns() >= last["t_latch"] - 1_000_000, timeout=1.0, every=0.0002)
+    sent = animator.publish("stimulus.main", dict(STIM, t_show=last["t_next"]), frame=7, t={"exposure": 1, "animated": wire.now_ns()})
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.topic == "shown.main" and m.header["stimulus_seq"] == sent["seq"] for m in got))
+    first = next(m for m in got if m.topic == "shown.main" and m.header["stimulus_seq"] == sent["seq"])
+    assert first.frame == 7 and first.t["exposure"] == 1 and first.t["shown"] >= first.t["animated"]
+    assert first.header["marker"] == 1  # the photodiode marker flipped for the new stimulus
+
+
+def test_a_bad_stimulus_is_counted_and_the_refresh_goes_on(running):
+    node, animator, sub = running()
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.topic == "shown.main" for m in got))
+    good = animator.publish("stimulus.main", STIM, frame=1, t={})
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.header["stimulus_seq"] == good["seq"] for m in got))
+    animator.publish("stimulus.main", dict(STIM, bends=[0.0] * 3), frame=2, t={})  # decodes, cannot be drawn
+    assert wait_for(lambda: node.runtime.counts["errors"] == 1)
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or sum(m.kind == "shown" for m in got) >= 3)
+    assert {m.header["stimulus_seq"] for m in got if m.kind == "shown"} == {good["seq"]}  # the good one stays up
+
+
+def test_a_named_display_takes_its_own_stream_and_config(running):
+    node, animator, sub = running("right", displays=["left", "right"])
+    assert node.name == "display.right"
+    animator.publish("stimulus.left", STIM, frame=3, t={})
+    mine = animator.publish("stimulus.right", STIM, frame=4, t={})
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.frame == 4 for m in got))
+    shown = [m for m in got if m.kind == "shown"]
+    assert {m.topic for m in shown} == {"shown.right"} and 3 not in {m.frame for m in shown}
+    assert any(m.header["stimulus_seq"] == mine["seq"] for m in shown)
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.topic == "stats.display.right" and "missed.right" in m.header["figures"] for m in got))
+
+
+def test_a_display_not_in_rig_displays_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"display 'side': not in \[rig\] displays \(main\)"):
+        DisplayNode(config_for(tmp_path), install_signals=False, display="side")
