@@ -23,6 +23,7 @@ COMMANDS = {
     "learn": ("animator.cli:learn_main", "fit the swimming motion model from a Poses CSV"),
     "render": ("display.cli:render_main", "render the virtual fish swimming to a video, headless"),
     "bench": ("rig.bench:main", "benchmarks: latency, wire, track, render, soak, sim, record"),
+    "console": ("console.node:console_main", "the operator's page in a browser (127.0.0.1:8040)"),
     "status": ("rig.status:main", "live stats of a running rig"),
     "control": ("rig.control:main", "send a command (behaviour switch) to a running rig"),
     "capture": ("capture.cli:main", "camera tools: list V4L2 devices and formats"),

@@ -40,6 +40,7 @@ SECTIONS = {
     "tracker": "tracker.config:TrackerConfig",
     "animator": "animator.config:AnimatorConfig",
     "display": "display.config:DisplayConfig",
+    "console": "console.config:ConsoleConfig",
 }
 
 
@@ -98,6 +99,10 @@ class RigConfig:
     runtime_dir: str = field(
         default="", metadata=_meta("folder for the ipc sockets, one rig at a time: a second rig with the same folder is refused "
                                    "(empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
+    )
+    state_dir: str = field(
+        default="", metadata=_meta("folder for state that outlives a restart, such as the console's token "
+                                   "(empty: $STATE_DIRECTORY, $XDG_STATE_HOME/vfish or ~/.local/state/vfish)")
     )
     capture_endpoint: str = field(default="", metadata=_meta("where the capture node publishes frame and stats"))
     tracker_endpoint: str = field(default="", metadata=_meta("where the tracker node publishes pose and stats"))

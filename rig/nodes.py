@@ -12,6 +12,7 @@ NODES = {
     "tracker": "tracker.node:main",
     "animator": "animator.node:main",
     "display": "display.node:main",
+    "console": "console.node:main",
 }
 
 

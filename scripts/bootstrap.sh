@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-apt_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libglib2.0-0 systemd xvfb)
+apt_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1 libglib2.0-0 systemd xvfb chromium chromium-driver)
 missing=()
 for p in "${apt_packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

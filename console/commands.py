@@ -1,0 +1,139 @@
+"""The page's controls: the only commands the console sends, checked before anything is sent.
+
+The page posts ``{"command": NAME, "args": {...}}``; :func:`parse` turns it into one of the known
+commands of the ``control`` topic, or refuses it with a reason (:class:`Refused`). Nothing else can be
+sent: no free-form topic, no unknown argument, no shell. :func:`send` hands a checked command to the
+rig's control sender and returns the answer the page shows.
+
+======================  ==========================================  =====================================
+page command            args                                        control message
+======================  ==========================================  =====================================
+``behaviour``           ``name``, ``display`` (one of the rig's)     ``behaviour`` name [display]
+``record``              ``action``: ``start`` or ``stop``           ``record`` start|stop
+``mark``                ``label`` (one line, at most 200 chars)     ``mark`` label
+``trial``               ``action`` ``start`` + ``protocol`` | stop  ``trial`` start PROTOCOL | stop
+======================  ==========================================  =====================================
+"""
+
+from __future__ import annotations
+
+import re
+
+from rig.errors import VfishError
+
+COMMANDS = ("behaviour", "record", "mark", "trial")
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,31}")
+MAX_LABEL = 200
+
+
+class Refused(VfishError):
+    """A command the console will not send; the message says why."""
+
+
+def _only(args: dict, allowed, command: str) -> None:
+    extra = sorted(set(args) - set(allowed))
+    if extra:
+        raise Refused(f"{command}: unknown argument {extra[0]!r} (known: {', '.join(allowed) or 'none'})")
+
+
+def _text(args: dict, key: str, command: str) -> str:
+    value = args.get(key)
+    if not isinstance(value, str) or not value.strip():
+        raise Refused(f"{command}: {key}: expected text")
+    return value.strip()
+
+
+def parse(body, displays=("main",)) -> tuple[str, dict]:
+    """Check a command from the page; returns ``(command, args)`` as the control topic carries them.
+
+    Parameters
+    ----------
+    body : dict
+        ``{"command": NAME, "args": {...}}`` as the page posts it.
+    displays : sequence of str
+        The rig's display names (``[rig] displays``).
+
+    Raises
+    ------
+    Refused
+        Anything but a known command with its known arguments.
+    """
+    if not isinstance(body, dict):
+        raise Refused("expected a JSON object {command, args}")
+    command = body.get("command")
+    args = body.get("args", {})
+    if command not in COMMANDS:
+        raise Refused(f"unknown command {str(command)[:40]!r} (known: {', '.join(COMMANDS)})")
+    if not isinstance(args, dict):
+        raise Refused(f"{command}: args: expected a map")
+    if command == "behaviour":
+        _only(args, ("name", "display"), command)
+        name = _text(args, "name", command)
+        if not _NAME.fullmatch(name):
+            raise Refused(f"behaviour: {name[:40]!r} is not a behaviour name")
+        out = {"name": name}
+        if args.get("display") is not None:
+            display = _text(args, "display", command)
+            if display not in displays:
+                raise Refused(f"behaviour: unknown display {display[:40]!r} (displays: {', '.join(displays)})")
+            out["display"] = display
+        return command, out
+    if command == "record":
+        _only(args, ("action",), command)
+        action = args.get("action")
+        if action not in ("start", "stop"):
+            raise Refused("record: action: expected start or stop")
+        return command, {"action": action}
+    if command == "mark":
+        _only(args, ("label",), command)
+        label = _text(args, "label", command)
+        if len(label) > MAX_LABEL or any(not c.isprintable() for c in label):
+            raise Refused(f"mark: label: expected one line of at most {MAX_LABEL} printable characters")
+        return command, {"label": label}
+    _only(args, ("action", "protocol"), command)
+    action = args.get("action")
+    if action == "stop":
+        if args.get("protocol"):
+            raise Refused("trial stop: takes no protocol")
+        return command, {"action": "stop"}
+    if action != "start":
+        raise Refused("trial: action: expected start or stop")
+    protocol = _text(args, "protocol", command)
+    if "\n" in protocol or len(protocol) > 4096:
+        raise Refused("trial start: protocol: expected a file path")
+    return command, {"action": "start", "protocol": protocol}
+
+
+def send(config, command: str, args: dict, wait_s: float = 3.0) -> dict:
+    """Send a checked command on the rig's control topic and wait for the answer.
+
+    Returns ``{"command", "args", "ok", "answer"}``: ``ok`` is True when accepted, False when refused
+    or unanswered, ``answer`` the node's reason or what happened.
+    """
+    from rig import control
+
+    sender = getattr(control, "send_command", None)
+    if sender is not None:
+        try:
+            answer = sender(config, command, args, wait_s=wait_s)
+        except VfishError as exc:
+            return {"command": command, "args": args, "ok": False, "answer": str(exc)}
+        return {"command": command, "args": args, **_as_answer(answer)}
+    from rig import wire
+
+    reached = wire.send_control(config.rig.endpoint("control"), command, args, wait_s=wait_s,
+                                allow_remote=config.rig.allow_remote)
+    if not reached:
+        return {"command": command, "args": args, "ok": False, "answer": "no node listens on the control topic"}
+    return {"command": command, "args": args, "ok": True, "answer": f"sent to {reached} subscriber(s)"}
+
+
+def _as_answer(answer) -> dict:
+    """An answer of :func:`rig.control.send_command` as ``{ok, answer}``."""
+    if isinstance(answer, dict):
+        ok = answer.get("ok", answer.get("accepted"))
+        text = answer.get("answer") or answer.get("reason") or answer.get("text") or ""
+        return {"ok": bool(ok), "answer": str(text)}
+    ok = getattr(answer, "ok", getattr(answer, "accepted", None))
+    text = getattr(answer, "reason", None) or getattr(answer, "text", None) or str(answer)
+    return {"ok": bool(ok), "answer": str(text)}

@@ -1,0 +1,294 @@
+"""The console node: the operator's page in a browser, fed from the wire.
+
+Subscribes: ``frame`` (newest only, and only at ``[console] fps`` while a page is open: it reads the
+newest frame when it wants an image and lets the rest drop at its own high-water mark), ``pose``
+(newest), ``stimulus.*`` and ``shown.*`` of every display (newest), ``stats.*`` of every node (all).
+Publishes: nothing on the wire; commands from the page go out through the rig's control sender
+(:func:`console.commands.send`), as ``vfish control`` sends them.
+Config: ``[console]`` (address, port, image rate and size), ``[rig]`` (endpoints, displays,
+``state_dir`` for the token), ``[fish]`` (the bone chain drawn on the image), ``[display]`` (each
+screen's size in mm).
+
+Two threads: the wire thread reads the subscribers and keeps a :class:`console.state.ConsoleState` and
+the newest JPEG; the main thread runs the aiohttp server (:mod:`console.server`). The loop of the rig
+never waits for the console: it is one more lossy subscriber.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import errno
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+
+from console import commands, draw, state
+from console import token as tokens
+from rig import wire
+from rig.config import ConfigError
+from rig.node import EXIT_CONFIG, sd_notify, setup_logging
+
+log = logging.getLogger("vfish.console")
+
+
+def rig_nodes(config) -> list[str]:
+    """The nodes whose stats the console shows, in pipeline order (``display.NAME`` per display)."""
+    try:
+        from rig.node import nodes_in_run
+
+        return nodes_in_run(config)
+    except ImportError:
+        return [n for n in ("capture", "tracker", "animator", "display") if n in config.rig.nodes]
+
+
+def displays_of(config) -> dict:
+    """Display name -> (width_mm, height_mm) of its visible picture."""
+    names = list(getattr(config.rig, "displays", ["main"]))
+    out = {}
+    for name in names:
+        section = config.named("display", name) if hasattr(config, "named") else config.display
+        out[name] = (section.width_mm, section.height_mm)
+    return out
+
+
+def endpoint_of(config, node: str) -> str | None:
+    try:
+        return config.rig.endpoint(node)
+    except (KeyError, ValueError):
+        return None
+
+
+def frame_pixels(msg):
+    """The pixels of a ``frame`` message: inline, or read from the capture's shared-memory ring."""
+    if msg.pixels is not None:
+        return msg.pixels
+    return None
+
+
+def zones_px(trial: dict | None, calibration=None) -> list:
+    """The zones of a running trial as ``(name, points)`` in camera pixels: the trials node's ``zones``
+    figure, each zone ``{"px": [[x, y], ...]}`` or ``{"mm": [[x, y], ...]}`` (tank mm, mapped with the
+    calibration)."""
+    if not trial or not isinstance(trial.get("zones"), dict):
+        return []
+    out = []
+    for name, zone in trial["zones"].items():
+        if isinstance(zone, dict) and zone.get("px"):
+            out.append((name, zone["px"]))
+        elif isinstance(zone, dict) and zone.get("mm") and calibration is not None:
+            out.append((name, calibration.mm_to_px(zone["mm"]).tolist()))
+    return out
+
+
+class ConsoleNode:
+    """The ``console`` node: the wire thread and the page's data (the server's hub)."""
+
+    name = "console"
+
+    def __init__(self, config, stop: threading.Event | None = None):
+        self.config = config
+        self.settings = config.console
+        self.stop = stop or threading.Event()
+        self.fps = float(self.settings.fps)
+        self.viewers = 0
+        self.token = tokens.load_or_create(config.rig.resolved_state_dir())
+        self.state = state.ConsoleState(rig_nodes(config), displays_of(config), config.rig.stats_interval_s)
+        self._lock = threading.Lock()
+        self._jpeg: tuple[int, bytes | None] = (0, None)
+        self._pose = None
+        self._fractions = config.fish.fractions
+        self._command_lock = threading.Lock()
+        self.image_ms = state.SecondSeries(10)
+        rig = config.rig
+        remote = rig.allow_remote
+        self._context = wire.new_context()
+        displays = list(getattr(rig, "displays", ["main"]))
+        try:
+            nodes = rig_nodes(config)
+            endpoints = [e for e in (endpoint_of(config, n) for n in nodes + ["trials"]) if e]
+            self.stats = wire.Collector(endpoints, ["stats."], hwm=1000, context=self._context, allow_remote=remote)
+            self.frames = wire.NewestSubscriber([rig.endpoint("capture")], ["frame"], hwm=1, context=self._context,
+                                                allow_remote=remote)
+            self.poses = wire.NewestSubscriber([rig.endpoint("tracker")], ["pose"], hwm=4, context=self._context,
+                                               allow_remote=remote)
+            self.stimuli = wire.NewestSubscriber([rig.endpoint("animator")], ["stimulus"], hwm=4 * len(displays),
+                                                 context=self._context, allow_remote=remote)
+            shown_eps = sorted({e for e in (endpoint_of(config, n) for n in nodes if n.startswith("display")) if e})
+            self.shown = wire.NewestSubscriber(shown_eps, ["shown"], hwm=4 * len(displays), context=self._context,
+                                               allow_remote=remote)
+        except BaseException:
+            wire.close_context(self._context)
+            raise
+        self._thread = threading.Thread(target=self._wire_loop, name="console-wire", daemon=True)
+        # rig.wire's Collector reads what waits with receive_waiting (receive_all before it)
+        self._drain_stats = getattr(self.stats, "receive_waiting", None) or self.stats.receive_all
+
+    # -- the hub the server reads ------------------------------------------------------------------
+
+    def snapshot(self) -> dict:
+        with self._lock:
+            snap = self.state.snapshot(time.monotonic())
+        snap["console"] = {"fps": self.fps, "viewers": self.viewers, "image_ms": self.image_ms.recent(time.monotonic())}
+        return snap
+
+    def latest_jpeg(self):
+        return self._jpeg
+
+    def command(self, body) -> dict:
+        """Check and send one command from the page; the answer for the page (and the state's list)."""
+        try:
+            command, args = commands.parse(body, tuple(getattr(self.config.rig, "displays", ["main"])))
+        except commands.Refused as exc:
+            answer = {"command": str(body.get("command") if isinstance(body, dict) else body)[:40], "ok": False,
+                      "answer": str(exc), "sent": False}
+        else:
+            with self._command_lock:  # one sender binds the control endpoint at a time
+                answer = commands.send(self.config, command, args)
+        answer["at"] = round(time.time(), 3)
+        log.info("control %s %s: %s", answer.get("command"), answer.get("args", {}), answer["answer"])
+        with self._lock:
+            self.state.on_answer(answer)
+        return answer
+
+    # -- the wire thread ---------------------------------------------------------------------------
+
+    def _wire_loop(self) -> None:
+        period = 1.0 / self.fps
+        next_image = 0.0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            for msg in self._drain_stats(timeout_ms=0, limit=200):
+                with self._lock:
+                    self.state.on_stats(msg.header, now)
+            pose = self.poses.receive_newest(0)
+            if pose is not None:
+                self._pose = pose.header
+            for msg in self.stimuli.receive_latest(0, limit=8):
+                with self._lock:
+                    self.state.on_stimulus(msg.topic, msg.header, now)
+            for msg in self.shown.receive_latest(0, limit=8):
+                with self._lock:
+                    self.state.on_shown(msg.topic, msg.header, now)
+            if self.viewers > 0 and now >= next_image:
+                next_image = now + period
+                self._new_image()
+            self.stop.wait(0.01)
+
+    def _new_image(self) -> None:
+        msg = self.frames.receive_newest(0)
+        if msg is None:
+            return
+        pixels = frame_pixels(msg)
+        if pixels is None:
+            return
+        t0 = time.perf_counter()
+        with self._lock:
+            zones = zones_px(self.state.trial)
+        img = draw.camera_view(pixels, self._pose, zones, self.settings.width_px, msg.header.get("bits", 8), self._fractions)
+        jpeg = draw.encode_jpeg(img, self.settings.jpeg_quality)
+        self.image_ms.add(time.monotonic(), (time.perf_counter() - t0) * 1e3)
+        self._jpeg = (self._jpeg[0] + 1, jpeg)
+
+    # -- life ----------------------------------------------------------------------------------
+
+    def url(self) -> str:
+        return tokens.page_url(self.settings.host, self.settings.port, self.token)
+
+    def run(self, port: int | None = None, on_ready=None) -> None:
+        """Serve until :attr:`stop` is set; raises ConfigError (a one-line reason) when the port is busy.
+        ``on_ready(url)`` is called once the port is bound."""
+        from console import server
+
+        port = self.settings.port if port is None else port
+        if port != self.settings.port:
+            self.settings = type(self.settings)(**{**self.settings.__dict__, "port": port})
+        if self.settings.allow_remote and self.settings.host not in ("127.0.0.1", "::1", "localhost"):
+            log.warning("the console is served on %s, reachable from other machines (allow_remote); anyone with the "
+                        "token can control the rig", self.settings.host)
+        self._thread.start()
+        asyncio.run(self._serve(server.make_app(self, self.token), port, on_ready))
+
+    async def _serve(self, app, port: int, on_ready=None) -> None:
+        from aiohttp import web
+
+        runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        await runner.setup()
+        site = web.TCPSite(runner, self.settings.host, port, reuse_address=False)
+        try:
+            await site.start()
+        except OSError as exc:
+            await runner.cleanup()
+            if exc.errno == errno.EADDRINUSE:
+                raise ConfigError(f"[console] port {port} on {self.settings.host} is in use (another console? "
+                                  f"set [console] port or pass --port)") from None
+            raise ConfigError(f"[console] cannot serve on {self.settings.host}:{port} ({exc.strerror or exc})") from None
+        sd_notify(f"READY=1\nMAINPID={os.getpid()}\nSTATUS=console on port {port}")
+        log.info("serving the page on http://%s:%d/ (the URL with its token: vfish console prints it)", self.settings.host, port)
+        if on_ready is not None:
+            on_ready(self.url())
+        try:
+            while not self.stop.is_set():
+                await asyncio.sleep(0.1)
+        finally:
+            sd_notify("STOPPING=1")
+            await runner.shutdown()
+            await runner.cleanup()
+
+    def close(self) -> None:
+        self.stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        for sub in (self.stats, self.frames, self.poses, self.stimuli, self.shown):
+            sub.close()
+        wire.close_context(self._context)
+
+
+def check(config) -> None:
+    """Raise ConfigError where the console cannot work with ``config`` (a state folder it cannot use)."""
+    try:
+        tokens.load_or_create(config.rig.resolved_state_dir())
+    except tokens.TokenError as exc:
+        raise ConfigError(f"[rig] state_dir: {exc}") from None
+
+
+def main(argv=None, prog: str = "vfish node console") -> int:
+    """Run the console: ``--config``, ``--port``; prints the page's URL with its token (``--print-url``)."""
+    from rig.config import load_config
+    from rig.errors import VfishError
+
+    parser = argparse.ArgumentParser(prog=prog, description="The operator's page in a browser: the live rig, its "
+                                     "nodes, the trial and a few controls.",
+                                     epilog="example: vfish console --config rig.toml --port 8041")
+    parser.add_argument("--config", help="the running rig's config TOML (default: every default)")
+    parser.add_argument("--port", type=int, help="TCP port of the page (default: [console] port, 8040)")
+    args = parser.parse_args(argv)
+    if args.port is not None and not 1 <= args.port <= 65535:
+        parser.error(f"--port: expected 1 to 65535, got {args.port}")
+    setup_logging("console")
+    try:
+        config = load_config(args.config)
+        node = ConsoleNode(config)
+    except VfishError as exc:
+        print(f"console: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *a: node.stop.set())
+        signal.signal(signal.SIGINT, lambda *a: node.stop.set())
+    announce = (lambda url: print(f"console: {url}", flush=True)) if prog == "vfish console" else None
+    try:
+        node.run(args.port, on_ready=announce)
+    except VfishError as exc:
+        print(f"console: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
+    finally:
+        node.close()
+    return 0
+
+
+def console_main(argv=None) -> int:
+    """``vfish console``."""
+    return main(argv, prog="vfish console")

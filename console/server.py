@@ -1,0 +1,147 @@
+"""The console's web server (aiohttp): the static page, its WebSocket and the control endpoint.
+
+Routes, every one behind the token (:mod:`console.token`; 401 without it):
+
+- ``GET /`` the page; ``GET /static/NAME`` its CSS and JavaScript (from ``console/static``);
+- ``GET /ws`` a WebSocket on which the server pushes the newest camera image (a binary message, JPEG)
+  at up to ``[console] fps`` and the state (a text message, JSON: :meth:`console.state.ConsoleState.snapshot`)
+  four times a second; a slow page gets fewer images, never a queue;
+- ``GET /frame.jpg`` the newest camera image; ``GET /api/state`` the state as JSON;
+- ``POST /api/control`` ``{"command", "args"}``: one of the known commands (:mod:`console.commands`),
+  answered with ``{"ok", "answer"}``.
+
+A token given as ``?token=`` is kept in a cookie (HttpOnly, SameSite=Strict), so the page's own requests
+carry it. Requests that change something (the control POST, the WebSocket) must come from the page
+itself: an ``Origin`` other than the server's is refused (403).
+
+The server gets its data from a *hub* (:class:`console.node.ConsoleNode`), with ``snapshot()``,
+``latest_jpeg()`` → ``(seq, bytes or None)``, ``viewers`` (pages open; the hub encodes images only while
+one is), ``fps`` and ``command(body)`` → answer dict (blocking: run in a worker thread).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from importlib import resources
+from urllib.parse import urlsplit
+
+from aiohttp import WSMsgType, web
+
+from console import token as tokens
+
+STATE_INTERVAL_S = 0.25
+HUB = web.AppKey("hub", object)
+_STATIC = {"console.css": "text/css", "console.js": "application/javascript", "index.html": "text/html"}
+
+
+def _static_bytes(name: str) -> bytes:
+    return resources.files("console").joinpath("static", name).read_bytes()
+
+
+def make_app(hub, token: str) -> web.Application:
+    """The aiohttp application serving ``hub`` behind ``token``."""
+
+    @web.middleware
+    async def auth(request, handler):
+        given = tokens.supplied(request.query, request.cookies, request.headers)
+        if not tokens.matches(given, token):
+            return web.Response(status=401, text="401: this page needs its token (the URL vfish printed, ?token=...)\n",
+                                headers={"WWW-Authenticate": 'Bearer realm="vfish console"'})
+        origin = request.headers.get("Origin")
+        if origin and (request.method != "GET" or request.path == "/ws"):
+            if urlsplit(origin).netloc != request.host:
+                return web.Response(status=403, text="403: requests must come from the console's own page\n")
+        response = await handler(request)
+        if request.query.get("token") and isinstance(response, web.Response):
+            response.set_cookie(tokens.COOKIE, given, httponly=True, samesite="Strict", path="/")
+        return response
+
+    app = web.Application(middlewares=[auth], client_max_size=64 * 1024)
+    app[HUB] = hub
+    app.router.add_get("/", index)
+    app.router.add_get("/static/{name}", static)
+    app.router.add_get("/ws", websocket)
+    app.router.add_get("/frame.jpg", frame_jpeg)
+    app.router.add_get("/api/state", state)
+    app.router.add_post("/api/control", control)
+    return app
+
+
+async def index(request):
+    return web.Response(body=_static_bytes("index.html"), content_type="text/html", headers={"Cache-Control": "no-store"})
+
+
+async def static(request):
+    name = request.match_info["name"]
+    if name not in _STATIC:
+        raise web.HTTPNotFound()
+    return web.Response(body=_static_bytes(name), content_type=_STATIC[name], headers={"Cache-Control": "no-store"})
+
+
+async def frame_jpeg(request):
+    hub = request.app[HUB]
+    hub.viewers += 1  # a request for the image counts as a page open until the image is there
+    try:
+        seq, jpeg = hub.latest_jpeg()
+        waited = 0.0
+        while jpeg is None and waited < 2.0:
+            await asyncio.sleep(0.05)
+            waited += 0.05
+            seq, jpeg = hub.latest_jpeg()
+    finally:
+        hub.viewers -= 1
+    if jpeg is None:
+        return web.Response(status=503, text="503: no camera image yet\n")
+    return web.Response(body=jpeg, content_type="image/jpeg", headers={"Cache-Control": "no-store", "X-Image-Seq": str(seq)})
+
+
+async def state(request):
+    return web.json_response(request.app[HUB].snapshot())
+
+
+async def control(request):
+    try:
+        body = await request.json()
+    except (json.JSONDecodeError, UnicodeDecodeError, ValueError):
+        return web.json_response({"ok": False, "answer": "expected a JSON object {command, args}"}, status=400)
+    hub = request.app[HUB]
+    answer = await asyncio.get_running_loop().run_in_executor(None, hub.command, body)
+    return web.json_response(answer, status=200 if answer.get("sent", True) else 400)
+
+
+async def websocket(request):
+    hub = request.app[HUB]
+    ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=64 * 1024)
+    await ws.prepare(request)
+    hub.viewers += 1
+    sender = asyncio.create_task(_push(ws, hub))
+    try:
+        async for msg in ws:  # the page sends nothing the server needs; reading notices it closing
+            if msg.type == WSMsgType.ERROR:
+                break
+    finally:
+        hub.viewers -= 1
+        sender.cancel()
+        try:
+            await sender
+        except (asyncio.CancelledError, ConnectionError):
+            pass
+    return ws
+
+
+async def _push(ws, hub) -> None:
+    """Send the newest image at up to ``hub.fps`` and the state every :data:`STATE_INTERVAL_S`."""
+    loop = asyncio.get_running_loop()
+    period = 1.0 / hub.fps
+    last_seq, last_state = -1, 0.0
+    while not ws.closed:
+        seq, jpeg = hub.latest_jpeg()
+        if jpeg is not None and seq != last_seq:
+            last_seq = seq
+            await ws.send_bytes(jpeg)
+        now = loop.time()
+        if now - last_state >= STATE_INTERVAL_S:
+            last_state = now
+            await ws.send_str(json.dumps(hub.snapshot()))
+        await asyncio.sleep(period)
