@@ -1,87 +1,221 @@
-"""The animator node: decides how the virtual fish responds to the live one.
+"""The animator node: one virtual fish per display, responding to the live fish predicted to the refresh.
 
-Subscribes: ``pose`` (newest only), ``control.behaviour`` (``vfish control behaviour NAME``).
-Publishes: ``stimulus`` at the display's refresh rate and at once on each new pose, each stamped for the
-instant it will be shown (``t_show``) and carrying the ``frame`` and ``t`` chain of the newest pose it
-used plus ``t.animated``; and ``stats.animator``.
-Config: ``[animator]`` (behaviour, limits, calibration, motion file), ``[fish]``, ``[display]``
-(``refresh_hz``), ``[rig]``.
+Subscribes: ``pose`` (newest only), ``shown.NAME`` of every display (its next refresh: ``t_next``,
+``t_latch``), ``control.behaviour`` (``vfish control behaviour B [--display NAME]``).
+Publishes: ``stimulus.NAME``, one per refresh of display NAME, ``[animator] publish_lead_ms`` (≤ 1 ms)
+before that display's ``t_latch``, for its ``t_next`` (``t_show``), from the newest pose with the live
+fish predicted to ``t_next`` (:mod:`animator.prediction`); each carries the ``frame`` and ``t`` chain of
+the newest pose plus ``t.received`` (when that pose arrived) and ``t.animated``, and ``live``: the newest
+tracked head and the predicted head, heading and speed (image px) it responded to; and
+``stats.animator`` (figures ``behaviour.NAME``, ``horizon_ms``).
+Config: ``[animator.NAME]`` over ``[animator]`` per display (behaviour, limits, calibration, motion
+file, prediction), ``[display.NAME]`` (``refresh_hz``), ``[fish]``, ``[rig]``.
+
+While a display has said nothing for :data:`QUIET_S` (not started yet, or stopped), its stimuli go
+out at its ``refresh_hz`` so the stream and the session's record go on; its first ``shown.NAME`` puts
+it back on its own refreshes.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from animator.behaviour import Animator
+from animator.prediction import Predictor
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.node import NodeRuntime, run_node
 from rig.poses import Pose
 from rig.wire import now_ns
 
+#: a display silent for this long is paced at its refresh_hz instead (s)
+QUIET_S = 0.5
 
-def build_animator(config) -> Animator:
-    """The animator of ``config`` (its motion file, behaviour and limits), with no sockets; ConfigError
-    where it cannot be built (the node then exits 78 and is not restarted)."""
+
+def build_animator(config, display: str | None = None) -> Animator:
+    """The animator of one display of ``config`` (``[animator.NAME]`` over ``[animator]``: motion file,
+    behaviour, limits), with no sockets; ConfigError where it cannot be built (the node then exits 78)."""
+    display = display or config.rig.displays[0]
+    where = "[animator]" if len(config.rig.displays) == 1 else f"[animator.{display}]"
     try:
-        return Animator(config.animator, config.fish)
+        return Animator(config.named("animator", display), config.fish)
     except VfishError as exc:
-        raise ConfigError(f"[animator] {exc}") from None
+        raise ConfigError(f"{where} {exc}") from None
 
 
 def check(config) -> None:
-    """Raise ConfigError where the animator cannot work with ``config`` (:func:`build_animator`); run by
-    ``vfish config check`` and before a rig starts."""
-    build_animator(config)
+    """Raise ConfigError where the animator cannot work with ``config`` (:func:`build_animator` for each
+    display); run by ``vfish config check`` and before a rig starts."""
+    for display in config.rig.displays:
+        build_animator(config, display)
+
+
+class DisplayLink:
+    """One display as the animator sees it: its virtual fish and the refresh it publishes for next."""
+
+    def __init__(self, name: str, animator: Animator, refresh_hz: float):
+        self.name = name
+        self.topic = f"stimulus.{name}"
+        self.animator = animator
+        self.period_ns = int(round(1e9 / refresh_hz))
+        self.t_next = None  # the display's next refresh (ns), from shown.NAME
+        self.t_latch = None
+        self.heard_ns = None  # when its latest shown.NAME came
+        self.done_for = None  # the t_next we published for
+
+    def on_shown(self, header: dict, now: int) -> None:
+        if "t_next" in header and "t_latch" in header:
+            self.t_next, self.t_latch = int(header["t_next"]), int(header["t_latch"])
+            self.heard_ns = now
+
+    def due(self, now: int, lead_ns: int) -> tuple[int, int]:
+        """(when to publish, for which refresh) of the next stimulus (ns).
+
+        A refresh the display announced and nothing was published for yet: ``lead_ns`` before its
+        latch. Otherwise (published for it already, or the display is silent) the refresh after the
+        last one published for, at its refresh rate, half a period before it: the display's next
+        ``shown.NAME`` normally comes first and says better.
+        """
+        heard = self.heard_ns is not None and now - self.heard_ns < QUIET_S * 1e9
+        if heard and self.t_next is not None and (self.done_for is None or self.t_next > self.done_for):
+            return self.t_latch - lead_ns, self.t_next
+        if self.done_for is None:
+            return now, now
+        t_show = max(self.done_for + self.period_ns, now)
+        return t_show - self.period_ns // 2, t_show
 
 
 class AnimatorNode:
-    """Animator node: ``pose`` messages to ``stimulus`` messages."""
+    """Animator node: ``pose`` messages to one ``stimulus.NAME`` message per display refresh."""
 
     name = "animator"
 
     def __init__(self, config, stop=None, install_signals=True):
         self.config = config
-        animator = build_animator(config)  # before any socket is opened
+        animators = {d: build_animator(config, d) for d in config.rig.displays}  # before any socket is opened
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
-        self.animator = animator
-        self.period_ns = int(round(1e9 / config.display.refresh_hz))
+        try:
+            self.shown = self.runtime.subscribe([f"display.{d}" for d in config.rig.displays], ["shown."],
+                                                hwm=4 * len(config.rig.displays))
+        except BaseException:
+            self.runtime.close()
+            raise
+        self.links = {d: DisplayLink(d, a, config.named("display", d).refresh_hz) for d, a in animators.items()}
+        base = config.animator
+        self.predict = bool(base.predict)
+        self.predictor = Predictor(base.predict_window_s, base.predict_degree, base.predict_max_s)
+        self.lead_ns = int(round(base.publish_lead_ms * 1e6))
         self.runtime.control_handlers["behaviour"] = self.switch_behaviour
-        self._next_ns = None
+        self.runtime.control_handlers["show"] = self.show
+        self._pose = None  # the newest pose (rig.poses.Pose), its frame and t chain
         self._frame = -1
         self._t: dict = {}
-        self._animate_ms = []
+        for d, link in self.links.items():
+            self.runtime.figures[f"behaviour.{d}"] = link.animator.behaviour
 
-    def switch_behaviour(self, name: str) -> None:
-        self.animator.set_behaviour(name)
-        self.runtime.figures["behaviour"] = self.animator.behaviour
+    def switch_behaviour(self, name: str, display: str | None = None) -> None:
+        """``vfish control behaviour NAME [--display D]``: every display's fish, or display D's."""
+        if display is not None and display not in self.links:
+            raise ValueError(f"no display {display!r} (displays: {', '.join(self.links)})")
+        for d in [display] if display is not None else list(self.links):
+            self.links[d].animator.set_behaviour(name)
+            self.runtime.figures[f"behaviour.{d}"] = self.links[d].animator.behaviour
 
-    def publish_stimulus(self, t_show_ns: int) -> None:
-        t0 = time.perf_counter()
-        fields = self.animator.stimulus(t_show_ns)
+    def show(self, display: str, stimulus: str, kind: str, behaviour: str = "", session: str = "", motion: str = "",
+             look: str = "", phase: str = "") -> None:
+        """``control.show`` (the trials node): display D shows stimulus S, a behaviour, a playback of a
+        session, a still fish or nothing (``blank``); its stimuli carry the name (``stimulus``)."""
+        link = self.links.get(display)
+        if link is None:
+            raise ValueError(f"no display {display!r} (displays: {', '.join(self.links)})")
+        if motion or look:
+            raise ValueError(f"stimulus {stimulus}: a motion or look of its own is not switched during a run yet; "
+                             f"give it as [animator.{display}] motion_file or [display.{display}] texture")
+        if kind == "playback":
+            link.animator.cfg = dataclasses.replace(link.animator.cfg, playback_session=session)
+            link.animator._playback = None
+        if kind != "blank":
+            link.animator.set_behaviour(behaviour)
+        link.blank, link.stimulus = kind == "blank", stimulus
+        self.runtime.figures[f"behaviour.{display}"] = "blank" if link.blank else link.animator.behaviour
+
+    # -- input
+
+    def on_pose(self, msg) -> None:
+        received = now_ns()
+        pose = Pose.from_fields(msg.header)
+        self._pose, self._frame, self._t = pose, msg.frame, {**msg.t, "received": received}
+        if pose.found and pose.head is not None:
+            self.predictor.add(msg.t.get("exposure", received), pose.head, pose.heading)
+        elif not pose.found:
+            self.predictor.reset()
+        if not self.predict:
+            for link in self.links.values():
+                link.animator.on_pose(pose, received)
+        self.runtime.counts["processed"] += 1
+        if "tracked" in msg.t:
+            self.runtime.latency.add((received - msg.t["tracked"]) / 1e6)
+
+    def read_shown(self) -> None:
+        now = now_ns()
+        for msg in self.shown.receive_latest(0, limit=4 * len(self.links)):
+            link = self.links.get(msg.topic.partition(".")[2])
+            if link is not None:
+                link.on_shown(msg.header, now)
+
+    # -- output
+
+    def live_at(self, t_show: int) -> tuple[Pose | None, dict | None]:
+        """The live fish predicted to ``t_show`` (a Pose for the behaviours) and the ``live`` field."""
+        pose = self._pose
+        if pose is None or not pose.found or pose.head is None:
+            return None, None
+        live = {"head": [float(v) for v in pose.head]}
+        if not self.predict:
+            return None, live
+        p = self.predictor.predict(t_show)
+        if not p:
+            return None, live
+        live.update(predicted=[float(v) for v in p.head], heading=float(p.heading), speed_px_s=float(p.speed_px_s),
+                    horizon_ms=round(p.horizon_s * 1e3, 3))
+        self.runtime.figures["horizon_ms"] = live["horizon_ms"]
+        return dataclasses.replace(pose, head=p.head, heading=p.heading), live
+
+    def publish_stimulus(self, link: DisplayLink, t_show: int) -> None:
+        predicted, live = self.live_at(t_show)
+        if predicted is not None:
+            link.animator.on_pose(predicted, t_show)
+        fields = link.animator.stimulus(t_show)
+        if getattr(link, "stimulus", None) is not None:  # set by control.show
+            fields["stimulus"] = link.stimulus
+            if link.blank:
+                fields.update(blank=True, behaviour="blank")
         t = {**self._t, "animated": now_ns()}
-        self.runtime.publish("stimulus", {**fields, "t_show": int(t_show_ns)}, frame=self._frame, t=t)
-        self.runtime.figures["behaviour"] = fields["behaviour"]
-        self.runtime.figures["animate_ms_last"] = round((time.perf_counter() - t0) * 1e3, 4)
+        self.runtime.publish(link.topic, {**fields, "t_show": int(t_show), "live": live}, frame=self._frame, t=t)
+        link.done_for = t_show
+        self.runtime.figures[f"behaviour.{link.name}"] = fields["behaviour"]
 
     def step(self) -> None:
+        """Wait for a pose until the next display is due (at most 50 ms), then publish what is due."""
+        self.read_shown()
         now = now_ns()
-        if self._next_ns is None:
-            self._next_ns = now + self.period_ns
-        wait_ms = max(0, min(50, (self._next_ns - now) // 1_000_000))
+        due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}
+        first = min(at for at, _ in due.values())
+        wait_ms = max(0, min(50, (first - now) // 1_000_000))
         msg = self.runtime.receive(timeout_ms=int(wait_ms))
-        now = now_ns()
         if msg is not None:
-            self.animator.on_pose(Pose.from_fields(msg.header), now)
-            self._frame, self._t = msg.frame, msg.t
-            self.publish_stimulus(self._next_ns)
-            self.runtime.counts["processed"] += 1
-            if "tracked" in msg.t:
-                self.runtime.latency.add((now_ns() - msg.t["tracked"]) / 1e6)
-        if now >= self._next_ns:
-            # the display's next refresh: a stimulus for it, from the newest pose we have
-            self._next_ns += self.period_ns * max(1, (now - self._next_ns) // self.period_ns + 1)
-            self.publish_stimulus(self._next_ns)
+            self.on_pose(msg)
+        self.read_shown()
+        now = now_ns()
+        due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}
+        first = min(at for at, _ in due.values())
+        if 0 < first - now < 1_000_000:  # the last fraction of a millisecond: sleep it exactly
+            time.sleep((first - now) / 1e9)
+            now = now_ns()
+        for d, (at, t_show) in due.items():
+            if at <= now:
+                self.publish_stimulus(self.links[d], t_show)
 
     def run(self) -> None:
         self.runtime.serve(self.step)

@@ -193,6 +193,7 @@ class NodeRuntime:
             wire.close_context(self._context, linger_ms=0)
             raise
         self.control_handlers = {}
+        self._extra = []  # subscribers made by subscribe(), closed with the node
         #: the capture start (``epoch`` of the wire) the node's newest frame descends from: the capture
         #: node sets its own at each start, the others take it from what they receive
         self.epoch = 0
@@ -249,12 +250,14 @@ class NodeRuntime:
             self.epoch = msg.epoch
         return msg
 
-    def receive_latest(self, limit: int, timeout_ms: int = 50) -> list:
-        """The newest ``limit`` upstream messages, oldest first (empty after ``timeout_ms``), counted:
-        a short backlog is worked through in order, anything older is skipped and counted."""
-        msgs = self.input.receive_latest(timeout_ms, limit)
-        self.counts["received"] += len(msgs)
-        return msgs
+    def subscribe(self, nodes, topics, hwm: int | None = None):
+        """A second subscriber (newest first) to ``topics`` of ``nodes`` (node names, e.g. ``display.left``),
+        in the node's context, closed with it: the animator hears each display's ``shown.NAME``."""
+        rig = self.config.rig
+        sub = wire.NewestSubscriber([rig.endpoint(n) for n in nodes], list(topics), hwm=hwm or rig.hwm,
+                                    allow_remote=rig.allow_remote, context=self._context)
+        self._extra.append(sub)
+        return sub
 
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None) -> dict:
         """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults
@@ -333,7 +336,7 @@ class NodeRuntime:
             self.publish_stats()
         except wire.WireError:
             pass
-        for sock in (self.input, self.control):
+        for sock in (self.input, self.control, *self._extra):
             if sock is not None:
                 sock.close()
         self.publisher.close(linger_ms=CLOSE_LINGER_MS)

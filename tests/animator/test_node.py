@@ -1,0 +1,119 @@
+"""The animator node in a thread: one stimulus.NAME per announced refresh of display NAME, predicted."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from animator.node import AnimatorNode
+from rig import wire
+from rig.config import load_config
+from tests.rig.support import wait_for
+
+MS = 1_000_000
+N_BONES = 8
+
+
+def pose_fields(x, y, heading=0.0):
+    mid = [[x + 10.0 * i * np.cos(heading + np.pi), y + 10.0 * i * np.sin(heading + np.pi)] for i in range(21)]
+    return {"found": True, "confidence": 1.0, "head": [x, y], "tail": mid[-1], "heading": heading, "midline": mid,
+            "bones": [heading + np.pi] * N_BONES, "length": 200.0, "area": 4000.0, "contour": mid}
+
+
+@pytest.fixture
+def rig(tmp_path):
+    made = []
+
+    def start(displays=("main",)):
+        config = load_config(None, {"rig": {"runtime_dir": str(tmp_path), "nodes": ["tracker", "animator", "display"],
+                                            "displays": list(displays), "stats_interval_s": 0.2}})
+        tracker = wire.Publisher(config.rig.endpoint("tracker"), hwm=100)
+        screens = {d: wire.Publisher(config.rig.endpoint(f"display.{d}"), hwm=100) for d in displays}
+        node = AnimatorNode(config, install_signals=False)
+        sub = wire.Collector([config.rig.endpoint("animator")], ["stimulus.", "stats."])
+        thread = threading.Thread(target=node.run)
+        thread.start()
+        made.append((node, thread, tracker, screens, sub))
+        assert wait_for(lambda: tracker.subscribers("pose") >= 1 and all(s.subscribers("shown.") >= 1 for s in screens.values()))
+        return node, tracker, screens, sub
+
+    yield start
+    for node, thread, tracker, screens, sub in made:
+        node.runtime.stop.set()
+        thread.join(5)
+        node.close()
+        for s in (tracker, *screens.values(), sub):
+            s.close()
+
+
+def announce(screen, display, lead_ms=20.0, latch_ms=4.0):
+    """A display's shown.NAME: its next refresh ``lead_ms`` from now, latched ``latch_ms`` before it."""
+    t_next = wire.now_ns() + int(lead_ms * MS)
+    screen.publish(f"shown.{display}", {"stimulus_seq": -1, "refresh": 1, "missed": 0, "t_next": t_next,
+                                        "t_latch": t_next - int(latch_ms * MS)}, frame=-1, t={"shown": wire.now_ns()})
+    return t_next, t_next - int(latch_ms * MS)
+
+
+def stimuli(sub, got, topic):
+    got.extend(sub.receive_waiting(20))
+    return [m for m in got if m.topic == topic]
+
+
+def test_one_stimulus_per_refresh_just_before_its_latch_with_the_fish_predicted(rig):
+    node, tracker, screens, sub = rig()
+    # a fish swimming +x at 1000 px/s, seen at 200 fps
+    t0 = wire.now_ns() - 95 * MS
+    for i in range(20):
+        t_exp = t0 + i * 5 * MS
+        tracker.publish("pose", pose_fields(100.0 + 5.0 * i, 300.0), frame=i, t={"exposure": t_exp, "tracked": t_exp + MS})
+        assert wait_for(lambda: node._frame == i)  # newest first: one at a time, or it takes only the last
+    got = []
+    t_next, t_latch = announce(screens["main"], "main")
+    # the display says nothing more: the refreshes after it are paced at its rate, none repeated
+    assert wait_for(lambda: sum(m.header["t_show"] > t_next for m in stimuli(sub, got, "stimulus.main")) >= 3)
+    mine = [m for m in stimuli(sub, got, "stimulus.main") if m.header["t_show"] == t_next]
+    assert len(mine) == 1  # one per refresh
+    shows = [m.header["t_show"] for m in stimuli(sub, got, "stimulus.main")]
+    assert all(b > a for a, b in zip(shows, shows[1:]))
+    m = mine[0]
+    assert m.frame == 19 and m.t["exposure"] == t0 + 95 * MS and m.t["received"] <= m.t["animated"]
+    # published just before the latch: not earlier than the lead (0.5 ms) and a little scheduling slack
+    assert t_latch - 3 * MS <= m.t["animated"]
+    live = m.header["live"]
+    assert live["head"] == [195.0, 300.0]
+    horizon_s = (t_next - (t0 + 95 * MS)) / 1e9
+    assert live["horizon_ms"] == pytest.approx(horizon_s * 1e3, abs=1e-3)
+    np.testing.assert_allclose(live["predicted"], [195.0 + 1000.0 * min(horizon_s, 0.1), 300.0], atol=1e-3)  # capped at 0.1 s
+    assert live["speed_px_s"] == pytest.approx(1000.0, rel=1e-6)
+
+
+def test_each_display_gets_its_own_fish_on_its_own_refreshes(rig):
+    node, tracker, screens, sub = rig(("left", "right"))
+    node.switch_behaviour("static", display="right")
+    assert node.links["left"].animator.behaviour == "cruise" and node.links["right"].animator.behaviour == "static"
+    with pytest.raises(ValueError, match="no display 'middle'"):
+        node.switch_behaviour("static", display="middle")
+    got = []
+    left, _ = announce(screens["left"], "left", lead_ms=15.0)
+    right, _ = announce(screens["right"], "right", lead_ms=25.0)
+
+    def both():
+        got.extend(sub.receive_waiting(20))
+        return {(m.topic, m.header["t_show"]) for m in got if m.kind == "stimulus"} >= {("stimulus.left", left), ("stimulus.right", right)}
+
+    assert wait_for(both)
+    by_topic = {t: [m for m in got if m.topic == t] for t in ("stimulus.left", "stimulus.right")}
+    assert {m.header["behaviour"] for m in by_topic["stimulus.right"] if m.header["t_show"] == right} == {"static"}
+    assert {m.header["behaviour"] for m in by_topic["stimulus.left"] if m.header["t_show"] == left} == {"cruise"}
+    assert wait_for(lambda: any(m.topic == "stats.animator" and m.header["figures"].get("behaviour.right") == "static"
+                                for m in got + sub.receive_waiting(20)))
+
+
+def test_a_silent_display_is_paced_at_its_refresh_rate(rig):
+    node, tracker, screens, sub = rig()
+    got = []
+    # no shown.main at all: stimuli still go out, about 60 a second, each for a later refresh
+    assert wait_for(lambda: len(stimuli(sub, got, "stimulus.main")) >= 6)
+    shows = [m.header["t_show"] for m in stimuli(sub, got, "stimulus.main")]
+    assert all(b > a for a, b in zip(shows, shows[1:]))
+    assert all(m.header["live"] is None for m in got if m.kind == "stimulus")  # no live fish seen
