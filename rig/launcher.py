@@ -264,34 +264,41 @@ class Launcher:
     def _collect(self, timeout_ms: int) -> None:
         if self.collector is None:  # start() failed before it existed
             return
-        for msg in self.collector.receive_all(timeout_ms=timeout_ms):
+        for msg in self.collector.receive_waiting(timeout_ms=timeout_ms):
             if msg.kind == "stats":
                 name = msg.header["name"]
                 self.stats[name] = msg.header
                 # counts are per process: each incarnation of a restarted node starts from zero
                 self.counts_by_pid.setdefault(name, {})[msg.header["pid"]] = msg.header["counts"]
             else:
-                self.latency.add(msg.t, msg.frame)
-                self._account_gap(msg.kind, msg.frame)
+                self.latency.add(msg.t, msg.frame, msg.epoch)
+                self._account_gap(msg.kind, msg.frame, msg.epoch)
                 exposure = msg.t.get("exposure")
                 if exposure is not None:
                     lo, hi = self.exposure_span or (exposure, exposure)
                     self.exposure_span = (min(lo, exposure), max(hi, exposure))
             self.session.add(msg)
-        for msg in self.control.receive_all(timeout_ms=0):
+        for msg in self.control.receive_waiting(timeout_ms=0):
             self.session.add(msg)
 
-    def _account_gap(self, topic: str, frame: int) -> None:
-        """After a node came back, log how many camera frames its stream is missing."""
+    def _account_gap(self, topic: str, frame: int, epoch: int = 0) -> None:
+        """After a node came back, log how many camera frames its stream is missing (frames are keyed on
+        (epoch, frame): a restarted camera's frames start again at 0, in a new epoch)."""
         pending = self._gaps.get(topic)
-        if pending is not None and frame > pending["last_frame"]:
+        if pending is not None and epoch != pending["epoch"]:
+            del self._gaps[topic]
+            self.say(f"{pending['node']}: {topic} resumed at camera frame {frame} of a new capture start (epoch {epoch}); "
+                     f"the last before was frame {pending['last_frame']} of epoch {pending['epoch']}")
+            self.event("gap", pending["node"], topic=topic, frames_lost=None, first=pending["last_frame"] + 1, last=None,
+                       epoch=epoch)
+        elif pending is not None and frame > pending["last_frame"]:
             lost = frame - pending["last_frame"] - 1
             del self._gaps[topic]
             self.say(f"{pending['node']}: {topic} resumed at camera frame {frame}; frames {pending['last_frame'] + 1}..{frame - 1} "
                      f"({lost}) were not processed while it was down")
             self.event("gap", pending["node"], topic=topic, frames_lost=lost, first=pending["last_frame"] + 1, last=frame - 1)
         if frame >= 0:
-            self._last_frame[topic] = frame
+            self._last_frame[topic] = (epoch, frame)
 
     def _supervise(self) -> None:
         rig = self.config.rig
@@ -313,7 +320,8 @@ class Launcher:
                 self.event("exit", p.name, status=code, reason=reason)
                 topic = PUBLISHES.get(p.name)
                 if topic in self._last_frame and topic not in self._gaps:
-                    self._gaps[topic] = {"node": p.name, "last_frame": self._last_frame[topic]}
+                    epoch, frame = self._last_frame[topic]
+                    self._gaps[topic] = {"node": p.name, "last_frame": frame, "epoch": epoch}
                 ran = now - p.started_at if p.started_at is not None else 0.0
                 note = ""
                 if p.in_a_row and ran >= STABLE_S:

@@ -41,7 +41,7 @@ from rig.errors import VfishError
 #: the order of the loop; each node's downstream is the next one present in the run
 PIPELINE = ("capture", "tracker", "animator", "display")
 #: the data topic each node publishes and the one it subscribes to
-PUBLISHES = {"capture": "frame", "tracker": "pose", "animator": "stimulus", "display": "shown"}
+PUBLISHES = {"capture": "frame", "tracker": "pose", "animator": "stimulus", "display": "shown", "trials": "control"}
 SUBSCRIBES = {"tracker": ("capture", "frame"), "animator": ("tracker", "pose"), "display": ("animator", "stimulus")}
 #: how long (ms) a closing node lets its last messages (the final stats) go out before dropping them
 CLOSE_LINGER_MS = 200
@@ -115,7 +115,13 @@ def nodes_in_run(config) -> list[str]:
     for n in PIPELINE:
         if n in config.rig.nodes:
             out += [f"display.{d}" for d in config.rig.displays] if n == "display" else [n]
-    return out
+    return out + (["trials"] if "trials" in config.rig.nodes else [])
+
+
+def control_endpoints(config) -> list[str]:
+    """Where commands come from: ``[rig] control_endpoint`` (``vfish control``), and the trials node's
+    endpoint where the rig has one."""
+    return [config.rig.endpoint("control")] + ([config.rig.endpoint("trials")] if "trials" in config.rig.nodes else [])
 
 
 def node_kind(name: str) -> str:
@@ -158,14 +164,9 @@ class NodeRuntime:
         Set to stop the node; created if not given.
     install_signals : bool
         Install SIGTERM/SIGINT handlers that set ``stop`` (only in the main thread of a process).
-    burst : int
-        Messages the node's data queues (its publisher and its upstream subscriber) must hold at
-        once, when that is more than ``[rig] hwm``: the capture and tracker nodes pass
-        ``[rig] catch_up_frames``.
     """
 
-    def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True,
-                 burst: int = 0):
+    def __init__(self, name: str, config, stop: threading.Event | None = None, install_signals: bool = True):
         self.name = name
         self.config = config
         self.log = setup_logging(name, config.rig.log_level) if install_signals else logging.getLogger(f"vfish.{name}")
@@ -175,9 +176,7 @@ class NodeRuntime:
             signal.signal(signal.SIGINT, self._on_signal)
         self.started = time.monotonic()
         rig = config.rig
-        # a node that works through bursts (``burst`` messages at once) gets queues that hold one,
-        # in and out, whatever ``[rig] hwm`` says
-        hwm = max(rig.hwm, int(burst))
+        hwm = rig.hwm
         self._context = wire.new_context()
         self.input = self.control = None
         try:
@@ -187,8 +186,8 @@ class NodeRuntime:
                 upstream, topic = subscribes
                 self.input = wire.NewestSubscriber([rig.endpoint(upstream)], [topic], hwm=hwm, allow_remote=rig.allow_remote,
                                                    context=self._context)
-            self.control = wire.NewestSubscriber([rig.endpoint("control")], ["control."], hwm=100, allow_remote=rig.allow_remote,
-                                                 context=self._context)
+            self.control = wire.Collector(control_endpoints(config), ["control."], hwm=100, allow_remote=rig.allow_remote,
+                                      context=self._context)
         except BaseException:
             wire.close_context(self._context, linger_ms=0)
             raise
@@ -275,7 +274,7 @@ class NodeRuntime:
         if self._watchdog_s and now - self._last_watchdog >= self._watchdog_s:
             self._last_watchdog = now
             sd_notify("WATCHDOG=1")
-        for msg in self.control.receive_all(timeout_ms=0, limit=10):
+        for msg in self.control.receive_waiting(timeout_ms=0, limit=10):
             self.handle_control(msg)
 
     def handle_control(self, msg) -> None:

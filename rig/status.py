@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     last = 0.0
     try:
         while True:
-            for msg in sub.receive_all(timeout_ms=100):
+            for msg in sub.receive_waiting(timeout_ms=100):
                 stats[msg.header["name"]] = msg.header
                 seen[msg.header["name"]] = time.monotonic()
             now = time.monotonic()

@@ -25,7 +25,8 @@ Sockets
 - :class:`NewestSubscriber`: connects to upstream publishers and, for data topics, keeps only the
   newest message (drained with NOBLOCK; ZMQ_CONFLATE does not support multipart), counting what it
   skipped from ``seq`` gaps.
-- :class:`Collector`: a subscriber that keeps every message it can (stats, monitoring, benches).
+- :class:`Collector`: a subscriber that keeps every message it can, in order (stats, the session
+  record, monitoring, benches).
 """
 
 from __future__ import annotations
@@ -575,8 +576,8 @@ class TopicCounter:
         return gap
 
 
-class NewestSubscriber:
-    """Subscriber for data topics: each receive returns the newest message, the rest are skipped.
+class _Subscriber:
+    """A SUB socket connected to publishers, with per-topic counts and malformed messages counted.
 
     Parameters
     ----------
@@ -588,7 +589,7 @@ class NewestSubscriber:
         Receive high-water mark (messages): memory never grows with backlog.
     """
 
-    def __init__(self, endpoints, topics, hwm: int = 4, context=None, allow_remote: bool = False):
+    def __init__(self, endpoints, topics, hwm: int, context=None, allow_remote: bool = False):
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.SUB)
         self._sock.setsockopt(zmq.RCVHWM, int(hwm))
@@ -602,7 +603,6 @@ class NewestSubscriber:
         self.errors = 0
         self.last_error = ""
         self._last_error_log = 0.0
-        self._timeout_ms = None
 
     def _note_error(self, exc: WireError):
         self.errors += 1
@@ -611,6 +611,28 @@ class NewestSubscriber:
         if now - self._last_error_log > 5.0:
             self._last_error_log = now
             log.warning("dropped a malformed message (%d so far): %s", self.errors, exc)
+
+    def skipped(self, prefix: str = "") -> int:
+        return sum(c.skipped for t, c in self.counters.items() if t.startswith(prefix))
+
+    def received(self, prefix: str = "") -> int:
+        return sum(c.received for t, c in self.counters.items() if t.startswith(prefix))
+
+    def close(self) -> None:
+        self._sock.close(0)
+
+
+class NewestSubscriber(_Subscriber):
+    """Subscriber for the live path: each receive returns the newest message, the rest are skipped.
+
+    A consumer that was held up resumes with the newest message, never with a backlog: no queue of
+    the live path holds more than one message of latency. What it skipped (drained and discarded here,
+    or dropped by ZeroMQ at the high-water mark) is counted from ``seq`` gaps.
+    """
+
+    def __init__(self, endpoints, topics, hwm: int = 4, context=None, allow_remote: bool = False):
+        super().__init__(endpoints, topics, hwm, context, allow_remote)
+        self._timeout_ms = None
 
     def receive_newest(self, timeout_ms: int = 100) -> Message | None:
         """Wait up to ``timeout_ms`` for a message, then drain: return the newest decodable one.
@@ -624,10 +646,9 @@ class NewestSubscriber:
     def receive_latest(self, timeout_ms: int = 100, limit: int = 1) -> list[Message]:
         """Wait up to ``timeout_ms``, drain, and return the newest ``limit`` messages, oldest first.
 
-        For a consumer that is fast but can be held up (a burst after the upstream process was
-        descheduled): it works through a short backlog in order instead of skipping it. Older
-        messages are skipped and counted, as in :meth:`receive_newest`; memory stays bounded by the
-        high-water mark and ``limit``.
+        For a monitor of several streams on one socket (the console's view of every display's
+        ``shown``); the live path takes only the newest (:meth:`receive_newest`). Older messages are
+        skipped and counted; memory stays bounded by the high-water mark and ``limit``.
         """
         sock = self._sock
         timeout_ms = int(timeout_ms)
@@ -670,8 +691,16 @@ class NewestSubscriber:
             out.append(msg)
         return out
 
-    def receive_all(self, timeout_ms: int = 100, limit: int = 10000) -> list[Message]:
-        """Every message waiting (after up to ``timeout_ms``), in order, up to ``limit``."""
+
+class Collector(_Subscriber):
+    """Subscriber that keeps every message it can, in order (stats, the launcher's session record,
+    monitoring, benches): a large high-water mark, and :meth:`receive_waiting`."""
+
+    def __init__(self, endpoints, topics, hwm: int = 100000, context=None, allow_remote: bool = False):
+        super().__init__(endpoints, topics, hwm, context, allow_remote)
+
+    def receive_waiting(self, timeout_ms: int = 100, limit: int = 10000) -> list[Message]:
+        """Every message waiting (after up to ``timeout_ms`` for the first), in order, up to ``limit``."""
         out = []
         if not self._sock.poll(timeout_ms, zmq.POLLIN):
             return out
@@ -689,15 +718,6 @@ class NewestSubscriber:
             out.append(msg)
         return out
 
-    def skipped(self, prefix: str = "") -> int:
-        return sum(c.skipped for t, c in self.counters.items() if t.startswith(prefix))
-
-    def received(self, prefix: str = "") -> int:
-        return sum(c.received for t, c in self.counters.items() if t.startswith(prefix))
-
-    def close(self) -> None:
-        self._sock.close(0)
-
 
 def new_context():
     """A ZeroMQ context of its own (one I/O thread), for the sockets of one node: see :func:`close_context`."""
@@ -712,11 +732,6 @@ def close_context(context, linger_ms: int = 0) -> None:
     thread holds a zero-copy frame, so the process can free the frames' memory and exit.
     """
     context.destroy(linger=int(linger_ms))
-
-
-def Collector(endpoints, topics, hwm: int = 100000, context=None, allow_remote: bool = False) -> NewestSubscriber:
-    """A subscriber that keeps every message it can (large high-water mark); use ``receive_all``."""
-    return NewestSubscriber(endpoints, topics, hwm=hwm, context=context, allow_remote=allow_remote)
 
 
 def send_control(endpoint: str, command: str, args: dict, wait_s: float = 2.0, settle_s: float = 0.3,

@@ -224,13 +224,13 @@ def run_wire(frames, tracker, background, fps=200.0, block=50, timeout_s=None):
         sender = ctx.Process(target=_send_frames, args=(frames, endpoint, float(fps), done), daemon=True)
         sender.start()
         context = wire.new_context()
-        sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=len(frames) + 1, context=context)
+        sub = wire.Collector([endpoint], ["frame"], hwm=len(frames) + 1, context=context)
         clock = time.perf_counter
         try:
             deadline = time.monotonic() + timeout_s
             last = -1
             while last < len(frames) - 1 and time.monotonic() < deadline:
-                received = sub.receive_all(timeout_ms=200, limit=len(frames))
+                received = sub.receive_waiting(timeout_ms=200, limit=len(frames))
                 if not received and not sender.is_alive():
                     break  # the publisher has ended (or never started): what did not come is counted as skipped
                 for msg in received:

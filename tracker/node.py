@@ -1,9 +1,8 @@
 """The tracker node: finds the fish in each camera frame and publishes its pose.
 
-Subscribes: ``frame``. Frames that wait together (a burst after a hold-up) are tracked oldest first,
-up to ``[rig] catch_up_frames`` of the newest (its frame and pose queues hold that many, at least
-``[rig] hwm``, and so does the capture node's frame queue); older ones are skipped, counted from
-``seq`` gaps.
+Subscribes: ``frame``. Latency first: whenever more than one frame waits, the node takes the newest;
+the ones it skipped are counted from ``seq`` gaps (a fresh pose matters more than a complete one:
+``vfish track`` on the recording gives every frame).
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
 frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
@@ -39,15 +38,13 @@ class TrackerNode:
         check(config)  # before any socket is opened
         cv2.setNumThreads(1)
         self.config = config
-        # the frame queue holds the burst the node catches up on after a hold-up, the pose queue the
-        # poses it then publishes at once (the session's pose log must get them all)
-        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals,
-                                   burst=config.rig.catch_up_frames)
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
 
     def step(self) -> None:
-        for msg in self.runtime.receive_latest(self.config.rig.catch_up_frames, timeout_ms=50):
+        msg = self.runtime.receive(timeout_ms=50)
+        if msg is not None:
             self.track(msg)
 
     def track(self, msg) -> None:

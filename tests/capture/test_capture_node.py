@@ -56,7 +56,56 @@ def test_a_restarted_capture_node_records_after_what_the_first_one_recorded(tmp_
         video = folder / (name + suffix)
         pixels = [np.array(p) for p in read_raw(video).pixels] if codec == "raw" else list(read_video(video))
         assert [int(p[0, 0]) for p in pixels] == [value + i for i in range(n)]
-        assert read_csv(folder / (name + ".csv"))[:, :2].tolist() == [[i, 100 + i] for i in range(n)]
+        assert read_csv(folder / (name + ".csv"))[:, 1:3].tolist() == [[i, 100 + i] for i in range(n)]
     assert first.runtime.figures["record_written"] == 6 and first.runtime.figures["record_first_segment"] == 0
     assert second.runtime.figures["record_written"] == 4 and second.runtime.figures["record_first_segment"] == 1
     assert any("already holds segments" in r.getMessage() and "segment 0001" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.slow
+def test_a_capture_node_killed_in_a_running_rig_comes_back_in_a_new_epoch(tmp_path):
+    """Real node processes: after the capture node is SIGKILLed and restarted, its frames start at 0
+    again in a new epoch; end-to-end samples go on (rig/latency.py took every later frame for an old
+    one), and poses.csv never repeats a frame of an epoch."""
+    import os
+    import signal
+    import threading
+
+    from rig.launch_cli import load_sim_config
+    from rig.launcher import Launcher
+    from rig.nodes import node_available
+    from rig.poses import read_poses
+    from tests.rig.support import TextSink, wait_for
+
+    if not node_available("tracker"):
+        pytest.skip("the tracker node is not in this installation")
+    nodes = ["capture", "tracker"]  # end to end then ends at the pose (t.tracked): the frames' chain is what restarts
+    config = load_sim_config(None, {"capture": {"source": "sim", "fps": 100.0, "width": 320, "height": 256},
+                                    "rig": {"runtime_dir": str(tmp_path / "run"), "restart_backoff_s": 0.1, "nodes": nodes}},
+                             (320, 180))
+    figure = "end_to_end"
+    out = TextSink()
+    launcher = Launcher(config, tmp_path / "session", seconds=0, live=False, out=out)
+    launcher.start()
+    runner = threading.Thread(target=launcher.run)
+    runner.start()
+    try:
+        assert wait_for(lambda: launcher.latency.array(figure).size > 50, 60), out.text
+        capture = launcher.procs["capture"]
+        old_pid = capture.pid
+        os.kill(old_pid, signal.SIGKILL)
+        assert wait_for(lambda: capture.pid != old_pid and capture.ready, 60), out.text
+        after = launcher.latency.array(figure).size
+        assert wait_for(lambda: launcher.latency.array(figure).size > after + 50, 60), out.text
+    finally:
+        launcher.request_stop()
+        runner.join(10)
+        launcher.finish(launcher.stop())
+        launcher.close()
+    poses = read_poses(tmp_path / "session" / "poses.csv")
+    epochs = sorted(set(poses.epoch.tolist()))
+    assert len(epochs) == 2, epochs
+    for epoch in epochs:
+        frames = poses.frame[poses.epoch == epoch]
+        assert frames.size > 50 and np.unique(frames).size == frames.size, epoch
+    assert poses.frame[poses.epoch == epochs[1]].min() < 10  # the restarted camera counted from 0 again

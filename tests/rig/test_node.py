@@ -51,7 +51,7 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
     t = threading.Thread(target=node.run)
     t.start()
     try:
-        assert wait_for(lambda: got.extend(sub.receive_all(20)) or any(m.kind == "frame" and m.frame == 49 for m in got))
+        assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "frame" and m.frame == 49 for m in got))
         frames = [m for m in got if m.kind == "frame"]
         # the node waited for us: the run starts at frame 0 and nothing was lost
         assert [m.frame for m in frames] == list(range(50))
@@ -59,7 +59,7 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
         assert all("exposure" in m.t and "captured" in m.t for m in frames)
         assert wait_for(lambda: not t.is_alive())  # end of stream stops the node
         node.close()  # publishes the last stats
-        assert wait_for(lambda: got.extend(sub.receive_all(20)) or any(m.kind == "stats" and m.header["counts"]["published"] >= 50 for m in got))
+        assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "stats" and m.header["counts"]["published"] >= 50 for m in got))
         stats = [m for m in got if m.kind == "stats"]
         assert stats and stats[-1].header["name"] == "capture" and stats[-1].header["counts"]["published"] >= 50
     finally:
@@ -69,27 +69,20 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
         sub.close()
 
 
-def test_frame_queues_hold_the_burst_the_tracker_catches_up_on(tmp_path):
+def test_frame_queues_are_the_rig_hwm_on_both_sides(tmp_path):
     import zmq
 
     from tracker.node import TrackerNode
 
-    config = cfg(tmp_path, nodes=["capture", "tracker"], hwm=2, catch_up_frames=12)
+    config = cfg(tmp_path, nodes=["capture", "tracker"], hwm=2)
     capture = CaptureNode(config, install_signals=False, source=CountingSource(5))
     tracker = TrackerNode(config, install_signals=False)
     try:
-        assert capture.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 12
-        assert tracker.runtime.input._sock.getsockopt(zmq.RCVHWM) == 12
-        assert tracker.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 12
+        assert capture.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 2
+        assert tracker.runtime.input._sock.getsockopt(zmq.RCVHWM) == 2
+        assert tracker.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 2
     finally:
         tracker.close()
-        capture.close()
-    # [rig] hwm stays the floor
-    config = cfg(tmp_path, nodes=["capture", "tracker"], hwm=20, catch_up_frames=12)
-    capture = CaptureNode(config, install_signals=False, source=CountingSource(5))
-    try:
-        assert capture.runtime.publisher._sock.getsockopt(zmq.SNDHWM) == 20
-    finally:
         capture.close()
 
 
@@ -263,7 +256,7 @@ import numpy as np
 from rig.config import load_config
 from rig.node import NodeRuntime
 config = load_config(None, {"rig": {"runtime_dir": sys.argv[1], "nodes": ["capture", "tracker"]}})
-rt = NodeRuntime("capture", config, install_signals=False, burst=16)
+rt = NodeRuntime("capture", config, install_signals=False)
 assert rt.publisher.wait_for_subscribers("frame", 1, 20)
 px = np.zeros((1024, 1280), np.uint8)
 fields = {"shape": [1024, 1280], "dtype": "uint8", "trigger": -1, "source": "test"}

@@ -135,11 +135,11 @@ def test_slowed_subscriber_has_bounded_queue_and_exact_accounting(endpoint):
 
 def test_control_message_reaches_subscribers(tmp_path):
     endpoint = f"ipc://{tmp_path}/control.sock"
-    sub = wire.NewestSubscriber([endpoint], ["control."], hwm=100)
+    sub = wire.Collector([endpoint], ["control."], hwm=100)
     try:
         assert wire.send_control(endpoint, "behaviour", {"name": "court"}, wait_s=10, settle_s=0.05) == 1
         msgs = []
-        assert wait_for(lambda: msgs.extend(sub.receive_all(10)) or msgs)
+        assert wait_for(lambda: msgs.extend(sub.receive_waiting(10)) or msgs)
         assert msgs[0].header["command"] == "behaviour" and msgs[0].header["args"] == {"name": "court"}
     finally:
         sub.close()

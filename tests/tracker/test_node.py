@@ -12,48 +12,55 @@ from tests.rig.support import wait_for
 from tracker.node import TrackerNode
 
 
-def _config(tmp_path, catch_up):
-    return load_config(None, {"rig": {"runtime_dir": str(tmp_path), "ready_timeout_s": 5.0, "hwm": 2, "nodes": ["capture", "tracker"],
-                                      "catch_up_frames": catch_up}})
+def _config(tmp_path, **rig):
+    return load_config(None, {"rig": {"runtime_dir": str(tmp_path), "ready_timeout_s": 5.0, "hwm": 4, "nodes": ["capture", "tracker"],
+                                      **rig}})
 
 
-def _burst_then_track(tmp_path, catch_up, n=12):
-    """Publish ``n`` frames while the node is not yet reading, then run it until it has accounted for
-    all of them. Returns the frames of the poses received, and the node's processed and skipped counts."""
-    config = _config(tmp_path, catch_up)
+def test_frames_that_wait_together_the_node_takes_the_newest_and_counts_the_rest(tmp_path):
+    """A burst of frames waiting (the node was held up): it tracks the newest, not a backlog, and counts
+    the frames it skipped; the frames that come after are tracked as they come."""
+    config = _config(tmp_path)
     frames = wire.Publisher(config.rig.endpoint("capture"), hwm=100)
     stop = threading.Event()
     node = TrackerNode(config, stop=stop, install_signals=False)
-    poses = wire.NewestSubscriber([config.rig.endpoint("tracker")], ["pose"], hwm=100)
+    poses = wire.Collector([config.rig.endpoint("tracker")], ["pose"])
+    probe = wire.Collector([config.rig.endpoint("capture")], ["frame"])
     thread = None
     try:
-        assert frames.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert frames.wait_for_subscribers("frame", 2, timeout_s=10)
         assert node.runtime.publisher.wait_for_subscribers("pose", 1, timeout_s=10)
         pixels = np.full((48, 64), 200, np.uint8)
         fields = {"shape": [48, 64], "dtype": "uint8", "trigger": -1, "source": "test"}
-        for i in range(n):
-            frames.publish("frame", fields, frame=i, t={"captured": wire.now_ns()}, pixels=pixels)
+        for i in range(3):  # at most hwm wait in the node's queue; ZeroMQ drops what is beyond, counted too
+            frames.publish("frame", fields, frame=i, t={"captured": wire.now_ns()}, pixels=pixels, epoch=7)
+        # all three have reached the node's socket once a probe subscribed before it has them (one publisher, in order)
+        probe_got = []
+        assert wait_for(lambda: probe_got.extend(probe.receive_waiting(20)) or len(probe_got) == 3)
         thread = threading.Thread(target=node.run, daemon=True)
         thread.start()
         got = []
-        counts = node.runtime.counts
-        assert wait_for(lambda: got.extend(m.frame for m in poses.receive_all(20)) is None
-                        and counts["processed"] + node.runtime.input.skipped() == n and got[-1:] == [n - 1], 20)
-        return got, counts["processed"], node.runtime.input.skipped()
+        assert wait_for(lambda: got.extend((m.epoch, m.frame) for m in poses.receive_waiting(20)) is None and got, 20)
+        assert got == [(7, 2)]
+        for i in range(3, 6):  # one at a time, each tracked before the next comes
+            frames.publish("frame", fields, frame=i, t={"captured": wire.now_ns()}, pixels=pixels, epoch=7)
+            assert wait_for(lambda: got.extend((m.epoch, m.frame) for m in poses.receive_waiting(20)) is None and got[-1] == (7, i), 20)
+        assert got == [(7, 2), (7, 3), (7, 4), (7, 5)]
+        assert wait_for(lambda: node.runtime.counts["processed"] == 4)  # counted just after the pose went out
+        assert node.runtime.input.skipped() == 2
     finally:
         stop.set()
         if thread is not None:
             thread.join(5)
         node.close()
         poses.close()
+        probe.close()
         frames.close()
 
 
-def test_a_burst_of_frames_is_tracked_in_order_with_nothing_skipped(tmp_path):
-    # [rig] hwm is 2, but the node's queues hold catch_up_frames (16): all 12 wait and are tracked
-    got, processed, skipped = _burst_then_track(tmp_path, catch_up=16)
-    assert got == list(range(12)) and (processed, skipped) == (12, 0)
-
+def test_catch_up_frames_is_a_config_error_that_says_what_replaced_it(tmp_path):
+    with pytest.raises(ConfigError, match=r"\[rig\] catch_up_frames: removed: the tracker always takes the newest frame"):
+        _config(tmp_path, catch_up_frames=16)
 
 
 def test_the_node_refuses_the_offline_mog2_option_as_a_config_error(tmp_path):
@@ -65,4 +72,4 @@ def test_the_node_refuses_the_offline_mog2_option_as_a_config_error(tmp_path):
         TrackerNode(mog2, stop=threading.Event(), install_signals=False)
     with pytest.raises(ConfigError, match='"mog2" is for vfish track only'):
         check_nodes(mog2)
-    TrackerNode(_config(tmp_path, 4), stop=threading.Event(), install_signals=False).close()
+    TrackerNode(_config(tmp_path), stop=threading.Event(), install_signals=False).close()
