@@ -109,12 +109,13 @@ def camera_view(pixels: np.ndarray, pose: dict | None = None, zones=(), width_px
     if pose and pose.get("found"):
         if pose.get("contour"):
             cv2.polylines(img, [_pts(pose["contour"], s)], True, CONTOUR, 1, cv2.LINE_8)
-        if pose.get("midline"):
-            cv2.polylines(img, [_pts(pose["midline"], s)], False, MIDLINE, 1, cv2.LINE_8)
         chain = bone_chain(pose, fractions)
         if chain is not None:
             c = _pts(chain, s)
             cv2.polylines(img, [c], False, BONES, 1, cv2.LINE_8)
+        if pose.get("midline"):  # over the bones, which run close to it
+            cv2.polylines(img, [_pts(pose["midline"], s)], False, MIDLINE, 1, cv2.LINE_8)
+        if chain is not None:
             for x, y in c[1:]:
                 cv2.circle(img, (int(x), int(y)), 2, BONES, -1, cv2.LINE_AA)
         hx, hy = _pts(pose["head"], s)[0]

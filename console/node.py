@@ -1,8 +1,9 @@
 """The console node: the operator's page in a browser, fed from the wire.
 
-Subscribes: ``frame`` (newest only, and only at ``[console] fps`` while a page is open: it reads the
-newest frame when it wants an image and lets the rest drop at its own high-water mark), ``pose``
-(newest), ``stimulus.*`` and ``shown.*`` of every display (newest), ``stats.*`` of every node (all).
+Subscribes: ``frame`` (while a page is open, drained every pass and the newest taken at ``[console]
+fps``, drawn with the pose of its own frame when that comes within :data:`POSE_WAIT_S`; with no page
+open, frames drop at its high-water mark), ``pose`` (the newest few), ``stimulus.*`` and ``shown.*`` of
+every display (newest), ``stats.*`` of every node (all).
 Publishes: nothing on the wire; commands from the page go out through the rig's control sender
 (:func:`console.commands.send`), as ``vfish control`` sends them.
 Config: ``[console]`` (address, port, image rate and size), ``[rig]`` (endpoints, displays,
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import collections
 import errno
 import logging
 import os
@@ -26,6 +28,8 @@ import sys
 import threading
 import time
 
+import numpy as np
+
 from console import commands, draw, state
 from console import token as tokens
 from rig import wire
@@ -33,6 +37,8 @@ from rig.config import ConfigError
 from rig.node import EXIT_CONFIG, sd_notify, setup_logging
 
 log = logging.getLogger("vfish.console")
+#: how long an image waits for the pose of its own frame before it is drawn with the newest one (s)
+POSE_WAIT_S = 0.1
 
 
 def rig_nodes(config) -> list[str]:
@@ -159,36 +165,45 @@ class ConsoleNode:
     def _wire_loop(self) -> None:
         period = 1.0 / self.fps
         next_image = 0.0
+        pending = None  # the frame of the next image, waiting for its pose: (key, pixels, bits, deadline)
+        poses: collections.OrderedDict = collections.OrderedDict()  # (epoch, frame) -> pose header, the last few
         while not self.stop.is_set():
             now = time.monotonic()
             for msg in self._drain_stats(timeout_ms=0, limit=200):
                 with self._lock:
                     self.state.on_stats(msg.header, now)
-            pose = self.poses.receive_newest(0)
-            if pose is not None:
-                self._pose = pose.header
+            for msg in self.poses.receive_latest(0, limit=8):
+                poses[(msg.epoch, msg.frame)] = self._pose = msg.header
+                while len(poses) > 64:
+                    poses.popitem(last=False)
             for msg in self.stimuli.receive_latest(0, limit=8):
                 with self._lock:
                     self.state.on_stimulus(msg.topic, msg.header, now)
             for msg in self.shown.receive_latest(0, limit=8):
                 with self._lock:
                     self.state.on_shown(msg.topic, msg.header, now)
-            if self.viewers > 0 and now >= next_image:
-                next_image = now + period
-                self._new_image()
+            if self.viewers > 0:
+                # drained every pass while a page is open, so the newest frame is at most a pass old; with
+                # no page the frames wait at the high-water mark, where the publisher drops them for us
+                frame = self.frames.receive_newest(0)
+                if frame is not None and pending is None and now >= next_image:
+                    pixels = frame_pixels(frame)
+                    if pixels is not None:
+                        next_image = max(next_image + period, now - period)  # on the rate's own grid
+                        pending = ((frame.epoch, frame.frame), np.array(pixels), frame.header.get("bits", 8), now + POSE_WAIT_S)
+            if pending is not None:
+                pose = poses.get(pending[0])
+                if pose is not None or now >= pending[3]:
+                    self._new_image(pending[1], pose if pose is not None else self._pose, pending[2])
+                    pending = None
             self.stop.wait(0.01)
 
-    def _new_image(self) -> None:
-        msg = self.frames.receive_newest(0)
-        if msg is None:
-            return
-        pixels = frame_pixels(msg)
-        if pixels is None:
-            return
+    def _new_image(self, pixels, pose, bits) -> None:
+        """Draw ``pose`` and the zones on a frame, JPEG-encode it and make it the newest image."""
         t0 = time.perf_counter()
         with self._lock:
             zones = zones_px(self.state.trial)
-        img = draw.camera_view(pixels, self._pose, zones, self.settings.width_px, msg.header.get("bits", 8), self._fractions)
+        img = draw.camera_view(pixels, pose, zones, self.settings.width_px, bits, self._fractions)
         jpeg = draw.encode_jpeg(img, self.settings.jpeg_quality)
         self.image_ms.add(time.monotonic(), (time.perf_counter() - t0) * 1e3)
         self._jpeg = (self._jpeg[0] + 1, jpeg)

@@ -135,6 +135,7 @@ async def _push(ws, hub) -> None:
     loop = asyncio.get_running_loop()
     period = 1.0 / hub.fps
     last_seq, last_state = -1, 0.0
+    next_at = loop.time()
     while not ws.closed:
         seq, jpeg = hub.latest_jpeg()
         if jpeg is not None and seq != last_seq:
@@ -144,4 +145,6 @@ async def _push(ws, hub) -> None:
         if now - last_state >= STATE_INTERVAL_S:
             last_state = now
             await ws.send_str(json.dumps(hub.snapshot()))
-        await asyncio.sleep(period)
+        # checked at twice the image rate, so a new image waits at most half a period
+        next_at = max(next_at + period / 2, loop.time())
+        await asyncio.sleep(next_at - loop.time())

@@ -88,3 +88,8 @@ def page_url(host: str, port: int, token: str) -> str:
     """The URL the launcher prints: the page with its token."""
     shown = f"[{host}]" if ":" in host else host
     return f"http://{shown}:{port}/?token={token}"
+
+
+def url_for(config) -> str:
+    """The page's URL with its token for a rig config (``[console] host, port``, ``[rig] state_dir``)."""
+    return page_url(config.console.host, config.console.port, load_or_create(config.rig.resolved_state_dir()))

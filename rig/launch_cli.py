@@ -17,6 +17,8 @@ from rig.session import claim_session_dir, new_session_dir
 def _common_args(parser) -> None:
     parser.add_argument("--record", metavar="DIR", help="session folder for this run (new or empty), with the camera recorded (default: ./sessions/<date-time>/, not recorded)")
     parser.add_argument("--sessions", metavar="DIR", default="sessions", help="where session folders go (default ./sessions)")
+    parser.add_argument("--console", action="store_true",
+                        help="start the operator's page with the rig and print its URL (also: [console] enabled = true)")
     parser.add_argument("--seconds", type=positive(float, zero=True), default=0.0,
                         help="stop after this many seconds of camera frames (default 0: until Ctrl-C)")
     parser.add_argument("--quiet", action="store_true", help="no live summary line")
@@ -68,6 +70,8 @@ def run_main(argv=None) -> int:
 def _launch_session(config, args) -> int:
     """``vfish sim`` and ``vfish run`` after their config: the nodes' config checks, the rig lock, then the
     session folder, then the run."""
+    if args.console:
+        config = config.replace("console", enabled=True)
     check_nodes(config, source=args.config)  # refused before anything is written or started
     rig_lock = claim_rig(config)
     try:

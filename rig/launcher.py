@@ -46,7 +46,7 @@ from rig import run_summary, wire
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
 from rig.node import EXIT_CONFIG, PIPELINE, PUBLISHES
-from rig.nodes import node_available
+from rig.nodes import console_url, node_available
 from rig.process import NodeProcess, print_stderr
 from rig.procstat import cpu_seconds, rss_mb
 from rig.riglock import claim_rig
@@ -119,6 +119,8 @@ class Launcher:
         self.live = live
         self.out = out
         wanted = nodes or [n for n in PIPELINE if n in config.rig.nodes]
+        if config.console.enabled and "console" not in wanted:  # [console] enabled, or --console
+            wanted = [*wanted, "console"]
         missing = [n for n in wanted if not node_available(n)]
         self.nodes = [n for n in wanted if n not in missing]
         self.skipped_nodes = missing
@@ -234,7 +236,7 @@ class Launcher:
             "OMP_NUM_THREADS": "1",
         })
         rig = self.config.rig
-        endpoints = [rig.endpoint(n) for n in self.nodes]
+        endpoints = [rig.endpoint(n) for n in self.nodes if n != "console"]  # the console publishes nothing
         self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
         self.control = wire.Collector([rig.endpoint("control")], ["control."], allow_remote=rig.allow_remote)
         if self.skipped_nodes:
@@ -258,6 +260,8 @@ class Launcher:
         self.camera_started = time.monotonic()
         self.cpu_start = {n: cpu_seconds(p.pid) for n, p in self.procs.items()}
         self.say(f"rig up: {', '.join(self.nodes)} (session {self.session_dir})")
+        if "console" in self.procs:  # on the terminal only: the token stays out of the session's logs
+            self._print(f"vfish: console: {console_url(self.config)}")
 
     # -- run ---------------------------------------------------------------------------------
 

@@ -36,7 +36,10 @@ def check_nodes(config, names=None, source=None) -> None:
     """
     from rig.config import ConfigError
 
-    names = [n for n in config.rig.nodes if n in NODES and node_available(n)] if names is None else names
+    if names is None:
+        names = [n for n in config.rig.nodes if n in NODES and node_available(n)]
+        if config.console.enabled and node_available("console"):  # [console] enabled, or --console
+            names.append("console")
     for name in names:
         check = getattr(importlib.import_module(NODES[name].partition(":")[0]), "check", None)
         if check is None:
@@ -47,6 +50,11 @@ def check_nodes(config, names=None, source=None) -> None:
             if source is None:
                 raise
             raise ConfigError(f"{source}: {exc}") from None
+
+
+def console_url(config) -> str:
+    """The URL of the console's page with its token, which the console package makes and keeps."""
+    return getattr(importlib.import_module("console.token"), "url_for")(config)
 
 
 def node_main(argv=None) -> int:

@@ -12,6 +12,8 @@ def summary_line(launcher) -> str:
     """The live one-line summary: each node's rate, skipped or dropped frames and latency, then end to end."""
     parts = []
     for name in launcher.nodes:
+        if name == "console":  # no stats of its own: its page shows the others'
+            continue
         s = launcher.stats.get(name)
         p = launcher.procs[name]
         if p.restart_due is not None or p.poll() is not None:

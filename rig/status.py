@@ -31,6 +31,7 @@ def format_table(stats: dict, seen: dict, now: float, interval: float, nodes) ->
         for key in ("camera_dropped", "lost", "missed", "disk_free_mb", "record_dropped", "behaviour"):
             if key in f:
                 other.append(f"{key}={f[key]}")
+        other += [f"{k}={v}" for k, v in f.items() if k.startswith("behaviour.")]  # one per display
         p50 = f"{lat['p50']:9.2f}" if lat.get("n") else f"{'-':>9}"
         p99 = f"{lat['p99']:9.2f}" if lat.get("n") else f"{'-':>9}"
         lines.append(f"{name:<10}{'up' if up else 'down':<7}{s['rates'].get('processed_hz', 0):8.1f}{c.get('skipped', 0):9d}"

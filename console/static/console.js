@@ -39,8 +39,10 @@ function plot(canvas, points, label) {
   const g = canvas.getContext("2d");
   g.clearRect(0, 0, w, h);
   if (!points.length) return;
-  const top = Math.max(1, ...points.map((p) => p[2] || p[1] || 0)) * 1.1;
-  const x = (age) => w * (1 + age / 60), y = (v) => h - (h - 10) * v / top;
+  // the scale: the 90th percentile of the seconds' p99, so one spike (a start-up) does not flatten the rest
+  const tops = points.map((p) => p[2] || p[1] || 0).sort((a, b) => a - b);
+  const top = Math.max(1, tops[Math.floor(0.9 * (tops.length - 1))]) * 1.25;
+  const x = (age) => w * (1 + age / 60), y = (v) => Math.max(0, h - (h - 10) * v / top);
   for (const [i, colour] of [[2, "rgba(255,160,90,0.55)"], [1, "rgb(110,200,255)"]]) {
     g.strokeStyle = colour; g.lineWidth = devicePixelRatio; g.beginPath();
     points.forEach((p, k) => (k ? g.lineTo(x(p[0]), y(p[i])) : g.moveTo(x(p[0]), y(p[i]))));
@@ -81,10 +83,10 @@ function renderNodes(state) {
     plot(box.querySelector("canvas"), n.history || [], "latency p50");
   }
   for (const [name, e] of Object.entries(state.end_to_end || {})) {
-    const box = nodePanel("e2e-" + name, "end to end → " + name);
+    const box = nodePanel("e2e-" + name, "end to end, " + name);
     box.dataset.name = "end_to_end." + name;
-    const badge = box.querySelector(".state"); badge.textContent = "exposure→shown"; badge.className = "badge state muted";
-    rows(box.querySelector("table"), [["p50 ms (5 s)", fmt(e.recent.p50, 2)], ["p99 ms (5 s)", fmt(e.recent.p99, 2)], ["frames (5 s)", e.recent.n]]);
+    const badge = box.querySelector(".state"); badge.textContent = ""; badge.className = "badge state";
+    rows(box.querySelector("table"), [["exposure → shown", ""], ["p50 ms (5 s)", fmt(e.recent.p50, 2)], ["p99 ms (5 s)", fmt(e.recent.p99, 2)], ["frames (5 s)", e.recent.n]]);
     plot(box.querySelector("canvas"), e.history || [], "p50 / p99");
   }
 }
