@@ -1,245 +1,74 @@
-"""A video file or image sequence as a frame source.
+"""A video, image sequence or recording as a frame source (``[capture] source = "file"``).
 
-Plays any OpenCV-readable video (FFmpeg backend), a folder of images, or a glob pattern of images, in
-real time (paced at the file's rate) or as fast as possible. Colour frames become grey (grey video that
-OpenCV returns as 3-channel BGR: one channel). A recording made by the recorder — a video with a
-timestamp CSV beside it (``frame, trigger, t_exposure_ns, t_captured_ns``) — is replayed with its own
-timestamps: the original frame indices, trigger indices, and the original spacing of exposures. A CSV
-beside a video is taken as its timestamps only when its header is the recorder's; any other CSV there (a
-poses CSV saved as ``clip.csv``, say) is ignored with a warning.
+What it reads, and how, is :mod:`rig.video`: any video PyAV or OpenCV opens, a multi-page TIFF, a folder
+or pattern of images, or a recording (its folder, one segment, or a video with the recorder's timestamp
+CSV beside it) in either ``[record] mode``, as whole grey frames. This module plays them as a camera:
+in real time (paced at the file's rate, or at a recording's own exposure times) or as fast as possible,
+and looped if asked.
+
+Frame indices: a recording's own (its camera frame indices and triggers, its drops kept as gaps); past the
+end of a CSV shorter than its video, one more than the last index served, with trigger -1 and the nominal
+spacing (one warning naming the CSV). Otherwise the frame's position in the input, counting frames that
+cannot be decoded: such a frame (an unreadable image, a damaged packet) is skipped with a warning, leaves
+a gap in the indices (a drop, downstream) and is listed in ``failed_frames``.
 """
 
 from __future__ import annotations
 
-import csv
-import glob
 import logging
-import re
 import time
 from pathlib import Path
 
 import numpy as np
 
-from capture.recorder import CSV_HEADER
 from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
 from rig.config import ConfigError
+from rig.errors import VfishError
+from rig.recording import read_csv
+from rig.video import VideoReader, to_grey
 
 log = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm"}
-TIMESTAMP_COLUMNS = CSV_HEADER.strip().split(",")  # the recorder's
+__all__ = ["FileSource", "read_timestamps", "to_grey"]
 
 
-def to_grey(image: np.ndarray) -> np.ndarray:
-    """Grey (h, w) uint8/uint16 from a decoded image (grey, BGR or BGRA)."""
-    import cv2
+def read_timestamps(path) -> list[tuple[int, int, int, int]]:
+    """Rows ``(frame, trigger, t_exposure_ns, t_captured_ns)`` of a recording's timestamp CSV.
 
-    if image.ndim == 2:
-        return image
-    if image.ndim == 3 and image.shape[2] == 1:
-        return image[:, :, 0]
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        b, g, r = image[:, :, 0], image[:, :, 1], image[:, :, 2]
-        if np.array_equal(b, g) and np.array_equal(g, r):
-            return np.ascontiguousarray(b)
-        return cv2.cvtColor(image[:, :, :3], cv2.COLOR_BGR2GRAY)
-    raise SourceError(f"unsupported image shape {image.shape}")
-
-
-def _is_timestamp_header(header: list[str] | None) -> bool:
-    """Whether a CSV header row starts with the recorder's columns (:data:`TIMESTAMP_COLUMNS`)."""
-    return header is not None and [h.strip() for h in header[:4]] == TIMESTAMP_COLUMNS
-
-
-def is_timestamps_csv(path: Path) -> bool:
-    """Whether a file's first line is the header of the recorder's timestamp CSV.
-
-    Parameters
-    ----------
-    path : Path
-        The CSV to look at; only its first line is read.
-
-    Returns
-    -------
-    bool
-        True when the header starts ``frame,trigger,t_exposure_ns,t_captured_ns``; False for any other
-        header, an empty file, or a file that cannot be read as text.
+    Raises
+    ------
+    SourceError
+        Not a timestamp CSV, or a line that is not integers (naming the file and line).
     """
     try:
-        with open(path, newline="", errors="replace") as f:
-            return _is_timestamp_header(next(csv.reader(f), None))
-    except (OSError, csv.Error):
-        return False
+        rows = read_csv(path)
+    except VfishError as exc:
+        raise SourceError(str(exc)) from None
+    return [tuple(int(v) for v in r[1:5]) for r in rows]
 
 
-def timestamps_path(video: Path) -> Path | None:
-    """The recorder's timestamp CSV beside a video, if any.
-
-    Parameters
-    ----------
-    video : Path
-        The video file; the candidates are ``clip.timestamps.csv`` then ``clip.csv`` beside it.
-
-    Returns
-    -------
-    Path or None
-        The first candidate whose header is the recorder's (:func:`is_timestamps_csv`). A candidate with
-        another header (a poses CSV saved as ``clip.csv``, say) is not the video's timestamps: it is
-        ignored, with one warning naming it. None when no candidate is the recorder's.
-    """
-    for candidate in (video.with_suffix(".timestamps.csv"), video.with_suffix(".csv")):
-        if not candidate.exists():
-            continue
-        if is_timestamps_csv(candidate):
-            return candidate
-        log.warning("%s: not a timestamp CSV (its header is not %s): ignored, %s plays as a plain video",
-                    candidate, ",".join(TIMESTAMP_COLUMNS), video.name)
-    return None
-
-
-def read_timestamps(path: Path) -> list[tuple[int, int, int, int]]:
-    """Rows ``(frame, trigger, t_exposure_ns, t_captured_ns)`` of a recording's timestamp CSV."""
-    rows = []
-    lineno = 1
+def open_reader(path: str) -> VideoReader:
+    """The :class:`rig.video.VideoReader` of ``path``; its errors as one-line SourceErrors."""
     try:
-        with open(path, newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if not _is_timestamp_header(header):
-                raise SourceError(f"{path}: line 1: expected the header {','.join(TIMESTAMP_COLUMNS)}")
-            for lineno, row in enumerate(reader, start=2):
-                if not row:
-                    continue
-                try:
-                    rows.append(tuple(int(v) for v in row[:4]))
-                except ValueError:
-                    raise SourceError(f"{path}: line {lineno}: expected four integers") from None
-                if len(rows[-1]) != 4:
-                    raise SourceError(f"{path}: line {lineno}: expected four integers")
-    except (UnicodeDecodeError, csv.Error) as exc:  # bytes that are not text (a damaged disk, another file type)
-        raise SourceError(f"{path}: after line {lineno}: not a text CSV ({type(exc).__name__})") from None
-    return rows
-
-
-class _Segment:
-    """One file of the input: a video (with ``timestamps_file``, the recorder's CSV, if it has one), a raw
-    recording segment, or a list of images."""
-
-    def __init__(self, kind: str, path: str, images=None, timestamps_file: Path | None = None):
-        self.kind, self.path, self.images = kind, path, images or []
-        self.timestamps_file = timestamps_file
-        self.timestamps = None
-        self._cap = None
-        self._raw = None
-        self._pos = 0
-
-    def open(self):
-        import cv2
-
-        if self.kind == "video":
-            self._cap = cv2.VideoCapture(self.path, cv2.CAP_FFMPEG)
-            if not self._cap.isOpened():
-                raise SourceError(f"{self.path}: not a readable video")
-            if self.timestamps is None and self.timestamps_file is not None:  # read once, not at every loop
-                self.timestamps = read_timestamps(self.timestamps_file)
-        elif self.kind == "raw":
-            from capture.recorder import read_raw
-
-            self._raw = read_raw(self.path)
-            self.timestamps = [tuple(int(r[k]) for k in ("frame", "trigger", "t_exposure_ns", "t_captured_ns")) for r in self._raw.records]
-        self._pos = 0
-
-    @property
-    def fps(self) -> float:
-        import cv2
-
-        if self.kind == "video":
-            return float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
-        if self.kind == "raw":
-            return float(self._raw.fps)
-        return 0.0
-
-    def read(self):
-        """The next frame (grey) of this segment; None at its end; False for an unreadable image."""
-        import cv2
-
-        i = self._pos
-        self._pos += 1
-        if self.kind == "video":
-            if self._cap is None:  # closed: nothing more to read
-                return None
-            ok, image = self._cap.read()
-            return to_grey(image) if ok and image is not None else None
-        if self.kind == "raw":
-            return np.array(self._raw.pixels[i]) if self._raw is not None and i < len(self._raw) else None
-        if i >= len(self.images):
-            return None
-        image = cv2.imread(self.images[i], cv2.IMREAD_UNCHANGED)
-        return False if image is None else to_grey(image)
-
-    def close(self):
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-        self._raw = None
-
-
-def _natural_key(path: Path) -> list:
-    """Sort key of a file name with its digit runs as numbers: ``video_9999`` before ``video_10000``."""
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
-
-
-def find_segments(path: str) -> list[_Segment]:
-    """What a path names: a video, a raw segment, a recording folder (``video_0000.mkv``, ``video_0001.mkv``
-    ... each with its timestamp CSV), a folder of images, or a glob pattern of images."""
-    p = Path(path)
-    if p.is_dir():
-        recorded = []
-        for f in sorted((f for f in p.iterdir() if f.suffix.lower() in (".mkv", ".avi", ".raw")), key=_natural_key):
-            if f.suffix.lower() == ".raw" and f.with_suffix(".csv").exists():
-                recorded.append(_Segment("raw", str(f)))
-            elif f.suffix.lower() != ".raw" and (ts := timestamps_path(f)) is not None:
-                recorded.append(_Segment("video", str(f), timestamps_file=ts))
-        if recorded:
-            return recorded
-        images = sorted(str(f) for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-        if not images:
-            raise SourceError(f"{p}: folder has no images ({', '.join(sorted(IMAGE_SUFFIXES))}) and no recording")
-        return [_Segment("images", str(p), images)]
-    if any(ch in path for ch in "*?["):
-        images = sorted(glob.glob(path))
-        if not images:
-            raise SourceError(f"{path}: pattern matches no files")
-        return [_Segment("images", path, images)]
-    if not p.exists():
-        raise SourceError(f"{p}: no such file")
-    if p.suffix.lower() == ".raw":
-        return [_Segment("raw", str(p))]
-    return [_Segment("video", str(p), timestamps_file=timestamps_path(p))]
+        return VideoReader(path)
+    except VfishError as exc:
+        raise SourceError(str(exc)) from None
 
 
 class FileSource(FrameSource):
-    """Frames from a file (``[capture] source = "file"``, ``[capture] file = PATH``).
+    """Frames from a file (``[capture] file = PATH``).
 
     Parameters
     ----------
     path : str
-        Video file, raw segment, recording folder, folder of images, or glob pattern.
+        Video file, recording folder or segment, folder of images, glob or printf pattern, TIFF.
     realtime : bool
-        Pace at the file's rate (its own timestamps for a recording); False: as fast as possible.
+        Pace at the file's rate (a recording's own exposure times); False: as fast as possible.
     loop : bool
         Start again at the end. Frame indices keep counting up without a gap: a recording's indices go
         on from the last one served (its own gaps, the camera's drops, are kept within each pass).
     fps : float
         Rate for image sequences and files that do not say (default 30).
-
-    Notes
-    -----
-    Frame indices: a recording's own (from its timestamp CSV); past the end of a CSV shorter than its
-    video, one more than the last index, with trigger -1 and the nominal spacing (and one warning naming
-    the CSV). Otherwise the frame's position in the input, counting unreadable images: an image that
-    cannot be read is skipped with a warning, leaves a gap in the indices (a drop, downstream) and is
-    listed in ``failed_frames``.
     """
 
     name = "file"
@@ -252,7 +81,8 @@ class FileSource(FrameSource):
         self.loop = loop
         self._fps_hint = fps
         self.fps = 0.0
-        self._segments: list[_Segment] = []
+        self._reader = None
+        self._frames = None
         self.failed_frames: list[int] = []
 
     @classmethod
@@ -266,20 +96,20 @@ class FileSource(FrameSource):
         if not config.capture.file:
             raise ConfigError('[capture] file: no file given (source = "file")')
         try:
-            find_segments(config.capture.file)
+            open_reader(config.capture.file)
         except SourceError as exc:
             raise ConfigError(f"[capture] file: {exc}") from None
 
     def open(self) -> None:
-        self._segments = find_segments(self.path)
-        first = self._first_frame()
-        self._open_segment(0)
-        self.fps = self._fps_hint or self._segment.fps or 30.0
-        self.shape = first.shape[:2]
-        self.dtype = first.dtype
+        self._reader = open_reader(self.path)
+        self.fps = self._fps_hint or self._reader.fps or 30.0
+        self._frames = iter(self._reader)
+        self._pending = self._first_frame()
+        self.shape = self._pending.pixels.shape[:2]
+        self.dtype = self._pending.pixels.dtype
         self._served = 0
-        self._position = 0  # frames read from the input so far, over all segments and loops
-        self._loops = 0
+        self._position = 0  # frames of the input so far, over all loops
+        self._pass_start = 0  # position of the current pass's first frame
         self._index_offset = 0
         self._last_index = -1
         self._rebase = False  # after a loop: the next recorded index continues from the last one served
@@ -289,45 +119,30 @@ class FileSource(FrameSource):
         self._file_t0 = None
         self._last_due = None
 
-    def _first_frame(self) -> np.ndarray:
-        """The first decodable frame of the first segment (it sets ``shape`` and ``dtype``).
-
-        Unreadable images before it are passed over here (and skipped with a warning when read); the
-        segment is closed again.
-
-        Returns
-        -------
-        ndarray, shape (h, w), uint8 or uint16
-            Grey pixels.
+    def _first_frame(self):
+        """The first frame of the input that decodes (it sets ``shape`` and ``dtype``); the frames that do
+        not, before it, stay queued to be skipped with their warnings.
 
         Raises
         ------
         SourceError
             No frame can be decoded: naming the video, or the folder and one of its unreadable images.
         """
-        self._open_segment(0)
-        seg = self._segment
-        unreadable = []
-        try:
-            while (pixels := seg.read()) is False:
-                unreadable.append(seg.images[seg._pos - 1])
-        finally:
-            seg.close()
-        if pixels is None and unreadable:
-            raise SourceError(f"{seg.path}: none of its {len(unreadable)} images can be read (e.g. {unreadable[0]})")
-        if pixels is None:
-            raise SourceError(f"{seg.path}: no frame could be decoded")
-        return pixels
-
-    def _open_segment(self, k: int) -> None:
-        from capture.recorder import RecorderError
-
-        self._k = k
-        self._segment = self._segments[k]
-        try:
-            self._segment.open()
-        except RecorderError as exc:
-            raise SourceError(str(exc)) from None
+        self._queued = []
+        while True:
+            try:
+                f = next(self._frames)
+            except StopIteration:
+                f = None
+            except VfishError as exc:
+                raise SourceError(str(exc)) from None
+            if f is None:
+                if self._queued and self._reader.kind == "images":
+                    raise SourceError(f"{self.path}: none of its {len(self._queued)} images can be read (e.g. {self._queued[0].source})")
+                raise SourceError(f"{self.path}: no frame could be decoded")
+            self._queued.append(f)
+            if f.pixels is not None:
+                return f
 
     def _warn_once(self, key: str, message: str, *args) -> None:
         """Log ``message`` as a warning the first time ``key`` (a file name) comes up."""
@@ -335,42 +150,34 @@ class FileSource(FrameSource):
             self._warned.add(key)
             log.warning(message, *args)
 
-    def _next_pixels(self):
-        """The next readable frame of the input, or None at its end.
-
-        Returns
-        -------
-        tuple or None
-            ``(pixels, row, segment, k)``: grey pixels, the frame's timestamp row
-            ``(frame, trigger, t_exposure_ns, t_captured_ns)`` (None without one), the segment it comes
-            from and its position ``k`` in that segment.
-        """
+    def _next_frame(self):
+        """The next decodable frame of the input (:class:`rig.video.VideoFrame`), or None at its end."""
         while True:
-            seg = self._segment
-            row_index = seg._pos
-            pixels = seg.read()
-            if pixels is False:  # an unreadable image: skipped, its index left as a gap and in failed_frames
-                name = seg.images[row_index]
-                self._warn_once(name, "%s: unreadable image: frame %d skipped (a gap in the frame indices)",
-                                name, self._position)
-                self.failed_frames.append(self._position)
-                self._position += 1
+            if self._queued:
+                f = self._queued.pop(0)
+            else:
+                try:
+                    f = next(self._frames)
+                except StopIteration:
+                    f = None
+                except VfishError as exc:
+                    raise SourceError(str(exc)) from None
+            if f is None:
+                if self.loop and self._served > 0:
+                    self._rebase = True
+                    self._file_t0 = None
+                    self._pass_start = self._position
+                    self._frames = iter(self._reader)
+                    continue
+                return None
+            self._position += 1
+            if f.pixels is None:  # skipped: its index left as a gap and in failed_frames
+                name = f.source if self._reader.kind == "images" else f"{f.source} frame {f.index}"
+                self._warn_once(f"{name}", "%s: unreadable %s: frame %d skipped (a gap in the frame indices)", name,
+                                "image" if self._reader.kind == "images" else "frame", self._position - 1)
+                self.failed_frames.append(self._position - 1)
                 continue
-            if pixels is not None:
-                self._position += 1
-                row = seg.timestamps[row_index] if seg.timestamps is not None and row_index < len(seg.timestamps) else None
-                return pixels, row, seg, row_index
-            seg.close()
-            if self._k + 1 < len(self._segments):
-                self._open_segment(self._k + 1)
-                continue
-            if self.loop and self._served > 0:
-                self._loops += 1
-                self._rebase = True
-                self._file_t0 = None
-                self._open_segment(0)
-                continue
-            return None
+            return f
 
     def read(self) -> CapturedFrame:
         """The next frame; blocks until it is due when ``realtime``.
@@ -380,18 +187,17 @@ class FileSource(FrameSource):
         EndOfStream
             At the end of the input (without ``loop``), and at every read after it.
         SourceError
-            A segment of a recording cannot be opened.
+            A file of the input cannot be read.
         """
         if self._ended:
             raise EndOfStream(f"{self.path}: end of input after {self._position} frames")
-        got = self._next_pixels()
-        if got is None:
+        f = self._next_frame()
+        if f is None:
             self._ended = True
             raise EndOfStream(f"{self.path}: end of input after {self._position} frames")
-        pixels, row, seg, k = got
         period_ns = int(1e9 / self.fps)
-        if row is not None:  # a recording: its own indices, triggers and spacing of exposures
-            frame, trigger, t_exp, _ = row
+        if f.stamp is not None:  # a recording: its own indices, triggers and spacing of exposures
+            _, frame, trigger, t_exp, _ = f.stamp
             if self._file_t0 is None:
                 self._file_t0 = t_exp
                 self._loop_t0 = self._last_due + period_ns if self._last_due is not None else self._t0
@@ -400,14 +206,14 @@ class FileSource(FrameSource):
                 self._rebase = False
             index = self._index_offset + frame
             due = self._loop_t0 + (t_exp - self._file_t0)
-        elif seg.timestamps is not None:  # a recording whose CSV ends before its video
-            self._warn_once(str(seg.timestamps_file), "%s: timestamps end after %d rows but %s goes on: its frame %d "
-                            "(served as frame %d) and later ones get trigger -1 and the nominal %g fps spacing",
-                            seg.timestamps_file, len(seg.timestamps), Path(seg.path).name, k, self._last_index + 1,
-                            self.fps)
+        elif self._reader.recorded:  # a recording whose CSV ends before its video
+            csv = Path(f.source).with_suffix(".csv")
+            self._warn_once(str(csv), "%s: timestamps end before %s does: its frame %d (served as frame %d) and later "
+                            "ones get trigger -1 and the nominal %g fps spacing", csv, Path(f.source).name,
+                            self._position - 1 - self._pass_start, self._last_index + 1, self.fps)
             index, trigger = self._last_index + 1, -1
             due = self._last_due + period_ns if self._last_due is not None else self._t0
-        else:  # its position in the input: unreadable images leave gaps
+        else:  # its position in the input: frames that failed leave gaps
             index, trigger = self._position - 1, -1
             due = self._t0 + int(round(index * 1e9 / self.fps))
         self._last_index = index
@@ -418,9 +224,9 @@ class FileSource(FrameSource):
                 time.sleep(wait / 1e9)
         self._served += 1
         t_exposure = due if self.realtime else time.monotonic_ns()
-        return CapturedFrame(pixels=np.ascontiguousarray(pixels), index=index, t_exposure_ns=t_exposure,
+        return CapturedFrame(pixels=np.ascontiguousarray(f.pixels), index=index, t_exposure_ns=t_exposure,
                              t_captured_ns=time.monotonic_ns(), trigger=trigger)
 
     def close(self) -> None:
-        for seg in self._segments:
-            seg.close()
+        if self._reader is not None:
+            self._reader.close()

@@ -54,7 +54,9 @@ class CaptureNode:
 
     def __init__(self, config, stop=None, install_signals=True, source=None, max_frames: int = 0):
         self.config = config
-        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
+        # the frame queue holds the burst the tracker catches up on when its process was held up
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals,
+                                   burst=config.rig.catch_up_frames)
         self.source = source or make_source(config)
         self.max_frames = int(max_frames)
         self.recorder = None
@@ -85,10 +87,14 @@ class CaptureNode:
         directory = Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
         try:
             self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(first.pixels.shape),
-                                     dtype=first.pixels.dtype, sample=first.pixels)
+                                     dtype=first.pixels.dtype, sample=first.pixels, epoch=getattr(self.runtime, "epoch", 0),
+                                     polarity=self.config.tracker.polarity)
         except RecorderError as exc:
             raise NodeFailure(f"recorder: {exc}") from None
-        self.runtime.log.info("recording to %s (%s), about %.1f GB per hour", directory, rec.codec, self.recorder.estimate_gb_per_hour)
+        plan = self.recorder.plan
+        self.runtime.log.info("recording to %s (%s, %s; holds about %.0f fps here), about %.1f GB per hour", directory,
+                              plan.codec, plan.mode, plan.sustained_fps, self.recorder.estimate_gb_per_hour)
+        self.runtime.figures["record_plan"] = {"codec": plan.codec, "mode": plan.mode, **plan.measured}
         if self.recorder.first_segment:
             self.runtime.log.warning("%s already holds segments (a restarted node or a reused folder): they are kept, "
                                      "this recording starts at segment %04d", directory, self.recorder.first_segment)
@@ -106,6 +112,7 @@ class CaptureNode:
                 self.runtime.counts["errors"] += 1
                 self.runtime.log.error("RECORDING STOPPED: %s (the loop goes on; %d frames written)", st["error"], st["written"])
                 self.runtime.figures["record_error"] = st["error"]
+                self.runtime.figures["record_stopped_at"] = st["stopped_at"]
 
     def step(self) -> None:
         try:

@@ -96,10 +96,6 @@ class FishConfig:
 class RigConfig:
     """[rig]: where the nodes meet. Endpoints left empty become ipc sockets in the runtime directory."""
 
-    #: keys that went, and what a config that still has one is told
-    REMOVED = {"catch_up_frames": "removed: the tracker always takes the newest frame (frames it skips are "
-                                  "counted; vfish track on the recording gives every frame)"}
-
     runtime_dir: str = field(
         default="", metadata=_meta("folder for the ipc sockets, one rig at a time: a second rig with the same folder is refused "
                                    "(empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
@@ -127,6 +123,16 @@ class RigConfig:
         default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
     )
     hwm: int = field(default=4, metadata=_meta("send/receive high-water mark of data sockets (messages)", min=1, max=10000))
+    catch_up_frames: int = field(
+        default=16,
+        metadata=_meta(
+            "frames the capture -> tracker sockets hold on each side (at least hwm), and the most of a burst the "
+            "tracker tracks in order after a hold-up, oldest first; older frames are skipped and counted "
+            "(1: newest only). 16 rides out a hold-up of the tracker of about 100 ms at 200 fps",
+            min=1,
+            max=64,
+        ),
+    )
     ready_timeout_s: float = field(
         default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
     )
@@ -201,10 +207,18 @@ class RecordConfig:
 
     enabled: bool = field(default=False, metadata=_meta("record the camera frames (also: --record DIR)"))
     dir: str = field(default="", metadata=_meta("where recordings go (empty: inside the session folder)"))
-    codec: str = field(default="ffv1", metadata=_meta("video codec", choices=["ffv1", "raw"]))
+    mode: str = field(default="roi", metadata=_meta("roi: the fish's crop every frame plus a whole keyframe every keyframe_s "
+                                                    "and when the crop is lost; full: every frame whole", choices=["roi", "full"]))
+    codec: str = field(default="auto", metadata=_meta("auto: FFV1 if it keeps up, else raw if the disk does, else refuse",
+                                                      choices=["auto", "ffv1", "raw"]))
+    keyframe_s: float = field(default=1.0, metadata=_meta("roi mode: a whole frame at least this often (s)", min=0.1, max=3600.0))
+    roi_px: int = field(default=320, metadata=_meta("roi mode: side of the square crop around the fish (px)", min=16, max=16384))
+    allow_drops: bool = field(default=False, metadata=_meta("record what the writer can when it cannot hold the rate "
+                                                            "(drops counted) instead of refusing or stopping"))
+    threads: int = field(default=0, metadata=_meta("encoding threads (0: one per core)", min=0, max=256))
     rotate_mb: int = field(default=2000, metadata=_meta("start a new file after this many MB", min=1, max=10_000_000))
     rotate_s: float = field(default=600.0, metadata=_meta("start a new file after this many seconds", min=1.0, max=86400.0))
-    queue_frames: int = field(default=256, metadata=_meta("frames the writer may hold before it drops", min=1, max=100000))
+    queue_frames: int = field(default=0, metadata=_meta("most frames the writer may hold (0: what it drains in 0.5 s)", min=0, max=100000))
     min_free_mb: int = field(default=500, metadata=_meta("stop recording when less disk than this is left (MB)", min=0, max=10_000_000))
 
 
@@ -262,9 +276,6 @@ def build_section(name: str, table: dict, source: str = "<config>", cls=None):
     for key, value in table.items():
         where = f"{source}: [{name}] {key}"
         if key not in fields:
-            removed = getattr(cls, "REMOVED", {})
-            if key in removed:
-                raise ConfigError(f"{where}: {removed[key]}")
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{where}: unknown key (known keys: {known})")
         meta = fields[key].metadata

@@ -116,7 +116,8 @@ def _check_writable(path: Path, what: str):
 
 
 def verify_clip(path, crcs, shape) -> int:
-    """Read a clip back and compare each frame's CRC-32 with the one written.
+    """Read a clip back (:mod:`rig.video`, the reader every tool uses) and compare each frame's CRC-32
+    with the one written.
 
     Returns
     -------
@@ -128,25 +129,25 @@ def verify_clip(path, crcs, shape) -> int:
     CommandError
         Naming the first frame that differs or is missing.
     """
-    import cv2
-    import numpy as np
+    from rig.errors import VfishError
+    from rig.video import VideoReader
 
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise CommandError(f"{path}: cannot read the clip back")
     try:
-        for i, crc in enumerate(crcs):
-            ok, img = cap.read()
-            if not ok:
-                raise CommandError(f"{path}: frame {i}: missing when read back ({len(crcs)} written)")
-            grey = np.ascontiguousarray(img[..., 0] if img.ndim == 3 else img)
-            if grey.shape != tuple(shape) or zlib.crc32(grey) != crc:
-                raise CommandError(f"{path}: frame {i}: not bit-exact when read back")
-        ok, _ = cap.read()
-        if ok:
-            raise CommandError(f"{path}: more frames read back than the {len(crcs)} written")
-    finally:
-        cap.release()
+        reader = VideoReader(path)
+    except VfishError:
+        raise CommandError(f"{path}: cannot read the clip back") from None
+    n = 0
+    with reader:
+        for f in reader:
+            if n >= len(crcs):
+                raise CommandError(f"{path}: more frames read back than the {len(crcs)} written")
+            if f.pixels is None:
+                raise CommandError(f"{path}: frame {n}: cannot be decoded when read back ({f.error})")
+            if f.pixels.shape != tuple(shape) or zlib.crc32(f.pixels) != crcs[n]:
+                raise CommandError(f"{path}: frame {n}: not bit-exact when read back")
+            n += 1
+    if n < len(crcs):
+        raise CommandError(f"{path}: frame {n}: missing when read back ({len(crcs)} written)")
     return len(crcs)
 
 

@@ -34,7 +34,7 @@ def write_timestamps(path, frames, t0=1_000_000_000, step=5_000_000):
 
 def warnings_of(caplog):
     """The messages the file source logged at WARNING or above."""
-    return [r.getMessage() for r in caplog.records if r.name == "capture.file_source" and r.levelno >= logging.WARNING]
+    return [r.getMessage() for r in caplog.records if r.name in ("capture.file_source", "rig.video") and r.levelno >= logging.WARNING]
 
 
 def read_all(src):
@@ -78,7 +78,7 @@ def test_to_grey_keeps_true_colour_information():
     assert to_grey(bgr)[0, 0] == cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)[0, 0]
 
 
-@pytest.mark.parametrize("path,match", [("", "no file given"), ("/nonexistent/x.avi", "no such file"), ("/nonexistent/*.png", "matches no files")])
+@pytest.mark.parametrize("path,match", [("", "no file given"), ("/nonexistent/x.avi", "no such file"), ("/nonexistent/*.png", "no file matches")])
 def test_missing_input_is_a_one_line_error(path, match):
     with pytest.raises(SourceError, match=match):
         FileSource(path).open()
@@ -169,7 +169,7 @@ def test_a_timestamp_csv_shorter_than_its_video_counts_on_with_one_warning(tmp_p
     write_video(tmp_path / "video_0000.mkv", n=4, fps=25.0)
     write_timestamps(tmp_path / "video_0000.csv", [10, 11, 12])  # the recording was cut before its last row
     src = FileSource(str(tmp_path / "video_0000.mkv"), realtime=True, loop=loop)
-    with caplog.at_level(logging.WARNING, logger="capture.file_source"), src:
+    with caplog.at_level(logging.WARNING, logger=None), src:
         got = [src.read() for _ in range(8 if loop else 4)]
         if not loop:
             with pytest.raises(EndOfStream):
@@ -191,7 +191,7 @@ def test_a_csv_that_is_not_the_recorders_is_ignored_with_one_warning(tmp_path, c
         write_video(tmp_path / "video_0000.mkv", n=3)
         write_timestamps(tmp_path / "video_0000.csv", [5, 6, 7])
     path = tmp_path / "fish.avi" if layout == "file" else tmp_path
-    with caplog.at_level(logging.WARNING, logger="capture.file_source"):
+    with caplog.at_level(logging.WARNING, logger=None):
         got = read_all(FileSource(str(path), realtime=False))
     if layout == "file":
         assert [f.index for f in got] == [0, 1, 2, 3] and [f.trigger for f in got] == [-1] * 4
@@ -223,7 +223,7 @@ def test_an_unreadable_image_leaves_a_gap_in_the_indices_and_is_named(tmp_path, 
     for i in bad:
         (tmp_path / f"img_{i}.png").write_bytes(b"corrupt")
     src = FileSource(str(tmp_path), realtime=False)
-    with caplog.at_level(logging.WARNING, logger="capture.file_source"):
+    with caplog.at_level(logging.WARNING, logger=None):
         got = read_all(src)
     good = [i for i in range(4) if i not in bad]
     assert [f.index for f in got] == good

@@ -1,7 +1,7 @@
-"""The recorder: bit-exact files with timestamps, rotation, drops counted exactly, disk checks, crashes."""
+"""The recorder: bit-exact files with timestamps, roi crops and keyframes, the plan at the start, rotation,
+drops and stops counted exactly, disk checks, crashes."""
 
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -16,20 +16,24 @@ import pytest
 import capture.recorder as recorder_module
 from capture.recorder import (
     CSV_HEADER,
+    Plan,
     Recorder,
     RecorderError,
+    RecordingError,
+    estimate,
     estimate_gb_per_hour,
-    mkv_frame_count,
-    mkv_is_complete,
     next_segment_number,
     raw_header,
     raw_record_dtype,
     read_csv,
     read_raw,
-    read_video,
 )
+from capture.recorder.roi import CropFinder
 from capture.source import CapturedFrame
 from rig.config import RecordConfig
+from rig.video import VideoReader
+
+SUFFIX = {"ffv1": "mkv", "raw": "raw"}
 
 
 def frames_for(n, shape=(48, 64), dtype=np.uint8, seed=0, fps=100.0, t0=10**12):
@@ -46,63 +50,221 @@ def cfg(**kw):
     return RecordConfig(enabled=True, **kw)
 
 
-def read_segment(video: Path):
-    if video.suffix == ".raw":
-        return [np.array(p) for p in read_raw(video).pixels]
-    return list(read_video(video))
+def fixed(codec="ffv1", mode="full", shape=(48, 64), roi_px=320, queue=256, allow_drops=False):
+    return Plan.fixed(codec, mode, shape, roi_px, queue, allow_drops)
 
 
-def assert_recording_exact(rec, frames, expect_indices=None):
+def recorder(tmp_path, codec="ffv1", shape=(48, 64), fps=100.0, dtype=np.uint8, mode="full", roi_px=320, queue=256,
+             allow_drops=False, cls=Recorder, **kw):
+    config = cfg(codec=codec, mode=mode, roi_px=roi_px, **{k: v for k, v in kw.items() if k in RecordConfig.__dataclass_fields__})
+    extra = {k: v for k, v in kw.items() if k not in RecordConfig.__dataclass_fields__}
+    return cls(tmp_path, config, fps, shape, dtype, plan=fixed(codec, mode, shape, roi_px, queue, allow_drops), **extra)
+
+
+def read_back(folder):
+    """Every frame of a recording folder as (stamp, pixels, roi)."""
+    with VideoReader(folder) as r:
+        return [(f.stamp, f.pixels, f.roi) for f in r]
+
+
+def assert_recording_exact(folder, frames, expect_indices=None, epoch=0):
     """Every written frame in the files, bit-exact and in order, each with its CSV row."""
-    got_px, got_rows = [], []
-    for video in rec.segments:
-        px = read_segment(video)
-        rows = read_csv(video.with_suffix(".csv"))
-        assert len(px) == len(rows), f"{video.name}: {len(px)} frames, {len(rows)} CSV rows"
-        got_px += px
-        got_rows += [tuple(r) for r in rows]
+    got = read_back(folder)
     by_index = {f.index: f for f in frames}
-    indices = [r[0] for r in got_rows]
+    indices = [stamp[1] for stamp, _, _ in got]
     assert indices == (expect_indices if expect_indices is not None else [f.index for f in frames])
-    for px, row in zip(got_px, got_rows):
-        f = by_index[row[0]]
-        assert px.dtype == f.pixels.dtype and np.array_equal(px, f.pixels), f"frame {row[0]} not bit-exact"
-        assert row == (f.index, f.trigger, f.t_exposure_ns, f.t_captured_ns)
+    for stamp, px, roi in got:
+        f = by_index[stamp[1]]
+        assert stamp == (epoch, f.index, f.trigger, f.t_exposure_ns, f.t_captured_ns)
+        assert roi is None and px.dtype == f.pixels.dtype and np.array_equal(px, f.pixels), f"frame {f.index} not bit-exact"
 
 
 @pytest.mark.parametrize("codec", ["ffv1", "raw"])
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_every_frame_bit_exact_with_timestamps(tmp_path, codec, dtype):
     frames = frames_for(30, dtype=dtype)
-    rec = Recorder(tmp_path, cfg(codec=codec), 100.0, (48, 64), dtype)
+    rec = recorder(tmp_path, codec, dtype=dtype, epoch=7)
     assert all(rec.submit(f) for f in frames)
     stats = rec.close()
     assert (stats["written"], stats["dropped"], stats["segments"], stats["error"]) == (30, 0, 1, "")
-    assert rec.segments == [tmp_path / f"video_0000.{'mkv' if codec == 'ffv1' else 'raw'}"]
-    assert_recording_exact(rec, frames)
+    assert rec.segments == [tmp_path / f"video_0000.{SUFFIX[codec]}"]
+    assert_recording_exact(tmp_path, frames, epoch=7)
+    assert CSV_HEADER == "epoch,frame,trigger,t_exposure_ns,t_captured_ns,roi_x,roi_y\n"  # ARCHITECTURE.md, Files
     assert (tmp_path / "video_0000.csv").read_text().startswith(CSV_HEADER)
-    assert CSV_HEADER == "frame,trigger,t_exposure_ns,t_captured_ns\n"  # ARCHITECTURE.md, Files
     assert stats["bytes"] == sum(p.stat().st_size for p in tmp_path.iterdir())
+
+
+def test_ffv1_presentation_times_are_the_exposures_in_milliseconds(tmp_path):
+    import av
+
+    frames = frames_for(5, fps=30.0)
+    rec = recorder(tmp_path, "ffv1", fps=30.0)
+    for f in frames:
+        rec.submit(f)
+    rec.close()
+    with av.open(str(rec.segments[0])) as c:
+        pts = [p.pts for p in c.demux(c.streams.video[0]) if p.size]
+    assert pts == [0, 33, 67, 100, 133]
+
+
+def test_the_copy_is_taken_at_submit(tmp_path):
+    """The capture ring reuses its slots: pixels changed after submit do not reach the recording."""
+    frames = frames_for(3)
+    rec = recorder(tmp_path, "ffv1")
+    want = [f.pixels.copy() for f in frames]
+    for f in frames:
+        rec.submit(f)
+        f.pixels[:] = 0
+    rec.close()
+    assert [np.array_equal(px, w) for (_, px, _), w in zip(read_back(tmp_path), want)] == [True] * 3
+
+
+# ---------------------------------------------------------------------------------------------- roi mode
+
+
+def fish_frames(n, shape=(240, 320), fps=100.0, t0=10**12, start=(40, 60), step=(3, 1), lost=()):
+    """A bright tank with a dark 20x12 px fish moving ``step`` px a frame, sensor noise; in the frames
+    ``lost`` the fish is gone (the crop is lost)."""
+    rng = np.random.default_rng(3)
+    out = []
+    for i in range(n):
+        px = np.clip(200 + rng.normal(0, 2, shape), 0, 255).astype(np.uint8)
+        if i not in lost:
+            x, y = start[0] + step[0] * i, start[1] + step[1] * i
+            px[y:y + 12, x:x + 20] = 40
+        out.append(CapturedFrame(px, i, t0 + int(i * 1e9 / fps), t0 + int(i * 1e9 / fps) + 3, -1))
+    return out
+
+
+def test_roi_crops_hold_the_fish_bit_exact_and_whole_frames_come_back(tmp_path):
+    frames = fish_frames(60)
+    rec = recorder(tmp_path, "ffv1", shape=(240, 320), mode="roi", roi_px=64, keyframe_s=0.2)
+    for f in frames:
+        assert rec.submit(f)
+    st = rec.close()
+    assert (st["written"], st["mode"], st["error"]) == (60, "roi", "")
+    got = read_back(tmp_path)
+    assert [s[1] for s, _, _ in got] == list(range(60))
+    keys = [s[1] for s, _, roi in got if roi is None]
+    assert keys == [0, 20, 40]  # the first frame (no background yet), then every 0.2 s
+    assert st["keyframes"] == 3 and st["crops"] == 57
+    for (stamp, px, roi), f in zip(got, frames):
+        assert px.shape == (240, 320)
+        if roi is None:
+            np.testing.assert_array_equal(px, f.pixels)
+            continue
+        x, y, w, h = roi
+        assert (w, h) == (64, 64)
+        np.testing.assert_array_equal(px[y:y + h, x:x + w], f.pixels[y:y + h, x:x + w])
+        fx, fy = 40 + 3 * stamp[1], 60 + stamp[1]
+        assert x <= fx and fx + 20 <= x + w and y <= fy and fy + 12 <= y + h  # the fish is in its crop
+    rows = read_csv(tmp_path / "video_0000.csv")
+    assert [tuple(r[5:]) == (-1, -1) for r in rows] == [i in keys for i in range(60)]
+
+
+def test_a_lost_crop_brings_a_keyframe_at_most_every_tenth_of_a_second(tmp_path):
+    lost = set(range(30, 60))  # the fish leaves for 0.3 s at 100 fps
+    frames = fish_frames(80, lost=lost)
+    rec = recorder(tmp_path, "ffv1", shape=(240, 320), mode="roi", roi_px=64, keyframe_s=10.0)
+    for f in frames:
+        rec.submit(f)
+    rec.close()
+    keys = [s[1] for s, _, roi in read_back(tmp_path) if roi is None]
+    assert keys == [0, 30, 40, 50]  # at frame 30 the fish is gone; then every 10 frames while it is
+
+
+def test_roi_segments_each_start_with_a_whole_frame(tmp_path):
+    frames = fish_frames(50, fps=20.0)
+    rec = recorder(tmp_path, "ffv1", shape=(240, 320), fps=20.0, mode="roi", roi_px=64, keyframe_s=100.0, rotate_s=1.0)
+    for f in frames:
+        rec.submit(f)
+    rec.close()
+    assert len(rec.segments) == 3
+    for seg in rec.segments:
+        rows = read_csv(seg.with_suffix(".csv"))
+        assert tuple(rows[0, 5:]) == (-1, -1) and (rows[1:, 5] >= 0).all()
+        with VideoReader(seg) as r:
+            assert r.mode == "roi" and len(list(r)) == len(rows)
+
+
+def test_a_frame_no_larger_than_the_crop_is_recorded_whole(tmp_path):
+    rec = recorder(tmp_path, "ffv1", shape=(48, 64), mode="roi", roi_px=320)
+    assert rec.plan.mode == "full" and rec.plan.crop is None
+    rec.close()
+
+
+def test_the_crop_finder_follows_a_dark_fish_and_ignores_a_paler_blob():
+    frames = fish_frames(20)
+    for f in frames:
+        f.pixels[180:200, 250:290] = 150  # a larger, paler distractor
+    finder = CropFinder((240, 320), (64, 64), 100.0)
+    found = [finder.find(f.pixels) for f in frames]
+    assert found[0] is None  # no background yet
+    for i, xy in enumerate(found[2:], start=2):
+        assert xy is not None and xy[0] <= 40 + 3 * i and 40 + 3 * i + 20 <= xy[0] + 64
+
+
+# ---------------------------------------------------------------------------------------------- the plan
+
+
+def test_plan_measures_ffv1_and_takes_it_when_it_keeps_up(tmp_path, monkeypatch):
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (2.0, 1000.0))
+    monkeypatch.setattr(estimate, "measure_disk", lambda *a: pytest.fail("the disk measured though FFV1 keeps up"))
+    p = estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path)
+    assert (p.codec, p.mode, p.sustained_fps, p.queue_frames) == ("ffv1", "full", 500.0, 250)  # 0.5 s at 500 fps
+
+
+@pytest.mark.parametrize("disk_mb_s, expect", [(1000.0, "raw"), (10.0, None)])
+def test_plan_falls_back_to_raw_then_refuses_naming_the_rates(tmp_path, monkeypatch, disk_mb_s, expect):
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))  # 40 fps
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: disk_mb_s)
+    if expect:
+        p = estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path)
+        assert (p.codec, p.mode) == ("raw", "full") and p.queue_frames == int(0.5 * 1000e6 / (512 * 640 + 32))
+        return
+    with pytest.raises(RecorderError, match=r"^recording 640x512 at 200 fps cannot keep up on this machine: FFV1 \(full\) "
+                                            r"holds 40 fps, the disk takes raw frames at 31 fps \(10 MB/s\).*allow_drops = true"):
+        estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path)
+    p = estimate.plan(cfg(mode="full", allow_drops=True), 200.0, (512, 640), np.uint8, None, tmp_path)
+    assert (p.codec, p.allow_drops, p.queue_frames) == ("ffv1", True, 20)
+
+
+def test_plan_in_roi_mode_counts_crops_and_keyframes(tmp_path, monkeypatch):
+    times = {(320, 320): (1.0, 100.0), (1024, 1280): (20.0, 5000.0)}
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: times[image.shape])
+    monkeypatch.setattr(estimate, "measure_find", lambda finder, image, n=20: 0.5)
+    p = estimate.plan(cfg(), 200.0, (1024, 1280), np.uint8, None, tmp_path)
+    # a second: 198 crops (1.5 ms) and 2 whole frames (20.5 ms)
+    assert (p.codec, p.mode, p.crop) == ("ffv1", "roi", (320, 320))
+    assert p.sustained_fps == pytest.approx(200 * 1e3 / (198 * 1.5 + 2 * 20.5))
+
+
+def test_the_real_measurement_runs(tmp_path):
+    p = estimate.plan(cfg(mode="full"), 10.0, (48, 64), np.uint8, frames_for(1)[0].pixels, tmp_path)
+    assert p.codec == "ffv1" and p.measured["encode_ms_whole"] > 0 and p.gb_per_hour > 0
+
+
+# ---------------------------------------------------------------------------------------------- rotation, queue
 
 
 def test_rotation_by_duration(tmp_path):
     frames = frames_for(25, fps=10.0)
-    rec = Recorder(tmp_path, cfg(codec="ffv1", rotate_s=1.0), 10.0, (48, 64))
+    rec = recorder(tmp_path, "ffv1", fps=10.0, rotate_s=1.0)
     for f in frames:
         rec.submit(f)
     rec.close()
     assert [len(read_csv(p.with_suffix(".csv"))) for p in rec.segments] == [10, 10, 5]
-    assert_recording_exact(rec, frames)
+    assert_recording_exact(tmp_path, frames)
 
 
 def test_rotation_by_size(tmp_path):
     frames = frames_for(10, shape=(512, 512))  # 262 176 bytes a record: the 4th passes 1 MB
-    rec = Recorder(tmp_path, cfg(codec="raw", rotate_mb=1), 100.0, (512, 512))
+    rec = recorder(tmp_path, "raw", shape=(512, 512), rotate_mb=1)
     for f in frames:
         rec.submit(f)
     rec.close()
     assert [len(read_raw(p)) for p in rec.segments] == [4, 4, 2]
-    assert_recording_exact(rec, frames)
+    assert_recording_exact(tmp_path, frames)
 
 
 class GatedRecorder(Recorder):
@@ -112,35 +274,50 @@ class GatedRecorder(Recorder):
         self.entered, self.release = threading.Event(), threading.Event()
         super().__init__(*a, **kw)
 
-    def _write_frame(self, seg, frame):
+    def _write_frame(self, seg, item):
         self.entered.set()
         assert self.release.wait(30)
-        super()._write_frame(seg, frame)
+        super()._write_frame(seg, item)
 
 
-def test_drops_when_the_queue_is_full_are_counted_by_index(tmp_path):
+def test_with_allow_drops_a_full_queue_drops_frames_counted_by_index(tmp_path):
     frames = frames_for(12)
-    rec = GatedRecorder(tmp_path, cfg(codec="ffv1", queue_frames=4), 100.0, (48, 64))
+    rec = recorder(tmp_path, "ffv1", queue=4, allow_drops=True, cls=GatedRecorder)
     assert rec.submit(frames[0])
     assert rec.entered.wait(30)
     accepted = [rec.submit(f) for f in frames[1:]]
     assert accepted == [True] * 4 + [False] * 7  # never blocks: 4 queued, the rest dropped at once
     rec.release.set()
     stats = rec.close()
-    assert stats["dropped"] == 7 and stats["dropped_queue_full"] == 7
+    assert stats["dropped"] == 7 and stats["dropped_queue_full"] == 7 and stats["error"] == ""
     assert stats["dropped_frames"] == [[5, 11]]
-    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2, 3, 4])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2, 3, 4])
+
+
+def test_a_writer_that_falls_behind_stops_the_recording_cleanly_saying_when_and_why(tmp_path):
+    frames = frames_for(12)
+    rec = recorder(tmp_path, "ffv1", queue=4, cls=GatedRecorder)
+    assert rec.submit(frames[0]) and rec.entered.wait(30)
+    accepted = [rec.submit(f) for f in frames[1:]]
+    assert accepted == [True] * 4 + [False] * 7
+    assert rec.stopped and rec.stopped_at["frame"] == 5
+    rec.release.set()
+    stats = rec.close()
+    assert "the writer fell behind" in stats["error"] and "recording stopped at frame 5, " in stats["error"]
+    assert stats["dropped_frames"] == [[5, 11]] and stats["written"] == 5
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2, 3, 4])  # what was queued is written, complete
 
 
 def test_refuses_to_start_without_disk(tmp_path):
     with pytest.raises(RecorderError, match="min_free_mb = 500"):
-        Recorder(tmp_path, cfg(min_free_mb=500), 100.0, (48, 64), disk_free_mb=lambda: 120.0)
+        Recorder(tmp_path, cfg(min_free_mb=500), 100.0, (48, 64), disk_free_mb=lambda: 120.0, plan=fixed())
 
 
 def test_stops_cleanly_when_the_disk_fills(tmp_path):
     free = iter([1000.0, 1000.0, 1000.0, 1000.0, 10.0])
     frames = frames_for(8)
-    rec = Recorder(tmp_path, cfg(min_free_mb=100), 100.0, (48, 64), disk_free_mb=lambda: next(free, 10.0), check_every_s=0.0)
+    rec = Recorder(tmp_path, cfg(min_free_mb=100), 100.0, (48, 64), disk_free_mb=lambda: next(free, 10.0),
+                   check_every_s=0.0, plan=fixed())
     for f in frames[:6]:
         rec.submit(f)
     deadline = time.monotonic() + 30
@@ -149,34 +326,31 @@ def test_stops_cleanly_when_the_disk_fills(tmp_path):
     assert rec.stopped
     assert rec.submit(frames[6]) is False and rec.submit(frames[7]) is False
     stats = rec.close()
-    assert "disk nearly full" in stats["error"] and "frame 3" in stats["error"]
+    assert "disk nearly full" in stats["error"] and "frame 3" in stats["error"] and stats["stopped_at"]["frame"] == 3
     assert stats["written"] == 3 and stats["dropped_frames"] == [[3, 7]]
-    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2])
 
 
 class CrashingRecorder(Recorder):
-    def _write_frame(self, seg, frame):
-        if frame.index == 3:
+    def _write_frame(self, seg, item):
+        if item.index == 3:
             raise OSError(28, "No space left on device")
-        super()._write_frame(seg, frame)
+        super()._write_frame(seg, item)
 
 
 @pytest.mark.parametrize("codec", ["ffv1", "raw"])
 def test_a_writer_crash_leaves_what_was_written_readable(tmp_path, codec):
     frames = frames_for(6)
-    rec = CrashingRecorder(tmp_path, cfg(codec=codec), 100.0, (48, 64))
+    rec = recorder(tmp_path, codec, cls=CrashingRecorder)
     for f in frames:
         rec.submit(f)
     stats = rec.close()
     assert "writer failed" in stats["error"] and "No space left" in stats["error"]
     assert stats["written"] == 3 and stats["dropped"] == 3 and stats["dropped_frames"] == [[3, 5]]
-    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2])
 
 
 # ---------------------------------------------------------------------------------------------- restarts
-
-
-SUFFIX = {"ffv1": "mkv", "raw": "raw"}
 
 
 @pytest.mark.parametrize("codec", ["ffv1", "raw"])
@@ -187,19 +361,18 @@ def test_a_second_recorder_in_the_folder_numbers_on_and_a_replay_sees_both_runs_
     from capture.source import EndOfStream
 
     run1 = frames_for(12, fps=10.0, seed=1)  # rotated after 1 s: video_0000 (10 frames), video_0001 (2)
-    rec1 = Recorder(tmp_path, cfg(codec=codec, rotate_s=1.0), 10.0, (48, 64))
+    rec1 = recorder(tmp_path, codec, fps=10.0, rotate_s=1.0)
     for f in run1:
         assert rec1.submit(f)
     assert rec1.close()["written"] == 12
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     run2 = frames_for(5, fps=10.0, seed=2, t0=2 * 10**12)  # the restarted camera counts from 0 again
-    rec2 = Recorder(tmp_path, cfg(codec=codec, rotate_s=1.0), 10.0, (48, 64))
+    rec2 = recorder(tmp_path, codec, fps=10.0, rotate_s=1.0)
     for f in run2:
         assert rec2.submit(f)
     assert rec2.close()["written"] == 5
     assert rec2.first_segment == 2 and rec2.segments == [tmp_path / f"video_0002.{SUFFIX[codec]}"]
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name in before} == before
-    assert_recording_exact(rec2, run2)
     src = FileSource(str(tmp_path), realtime=False)
     src.open()
     got = []
@@ -211,7 +384,7 @@ def test_a_second_recorder_in_the_folder_numbers_on_and_a_replay_sees_both_runs_
     finally:
         src.close()
     want = run1 + run2
-    assert [(f.index, f.trigger) for f in got] == [(f.index, f.trigger) for f in want]
+    assert [f.trigger for f in got] == [f.trigger for f in want]
     for g, w in zip(got, want):
         np.testing.assert_array_equal(g.pixels, w.pixels)
 
@@ -236,11 +409,13 @@ def test_next_segment_number_goes_past_every_file_of_a_segment_name(tmp_path, na
 def test_a_segment_name_that_exists_is_refused_and_left_as_it_was(tmp_path, monkeypatch, codec, existing):
     """Should the numbering ever pick a taken name (another recorder in the folder), the recorder refuses
     with one line naming the file, and neither the file nor its partner is touched."""
+    import capture.recorder.writer as writer
+
     taken = tmp_path / (f"video_0000.{SUFFIX[codec]}" if existing == "video" else "video_0000.csv")
     taken.write_bytes(b"yesterday's recording")
-    monkeypatch.setattr(recorder_module, "next_segment_number", lambda directory, prefix: 0)
+    monkeypatch.setattr(writer, "next_segment_number", lambda directory, prefix: 0)
     with pytest.raises(RecorderError, match=rf"^{taken}: already exists; the recorder never overwrites"):
-        Recorder(tmp_path, cfg(codec=codec), 100.0, (48, 64))
+        recorder(tmp_path, codec)
     assert [p.name for p in tmp_path.iterdir()] == [taken.name]
     assert taken.read_bytes() == b"yesterday's recording"
 
@@ -257,19 +432,26 @@ def thread_errors(monkeypatch):
 
 
 class FlakyFile:
-    """A file-like stand-in for one of the segment's files: its ``n``-th write (from 1) calls ``fail``;
-    every write takes at most ``chunk`` bytes (short writes), and ``close`` may raise."""
+    """A stand-in for one of the segment's files: its ``n``-th write (from 1) calls ``fail``; every write
+    takes at most ``chunk`` bytes (short writes), and ``close`` may raise. Seeks go to the real file."""
 
     def __init__(self, f, fail_at=None, fail=None, chunk=None, close_error=None):
         self.f, self.n, self.fail_at, self.fail, self.chunk, self.close_error = f, 0, fail_at, fail, chunk, close_error
+        self.name = f.name
 
     def write(self, data):
         self.n += 1
-        if self.n == self.fail_at:
+        if self.fail_at is not None and self.n >= self.fail_at:
             return self.fail(self.f, data)
         if self.chunk is not None:
-            data = memoryview(data).cast("B")[: self.chunk] if not isinstance(data, str) else data[: self.chunk]
+            data = memoryview(data).cast("B")[: self.chunk]
         return self.f.write(data)
+
+    def seek(self, *a):
+        return self.f.seek(*a)
+
+    def tell(self):
+        return self.f.tell()
 
     def close(self):
         self.f.close()
@@ -279,7 +461,7 @@ class FlakyFile:
 
 def enospc_after_half(f, data):
     """What the kernel does on a disk that fills during a write: part of it lands, then ENOSPC."""
-    f.write(data[: len(data) // 2])
+    f.write(memoryview(data).cast("B")[: len(data) // 2])
     raise OSError(28, "No space left on device")
 
 
@@ -288,23 +470,23 @@ def takes_nothing(f, data):
 
 
 class PatchedRecorder(Recorder):
-    """Wraps the segment's raw file and/or CSV in :class:`FlakyFile` before its first frame."""
+    """Wraps the raw segment's video file and/or CSV in :class:`FlakyFile` before its first frame."""
 
     video_kw = None
     csv_kw = None
 
-    def _write_frame(self, seg, frame):
+    def _write_frame(self, seg, item):
         if self.video_kw is not None and not isinstance(seg.file, FlakyFile):
             seg.file = FlakyFile(seg.file, **self.video_kw)
         if self.csv_kw is not None and not isinstance(seg.csv, FlakyFile):
             seg.csv = FlakyFile(seg.csv, **self.csv_kw)
-        super()._write_frame(seg, frame)
+        super()._write_frame(seg, item)
 
 
 def record_with(tmp_path, codec, n=6, video_kw=None, csv_kw=None, shape=(8, 8)):
     rec_cls = type("R", (PatchedRecorder,), {"video_kw": video_kw, "csv_kw": csv_kw})
     frames = frames_for(n, shape=shape)
-    rec = rec_cls(tmp_path, cfg(codec=codec), 100.0, shape)
+    rec = recorder(tmp_path, codec, shape=shape, cls=rec_cls)
     for f in frames:
         assert rec.submit(f)
     return rec, frames, rec.close()
@@ -314,7 +496,7 @@ def test_raw_short_writes_are_completed_so_records_stay_aligned(tmp_path, thread
     rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(chunk=7), csv_kw=dict(chunk=5))
     assert (st["written"], st["dropped"], st["error"]) == (6, 0, "")
     assert read_raw(rec.segments[0]).torn_bytes == 0
-    assert_recording_exact(rec, frames)
+    assert_recording_exact(tmp_path, frames)
     assert thread_errors == []
 
 
@@ -325,7 +507,7 @@ def test_a_write_that_takes_no_byte_fails_the_recording_and_cuts_the_record_back
     assert st["error"].startswith(f"writer failed at frame 2: {video}: a write took 0 of the 64 bytes left")
     assert (st["written"], st["dropped_frames"]) == (2, [[2, 5]])
     assert read_raw(video).torn_bytes == 0  # frame 2's prefix is cut off again
-    assert_recording_exact(rec, frames, expect_indices=[0, 1])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1])
     assert thread_errors == []
 
 
@@ -339,7 +521,7 @@ def test_enospc_in_the_middle_of_a_csv_row(tmp_path, codec, thread_errors):
     assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
     text = csv.read_text()
     assert text.endswith("\n") and text.count("\n") == 4
-    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2])
     assert thread_errors == []
 
 
@@ -352,95 +534,60 @@ def test_enospc_in_the_middle_of_a_raw_record_and_again_at_close(tmp_path, threa
     assert st["error"] == f"writer failed at frame 3: {video}: No space left on device; recording stopped"
     assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
     assert read_raw(video).torn_bytes == 0
-    assert_recording_exact(rec, frames, expect_indices=[0, 1, 2])
+    assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2])
     assert thread_errors == []
 
 
-class StoppingWriter:
-    """A cv2.VideoWriter whose output failed at frame ``fail_at`` as FFmpeg fails on a full disk: nothing
-    reaches the file after that, not even the trailer, and ``write`` reports nothing."""
+def test_enospc_in_an_ffv1_video_stops_the_recording_and_claims_no_frame_it_lacks(tmp_path, monkeypatch, thread_errors):
+    """The Matroska file's disk fills after about 40 frames of noise: PyAV raises, the recording stops,
+    and written, dropped and the CSV match what the video holds (whole frames, readable)."""
+    import capture.recorder.segment as segment
 
-    def __init__(self, writer, path, fail_at):
-        self.writer, self.path, self.fail_at, self.n, self.size_at_failure = writer, path, fail_at, 0, None
+    budget = {"bytes": 40 * 3000}
 
-    def write(self, img):
-        if self.n == self.fail_at:
-            self.size_at_failure = self.path.stat().st_size
-        if self.size_at_failure is None:
-            self.writer.write(img)
-        self.n += 1
+    class FillingFile:
+        def __init__(self, f):
+            self.f, self.name = f, f.name
 
-    def release(self):
-        self.writer.release()
-        if self.size_at_failure is not None:
-            os.truncate(self.path, self.size_at_failure)
+        def write(self, data):
+            n = len(memoryview(data).cast("B"))
+            if n > budget["bytes"]:
+                raise OSError(28, "No space left on device")
+            budget["bytes"] -= n
+            return self.f.write(data)
 
+        def seek(self, *a):
+            return self.f.seek(*a)
 
-@pytest.mark.parametrize("stall_frames", [30, 10**9])
-def test_an_ffv1_writer_that_stops_writing_is_a_failure_and_claims_no_frame_it_lacks(tmp_path, monkeypatch, thread_errors,
-                                                                                       stall_frames):
-    """FFmpeg's output fails at frame 40 of 100. With a stall limit of 30 frames (a healthy file of these
-    frames grows every 12) the recorder notices while writing and stops; with none, closing notices (the
-    file has no trailer). Either way written, dropped and the CSV match what the video holds."""
-    real = recorder_module._ffv1_writer
-    monkeypatch.setattr(recorder_module, "_ffv1_writer", lambda path, *a: StoppingWriter(real(path, *a), path, 40))
-    frames = frames_for(100, shape=(256, 256))  # noise: ~70 kB a frame
-    rec = Recorder(tmp_path, cfg(codec="ffv1", queue_frames=100), 100.0, (256, 256), stall_frames=stall_frames)
-    for f in frames:
-        assert rec.submit(f)
-    st = rec.close()
-    video = rec.segments[0]
-    n = sum(1 for _ in read_video(video))
-    assert 0 < n < 40 and mkv_frame_count(video) == n and not mkv_is_complete(video)
-    assert (st["written"], st["dropped"], st["dropped_frames"]) == (n, 100 - n, [[n, 99]])
-    assert f"{video} holds {n} of the " in st["error"] and "\n" not in st["error"]
-    assert_recording_exact(rec, frames, expect_indices=list(range(n)))
-    if stall_frames == 30:
-        m = re.match(rf"writer failed at frame (\d+): {video}: the file has not grown over the last 30 frames", st["error"])
-        assert m and 40 < int(m.group(1)) <= 70, st["error"]
-    else:
-        assert st["error"].startswith(f"writer failed: {video} holds {n} of the 100 frames handed to its writer")
-    assert thread_errors == []
+        def tell(self):
+            return self.f.tell()
 
+        def close(self):
+            self.f.close()
 
-def test_flat_frames_do_not_trip_the_ffv1_stall_limit(tmp_path):
-    """Flat 256x256 frames (~120 bytes each): FFmpeg first writes to the file after ~2 000 of them,
-    well past the 64 frames at which the stall limit is worked out and applied."""
-    flat = np.full((256, 256), 9, np.uint8)
-    rec = Recorder(tmp_path, cfg(codec="ffv1", queue_frames=3000), 100.0, (256, 256))
-    for i in range(3000):
-        assert rec.submit(CapturedFrame(flat, i, 10**12 + i * 10**7, 10**12 + i * 10**7 + 1, -1))
-    st = rec.close(timeout_s=120)
-    assert (st["written"], st["dropped"], st["error"]) == (3000, 0, "")
-    video = rec.segments[0]
-    assert mkv_is_complete(video) and mkv_frame_count(video) == 3000 and len(read_csv(video.with_suffix(".csv"))) == 3000
-
-
-@pytest.mark.parametrize("keep", [0.0, 0.001, 0.2, 0.5, 0.93, 1.0])
-def test_mkv_frame_count_is_what_a_reader_decodes_from_a_torn_file(tmp_path, keep):
-    frames = frames_for(12, shape=(128, 128))
-    rec = Recorder(tmp_path / "rec", cfg(codec="ffv1"), 100.0, (128, 128))
+    real_open = open
+    monkeypatch.setattr(segment, "open", lambda p, *a, **k: FillingFile(real_open(p, *a, **k)) if str(p).endswith(".mkv")
+                        else real_open(p, *a, **k), raising=False)
+    frames = frames_for(100, shape=(48, 64))  # noise: about 3 kB a frame
+    rec = recorder(tmp_path, "ffv1")
     for f in frames:
         rec.submit(f)
-    rec.close()
-    data = rec.segments[0].read_bytes()
-    torn = tmp_path / "torn.mkv"
-    torn.write_bytes(data[: int(len(data) * keep)])
-    n = mkv_frame_count(torn)
-    assert n == (sum(1 for _ in read_video(torn)) if keep > 0.01 else 0)
-    assert mkv_is_complete(torn) == (keep == 1.0)
-    assert n == 12 if keep == 1.0 else n < 12
+    st = rec.close()
+    video = rec.segments[0]
+    got = read_back(tmp_path)
+    n = len(got)
+    assert 0 < n < 40 and "No space left on device" in st["error"] and "\n" not in st["error"]
+    assert (st["written"], st["dropped"]) == (n, 100 - n)
+    assert len(read_csv(video.with_suffix(".csv"))) == n
+    assert_recording_exact(tmp_path, frames, expect_indices=list(range(n)))
+    assert thread_errors == []
 
 
-def test_mkv_checks_on_files_that_are_not_matroska(tmp_path):
-    p = tmp_path / "x.mkv"
-    p.write_bytes(b"not a video at all")
-    assert (mkv_frame_count(p), mkv_is_complete(p)) == (0, False)
-    assert (mkv_frame_count(tmp_path / "missing.mkv"), mkv_is_complete(tmp_path / "missing.mkv")) == (0, False)
+# ---------------------------------------------------------------------------------------------- checks
 
 
 def test_submit_checks_the_frame(tmp_path):
-    rec = Recorder(tmp_path, cfg(), 100.0, (48, 64))
+    rec = recorder(tmp_path)
     with pytest.raises(ValueError, match="frame 0: expected"):
         rec.submit(frames_for(1, shape=(10, 10))[0])
     rec.close()
@@ -453,13 +600,13 @@ def test_submit_checks_the_frame(tmp_path):
 def test_recorder_validates(tmp_path, kwargs, match):
     args = dict(fps=100.0, shape=(48, 64), dtype=np.uint8) | kwargs
     with pytest.raises(ValueError, match=match):
-        Recorder(tmp_path, cfg(), args["fps"], args["shape"], args["dtype"])
+        Recorder(tmp_path, cfg(), args["fps"], args["shape"], args["dtype"], plan=fixed())
 
 
 def test_estimates():
     rec_bytes = raw_record_dtype((512, 640), np.uint8).itemsize
     assert rec_bytes == 512 * 640 + 32
-    assert estimate_gb_per_hour(200.0, (512, 640), np.uint8, "raw") == pytest.approx((rec_bytes + 48) * 200 * 3600 / 1e9)
+    assert estimate_gb_per_hour(200.0, (512, 640), np.uint8, "raw") == pytest.approx((rec_bytes + 60) * 200 * 3600 / 1e9)
     flat = np.full((512, 640), 77, np.uint8)  # FFV1 compresses a flat frame to almost nothing
     assert estimate_gb_per_hour(200.0, (512, 640), np.uint8, "ffv1", sample=flat) < 0.1 * estimate_gb_per_hour(200.0, (512, 640), np.uint8, "raw")
 
@@ -467,7 +614,7 @@ def test_estimates():
 def test_read_raw_rejects_other_files(tmp_path):
     p = tmp_path / "x.raw"
     p.write_bytes(b"not a recording")
-    with pytest.raises(RecorderError, match="not a vfish raw"):
+    with pytest.raises(RecordingError, match="not a vfish raw"):
         read_raw(p)
     p.write_bytes(raw_header((4, 4), np.uint8, 30.0) + bytes(10))  # a torn first record
     r = read_raw(p)
@@ -486,12 +633,12 @@ WRITER = textwrap.dedent(
     codec, folder, handle_term = sys.argv[1], sys.argv[2], sys.argv[3] == "1"
     if handle_term:
         signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
-    rec = Recorder(folder, RecordConfig(codec=codec, min_free_mb=0), 100.0, (96, 128), np.uint8)
+    rec = Recorder(folder, RecordConfig(codec=codec, mode="full", min_free_mb=0), 100.0, (96, 128), np.uint8)
     try:
         i = 0
         while True:
             px = np.random.default_rng(i).integers(0, 256, (96, 128)).astype(np.uint8)
-            rec.submit(CapturedFrame(px, i, 10**12 + i, 10**12 + i + 5, i))
+            rec.submit(CapturedFrame(px, i, 10**12 + i * 10**7, 10**12 + i * 10**7 + 5, i))
             i += 1
             time.sleep(0.004)
     finally:
@@ -506,10 +653,10 @@ def start_writer(tmp_path, codec, handle_term):
     folder = tmp_path / "rec"
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     proc = subprocess.Popen([sys.executable, str(script), codec, str(folder), "1" if handle_term else "0"], env=env)
-    csv = folder / "video_0000.csv"
+    video = folder / f"video_0000.{SUFFIX[codec]}"
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait for frames on disk, not a fixed time
-        if csv.exists() and csv.read_text().count("\n") > 150:
+    while time.monotonic() < deadline:  # wait for frames in the video, not a fixed time
+        if video.exists() and video.stat().st_size > 150 * 96 * 128:
             return proc, folder
         assert proc.poll() is None, "writer exited early"
         time.sleep(0.05)
@@ -517,14 +664,13 @@ def start_writer(tmp_path, codec, handle_term):
     raise AssertionError("writer wrote nothing")
 
 
-def check_prefix_exact(folder, codec):
-    video = folder / f"video_0000.{'mkv' if codec == 'ffv1' else 'raw'}"
-    rows = read_csv(video.with_suffix(".csv"))
-    px = read_segment(video)
-    assert len(px) > 0 and len(px) <= len(rows)
-    for p, row in zip(px, rows):
-        assert np.array_equal(p, np.random.default_rng(int(row[0])).integers(0, 256, (96, 128)).astype(np.uint8))
-    return len(px), len(rows)
+def check_prefix_exact(folder):
+    got = read_back(folder)
+    rows = read_csv(folder / "video_0000.csv")
+    assert len(got) > 100 and len(got) <= len(rows)
+    for stamp, px, _ in got:
+        assert np.array_equal(px, np.random.default_rng(stamp[1]).integers(0, 256, (96, 128)).astype(np.uint8))
+    return len(got), len(rows)
 
 
 @pytest.mark.parametrize("codec", ["ffv1", "raw"])
@@ -532,41 +678,45 @@ def test_sigterm_leaves_complete_files(tmp_path, codec):
     proc, folder = start_writer(tmp_path, codec, handle_term=True)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(30) == 0
-    n_video, n_rows = check_prefix_exact(folder, codec)
+    n_video, n_rows = check_prefix_exact(folder)
     assert n_video == n_rows  # closed cleanly: every frame of the CSV is in the video
 
 
 @pytest.mark.parametrize("codec", ["ffv1", "raw"])
-def test_sigkill_leaves_readable_files(tmp_path, codec):
+def test_sigkill_leaves_a_recording_readable_to_its_last_complete_frame(tmp_path, codec):
     proc, folder = start_writer(tmp_path, codec, handle_term=False)
     proc.kill()
     proc.wait(30)
-    n_video, n_rows = check_prefix_exact(folder, codec)
+    n_video, n_rows = check_prefix_exact(folder)
     if codec == "raw":
         assert n_rows - n_video <= 1  # unbuffered raw: at most the frame being written is torn
+    else:  # at most the Matroska cluster in flight (200 ms of frames) and the queue
+        assert n_rows - n_video <= 0.2 * 100 + 50
 
 
 def test_close_with_a_deadline_finishes_the_file_and_counts_the_rest(tmp_path):
     """A writer far behind (a slow disk) asked to close in 0.6 s: it stops in time, the file it had is
     complete and readable, and every frame it did not write is counted by index."""
-    import time as _time
-
-    from capture.source import CapturedFrame as _CF
-    from rig.config import RecordConfig as _RC
 
     class SlowRecorder(Recorder):
-        def _write_frame(self, seg, frame):
-            _time.sleep(0.05)
-            super()._write_frame(seg, frame)
+        def _write_frame(self, seg, item):
+            time.sleep(0.05)
+            super()._write_frame(seg, item)
 
-    rec = SlowRecorder(tmp_path, _RC(codec="raw", queue_frames=500, min_free_mb=0), fps=100.0, shape=(32, 32))
+    rec = recorder(tmp_path, "raw", shape=(32, 32), queue=500, cls=SlowRecorder)
     for i in range(200):
-        assert rec.submit(_CF(np.full((32, 32), i % 256, np.uint8), i, i * 10_000_000, i * 10_000_000 + 1))
-    t0 = _time.monotonic()
+        assert rec.submit(CapturedFrame(np.full((32, 32), i % 256, np.uint8), i, i * 10_000_000, i * 10_000_000 + 1))
+    t0 = time.monotonic()
     st = rec.close(timeout_s=0.6)
-    assert _time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 1.0
     assert st["written"] + st["dropped"] == 200 and st["dropped"] > 0
     assert st["dropped_frames"][-1][1] == 199
     recording = read_raw(rec.segments[0])
     assert len(recording) == st["written"]
     np.testing.assert_array_equal(recording.pixels[3], np.full((32, 32), 3, np.uint8))
+
+
+def test_the_package_keeps_the_disk_check_where_the_node_tests_replace_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(recorder_module, "_disk_free_mb", lambda path: 50.0)
+    with pytest.raises(RecorderError, match="50 MB free"):
+        Recorder(tmp_path, cfg(min_free_mb=100), 100.0, (48, 64), plan=fixed())

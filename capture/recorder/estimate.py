@@ -1,0 +1,263 @@
+"""What a recording will cost, measured at its start: can this machine hold it, which codec, how much disk.
+
+:func:`plan` encodes a few copies of the first frame (and of a crop, in ``roi`` mode) with the settings
+the recorder will use, on this machine as loaded now, and, when FFV1 cannot hold the rate, writes raw
+frames to the recording's disk (with ``fsync``) for a fraction of a second. The order is that of
+ARCHITECTURE.md's Recordings: FFV1 if it keeps up, else raw if the disk keeps up, else a refusal naming
+the rates measured, unless ``[record] allow_drops = true`` (then the faster of the two, dropping what
+does not fit, counted). A codec named in ``[record] codec`` is measured the same way.
+
+The writer's queue holds what it drains in 0.5 s at the measured rate, so a stop waits at most that long.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from rig.errors import VfishError
+from rig.recording import raw_record_dtype
+
+log = logging.getLogger(__name__)
+
+MARGIN = 1.2  # a codec must measure this much faster than the camera to be chosen
+DRAIN_S = 0.5
+LOST_KEYFRAMES_PER_S = 1.0  # allowance in roi mode for whole frames stored when the crop is lost
+CSV_ROW_BYTES = 60
+
+
+class RecorderError(VfishError):
+    """The recorder cannot start (folder, disk space, codec, a rate it cannot hold)."""
+
+
+@dataclass
+class Plan:
+    """How a recording is written and what it is expected to cost.
+
+    Attributes
+    ----------
+    codec : str
+        ``ffv1`` or ``raw``.
+    mode : str
+        ``roi`` or ``full`` (raw is always ``full``).
+    crop : (h, w) or None
+        Crop size in ``roi`` mode.
+    sustained_fps : float
+        Frames a second the writer was measured to hold with this codec and mode.
+    queue_frames : int
+        The writer's queue: what it drains in 0.5 s.
+    gb_per_hour : float
+        Disk use of an hour, from the encoded sample.
+    allow_drops : bool
+        Keep going when the queue is full (drop, counted) instead of stopping the recording.
+    measured : dict
+        The figures behind the choice (ms per frame, MB/s, fps).
+    """
+
+    codec: str
+    mode: str
+    crop: tuple | None
+    sustained_fps: float
+    queue_frames: int
+    gb_per_hour: float
+    allow_drops: bool = False
+    measured: dict = field(default_factory=dict)
+
+    @classmethod
+    def fixed(cls, codec: str, mode: str, shape: tuple, crop_px: int = 320, queue_frames: int = 256,
+              allow_drops: bool = False) -> "Plan":
+        """A plan chosen without measuring (tests, tools that know what they want)."""
+        crop = crop_size(mode if codec == "ffv1" else "full", crop_px, shape)
+        return cls(codec, "roi" if crop else "full", crop, float("inf"), int(queue_frames), 0.0, allow_drops)
+
+
+def threads_for(config) -> int:
+    """Encoding threads: ``[record] threads``, 0 meaning one per core."""
+    return int(config.threads) if getattr(config, "threads", 0) else (os.cpu_count() or 1)
+
+
+def crop_size(mode: str, roi_px: int, shape: tuple):
+    """The crop (h, w) of ``roi`` mode, None when recording whole frames (``full``, or a frame no larger
+    than the crop)."""
+    if mode != "roi":
+        return None
+    h, w = int(shape[0]), int(shape[1])
+    crop = (min(int(roi_px), h), min(int(roi_px), w))
+    return None if crop == (h, w) else crop
+
+
+def _encoder(shape: tuple, dtype, threads: int):
+    import av
+
+    from capture.recorder.segment import ffv1_slices
+
+    cc = av.CodecContext.create("ffv1", "w")
+    cc.width, cc.height = int(shape[1]), int(shape[0])
+    cc.pix_fmt = "gray16le" if np.dtype(dtype) == np.uint16 else "gray"
+    cc.time_base = Fraction(1, 1000)
+    cc.thread_type = "SLICE"
+    cc.thread_count = max(1, int(threads))
+    cc.options = {"level": "3", "slices": str(ffv1_slices(threads)), "slicecrc": "1", "g": "1"}
+    return cc
+
+
+def measure_ffv1(image: np.ndarray, threads: int, budget_s: float = 0.15) -> tuple[float, float]:
+    """(ms per frame, bytes per frame) of FFV1 on ``image`` with ``threads`` slice threads: one frame to
+    warm up, then as many as fit in ``budget_s`` (at least 2, at most 30)."""
+    import av
+
+    image = np.ascontiguousarray(image)
+    fmt = "gray16le" if image.dtype == np.uint16 else "gray"
+    cc = _encoder(image.shape, image.dtype, threads)
+    sizes, times = [], []
+    t_end = None
+    for i in range(31):
+        frame = av.VideoFrame.from_ndarray(image, format=fmt)
+        frame.pts = i
+        t0 = time.perf_counter()
+        packets = cc.encode(frame)
+        dt = time.perf_counter() - t0
+        if i == 0:
+            t_end = time.perf_counter() + budget_s
+            continue
+        times.append(dt)
+        sizes.append(sum(p.size for p in packets))
+        if len(times) >= 2 and time.perf_counter() > t_end:
+            break
+    cc.encode(None)
+    return 1e3 * float(np.median(times)), float(np.mean(sizes))
+
+
+def measure_find(finder, image: np.ndarray, n: int = 20) -> float:
+    """ms per frame of the roi crop finder on ``image``."""
+    finder.find(image)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        finder.find(image)
+    ms = 1e3 * (time.perf_counter() - t0) / n
+    finder.reset()
+    return ms
+
+
+def measure_disk(directory, nbytes: int, chunk: int) -> float:
+    """MB/s of writing ``nbytes`` in ``chunk``-byte writes to a temporary file in ``directory``, fsync
+    included (the file is removed)."""
+    path = os.path.join(directory, f".vfish-disk-test-{os.getpid()}")
+    block = np.random.default_rng(0).integers(0, 256, max(1, chunk), np.uint8).tobytes()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        t0 = time.perf_counter()
+        done = 0
+        while done < nbytes:
+            done += os.write(fd, block)
+        os.fsync(fd)
+        dt = time.perf_counter() - t0
+    finally:
+        os.close(fd)
+        os.unlink(path)
+    return done / 1e6 / max(dt, 1e-9)
+
+
+def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, directory) -> Plan:
+    """Measure and choose how to record (see the module docstring).
+
+    Parameters
+    ----------
+    config : rig.config.RecordConfig
+    fps : float
+        The camera's rate.
+    shape : (h, w)
+    dtype : uint8 or uint16
+    sample : ndarray or None
+        A frame of the scene (the first one); without it a noise frame stands in (an upper bound on cost).
+    directory : path
+        Where the recording goes (the disk measured for raw).
+
+    Raises
+    ------
+    RecorderError
+        Neither codec holds ``fps`` and drops are not allowed: one line naming the rates measured.
+    """
+    from capture.recorder.roi import CropFinder
+
+    h, w = int(shape[0]), int(shape[1])
+    if sample is None:
+        hi = 256 if np.dtype(dtype) == np.uint8 else 4096
+        sample = np.random.default_rng(0).integers(0, hi, (h, w)).astype(dtype)
+    threads = threads_for(config)
+    crop = crop_size(config.mode, config.roi_px, shape)
+    mode = "roi" if crop else "full"
+    measured = {"threads": threads}
+    ffv1_fps = raw_fps = 0.0
+    ffv1_gb = 0.0
+    if config.codec in ("auto", "ffv1"):
+        key_ms, key_bytes = measure_ffv1(sample, threads)
+        measured.update(encode_ms_whole=round(key_ms, 3), bytes_whole=round(key_bytes))
+        if crop:
+            y, x = (h - crop[0]) // 2, (w - crop[1]) // 2
+            crop_ms, crop_bytes = measure_ffv1(sample[y:y + crop[0], x:x + crop[1]], threads)
+            find_ms = measure_find(CropFinder(shape, crop, fps), sample)
+            keys = min(fps, 1.0 / config.keyframe_s + LOST_KEYFRAMES_PER_S)
+            per_s = (fps - keys) * (crop_ms + find_ms) + keys * (key_ms + find_ms)  # ms of work a second
+            ffv1_fps = fps * 1e3 / per_s if per_s > 0 else float("inf")
+            ffv1_gb = ((fps - keys) * crop_bytes + keys * key_bytes + fps * CSV_ROW_BYTES) * 3600 / 1e9
+            measured.update(encode_ms_crop=round(crop_ms, 3), bytes_crop=round(crop_bytes), find_ms=round(find_ms, 3))
+        else:
+            ffv1_fps = 1e3 / key_ms if key_ms > 0 else float("inf")
+            ffv1_gb = (key_bytes + CSV_ROW_BYTES) * fps * 3600 / 1e9
+        measured["ffv1_fps"] = round(ffv1_fps, 1)
+    record = raw_record_dtype(shape, dtype).itemsize
+    raw_gb = (record + CSV_ROW_BYTES) * fps * 3600 / 1e9
+    ffv1_ok = config.codec in ("auto", "ffv1") and ffv1_fps >= MARGIN * fps
+    need_disk = config.codec == "raw" or (config.codec == "auto" and not ffv1_ok)
+    if need_disk:
+        nbytes = int(min(64e6, max(8e6, record * fps * 0.25)))
+        disk = measure_disk(directory, nbytes, record)
+        raw_fps = disk * 1e6 / record
+        measured.update(disk_mb_s=round(disk, 1), raw_fps=round(raw_fps, 1))
+    raw_ok = need_disk and raw_fps >= MARGIN * fps
+    if ffv1_ok:
+        chosen = ("ffv1", mode, crop, ffv1_fps, ffv1_gb)
+    elif raw_ok:
+        chosen = ("raw", "full", None, raw_fps, raw_gb)
+    elif config.allow_drops:
+        chosen = ("ffv1", mode, crop, ffv1_fps, ffv1_gb) if ffv1_fps >= raw_fps else ("raw", "full", None, raw_fps, raw_gb)
+        log.warning("recording %dx%d at %g fps: the writer holds about %.0f fps here; [record] allow_drops = true, "
+                    "so frames it cannot write are dropped (counted)", w, h, fps, chosen[3])
+    else:
+        said = []
+        if config.codec in ("auto", "ffv1"):
+            said.append(f"FFV1 ({mode}) holds {ffv1_fps:.0f} fps")
+        if need_disk:
+            said.append(f"the disk takes raw frames at {raw_fps:.0f} fps ({measured['disk_mb_s']:.0f} MB/s)")
+        raise RecorderError(
+            f"recording {w}x{h} at {fps:g} fps cannot keep up on this machine: {', '.join(said)} (needs {MARGIN:g}x "
+            f"the camera's rate); lower [capture] fps or the frame size, use [record] mode = \"roi\" or codec = "
+            f"\"auto\", or set [record] allow_drops = true to record what it can")
+    codec, mode, crop, sustained, gb = chosen
+    queue = max(2, int(DRAIN_S * min(sustained, 1e5)))
+    if config.queue_frames:
+        queue = min(queue, int(config.queue_frames))
+    measured["chosen"] = f"{codec} {mode}"
+    return Plan(codec, mode, crop, float(sustained), queue, float(gb), bool(config.allow_drops), measured)
+
+
+def estimate_gb_per_hour(fps: float, shape: tuple, dtype, codec: str, sample: np.ndarray | None = None,
+                         threads: int = 1) -> float:
+    """Disk use of an hour of whole frames, in GB (1e9 bytes): raw exactly, FFV1 from one sample frame
+    encoded (without a sample: the uncompressed size, an upper bound)."""
+    if fps <= 0:
+        raise ValueError(f"fps: expected > 0, got {fps!r}")
+    if codec not in ("ffv1", "raw"):
+        raise ValueError(f"codec: expected ffv1 or raw, got {codec!r}")
+    record = raw_record_dtype(shape, dtype).itemsize
+    if codec == "ffv1" and sample is not None:
+        per_frame = measure_ffv1(sample, threads, budget_s=0.0)[1]
+    else:
+        per_frame = record
+    return (per_frame + CSV_ROW_BYTES) * fps * 3600 / 1e9
