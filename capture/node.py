@@ -54,9 +54,7 @@ class CaptureNode:
 
     def __init__(self, config, stop=None, install_signals=True, source=None, max_frames: int = 0):
         self.config = config
-        # the frame queue holds the burst the tracker catches up on when its process was held up
-        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals,
-                                   burst=config.rig.catch_up_frames)
+        self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.source = source or make_source(config)
         self.max_frames = int(max_frames)
         self.recorder = None

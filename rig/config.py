@@ -96,6 +96,10 @@ class FishConfig:
 class RigConfig:
     """[rig]: where the nodes meet. Endpoints left empty become ipc sockets in the runtime directory."""
 
+    #: keys that went, and what a config that still has one is told
+    REMOVED = {"catch_up_frames": "removed: the tracker always takes the newest frame (frames it skips are "
+                                  "counted; vfish track on the recording gives every frame)"}
+
     runtime_dir: str = field(
         default="", metadata=_meta("folder for the ipc sockets, one rig at a time: a second rig with the same folder is refused "
                                    "(empty: $RUNTIME_DIRECTORY, $XDG_RUNTIME_DIR/vfish or /tmp/vfish-UID)")
@@ -123,16 +127,6 @@ class RigConfig:
         default=False, metadata=_meta("allow endpoints on non-loopback interfaces (a warning is logged)")
     )
     hwm: int = field(default=4, metadata=_meta("send/receive high-water mark of data sockets (messages)", min=1, max=10000))
-    catch_up_frames: int = field(
-        default=16,
-        metadata=_meta(
-            "frames the capture -> tracker sockets hold on each side (at least hwm), and the most of a burst the "
-            "tracker tracks in order after a hold-up, oldest first; older frames are skipped and counted "
-            "(1: newest only). 16 rides out a hold-up of the tracker of about 100 ms at 200 fps",
-            min=1,
-            max=64,
-        ),
-    )
     ready_timeout_s: float = field(
         default=20.0, metadata=_meta("how long a publisher waits for its subscribers before starting", min=0.0, max=600.0)
     )
@@ -276,6 +270,9 @@ def build_section(name: str, table: dict, source: str = "<config>", cls=None):
     for key, value in table.items():
         where = f"{source}: [{name}] {key}"
         if key not in fields:
+            removed = getattr(cls, "REMOVED", {})
+            if key in removed:
+                raise ConfigError(f"{where}: {removed[key]}")
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{where}: unknown key (known keys: {known})")
         meta = fields[key].metadata
