@@ -1,7 +1,8 @@
-"""``vfish bench track [-o report.json] [--frames N] [--config F]``: time per frame of the tracker, step by step.
+"""``vfish bench track [-o report.json] [--clip CLIP] [--frames N] [--config F]``: time per frame of the tracker.
 
-Frames of one fish at 1280x1024 are rendered beforehand (the sim camera at its default difficulty; a
-hand-built moving fish where the sim is not installed), so decoding and rendering are excluded. The
+The frames come from a video, decoded beforehand so decoding is excluded: ``--clip``, or a clip of one
+fish at 1280x1024 that ``vfish synth`` writes for the run (the sim's default preset; the synth runs
+as a separate command, since the tracker never imports the sim and so cannot see the truth). The
 tracker runs single-threaded (``cv2.setNumThreads(1)``) on every frame and does all it does in the node:
 background upkeep, region of interest, full-frame fallbacks. On the same frames, interleaved so both
 see the same machine load, runs the floor pipeline: ``cv2.absdiff`` against a fixed background,
@@ -34,9 +35,11 @@ import argparse
 import dataclasses
 import multiprocessing as mp
 import os
+import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -44,49 +47,38 @@ import numpy as np
 from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
 from rig.config import FishConfig, load_config
+from rig.errors import CommandError
 from rig.nodes import check_nodes
+from tracker import video
 from tracker.config import TrackerConfig
-from tracker.pipeline import STEPS, Tracker
+from tracker.pipeline import STEPS, Tracker, to_uint8
 
 
-def synthetic_frames(n, width, height, seed=1, fish_length_px=200.0):
-    """``n`` grey frames (uint8, (height, width)) of one swimming fish, and where they came from.
+def synth_clip(path, n, width, height, seed=1, fish_length_px=200.0):
+    """Write a clip of ``n`` frames with ``vfish synth`` (the sim's default preset), as a separate command:
+    the tracker does not import the sim, so it cannot see the truth."""
+    truth = Path(path).with_suffix(".truth.csv")
+    cmd = [sys.executable, "-m", "rig.cli", "synth", "-o", str(path), "--truth", str(truth), "--size", f"{width}x{height}",
+           "--fps", "200", "--seconds", f"{n / 200.0:.6f}", "--seed", str(int(seed)), "--length", f"{float(fish_length_px):g}",
+           "--no-progress"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise CommandError(f"vfish synth failed: {(done.stderr or done.stdout).strip().splitlines()[-1:]}")
+    return path
 
-    Uses the sim camera (default difficulty, 200 fps) when available; otherwise a dark tapered fish
-    drawn by hand that swims in a circle over a noisy bright background.
 
-    Returns
-    -------
-    frames : list of ndarray (height, width) uint8
-    source : str
-    """
-    try:
-        from sim.camera import SimCamera
-        from sim.config import SimConfig
-    except ImportError:
-        SimCamera = None
-    if SimCamera is not None:
-        cam = SimCamera(width, height, 200.0, seed, FishConfig(), SimConfig(fish_length_px=float(fish_length_px)))
-        return [cam.render(i).copy() for i in range(n)], "sim"
-    rng = np.random.default_rng(seed)
-    bg = np.full((height, width), 190, np.uint8)
-    noise = rng.normal(0.0, 4.0, (height + 64, width + 64)).astype(np.int16)
+def clip_frames(path, n=None):
+    """The first ``n`` frames (all without ``n``) of a video, decoded beforehand, grey uint8 or uint16."""
     frames = []
-    for i in range(n):
-        f = bg.copy()
-        a = 2 * np.pi * i / 400.0
-        cx, cy = width / 2 + 0.3 * width * np.cos(a), height / 2 + 0.3 * height * np.sin(a)
-        heading = a + np.pi / 2
-        s = np.linspace(0.0, 1.0, 60)
-        lat = 0.08 * fish_length_px * np.sin(2 * np.pi * (s - i / 50.0)) * s
-        x = cx - np.cos(heading) * (s - 0.5) * fish_length_px - np.sin(heading) * lat
-        y = cy - np.sin(heading) * (s - 0.5) * fish_length_px + np.cos(heading) * lat
-        for xi, yi, si in zip(x, y, s):
-            cv2.circle(f, (int(xi * 16), int(yi * 16)), int((0.07 * fish_length_px * (1 - si) + 2) * 16), 70, -1, cv2.LINE_AA, 4)
-        o = i % 64
-        f = np.clip(f.astype(np.int16) + noise[o : o + height, o : o + width], 0, 255).astype(np.uint8)
-        frames.append(f)
-    return frames, "hand-built"
+    with video.FrameReader(path) as reader:
+        for item in reader:
+            if n is not None and len(frames) >= n:
+                break
+            if item.pixels is not None:
+                frames.append(item.pixels)
+    if not frames:
+        raise CommandError(f"{path}: no frame could be read")
+    return frames
 
 
 def floor_pipeline(background, frame, threshold):
@@ -265,12 +257,16 @@ def _changed_settings(tracker_config):
 
 def main(argv=None) -> int:
     """``vfish bench track``: print the table and optionally write the JSON report."""
-    parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.")
+    parser = argparse.ArgumentParser(prog="vfish bench track", description="Time per frame of the tracker and of the floor pipeline.",
+                                     epilog="example: vfish bench track --frames 600 -o /tmp/track.json   "
+                                            "(or --clip clip.mkv, a clip from vfish synth --preset adult)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
-    parser.add_argument("--frames", type=positive(int), default=600, help="frames to time (rendered beforehand; default 600)")
-    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="frame size WxH (default 1280x1024)")
-    parser.add_argument("--length", type=positive(float), default=200.0, help="fish length in the image (px, default 200)")
-    parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic frames (default 1)")
+    parser.add_argument("--clip", help="time the tracker on this video's frames (e.g. one written by vfish synth); "
+                                       "default: vfish synth writes one with --frames, --size, --length, --seed")
+    parser.add_argument("--frames", type=positive(int), default=600, help="frames to time (decoded beforehand; default 600)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 1024), help="frame size WxH of the synthetic clip (default 1280x1024)")
+    parser.add_argument("--length", type=positive(float), default=200.0, help="fish length in the synthetic clip (px, default 200)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the synthetic clip (default 1)")
     parser.add_argument("--rounds", type=positive(int), default=3,
                         help="passes over the frames, each interleaved then in warm blocks; the figures pool them and "
                              "the counts give each round's ratio, a measure of the machine's noise (default 3)")
@@ -282,15 +278,22 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     config = load_config(args.config)
     check_nodes(config, ["tracker"], source=args.config)  # MOG2: the node refuses it, so the bench does
-    width, height = args.size
     cv2.setNumThreads(1)
-    print(f"rendering {args.frames} frames at {width}x{height} ...", file=sys.stderr)
-    frames, source = synthetic_frames(args.frames, width, height, args.seed, args.length)
+    if args.clip:
+        frames, source = clip_frames(args.clip, args.frames), str(args.clip)
+    else:
+        width, height = args.size
+        print(f"vfish synth: {args.frames} frames at {width}x{height} ...", file=sys.stderr)
+        with tempfile.TemporaryDirectory(prefix="vfish-bench-track-") as tmp:
+            frames = clip_frames(synth_clip(Path(tmp) / "clip.mkv", args.frames, width, height, args.seed, args.length))
+        source = "vfish synth (default preset)"
+    frames = [to_uint8(f) for f in frames]
+    height, width = frames[0].shape
     result = run(frames, config.tracker, config.fish, rounds=args.rounds, wire_fps=args.wire_fps)
     n = len(frames) * args.rounds
     report = BenchReport("track", {"width": width, "height": height, "frames": len(frames), "rounds": args.rounds,
                                    "fish_length_px": args.length, "source": source, "seed": args.seed, "threads": 1,
-                                   "decode": "excluded (frames rendered beforehand)", "wire_fps": args.wire_fps,
+                                   "decode": "excluded (frames decoded beforehand)", "wire_fps": args.wire_fps,
                                    "config": args.config, "n_bones": config.fish.n_bones,
                                    "tracker_settings": _changed_settings(config.tracker)})
     report.add_figure("tracker", result["tracker"])

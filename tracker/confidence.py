@@ -62,6 +62,55 @@ def combine(factors, low=0.5):
     return score, (why() if callable(why) else why)
 
 
+def jump_factor(distance, length):
+    """exp(-(d / (0.25 L))^2) for the distance d (px) between the head and its predicted place: a head that
+    lands on debris touching the fish jumps by tens of pixels. 1 without a length."""
+    if length is None or length <= 0:
+        return 1.0
+    return math.exp(-((float(distance) / (0.25 * float(length))) ** 2))
+
+
+def pose_confidence(area, area_median, length, length_median, length_tolerance, sides_matched, vertices_refined,
+                    touches_edge, overturned, head_jump, low=0.5):
+    """The tracker's confidence in one pose and, when it is below ``low``, the reason (:func:`combine`).
+
+    Parameters
+    ----------
+    area, length : float
+        The blob's area (px^2) and the midline's length (px).
+    area_median, length_median : float or None
+        Their running medians (None: nothing to compare yet).
+    length_tolerance : float
+        Log-ratio scale of the length check.
+    sides_matched : float
+        The smaller share of either side's points kept by fin filtering (0-1).
+    vertices_refined : tuple of 2 bool
+        Whether each vertex refined.
+    touches_edge : bool
+        The blob reaches the frame edge.
+    overturned : bool
+        The head/tail decision overturned the orientation continuity carried.
+    head_jump : float
+        :func:`jump_factor` of the head against its predicted place.
+    low : float
+
+    Returns
+    -------
+    (float, str)
+    """
+    factors = [
+        (ratio_factor(area, area_median, 0.35), lambda: f"area {area:.0f} px^2 far from its running median"),
+        (ratio_factor(length, length_median, length_tolerance), lambda: f"length {length:.0f} px far from its running median"),
+        (min(1.0, sides_matched / 0.2), "sides barely match"),
+        (1.0 if vertices_refined[0] else 0.6, "a vertex did not refine"),
+        (1.0 if vertices_refined[1] else 0.6, "a vertex did not refine"),
+        (0.4 if touches_edge else 1.0, "blob touches the frame edge"),
+        (0.7 if overturned else 1.0, "head/tail overturned by the evidence"),
+        (head_jump, "the head jumped away from its predicted place"),
+    ]
+    return combine(factors, low)
+
+
 class RunningMedian:
     """Median of the last ``size`` accepted values (area, length) for the confidence checks.
 

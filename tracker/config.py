@@ -15,6 +15,12 @@ from rig.config import meta as _meta
 class TrackerConfig:
     """[tracker]: settings of the tracker."""
 
+    #: keys that went, and what a config that still has one is told
+    REMOVED = {
+        "snout_tip": "removed: the head vertex is always the contour's extreme point along the head's axis (the snout tip)",
+        "axis_vertices": "removed: the ends of the midline are the contour vertices (then the sub-pixel edge: subpixel_vertices)",
+    }
+
     # fish area
     polarity: str = field(
         default="dark", metadata=_meta("the fish is darker (dark) or brighter (bright) than the tank", choices=["dark", "bright"])
@@ -74,14 +80,8 @@ class TrackerConfig:
     centre_broad_ends: bool = field(
         default=True, metadata=_meta("put a vertex half-way between the two corners of a broad end (caudal-fin edge, blunt snout)")
     )
-    snout_tip: bool = field(
-        default=True, metadata=_meta("put the head vertex on the contour's extreme point along the head's axis (the snout tip)")
-    )
     cap_exclusion: float = field(
         default=0.5, metadata=_meta("share of each refined vertex cap whose pairs are left out of the middle curve", min=0.0, max=1.0)
-    )
-    axis_vertices: bool = field(
-        default=False, metadata=_meta("put each vertex where the middle curve's axis leaves the contour (else the contour vertex)")
     )
     subpixel_vertices: bool = field(
         default=True, metadata=_meta("move each vertex to the half-contrast edge along the axis (sub-pixel)")

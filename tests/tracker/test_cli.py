@@ -198,11 +198,22 @@ def test_table_from_poses_round_trips_through_evaluate():
     assert r["detection_rate"] == 0.5 and r["midline_px"]["max"] == pytest.approx(0.0)
 
 
-def test_bench_track_writes_the_report_shape(tmp_path, monkeypatch):
+def _write_clip(path, frames):
+    import cv2
+
+    h, w = frames[0].shape
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (w, h), False)
+    for f in frames:
+        out.write(f)
+    out.release()
+    return path
+
+
+def test_bench_track_writes_the_report_shape(tmp_path):
     frames, _ = fish_frames(12)
-    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    clip = _write_clip(tmp_path / "clip.mkv", frames)
     out = tmp_path / "bench.json"
-    assert bench.main(["--frames", "12", "--size", "160x120", "--rounds", "2", "-o", str(out)]) == 0
+    assert bench.main(["--clip", str(clip), "--frames", "12", "--rounds", "2", "-o", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["bench"] == "track"
     assert {"tracker", "floor", "segment", "bones"} <= set(r["figures"])
@@ -220,6 +231,15 @@ def test_bench_track_writes_the_report_shape(tmp_path, monkeypatch):
     assert r["counts"]["wire_frames_received"] + r["counts"]["wire_frames_skipped"] == 12
     assert r["counts"]["wire_frames_received"] >= 10
     assert r["ratios"]["tracker_wire/floor_wire"] > 0
+    assert r["params"]["source"] == str(clip)
+
+
+def test_bench_track_takes_its_frames_from_vfish_synth_without_a_clip(tmp_path):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--frames", "6", "--size", "160x128", "--length", "40", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["params"]["source"].startswith("vfish synth") and r["params"]["width"] == 160 and r["params"]["height"] == 128
+    assert r["counts"]["frames"] == 6
 
 
 def test_bench_wire_pass_times_both_pipelines_on_received_frames():
@@ -240,18 +260,18 @@ def test_bench_wire_pass_times_both_pipelines_on_received_frames():
         bench.run_wire(frames, tracker, tracker.background.model, fps=0)
 
 
-def test_bench_track_can_leave_the_wire_pass_out(tmp_path, monkeypatch):
+def test_bench_track_can_leave_the_wire_pass_out(tmp_path):
     frames, _ = fish_frames(6)
-    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    clip = _write_clip(tmp_path / "clip.mkv", frames)
     out = tmp_path / "bench.json"
-    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
+    assert bench.main(["--clip", str(clip), "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
     r = json.loads(out.read_text())
     assert "wire_frames_sent" not in r["counts"] and "tracker_wire/floor_wire" not in r["ratios"]
 
 
 def test_bench_track_runs_the_tracker_with_the_config_file(tmp_path, monkeypatch):
     frames, _ = fish_frames(6)
-    monkeypatch.setattr(bench, "synthetic_frames", lambda n, w, h, seed, length: (frames[:n], "hand-built"))
+    clip = str(_write_clip(tmp_path / "clip.mkv", frames))
     seen = {}
     real_run = bench.run
 
@@ -263,14 +283,14 @@ def test_bench_track_runs_the_tracker_with_the_config_file(tmp_path, monkeypatch
     cfg = tmp_path / "rig.toml"
     cfg.write_text("[tracker]\ncontour_points = 100\ncentre_broad_ends = false\n\n[fish]\nn_bones = 5\n")
     out = tmp_path / "bench.json"
-    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "--config", str(cfg), "-o", str(out)]) == 0
+    assert bench.main(["--clip", clip, "--rounds", "1", "--wire-fps", "0", "--config", str(cfg), "-o", str(out)]) == 0
     assert seen["config"].contour_points == 100 and seen["config"].centre_broad_ends is False and seen["fish"].n_bones == 5
     r = json.loads(out.read_text())
     assert r["params"]["config"] == str(cfg) and r["params"]["n_bones"] == 5
     assert r["params"]["tracker_settings"] == {"contour_points": 100, "centre_broad_ends": False}
     assert r["counts"]["found"] > 0
     # without a file: every default, nothing listed
-    assert bench.main(["--frames", "6", "--size", "160x120", "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
+    assert bench.main(["--clip", clip, "--rounds", "1", "--wire-fps", "0", "-o", str(out)]) == 0
     r = json.loads(out.read_text())
     assert r["params"]["config"] is None and r["params"]["tracker_settings"] == {} and r["params"]["n_bones"] == 8
 
@@ -281,28 +301,12 @@ def test_bench_track_runs_the_tracker_with_the_config_file(tmp_path, monkeypatch
     ("[tracker]\ncontour_points = 5\n", "contour_points"),
 ])
 def test_bench_track_refuses_a_config_the_tracker_node_cannot_run(tmp_path, monkeypatch, text, message):
-    monkeypatch.setattr(bench, "synthetic_frames", lambda *a: pytest.fail("frames rendered for a config that was refused"))
+    monkeypatch.setattr(bench, "synth_clip", lambda *a: pytest.fail("a clip written for a config that was refused"))
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
     with pytest.raises(ConfigError, match=message) as err:
         bench.main(["--config", str(cfg)])
     assert "bad.toml" in str(err.value)
-
-
-def test_bench_hand_built_frames_without_sim(monkeypatch):
-    import builtins
-
-    real_import = builtins.__import__
-
-    def no_sim(name, *args, **kwargs):
-        if name == "sim" or name.startswith("sim."):
-            raise ImportError("no sim here")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_sim)
-    frames, source = bench.synthetic_frames(3, 160, 120)
-    assert source == "hand-built" and len(frames) == 3 and frames[0].shape == (120, 160)
-    assert frames[0].min() < 120  # a dark fish is in it
 
 
 def test_track_reads_the_config_file(tmp_path):

@@ -11,7 +11,7 @@ from rig import body
 from rig.config import FishConfig
 from tests.tracker import shapes
 from tracker.config import TrackerConfig
-from tracker.pipeline import STEPS, Tracker, decimate, to_uint8
+from tracker.pipeline import STEPS, Tracker, to_uint8
 
 
 def make_tracker(frame_shape=(240, 320), **kw):
@@ -211,16 +211,31 @@ def test_number_of_bones_follows_fish_config(n_bones):
     assert tr.track(img).bones.shape == (n_bones,)
 
 
-def test_to_uint8_and_decimate():
+def test_to_uint8():
     np.testing.assert_array_equal(to_uint8(np.array([[0, 256, 65535]], np.uint16)), [[0, 1, 255]])
     np.testing.assert_array_equal(to_uint8(np.array([[0, 256, 4095]], np.uint16), bits=12), [[0, 16, 255]])
     with pytest.raises(ValueError, match="bits"):
         to_uint8(np.zeros((2, 2), np.uint16), bits=8)
-    pts = np.arange(14, dtype=float).reshape(7, 2)
-    np.testing.assert_array_equal(decimate(pts, 2), pts[[0, 2, 4, 6]])
-    np.testing.assert_array_equal(decimate(pts, 4), pts[[0, 4, 6]])
-    with pytest.raises(ValueError, match="step"):
-        decimate(pts, 0)
+
+
+def test_a_12_bit_camera_is_scaled_by_its_declared_bits_not_by_its_first_frame():
+    # the first frame is dim (peaks at 300 of 4095); the light comes up later: nothing saturates
+    dim = (shapes.blank(level=19)).astype(np.uint16) * 16 - 4  # about 300
+    bright = shapes.blank().astype(np.uint16) * 16  # 3200 of 4095
+    tr = Tracker(TrackerConfig(), FishConfig(), bits=12)
+    tr.track(dim)
+    assert tr.background.model.max() == 19  # 300 / 16, rounded: the first frame fixes no scale
+    img = shapes.blank()
+    shapes.tapered_fish(img, (70, 120), 0.2, 170, head_radius=12)
+    tr.learn_background([bright])
+    p12 = tr.track(img.astype(np.uint16) * 16)
+    p8 = make_tracker().track(img)
+    assert p12.found
+    np.testing.assert_allclose(p12.midline, p8.midline, atol=0.6)
+    # the frame message's bits win over the tracker's
+    tr16 = Tracker(TrackerConfig(), FishConfig())
+    tr16.learn_background([bright], bits=12)
+    assert tr16.track(img.astype(np.uint16) * 16, bits=12).found
 
 
 def test_mog2_option_tracks_a_moving_fish():
@@ -294,3 +309,13 @@ def test_mog2_option_keeps_a_resting_fish():
         pose = tr.track(img)
         assert pose.found, f"lost the resting fish at frame {i}: {pose.reason}"
     assert pose.head[0] == pytest.approx(90 - 12, abs=1.5)
+
+
+@pytest.mark.parametrize("key, replacement", [("snout_tip", "snout tip"), ("axis_vertices", "subpixel_vertices")])
+def test_removed_tracker_keys_are_errors_naming_their_replacement(tmp_path, key, replacement):
+    from rig.config import ConfigError, load_config
+
+    cfg = tmp_path / "rig.toml"
+    cfg.write_text(f"[tracker]\n{key} = true\n")
+    with pytest.raises(ConfigError, match=f"rig.toml: \\[tracker\\] {key}: removed: .*{replacement}"):
+        load_config(str(cfg))

@@ -10,7 +10,10 @@ from tracker import background as bgm
 from tracker import bones as bonesm
 from tracker import confidence as conf
 from tracker import headtail as ht
+from tracker import ends
+from tracker import fins as fn
 from tracker import midcurve as mc
+from tracker import refine as rf
 from tracker import segment as seg
 from tracker import vertices as vx
 
@@ -250,7 +253,9 @@ def test_tip_sharpness_is_highest_at_the_ends_of_an_ellipse():
     c = ellipse_contour(40, 8, 200)
     s = vx.tip_sharpness(c, 10)
     assert {int(np.argmax(s[:100])), int(np.argmax(s[100:])) + 100} == {0, 100}
-    np.testing.assert_allclose(vx.tip_sharpness(c, 10, at=[0, 100]), s[[0, 100]])
+    # point 0 of the ellipse (40 cos t, 8 sin t), t = 2 pi i / 200: the cosine between its chords to points -10 and +10
+    a, b = c[-10] - c[0], c[10] - c[0]
+    assert s[0] == pytest.approx(a @ b / np.hypot(*a) / np.hypot(*b), abs=1e-12)
     with pytest.raises(ValueError, match="k must be"):
         vx.tip_sharpness(c, 100)
 
@@ -295,13 +300,13 @@ def test_refine_vertex_centres_an_off_centre_estimate_in_the_cap():
     c = np.concatenate([cap_r, bottom, cap_l, top])
     apex = 15  # (55, 5)
     for start in (apex - 5, apex + 4):
-        r = vx.refine_vertex(c, start, span=40)
+        r = rf.refine_vertex(c, start, span=40)
         assert r.ok and abs(r.index - apex) <= 1
 
 
 def test_refine_vertex_says_why_when_the_sides_never_go_parallel():
     circle = ellipse_contour(20, 20, 100)
-    r = vx.refine_vertex(circle, 0, span=10)
+    r = rf.refine_vertex(circle, 0, span=10)
     assert not r and "did not refine" in r.reason and r.index == 0
 
 
@@ -315,16 +320,16 @@ def test_centre_between_corners_moves_to_the_middle_of_a_broad_end():
 
 def test_extreme_point_averages_the_flat_top():
     c = rect_contour(0, 0, 10, 4)
-    np.testing.assert_allclose(vx.extreme_point(c, 2, (0.0, -1.0), 20), (5.0, 0.0))
+    np.testing.assert_allclose(ends.extreme_point(c, 2, (0.0, -1.0), 20), (5.0, 0.0))
 
 
 def test_split_sides_runs_both_sides_from_h_to_t():
     c = np.arange(20, dtype=float).reshape(10, 2)
-    a, b = vx.split_sides(c, 2, 6)
+    a, b = rf.split_sides(c, 2, 6)
     np.testing.assert_array_equal(a[:, 0], [4, 6, 8, 10, 12])
     np.testing.assert_array_equal(b[:, 0], [4, 2, 0, 18, 16, 14, 12])
     with pytest.raises(ValueError, match="different"):
-        vx.split_sides(c, 3, 13)
+        rf.split_sides(c, 3, 13)
 
 
 # ---------------------------------------------------------------------------------- middle curve
@@ -335,7 +340,7 @@ def test_fin_filter_drops_a_bump_on_one_side():
     a = np.stack([x, np.zeros_like(x)], axis=-1)
     b = np.stack([x, np.full_like(x, 10.0)], axis=-1)
     b[18:23, 1] = [14, 18, 20, 18, 14]  # a fin sticking out of side B
-    f = mc.fin_filter(a, b)
+    f = fn.filter_fins(a, b)
     assert not set(range(19, 22)) & set(f.keep_b.tolist())
     assert f.keep_a.size == 41
     assert f.nearest_in_b.shape == (41,) and f.nearest_in_a.shape == (41,)
@@ -347,7 +352,7 @@ def test_middle_curve_of_two_parallel_sides_is_the_centre_line():
     b = np.stack([x, np.full_like(x, 10.0)], axis=-1)
     a[0] = b[0] = (-5.0, 5.0)
     a[-1] = b[-1] = (45.0, 5.0)
-    f = mc.fin_filter(a, b)
+    f = fn.filter_fins(a, b)
     curve = mc.middle_curve(a, b, f, caps=(2, 2, 2, 2), smooth=5)
     assert curve
     np.testing.assert_allclose(curve.points[1:-1, 1], 5.0)
@@ -364,14 +369,14 @@ def test_middle_curve_positions_order_pairs_of_thinned_sides():
     a[-1] = b[-1] = (45.0, 5.0)
     # the default positions are i / (N - 1): passing them gives the same curve
     even = (np.arange(41) / 40.0, np.arange(41) / 40.0)
-    plain = mc.middle_curve(a, b, mc.fin_filter(a, b), caps=(2, 2, 2, 2), smooth=5)
-    given = mc.middle_curve(a, b, mc.fin_filter(a, b), caps=(2, 2, 2, 2), smooth=5, positions=even)
+    plain = mc.middle_curve(a, b, fn.filter_fins(a, b), caps=(2, 2, 2, 2), smooth=5)
+    given = mc.middle_curve(a, b, fn.filter_fins(a, b), caps=(2, 2, 2, 2), smooth=5, positions=even)
     np.testing.assert_array_equal(given.points, plain.points)
     np.testing.assert_array_equal(given.u, plain.u)
     # thinned middles: u is each pair's place on the unthinned sides
     keep = np.array([0, 1, 2, 3, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 34, 36, 37, 38, 39, 40])
     ta, tb = a[keep], b[keep]
-    curve = mc.middle_curve(ta, tb, mc.fin_filter(ta, tb), caps=(2, 2, 2, 2), smooth=5, positions=(keep / 40.0, keep / 40.0))
+    curve = mc.middle_curve(ta, tb, fn.filter_fins(ta, tb), caps=(2, 2, 2, 2), smooth=5, positions=(keep / 40.0, keep / 40.0))
     assert curve
     # pairs across the body (the slanted ends are not), each twice (mutual nearest), at their unthinned places
     np.testing.assert_allclose(curve.u, np.repeat(keep[4:-4], 2) / 40.0)
@@ -381,7 +386,7 @@ def test_middle_curve_positions_order_pairs_of_thinned_sides():
 
 def test_middle_curve_says_why_when_the_sides_do_not_match():
     a = np.array([[0.0, 0.0], [1.0, 0.0]])
-    curve = mc.middle_curve(a, a.copy(), mc.fin_filter(a, a.copy()), caps=(1, 1, 1, 1))
+    curve = mc.middle_curve(a, a.copy(), fn.filter_fins(a, a.copy()), caps=(1, 1, 1, 1))
     assert not curve and "do not match" in curve.reason
 
 
@@ -394,24 +399,13 @@ def test_moving_average_keeps_the_ends():
         mc.moving_average(p, 0)
 
 
-def test_ray_exit_and_end_direction():
-    sq = rect_contour(0, 0, 10, 10)
-    np.testing.assert_allclose(mc.ray_exit((5, 5), (1, 0), sq), (10, 5))
-    np.testing.assert_allclose(mc.ray_exit((5, 5), (0, -2), sq), (5, 0))
-    assert mc.ray_exit((50, 50), (1, 0), sq) is None
-    line = np.array([[0, 0], [1, 0], [2, 0], [3, 1]], float)
-    d = mc.end_direction(line, 1.0)
-    np.testing.assert_allclose(d, np.array([1, 1]) / math.sqrt(2))
-    np.testing.assert_allclose(mc.end_direction(line, 10.0), np.array([3, 1]) / math.sqrt(10))
-
-
 def test_half_level_crossing_finds_the_edge_of_a_ramp():
     img = np.zeros((5, 20), np.uint8)
     img[:, :10] = 100
     img[:, 10] = 50  # edge at x = 10 (half-way between 100 and 0)
-    edge = mc.half_level_crossing(img, (9.0, 2.0), (1.0, 0.0), background=0.0)
+    edge = ends.half_level_crossing(img, (9.0, 2.0), (1.0, 0.0), background=0.0)
     np.testing.assert_allclose(edge, (10.0, 2.0), atol=1e-6)
-    assert mc.half_level_crossing(img, (1.0, 2.0), (-1.0, 0.0)) is None  # leaves the image
+    assert ends.half_level_crossing(img, (1.0, 2.0), (-1.0, 0.0)) is None  # leaves the image
 
 
 # ---------------------------------------------------------------------------------- bones
@@ -430,9 +424,18 @@ def test_fit_chain_recovers_the_angles_of_a_bone_chain():
     fr = body.bone_fractions(5, [1, 2, 2, 2, 1])
     angles = np.array([0.2, 0.1, -0.1, -0.3, -0.2])
     mid = body.midline_from_bone_angles((10, 10), angles, 160, fr, k=401)
-    resampled, fitted = bonesm.fit_chain(mid, fr)
-    np.testing.assert_allclose(fitted, angles, atol=2e-3)
-    np.testing.assert_allclose(resampled, body.resample_by_arc_length(mid, 21), atol=1e-9)
+    chain = bonesm.fit_chain(mid, fr)
+    np.testing.assert_allclose(chain.bones, angles, atol=2e-3)
+    np.testing.assert_allclose(chain.midline, body.resample_by_arc_length(mid, 21), atol=1e-9)
+    np.testing.assert_allclose(chain.joints, body.joints(mid, fr), atol=1e-9)
+    assert chain.length == pytest.approx(np.hypot(*np.diff(chain.midline, axis=0).T).sum())
+
+
+def test_fit_chain_of_a_vertical_line_points_down():
+    mid = np.stack([np.full(11, 5.0), np.linspace(0.0, 100.0, 11)], axis=1)
+    chain = bonesm.fit_chain(mid, [0.25] * 4)
+    np.testing.assert_allclose(chain.bones, math.pi / 2)
+    assert chain.length == pytest.approx(100.0)
 
 
 def test_fit_bones_checks_samples():
@@ -455,22 +458,60 @@ def test_width_and_motion_evidence():
     assert ht.motion_evidence((0.1, 0), (10, 0), (0, 0), 0.5) == 0.0
 
 
-def test_head_tail_hysteresis_needs_flip_frames_of_contrary_evidence():
-    h = ht.HeadTail(flip_frames=3, lost_frames=2)
+def test_widest_and_darkness_cues():
+    u = np.linspace(0, 1, 21)
+    w = np.interp(u, [0, 0.25, 0.5, 1], [2, 10, 2, 1])  # widest a quarter of the way from the first end
+    assert ht.widest_evidence(u, w) == pytest.approx(0.5)
+    assert ht.widest_evidence(u, w[::-1]) == pytest.approx(-0.5)
+    diff = np.zeros((10, 40), np.uint8)
+    diff[:, :20] = 80  # dark front half
+    diff[:, 20:] = 20
+    pts = np.stack([np.linspace(5, 34, 21), np.full(21, 5.0)], axis=1)
+    prof = ht.darkness_profile(diff, (0, 0), pts)
+    assert prof[0] == 80 and prof[-1] == 20
+    np.testing.assert_allclose(ht.darkness_profile(diff, (-3, 0), pts - (3, 0)), prof)  # frame points, region origin
+    cues = ht.HeadTail().cues((0, 0), (100, 0), u, w, prof)
+    assert cues["width"] > 0.9 and cues["darkness"] > 0.9 and cues["motion"] == 0.0
+
+
+def _fish_frames(h, n, first_wide=True, start=0.0, speed=0.0):
+    """n frames of a straight fish along x; its wide end first or second; moving ``speed`` px a frame."""
     u = np.linspace(0, 1, 11)
-    wide_first = 10 - 8 * u
-    wide_second = wide_first[::-1]
-    first, second = np.array([0.0, 0.0]), np.array([100.0, 0.0])
-    o = h.decide(first, second, u, wide_first, (50, 0))
-    assert o.first_is_head and o.by == "evidence"
-    h.remember(first, second)
-    # the width evidence turns against continuity: 2 frames are not enough, the 3rd flips
-    for _ in range(2):
-        o = h.decide(first, second, u, wide_second, (50, 0))
-        assert o.first_is_head and o.by == "continuity"
-        h.remember(first, second)
-    o = h.decide(first, second, u, wide_second, (50, 0))
-    assert not o.first_is_head and o.by == "flip"
+    w = 10 - 8 * u if first_wide else 2 + 8 * u
+    out = []
+    for i in range(n):
+        x = start + speed * i
+        out.append(h.decide((x, 0.0), (x + 100.0, 0.0), u, w, (x + 50.0, 0.0), key=i))
+    return out
+
+
+def test_head_tail_needs_the_flip_cost_in_contrary_evidence_to_turn():
+    h = ht.HeadTail(flip_frames=3, lost_frames=2, weights={"widest": 0.0, "darkness": 0.0, "motion": 0.0})
+    got = _fish_frames(h, 10)
+    assert got[0].first_is_head and got[0].by == "evidence"
+    assert all(g.first_is_head and g.by == "continuity" for g in got[1:])
+    # the width cue (about 1 a frame) turns: the cost difference, held at the flip cost plus a frame's
+    # evidence (4), falls by 1 a frame; the orientation turns when it is below 0, at the 4th contrary frame
+    u = np.linspace(0, 1, 11)
+    got = [h.decide((0.0, 0.0), (100.0, 0.0), u, 2 + 8 * u, (50.0, 0.0), key=i) for i in range(10, 15)]
+    assert [g.first_is_head for g in got] == [True, True, True, False, False]
+    assert [g.by for g in got] == ["continuity", "continuity", "continuity", "flip", "continuity"]
+
+
+def test_head_tail_revisions_turn_a_wrong_start_backwards():
+    # the first 5 frames look wide at the tail (a broad opaque caudal fin), then the fish swims toward its first end
+    h = ht.HeadTail(flip_frames=4, lost_frames=2, weights={"widest": 0.0, "darkness": 0.0})
+    u = np.linspace(0, 1, 11)
+    live = []
+    for i in range(30):
+        x = -3.0 * i  # moving toward -x, the first end
+        w = 2 + 8 * u if i < 5 else 10 - 8 * u
+        live.append(h.decide((x, 0.0), (x + 100.0, 0.0), u, w, (x + 50.0, 0.0), key=i).first_is_head)
+    assert live[0] is False and live[-1] is True  # the live decision starts wrong, then turns
+    wrong = [i for i, v in enumerate(live) if not v]
+    assert h.revisions() == wrong  # the trace back turns exactly the wrong frames
+    assert h.corrected == len(wrong)
+    assert h.revisions() == []  # settled once
 
 
 def test_head_tail_continuity_follows_swapped_vertices_and_forgets_when_lost():
@@ -478,7 +519,6 @@ def test_head_tail_continuity_follows_swapped_vertices_and_forgets_when_lost():
     u = np.linspace(0, 1, 11)
     w = 10 - 8 * u
     h.decide((0, 0), (100, 0), u, w, (50, 0))
-    h.remember((0, 0), (100, 0))
     o = h.decide((101, 0), (1, 0), u, w[::-1], (51, 0))  # same fish, vertices listed the other way round
     assert not o.first_is_head and o.by == "continuity"
     h.lost()
@@ -489,7 +529,7 @@ def test_head_tail_continuity_follows_swapped_vertices_and_forgets_when_lost():
 
 def test_head_tail_checks_parameters():
     with pytest.raises(ValueError, match="flip_frames"):
-        ht.HeadTail(flip_frames=0)
+        ht.HeadTail(flip_frames=0.5)
     with pytest.raises(ValueError, match="lost_frames"):
         ht.HeadTail(lost_frames=0)
 

@@ -1,0 +1,273 @@
+"""The per-contour geometry of the tracker, compiled with numba: sharpness, vertex refinement, nearest pairs.
+
+These loops run on every frame over a contour of about 160 points; compiled, they cost a few
+microseconds each where numpy spent most of its time in call overhead. Each function is the one
+implementation of its step (no numpy twin); the step modules (:mod:`tracker.vertices`,
+:mod:`tracker.refine`, :mod:`tracker.fins`) check their inputs and call these.
+
+Compiled code is cached on disk (``cache=True``) so a node does not compile at every start. The folder
+is ``$NUMBA_CACHE_DIR`` when set, else ``$CACHE_DIRECTORY/numba`` (systemd's ``CacheDirectory=vfish``, which
+the rig's units set), else ``$XDG_CACHE_HOME/vfish/numba``, else ``~/.cache/vfish/numba``; when that
+folder cannot be written, a private folder under the system's temporary directory.
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+
+def cache_dir() -> Path:
+    """The folder numba caches the tracker's compiled code in (see the module docstring)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    if os.environ.get("CACHE_DIRECTORY"):
+        return Path(os.environ["CACHE_DIRECTORY"].split(":")[0]) / "numba"
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "vfish" / "numba"
+    return Path.home() / ".cache" / "vfish" / "numba"
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK | os.X_OK)
+
+
+def _set_cache_dir() -> None:
+    path = cache_dir()
+    if not _writable(path):
+        path = Path(tempfile.gettempdir()) / f"vfish-numba-{os.getuid()}"
+        path.mkdir(mode=0o700, exist_ok=True)
+    os.environ["NUMBA_CACHE_DIR"] = str(path)
+
+
+_set_cache_dir()  # numba reads the folder when it is first imported
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def sharpness(points, k, orientation):
+    """k-cosine sharpness of every point of a closed contour, negative on concave points.
+
+    For point i with a = C[i-k] - C[i] and b = C[i+k] - C[i] (indices modulo P), the sharpness is
+    cos(angle(a, b)): 1 at a needle tip, -1 on a straight side. A point whose turn a x b disagrees with
+    the contour's orientation (concave) gets -2 - cos, at most -1, so it never wins.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2) float64
+        Closed contour (x, y).
+    k : int
+        Offset along the contour, 1 <= k < P / 2.
+    orientation : float
+        The contour's signed area (or its sign); 0 counts only straight turns as convex.
+
+    Returns
+    -------
+    ndarray (P,) float64
+    """
+    p = points.shape[0]
+    out = np.empty(p)
+    for i in range(p):
+        cx, cy = points[i, 0], points[i, 1]
+        ia, ib = (i - k) % p, (i + k) % p
+        ax, ay = points[ia, 0] - cx, points[ia, 1] - cy
+        bx, by = points[ib, 0] - cx, points[ib, 1] - cy
+        dot = ax * bx + ay * by
+        turn = ay * bx - ax * by
+        norm = np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
+        cos = dot / max(norm, 1e-12)
+        if orientation > 0:
+            convex = turn > 0
+        elif orientation < 0:
+            convex = turn < 0
+        else:
+            convex = turn == 0
+        out[i] = cos if convex else -2.0 - cos
+    return out
+
+
+@_jit
+def _cap_extents(points, c, span, tol):
+    """The paper's r and l at contour index c: the first step (>= 1) forward whose nearest point on the
+    backward side lies more than ``tol`` steps from the vertex, and the same backward; -1 where none."""
+    p = points.shape[0]
+    r = -1
+    for i in range(1, span + 1):
+        fx, fy = points[(c + i) % p, 0], points[(c + i) % p, 1]
+        best, arg = np.inf, 0
+        for j in range(span + 1):
+            dx, dy = fx - points[(c - j) % p, 0], fy - points[(c - j) % p, 1]
+            d = dx * dx + dy * dy
+            if d < best:
+                best, arg = d, j
+        if arg > tol:
+            r = i
+            break
+    lft = -1
+    for j in range(1, span + 1):
+        bx, by = points[(c - j) % p, 0], points[(c - j) % p, 1]
+        best, arg = np.inf, 0
+        for i in range(span + 1):
+            dx, dy = points[(c + i) % p, 0] - bx, points[(c + i) % p, 1] - by
+            d = dx * dx + dy * dy
+            if d < best:
+                best, arg = d, i
+        if arg > tol:
+            lft = j
+            break
+    return r, lft
+
+
+@_jit
+def refine_vertex(points, arc, index, span, tol, iterations):
+    """The paper's vertex refinement: move a vertex to the middle of its contour cap.
+
+    Walking forward from the vertex, r is the first point whose nearest point on the backward side is
+    not one of that side's first ``tol`` + 1 points (there the sides run parallel); walking backward
+    gives l. The vertex moves half-way between them in arc length (an index midpoint is biased on pixel
+    chains, denser along axis-parallel runs than along diagonals), repeated while it moves.
+
+    Parameters
+    ----------
+    points : ndarray (P, 2) float64
+        Closed contour (x, y).
+    arc : ndarray (P + 1,) float64
+        Arc length from point 0 to point i (``arc[P]`` the perimeter).
+    index : int
+        Estimated vertex.
+    span : int
+        Points searched on each side, 3 <= span <= (P - 1) // 2.
+    tol : int
+        How many of the other side's first points still count as the first one.
+    iterations : int
+        At most this many moves.
+
+    Returns
+    -------
+    (bool, int, int, int)
+        Whether it refined (False: the sides never went parallel within ``span``), the vertex index, and
+        the cap's extent forward and backward (points).
+    """
+    p = points.shape[0]
+    perimeter = arc[p]
+    idx = index % p
+    r, lft = -1, -1
+    for _ in range(max(1, iterations)):
+        r, lft = _cap_extents(points, idx, span, tol)
+        if r < 0 or lft < 0:
+            return False, idx, max(r, 0), max(lft, 0)
+        s0 = arc[idx]
+        ahead = (arc[(idx + r) % p] - s0) % perimeter
+        behind = (s0 - arc[(idx - lft) % p]) % perimeter
+        half_arc = 0.5 * (ahead - behind)
+        shift, best = 0, np.inf
+        if half_arc >= 0:
+            for t in range(r + 1):
+                d = abs((arc[(idx + t) % p] - s0) % perimeter - half_arc)
+                if d < best:
+                    best, shift = d, t
+        else:
+            for t in range(lft + 1):
+                d = abs((s0 - arc[(idx - t) % p]) % perimeter + half_arc)
+                if d < best:
+                    best, shift = d, -t
+        if shift == 0:
+            break
+        idx = (idx + shift) % p
+    half = int(round((r + lft) / 2.0))
+    return True, idx, half, half
+
+
+@_jit
+def nearest_pairs(a, b):
+    """Each point's nearest point on the other side (squared distances; ties to the lowest index).
+
+    Parameters
+    ----------
+    a, b : ndarray (Na, 2), (Nb, 2) float64
+        Two polylines (x, y).
+
+    Returns
+    -------
+    nearest_in_b : ndarray (Na,) int64
+        For every point of ``a``, the index of its closest point of ``b``.
+    nearest_in_a : ndarray (Nb,) int64
+        For every point of ``b``, the index of its closest point of ``a``.
+    """
+    na, nb = a.shape[0], b.shape[0]
+    in_b = np.zeros(na, np.int64)
+    in_a = np.zeros(nb, np.int64)
+    best_a = np.full(nb, np.inf)
+    for i in range(na):
+        ax, ay = a[i, 0], a[i, 1]
+        best = np.inf
+        for j in range(nb):
+            dx, dy = ax - b[j, 0], ay - b[j, 1]
+            d = dx * dx + dy * dy
+            if d < best:
+                best, in_b[i] = d, j
+            if d < best_a[j]:
+                best_a[j], in_a[j] = d, i
+    return in_b, in_a
+
+
+@_jit
+def front_back(u, values):
+    """(front - back) / (front + back) of the means of ``values`` over u in [0.1, 0.4] and [0.6, 0.9].
+
+    Parameters
+    ----------
+    u : ndarray (M,) float64
+        Position along the body, 0 at the first vertex, 1 at the second.
+    values : ndarray (M,) float64
+        A profile along the body (width, darkness).
+
+    Returns
+    -------
+    float in [-1, 1]; 0 without samples in both ranges or with a zero sum.
+    """
+    f = b = 0.0
+    nf = nb = 0
+    for i in range(u.shape[0]):
+        if 0.1 <= u[i] <= 0.4:
+            f += values[i]
+            nf += 1
+        elif 0.6 <= u[i] <= 0.9:
+            b += values[i]
+            nb += 1
+    if nf == 0 or nb == 0:
+        return 0.0
+    f, b = f / nf, b / nb
+    return (f - b) / (f + b) if f + b > 0 else 0.0
+
+
+@_jit
+def widest(u, widths):
+    """u of the widest point of a width profile smoothed over ~1/8 of its samples (odd, centred window),
+    among the points with 0.05 < u < 0.95; -1 with fewer than 5 samples or none inside."""
+    m = widths.shape[0]
+    if m < 5:
+        return -1.0
+    half = max(1, m // 8) // 2
+    best, at = -np.inf, -1.0
+    for i in range(m):
+        if not 0.05 < u[i] < 0.95:
+            continue
+        s = 0.0
+        for j in range(i - half, i + half + 1):
+            if 0 <= j < m:
+                s += widths[j]
+        if s > best:
+            best, at = s, u[i]
+    return at
