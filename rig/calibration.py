@@ -368,3 +368,40 @@ def sim_calibration(width: int, height: int, tank_px, mm_per_px: float, display_
         length = tw if wall in ("top", "bottom") else th
         displays[name] = DisplayPlacement(wall, length / 2, length, length * display_px[1] / display_px[0])
     return from_homography(hom, (tw, th), 0.0, (width, height), displays)
+
+
+def sim_calibration_for(config) -> Calibration:
+    """The sim camera's exact calibration for a rig config: its frame, tank and fish from ``[capture]``,
+    ``[sim]`` and ``[fish]``, its displays from ``[rig] displays`` (the sim is reached by dotted name)."""
+    import importlib
+
+    sim_config = importlib.import_module("sim.config")
+    tank_cls = importlib.import_module("sim.swim").Tank
+    cap = config.capture
+    length_px = sim_config.fish_length_for(cap.width, cap.height, config.sim)
+    tank = tank_cls.for_frame(cap.width, cap.height, config.sim.tank_margin)
+    names = list(getattr(config.rig, "displays", ["main"]))
+    named = getattr(config, "named", None)
+    size = (named("display", names[0]) if callable(named) else config.display).size
+    return sim_calibration(cap.width, cap.height, tank.as_list(), config.fish.length_mm / length_px, names, size)
+
+
+def for_config(config) -> Calibration:
+    """The calibration a run of ``config`` uses: the sim's own for ``[capture] source = "sim"``, else
+    ``[rig] calibration`` (a :class:`CalibrationError` naming `vfish calibrate` when it is missing)."""
+    if config.capture.source == "sim":
+        return sim_calibration_for(config)
+    return load_calibration(config.rig.calibration)
+
+
+#: the nodes that work in millimetres: a run with any of them needs a calibration
+MM_NODES = ("animator", "display", "trials")
+
+
+def for_run(config, nodes) -> Calibration | None:
+    """The calibration a run of ``nodes`` copies into its session: :func:`for_config`, or None where the
+    file is missing and no node of the run works in millimetres (a capture and tracker run)."""
+    if config.capture.source != "sim" and not Path(config.rig.calibration).exists():
+        if not any(n.partition(".")[0] in MM_NODES for n in nodes):
+            return None
+    return for_config(config)

@@ -30,6 +30,7 @@ COMMANDS = {
     "config": ("rig.config_cli:main", "show the effective config or check a config file"),
     "systemd": ("rig.systemd:main", "install systemd units for the rig's nodes"),
     "calibrate": ("rig.calibrate_cli:main", "measure the camera's and displays' millimetres into calibration.toml"),
+    "trial": ("trials.cli:main", "run one trial of a protocol; rescore or summarise trial sessions"),
 }
 
 

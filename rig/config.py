@@ -41,6 +41,7 @@ SECTIONS = {
     "animator": "animator.config:AnimatorConfig",
     "display": "display.config:DisplayConfig",
     "console": "console.config:ConsoleConfig",
+    "trials": "trials.config:TrialsConfig",
 }
 
 
@@ -113,9 +114,11 @@ class RigConfig:
     animator_endpoint: str = field(default="", metadata=_meta("where the animator node publishes stimulus and stats"))
     display_endpoint: str = field(default="", metadata=_meta("where the display node publishes shown and stats"))
     control_endpoint: str = field(default="", metadata=_meta("where `vfish control` publishes commands to the nodes"))
+    trials_endpoint: str = field(default="", metadata=_meta("where the trials node publishes its commands to the nodes and its stats"))
+    calibration: str = field(default="calibration.toml", metadata=_meta("the calibration file (vfish calibrate): camera pixels -> tank mm, the tank, where each display stands; vfish sim writes its own"))
     nodes: list[str] = field(
         default_factory=lambda: ["capture", "tracker", "animator", "display"],
-        metadata=_meta("the nodes of this rig, from: capture, tracker, animator, display"),
+        metadata=_meta("the nodes of this rig, from: capture, tracker, animator, display, trials (vfish trial adds it)"),
     )
     displays: list[str] = field(
         default_factory=lambda: ["main"],
@@ -136,7 +139,7 @@ class RigConfig:
     log_level: str = field(default="info", metadata=_meta("log level of the nodes", choices=["debug", "info", "warning", "error"]))
 
     def __post_init__(self):
-        known = ("capture", "tracker", "animator", "display")
+        known = ("capture", "tracker", "animator", "display", "trials")
         for n in self.nodes:
             if n not in known:
                 raise ValueError(f"nodes: unknown node {n!r}, expected some of {', '.join(known)}")

@@ -10,6 +10,8 @@ from rig.cli import frame_size, positive
 from rig.config import load_config
 from rig.launcher import launch
 from rig.riglock import claim_rig
+from rig.calibration import for_run as calibration_for_run
+from rig.node import nodes_in_run
 from rig.nodes import check_nodes
 from rig.session import claim_session_dir, new_session_dir
 
@@ -73,6 +75,7 @@ def _launch_session(config, args) -> int:
     if args.console:
         config = config.replace("console", enabled=True)
     check_nodes(config, source=args.config)  # refused before anything is written or started
+    calibration_for_run(config, nodes_in_run(config))  # vfish run without calibration.toml: one line naming vfish calibrate
     rig_lock = claim_rig(config)
     try:
         session_dir = claim_session_dir(args.record) if args.record else new_session_dir(args.sessions)

@@ -43,9 +43,10 @@ import time
 from pathlib import Path
 
 from rig import run_summary, wire
+from rig.calibration import for_run as calibration_for_run
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
-from rig.node import EXIT_CONFIG, PIPELINE, PUBLISHES
+from rig.node import EXIT_CONFIG, PUBLISHES, control_endpoints, node_kind, nodes_in_run
 from rig.nodes import console_url, node_available
 from rig.process import NodeProcess, print_stderr
 from rig.procstat import cpu_seconds, rss_mb
@@ -64,22 +65,6 @@ def restart_delay(backoff_s: float, restarts: int) -> float:
     """The back-off (s) before restart number ``restarts + 1`` of a node: ``backoff_s`` doubled for each
     restart in a row before it, at most :data:`BACKOFF_CAP_S` (or ``backoff_s`` where that is longer)."""
     return min(max(BACKOFF_CAP_S, backoff_s), backoff_s * 2.0 ** min(int(restarts), 64))
-
-
-def calibration_of(config) -> dict:
-    """What maps camera pixels to tank millimetres and the tank to the screen, for the session record."""
-    import dataclasses
-
-    def pick(section, keys):
-        values = dataclasses.asdict(section)
-        return {k: v for k, v in values.items() if any(key in k for key in keys)}
-
-    return {
-        "camera_to_tank": pick(config.animator, ("mm_per_px", "origin_", "glass_")),
-        "monitor": pick(config.display, ("width_", "height_", "viewing_distance", "refresh_hz")),
-        "camera": {"width": config.capture.width, "height": config.capture.height, "fps": config.capture.fps, "source": config.capture.source},
-        "fish": {"length_mm": config.fish.length_mm, "bone_fractions": config.fish.fractions.tolist()},
-    }
 
 
 class Launcher:
@@ -118,7 +103,7 @@ class Launcher:
         self.seconds = float(seconds)
         self.live = live
         self.out = out
-        wanted = nodes or [n for n in PIPELINE if n in config.rig.nodes]
+        wanted = nodes or nodes_in_run(config)  # display.NAME per display, and trials where the rig has it
         if config.console.enabled and "console" not in wanted:  # [console] enabled, or --console
             wanted = [*wanted, "console"]
         missing = [n for n in wanted if not node_available(n)]
@@ -128,11 +113,16 @@ class Launcher:
             raise CommandError("the capture node is not available: nothing would produce frames")
         if config.record.enabled and not config.record.dir:  # the recording goes into the session folder
             config = self.config = config.replace("record", dir=str(Path(session_dir) / "recording"))
+        # the session's own copy of the calibration, which its nodes read
+        calibration = calibration_for_run(config, self.nodes)
+        if calibration is not None:
+            config = self.config = config.replace("rig", calibration=str(Path(session_dir) / "calibration.toml"))
         self.session = SessionRecord(session_dir, config)
-        self.session.write_calibration(calibration_of(config))
+        if calibration is not None:
+            self.session.write_calibration(calibration.to_toml())
         self.session_dir = Path(session_dir)
         self.config_path = self.session_dir / "config.toml"
-        self.latency = ChainLatency(end_stage_for(self.nodes))
+        self.latency = ChainLatency(end_stage_for([node_kind(n) for n in self.nodes]))
         self.stats: dict = {}
         self.events: list[dict] = []
         self._stop = threading.Event()
@@ -238,7 +228,7 @@ class Launcher:
         rig = self.config.rig
         endpoints = [rig.endpoint(n) for n in self.nodes if n != "console"]  # the console publishes nothing
         self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
-        self.control = wire.Collector([rig.endpoint("control")], ["control."], allow_remote=rig.allow_remote)
+        self.control = wire.Collector(control_endpoints(self.config), ["control."], allow_remote=rig.allow_remote)
         if self.skipped_nodes:
             self.say(f"not in this installation, running without: {', '.join(self.skipped_nodes)}")
         for name in reversed(self.nodes):  # downstream first: each is ready once its downstream listens

@@ -13,11 +13,13 @@ NODES = {
     "animator": "animator.node:main",
     "display": "display.node:main",
     "console": "console.node:main",
+    "trials": "trials.node:main",
 }
 
 
 def node_available(name: str) -> bool:
-    module = NODES[name].partition(":")[0]
+    """Whether node ``name`` (``display.NAME`` is a display node) is in this installation."""
+    module = NODES[name.partition(".")[0]].partition(":")[0]
     try:
         return importlib.util.find_spec(module) is not None
     except (ImportError, ValueError):
@@ -60,7 +62,10 @@ def console_url(config) -> str:
 def node_main(argv=None) -> int:
     from rig.cli import dispatch
 
-    return dispatch("node", NODES, sys.argv[1:] if argv is None else argv, [
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0].startswith("display."):  # display.NAME: the display node for display NAME
+        argv = ["display", "--display", argv[0].partition(".")[2], *argv[1:]]
+    return dispatch("node", NODES, argv, [
         "usage: vfish node NAME --config F\n\nRun one node of the rig in the foreground until SIGTERM/SIGINT.\n",
         "nodes: " + ", ".join(NODES),
         "vfish node NAME --help for a node's options.",

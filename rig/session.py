@@ -2,7 +2,7 @@
 
 ``sessions/<date-time>/`` (or ``--record DIR``) holds:
 
-- ``config.toml`` — the effective config; ``version.txt`` — the software version; ``calibration.json``;
+- ``config.toml`` — the effective config; ``version.txt`` — the software version; ``calibration.toml``;
 - ``logs/<node>.log`` — every node's log lines;
 - ``poses.csv`` (+ ``poses.json``) — the live pose stream as a Poses CSV with the ``epoch`` and
   ``reason`` columns (frames keyed on (epoch, frame): a restarted camera counts from 0 again), ``t_s``
@@ -231,8 +231,9 @@ class SessionRecord:
         stream = self._streams[name] = _Stream(self.path / name, header)
         return stream
 
-    def write_calibration(self, calibration: dict) -> None:
-        write_atomic(self.path / "calibration.json", json.dumps(calibration, indent=2) + "\n")
+    def write_calibration(self, text: str) -> None:
+        """The run's ``calibration.toml`` (its text, :meth:`rig.calibration.Calibration.to_toml`)."""
+        write_atomic(self.path / "calibration.toml", text)
 
     def log_line(self, node: str, line: str) -> None:
         path = self.path / "logs" / f"{node}.log"

@@ -32,7 +32,8 @@ from rig.config import FRAME_SIZE_RANGE, FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
 from sim.config import SimConfig, fish_length_for
-from sim.swim import SWIM_DT, DriftPath, SwimPath, SwimState, Tank, check_fits, make_wave, wave_travelling_index
+from sim.preference import swim_path
+from sim.swim import SWIM_DT, DriftPath, SwimState, Tank, check_fits, make_wave, wave_travelling_index
 
 #: extra rows and columns of the noise bank beyond the frame: 64 x 64 distinct windows
 NOISE_BANK_PAD = 64
@@ -175,7 +176,7 @@ class SimCamera:
         self.tank = Tank.for_frame(self.width, self.height, sim.tank_margin)
         self.wave = make_wave(sim)
         self.model = fishmod.FishModel(sim, self.fish.fractions, self.wave)
-        self.path = SwimPath(sim, self.tank, self.seed)
+        self.path = swim_path(sim, self.tank, self.seed)  # the seeded path, with a preference where [sim] has one
         self.background = make_background(self.width, self.height, sim, self.tank, self.seed)
         self._noise, self._noise_offset = make_noise_bank(self.width, self.height, sim.noise_sigma, self.seed)
         self._bg_offset = cv2.subtract(self.background, self._noise_offset) if self._noise_offset else self.background

@@ -103,3 +103,14 @@ class SimConfig:
         default=6.0, metadata=_meta("start of the one long rest (s from the start; negative: none)", min=-1.0, max=1e6)
     )
     rest_s: float = field(default=3.0, metadata=_meta("duration of the long rest (s)", min=0.0, max=3600.0))
+    # --- a preference (sim/preference.py) ----------------------------------------------------------
+    prefers: str = field(default="", metadata=_meta("the stimulus the sim fish prefers in `vfish trial --sim` (a protocol's stimulus name; empty: none)"))
+    prefer_walls: str = field(
+        default="", metadata=_meta("where the preferred stimulus is over time, \"T:WALL, ...\" (s from the camera's start; top, bottom, "
+                                   "left, right or none); vfish trial --sim writes it from the protocol"))
+
+    def __post_init__(self):
+        if self.prefer_walls:
+            from sim.preference import parse_walls
+
+            parse_walls(self.prefer_walls)

@@ -370,7 +370,7 @@ class SwimPath:
                 block = self._replay._lookup(i0, i1) if i1 <= self._replay._n else None
             if block is None:
                 if self._replay is None or self._replay._n > i0:
-                    self._replay = SwimPath(self.sim, self.tank, self.seed)
+                    self._replay = type(self)(self.sim, self.tank, self.seed)
                 self._replay.extend_to(i1 * SWIM_DT)
                 block = self._replay._lookup(i0, i1)
         return block

@@ -14,6 +14,7 @@ import pytest
 
 from rig.launch_cli import load_sim_config
 from rig.launcher import launch
+from rig.node import nodes_in_run
 from rig.nodes import node_available
 from rig.poses import read_poses
 from tests.rig.support import TextSink, wait_for
@@ -67,7 +68,7 @@ def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):
     launcher = launch(config, tmp_path / "session", seconds=4.0, live=True, out=out)
     assert launcher.status == 0, out.text
     s = launcher.summary
-    nodes = [n for n in ("capture", "tracker", "animator", "display") if node_available(n)]
+    nodes = [n for n in nodes_in_run(config) if node_available(n)]  # display.NAME: one node per display
     assert s["nodes"] == nodes
     for name in nodes:
         assert s["stages"][name]["counts"]["published"] > 0, name

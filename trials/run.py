@@ -1,0 +1,175 @@
+"""One trial as it runs: its clock, the phase due, its samples, its switches and the files it leaves.
+
+No sockets: :class:`trials.node.TrialsNode` feeds it poses and stimuli from the wire; ``vfish trial
+rescore`` feeds it a Poses CSV. Times are seconds from the trial's start, the exposure of camera frame 0
+of the capture start the trial saw first (estimated from the first frame seen and the camera period,
+so a trials node that joins a few frames late keeps the camera's clock).
+
+Files (in the session folder): ``trials.csv`` (one row per phase and zone, :data:`trials.scoring.COLUMNS`),
+``trial.json`` (the protocol's name, the schedule row, the timeline, the zones, every switch, the
+per-phase figures), ``switches.csv`` (each display switch: when it was due, the camera frame of the
+newest pose when it was sent, and the camera frame of the first stimulus that showed it),
+``trial_samples.csv`` (frame, t_s, head in tank mm) and ``trial.png`` (:mod:`trials.pictures`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from trials import pictures, scoring
+from trials.protocol import Protocol, preference_pair, schedule, timeline
+from trials.zones import Zone, default_zones
+
+
+def zones_for(protocol: Protocol, calibration, body_length_mm: float) -> list[Zone]:
+    """The protocol's zones, or the default ones (:func:`trials.zones.default_zones`)."""
+    if protocol.zones:
+        return [Zone(z.name, z.points, z.display) for z in protocol.zones]
+    return default_zones(calibration, protocol.displays, body_length_mm)
+
+
+class TrialRun:
+    """Trial ``trial`` of ``protocol``: what is due when, and what the fish did.
+
+    Parameters
+    ----------
+    protocol : trials.protocol.Protocol
+    trial : int
+        Row of the schedule (1-based).
+    seconds : float
+        Scale the phases to this total (0: as written).
+    calibration : rig.calibration.Calibration
+        Camera px -> tank mm, and the displays (for the default zones).
+    body_length_mm : float
+        ``[fish] length_mm`` (the default choice zones' depth).
+    period_s : float
+        The camera's frame period.
+    """
+
+    def __init__(self, protocol: Protocol, trial: int, seconds: float, calibration, body_length_mm: float, period_s: float):
+        self.protocol = protocol
+        self.trial = int(trial)
+        self.row = schedule(protocol)[self.trial - 1] if 1 <= self.trial <= protocol.trials else None
+        self.phases = timeline(protocol, self.trial, seconds)
+        self.calibration = calibration
+        self.zones = zones_for(protocol, calibration, body_length_mm)
+        self.pair = preference_pair(protocol)
+        self.period_s = float(period_s)
+        self.t0_ns = None
+        self.epoch = None
+        self.current = -1  # index of the phase whose switches were sent
+        self.frames, self.t_s, self.head = [], [], []
+        self.switches: list[dict] = []
+        self._pending: dict = {}  # display -> the switch waiting for a stimulus that shows it
+
+    @property
+    def duration_s(self) -> float:
+        return self.phases[-1].t1
+
+    # -- the clock -----------------------------------------------------------------------------
+    def clock(self, frame: int, exposure_ns: int, epoch: int = 0) -> float:
+        """Seconds from the trial's start of a frame's exposure (the first call starts the clock)."""
+        if self.t0_ns is None:
+            self.t0_ns = int(exposure_ns - round(frame * self.period_s * 1e9))
+            self.epoch = epoch
+        return (exposure_ns - self.t0_ns) / 1e9
+
+    def due(self, t_s: float) -> list:
+        """The phases that began by ``t_s`` and whose switches have not been sent, oldest first; each
+        is marked sent."""
+        out = []
+        while self.current + 1 < len(self.phases) and t_s >= self.phases[self.current + 1].t0:
+            self.current += 1
+            out.append(self.phases[self.current])
+        return out
+
+    def finished(self, t_s: float) -> bool:
+        return t_s >= self.duration_s
+
+    # -- what happened ---------------------------------------------------------------------------
+    def add_pose(self, frame: int, t_s: float, head_px) -> None:
+        """One camera frame's pose: ``head_px`` (x, y) image px, or None where the fish was not found."""
+        if head_px is None:
+            mm = (math.nan, math.nan)
+        else:
+            mm = tuple(float(v) for v in self.calibration.px_to_mm(np.asarray(head_px, float)))
+        self.frames.append(int(frame))
+        self.t_s.append(float(t_s))
+        self.head.append(mm)
+
+    def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float) -> None:
+        """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``."""
+        record = {"phase": phase.name, "display": display, "stimulus": stimulus, "due_s": round(phase.t0, 6),
+                  "sent_s": round(t_s, 6), "sent_frame": int(frame), "shown_frame": None, "shown_s": None}
+        self.switches.append(record)
+        self._pending[display] = record
+
+    def shown(self, display: str, stimulus: str, frame: int, t_s: float | None) -> None:
+        """A stimulus of ``display`` showing ``stimulus`` (descending from camera frame ``frame``): the
+        first one after a switch is when it took effect."""
+        record = self._pending.get(display)
+        if record is not None and record["stimulus"] == stimulus:
+            record["shown_frame"] = int(frame)
+            record["shown_s"] = None if t_s is None else round(t_s, 6)
+            del self._pending[display]
+
+    # -- the figures -------------------------------------------------------------------------------
+    def samples(self):
+        return np.asarray(self.t_s, float), np.asarray(self.head, float).reshape(-1, 2)
+
+    def rows(self) -> list[dict]:
+        t, head = self.samples()
+        return scoring.score_trial(t, head, self.period_s, self.phases, self.zones, self.pair, self.trial)
+
+    def summary(self, rows=None) -> dict:
+        rows = self.rows() if rows is None else rows
+        phases = []
+        for p in self.phases:
+            mine = [r for r in rows if r["phase"] == p.name]
+            phases.append({"phase": p.name, "t0_s": p.t0, "t1_s": p.t1, "show": p.show,
+                           "preference_index": mine[0]["preference_index"] if mine else None,
+                           "distance_mm": mine[0]["distance_mm"] if mine else 0.0,
+                           "untracked_s": mine[0]["untracked_s"] if mine else p.seconds,
+                           "time_in_zone_s": {r["zone"]: r["time_in_zone_s"] for r in mine}})
+        return {"protocol": self.protocol.name, "protocol_file": Path(self.protocol.source).name, "trial": self.trial,
+                "schedule_row": self.row, "preference": list(self.pair), "period_s": self.period_s,
+                "t0_ns": self.t0_ns, "epoch": self.epoch,
+                "frames": len(self.frames), "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
+                                                       "points_mm": [list(p) for p in z.points]} for z in self.zones],
+                "switches": self.switches, "phases": phases}
+
+    def write(self, out_dir, prefix: str = "") -> dict:
+        """Write trials.csv, trial.json, switches.csv, trial_samples.csv and trial.png into ``out_dir``
+        (``prefix`` before each name); returns the summary."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        rows = self.rows()
+        write_rows(out / f"{prefix}trials.csv", rows)
+        with open(out / f"{prefix}switches.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, ["phase", "display", "stimulus", "due_s", "sent_s", "sent_frame", "shown_frame", "shown_s"])
+            w.writeheader()
+            w.writerows({k: ("" if v is None else v) for k, v in s.items()} for s in self.switches)
+        t, head = self.samples()
+        with open(out / f"{prefix}trial_samples.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["frame", "t_s", "head_x_mm", "head_y_mm"])
+            for fr, ti, (x, y) in zip(self.frames, t, head):
+                w.writerow([fr, f"{ti:.6f}", "" if math.isnan(x) else f"{x:.4f}", "" if math.isnan(y) else f"{y:.4f}"])
+        summary = self.summary(rows)
+        (out / f"{prefix}trial.json").write_text(json.dumps(summary, indent=2) + "\n")
+        meta = " ".join(f"{k}={v}" for k, v in (self.row or {}).items() if k not in ("trial", "mirrored") and v != "")
+        pictures.trial_picture(out / f"{prefix}trial.png", t, head, self.phases, self.zones, self.calibration.tank_mm,
+                               title=f"{self.protocol.name}: trial {self.trial}{' (mirrored)' if self.row and self.row['mirrored'] else ''} {meta}")
+        return summary
+
+
+def write_rows(path, rows) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, scoring.COLUMNS)
+        w.writeheader()
+        w.writerows(scoring.format_row(r) for r in rows)
