@@ -147,6 +147,15 @@ class Animator:
         self.live.reset()
         self.generator.reset()
 
+    def place(self, x_mm, heading, speed_bl_s=0.0):
+        """Put the virtual fish at ``x_mm`` along the glass (clipped to the screen), facing ``heading``
+        (rad, display convention), swimming at ``speed_bl_s``; cruise carries on the way it faces."""
+        lim = self.x_limit_mm
+        self.x_mm = float(_clamp(float(x_mm), -lim, lim))
+        self.heading = float(wrap_angle(heading))
+        self.speed_mm_s = float(speed_bl_s) * self.length_mm
+        self._cruise_dir = 1.0 if math.cos(self.heading) >= 0 else -1.0
+
     @property
     def x_limit_mm(self):
         return max(0.0, 0.5 * self.cfg.screen_width_mm - self.cfg.margin_mm)
@@ -326,16 +335,22 @@ class Animator:
             return s
         self._advance(t_ns)
         _, _, gain = self._target(t_ns)
+        x, depth, heading = self.x_mm, self.depth_mm, self.heading
         if self.behaviour == "static":
             self.speed_mm_s = 0.0
             bends = [0.0] * (self.n_bones - 1)
         else:
-            bends = self.generator.bends(t_s, self.speed_mm_s / self.length_mm, self.turn_rate, gain).tolist()
+            b, yaw, recoil = self.generator.pose(t_s, self.speed_mm_s / self.length_mm, self.turn_rate, gain)
+            bends = b.tolist()
+            # the body yaws and recoils about its course as the fish it was learned from did
+            side = recoil * self.length_mm
+            x, depth = x - side * math.sin(heading), depth + side * math.cos(heading)
+            heading = wrap_angle(heading + yaw)
         return {
-            "x_mm": float(self.x_mm),
+            "x_mm": float(x),
             "y_mm": float(self.cfg.swim_y_mm),
-            "depth_mm": float(self.depth_mm),
-            "heading": float(self.heading),
+            "depth_mm": float(depth),
+            "heading": float(heading),
             "bends": bends,
             "behaviour": self.behaviour,
         }

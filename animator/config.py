@@ -14,6 +14,17 @@ BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "playback", "sta
 class AnimatorConfig:
     """[animator]: settings of the animator."""
 
+    #: keys that went, and what a config that still has one is told
+    REMOVED = {
+        "body_frame": "removed: the body frame follows the swimming course on every stretch",
+        "run_residual_bl": "removed: every swimming stretch is learned from, turns included",
+        "run_min_distance_bl": "removed: every swimming stretch is learned from, swimming in place included",
+        "run_max_turn_rad": "removed: every swimming stretch is learned from, turns included",
+        "run_max_curl_rad": "removed: a turn's curvature is taken out as the slow component",
+        "run_min_beats": "renamed: min_beats",
+        "run_min_amplitude_bl": "renamed: min_amplitude_bl",
+    }
+
     # --- motion model and generator
     motion_file: str = field(
         default="", metadata=_meta("motion file from `vfish learn` (empty: the built-in travelling-wave motion)")
@@ -35,29 +46,11 @@ class AnimatorConfig:
         default=0.08,
         metadata=_meta("half-width of the phase transitions, averaged then mean values (beats)", min=0.0, max=0.12),
     )
-    body_frame: str = field(
-        default="local",
-        metadata=_meta("body frame of a run: one per instant from one-beat moving means (local) or one per run (run)", choices=["local", "run"]),
+    min_amplitude_bl: float = field(
+        default=0.02,
+        metadata=_meta("swimming: min tail-beat amplitude over a beat (body lengths); weaker stretches are rests or glides", min=0.0, max=1.0),
     )
-    run_residual_bl: float = field(
-        default=0.05,
-        metadata=_meta("straight runs: max RMS distance of head positions from their line (body lengths)", min=0.0, max=10.0),
-    )
-    run_min_distance_bl: float = field(
-        default=0.0,
-        metadata=_meta("straight runs: min distance swum along the line (body lengths; 0 allows swimming in place)", min=0.0, max=100.0),
-    )
-    run_max_turn_rad: float = field(
-        default=0.35, metadata=_meta("straight runs: max deviation of the heading from the run's mean (rad)", min=0.0, max=3.2)
-    )
-    run_max_curl_rad: float = field(
-        default=0.3,
-        metadata=_meta("straight runs: max total body bend (last bone minus first, one-beat mean; a turn's C-bend) (rad)", min=0.0, max=6.3),
-    )
-    run_min_beats: float = field(default=2.0, metadata=_meta("straight runs: min length in tail beats", min=1.0, max=1000.0))
-    run_min_amplitude_bl: float = field(
-        default=0.02, metadata=_meta("straight runs: min tail-beat amplitude (body lengths); weaker runs are rests or glides", min=0.0, max=1.0)
-    )
+    min_beats: float = field(default=2.0, metadata=_meta("swimming: min length of a stretch in tail beats", min=1.0, max=1000.0))
     min_confidence: float = field(default=0.5, metadata=_meta("poses below this confidence are ignored", min=0.0, max=1.0))
     stride_bl: float = field(
         default=0.0,
@@ -115,7 +108,7 @@ class AnimatorConfig:
     lost_behaviour: str = field(default="cruise", metadata=_meta("rules: behaviour while the live fish is lost", choices=BEHAVIOURS))
     lost_after_s: float = field(default=1.0, metadata=_meta("the live fish counts as lost after this long without a good pose (s)", min=0.0, max=3600.0))
     predict: bool = field(default=True, metadata=_meta("respond to the live fish predicted to the instant the picture reaches the screen (false: to its newest pose)"))
-    predict_window_s: float = field(default=0.08, metadata=_meta("prediction: poses of the last this long are fitted (s)", min=0.005, max=2.0))
+    predict_window_s: float = field(default=0.045, metadata=_meta("prediction: poses of the last this long are fitted (s)", min=0.005, max=2.0))
     predict_degree: int = field(default=2, metadata=_meta("prediction: degree of the fit of the head position in time (1: constant velocity, 2: constant acceleration)", min=0, max=3))
     predict_max_s: float = field(default=0.1, metadata=_meta("prediction: extrapolate at most this far past the newest pose (s)", min=0.0, max=1.0))
     publish_lead_ms: float = field(default=0.5, metadata=_meta("publish each display's stimulus this long before the display latches it (ms)", min=0.05, max=1.0))

@@ -39,7 +39,7 @@ import math
 import numpy as np
 
 from rig import body
-from rig.motion import MotionFile, bends_from_lateral
+from rig.motion import X_BODY, MotionFile, chain_from_lateral
 
 DEFAULT_STRIDE_BL = 0.7
 
@@ -96,10 +96,11 @@ class Generator:
         self._weights = joint_weights(self.fractions)
         self.reset()
 
-    def reset(self, t_s=None):
-        """Forget the state: the next call starts at phase 0 with the targets of its speed."""
+    def reset(self, t_s=None, phase=0.0):
+        """Forget the state: the next call starts at beat phase ``phase`` (cycles) with the targets of
+        its speed."""
         self._t = None if t_s is None else float(t_s)
-        self._phase = 0.0
+        self._phase = float(phase) % 1.0
         self._freq = None
         self._amp = None
         self._curl = 0.0
@@ -158,7 +159,12 @@ class Generator:
         return -self._turn_total(turn_rate_rad_s) * self._weights
 
     def bends(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
-        """Bends of the N-bone chain at time ``t_s``.
+        """Bends of the N-bone chain at time ``t_s`` (:meth:`pose`'s bends)."""
+        return self.pose(t_s, speed_bl_s, turn_rate_rad_s, amplitude_gain)[0]
+
+    def pose(self, t_s, speed_bl_s, turn_rate_rad_s=0.0, amplitude_gain=1.0):
+        """The body at time ``t_s``: its bends, and how it sits on its course (the yaw and the sideways
+        recoil of a beating fish).
 
         Parameters
         ----------
@@ -173,11 +179,22 @@ class Generator:
 
         Returns
         -------
-        ndarray (N-1,)
+        bends : ndarray (N-1,)
             Bends (rad), display convention.
+        yaw : float
+            Bone 0's angle from the course (rad, display convention): the fish's heading is the
+            course's plus ``yaw``.
+        recoil_bl : float
+            Sideways displacement of the middle of the body from the course (body lengths), toward the
+            left of the course as seen in display axes (the course direction turned by +pi/2).
         """
         if not math.isfinite(float(t_s)):
             raise ValueError(f"t_s must be finite, got {t_s}")
         self._advance(t_s, speed_bl_s, turn_rate_rad_s, amplitude_gain)
         lateral = self.motion.lateral_at_phase(self._phase) * self._amp
-        return -bends_from_lateral(lateral, self.fractions) - self._curl * self._weights
+        angles = chain_from_lateral(lateral, self.fractions)
+        # the motion's frame has image handedness and the display mirrors it: angles change sign; the
+        # body frame's x runs snout to tail, against the course, so its +y is the course's left
+        bends = -body.bends_from_bones(angles) - self._curl * self._weights
+        recoil = float(np.interp(0.5, X_BODY, lateral))
+        return bends, -float(angles[0]), recoil

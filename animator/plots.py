@@ -1,6 +1,9 @@
-"""Figures of a learned motion, like the Virtual fish paper's: the concave (outgoing) and convex
-(returning) phase polynomials, the transition between them, the spline surface y(x, t) and the
-tail-tip trace against both models. PNG files, matplotlib's Agg backend (no display needed)."""
+"""Figures of a learned motion, like the Virtual fish paper's and those a biologist shows: the concave
+(outgoing) and convex (returning) phase polynomials, the transition between them, the surface y(x, t)
+of the source's mean beat beside the model's, the tail-tip trace with both models, the body-wave
+envelope (amplitude along the body) and the phase along the body (the travelling wave's signature),
+the source's beside the model's, and the held-out R^2 by degree. PNG files, matplotlib's Agg backend
+(no display needed)."""
 
 from __future__ import annotations
 
@@ -9,8 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from animator.fit import X, LearnResult, phase_kind, polyval, predict, table_spline
-from animator.phases import OUTGOING, RETURNING
+from animator.fit import LearnResult
+from animator.models import BODY_X as X
+from animator.models import poly_curve as polyval
+from animator.models import predict, table_spline
+from animator.phases import OUTGOING, RETURNING, phase_kind
+from animator.score import first_harmonic, wave_shape
 
 
 def _plt():
@@ -89,46 +96,95 @@ def plot_transition(res: LearnResult, path):
 
 
 def plot_surface(res: LearnResult, path):
-    """The spline surface y(x, t) of the chosen model over two beats (3-D surface and a map)."""
+    """The surface y(x, t) over two beats: the source's mean beat (phase means) beside the chosen
+    model's, as maps on one colour scale."""
     plt = _plt()
     f = res.motion["freq_hz"]
-    t = np.linspace(0, 2 / f, 160)
-    y = table_spline(res.tables[res.motion["model"]])(t * f)
-    fig = plt.figure(figsize=(11, 4.5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
-    xx, tt = np.meshgrid(X, t)
-    ax.plot_surface(xx, tt * 1000, y, cmap="coolwarm", linewidth=0, antialiased=True)
-    ax.set_xlabel("x (BL)")
-    ax.set_ylabel("t (ms)")
-    ax.set_zlabel("y (BL)")
-    ax.set_title(f"{res.motion['model']} model y(x, t), {f:.2f} Hz")
-    ax2 = fig.add_subplot(1, 2, 2)
-    im = ax2.pcolormesh(X, t * 1000, y, cmap="coolwarm", shading="auto")
-    fig.colorbar(im, ax=ax2, label="y (body lengths)")
-    ax2.set_xlabel("x (body lengths from the snout)")
-    ax2.set_ylabel("t (ms)")
-    ax2.set_title(f"travelling index {res.motion['fit']['travelling_index']:.2f} (data)")
+    t = np.linspace(0, 2 / f, 200)
+    model = res.motion["model"]
+    src = table_spline(res.tables["data"])(t * f)
+    mod = table_spline(res.tables[model])(t * f)
+    lim = float(max(np.abs(src).max(), np.abs(mod).max()))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fit = res.motion["fit"]
+    for ax, y, title in ((axes[0], src, f"source: mean beat of {fit['beats']} beats, TI {fit['travelling_index']:.2f}"),
+                         (axes[1], mod, f"{model} model, TI {fit[f'travelling_index_{model}']:.2f}, held-out R² {fit[f'r2_{model}']:.3f}")):
+        im = ax.pcolormesh(X, t * 1000, y, cmap="coolwarm", shading="auto", vmin=-lim, vmax=lim)
+        ax.set_xlabel("x (body lengths from the snout)")
+        ax.set_title(title, fontsize=9)
+    axes[0].set_ylabel(f"t (ms), tail beat {f:.3f} Hz")
+    fig.colorbar(im, ax=axes, label="lateral y (body lengths)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_tail(res: LearnResult, path, seconds=3.0):
+    """Tail-tip lateral displacement (the beat, slow component taken out) of the longest swimming
+    stretch over its first ``seconds``, with both models at the measured beat phase; turns shaded."""
+    plt = _plt()
+    d = res.data
+    ids, counts = np.unique(d.stretch, return_counts=True)
+    sel = np.flatnonzero(d.stretch == ids[np.argmax(counts)])
+    sel = sel[d.t[sel] - d.t[sel][0] <= seconds]
+    t = d.t[sel] - d.t[sel][0]
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    turn = d.turning[sel]
+    if turn.any():
+        ax.fill_between(t, 0, 1, where=turn, color="0.9", transform=ax.get_xaxis_transform(), label="turning")
+    ax.plot(t, d.lateral[sel, -1], "k.", ms=3, label="measured")
+    fit = res.motion["fit"]
+    ax.plot(t, predict(res.tables["standing"], d.phase[sel])[:, -1], "C0", lw=1.2, label=f"standing (held-out R² {fit['r2_standing']:.3f})")
+    ax.plot(t, predict(res.tables["travelling"], d.phase[sel])[:, -1], "C2--", lw=1.2, label=f"travelling (held-out R² {fit['r2_travelling']:.3f})")
+    ax.set_xlabel("t (s) in the longest swimming stretch")
+    ax.set_ylabel("tail-tip lateral (body lengths)")
+    ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def plot_tail(res: LearnResult, path):
-    """Tail-tip lateral displacement of the longest run against both models."""
+def _model_wave(res: LearnResult):
+    """Envelope and phase along the body of the chosen model's table (its first harmonic)."""
+    tab = res.tables[res.motion["model"]]
+    phi = 2 * math.pi * np.arange(tab.shape[0]) / tab.shape[0]
+    return wave_shape(first_harmonic(tab, phi))
+
+
+def plot_envelope(res: LearnResult, path):
+    """The body-wave envelope: amplitude of the beat along the body, the source's and the model's."""
     plt = _plt()
-    d = res.data
-    runs, counts = np.unique(d.run, return_counts=True)
-    r = runs[np.argmax(counts)]
-    sel = d.run == r
-    fig, ax = plt.subplots(figsize=(10, 3.8))
-    t = d.t[sel] - d.t[sel][0]
-    ax.plot(t, d.lateral[sel, -1], "k.", ms=3, label="measured")
-    fit = res.motion["fit"]
-    ax.plot(t, predict(res.tables["standing"], d.phase[sel])[:, -1], "C0", lw=1.2, label=f"standing (held-out R² {fit['r2_standing']:.3f})")
-    ax.plot(t, predict(res.tables["travelling"], d.phase[sel])[:, -1], "C2--", lw=1.2, label=f"travelling (held-out R² {fit['r2_travelling']:.3f})")
-    ax.set_xlabel("t (s) in the longest straight run")
-    ax.set_ylabel("tail-tip lateral (body lengths)")
-    ax.legend(fontsize=8, loc="upper right")
+    env_s, _ = wave_shape(first_harmonic(res.data.lateral, res.data.phase))
+    env_m, _ = _model_wave(res)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(X, env_s, "ko", ms=4, label="source (first harmonic)")
+    ax.plot(X, env_m, "C3", lw=2, label=f"{res.motion['model']} model")
+    ax.set_xlabel("x (body lengths from the snout)")
+    ax.set_ylabel("amplitude (body lengths)")
+    ax.set_title(f"body-wave envelope, tail {env_s[-1]:.3f} BL")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_phase(res: LearnResult, path):
+    """The phase of the beat along the body (0 at the tail tip; rising toward the tail for a wave that
+    runs from head to tail), the source's and the model's; where the amplitude is under a tenth of the
+    tail's the phase is drawn faint (it means little there)."""
+    plt = _plt()
+    env_s, lag_s = wave_shape(first_harmonic(res.data.lateral, res.data.phase))
+    env_m, lag_m = _model_wave(res)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    strong = env_s >= 0.1 * env_s.max()
+    ax.plot(X[~strong], lag_s[~strong], "o", color="0.7", ms=4)
+    ax.plot(X[strong], lag_s[strong], "ko", ms=4, label="source")
+    ax.plot(X, lag_m, "C3", lw=2, label=f"{res.motion['model']} model")
+    sc = res.score
+    ax.set_xlabel("x (body lengths from the snout)")
+    ax.set_ylabel("phase (rad, 0 at the tail tip)")
+    ax.set_title(f"phase along the body: lag 0.4 BL to the tail {sc['phase_lag_rad']:.2f} rad", fontsize=9)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -154,7 +210,9 @@ def write_all(res: LearnResult, folder) -> list:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, fn in (("polynomials", plot_polynomials), ("transition", plot_transition), ("surface", plot_surface), ("tail", plot_tail), ("cv", plot_cv)):
+    figures = (("surface", plot_surface), ("tail", plot_tail), ("envelope", plot_envelope), ("phase", plot_phase),
+               ("polynomials", plot_polynomials), ("transition", plot_transition), ("cv", plot_cv))
+    for name, fn in figures:
         p = out / f"{name}.png"
         fn(res, p)
         paths.append(p)

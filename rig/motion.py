@@ -173,6 +173,22 @@ class MotionFile:
         return self.raw
 
 
+def chain_from_lateral(lateral, fractions, samples=101):
+    """Bone angles (rad, in the motion's body frame: 0 along its x axis, snout to tail) of an
+    inextensible unit body whose lateral displacement at the 21 positions :data:`X_BODY` is ``lateral``
+    (body lengths), via :func:`rig.body.body_curve`. Bone 0's angle is the body's yaw in that frame.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
+    lat = np.asarray(lateral, dtype=float)
+    if lat.shape != X_BODY.shape:
+        raise ValueError(f"lateral must have shape {X_BODY.shape}, got {lat.shape}")
+    curve = body.body_curve(lambda s: np.interp(s, X_BODY, lat), samples=samples)
+    return body.bone_angles_from_midline(curve, fractions)
+
+
 def bends_from_lateral(lateral, fractions, samples=101):
     """Bends (rad) of an inextensible unit body whose lateral displacement at the 21 positions
     :data:`X_BODY` is ``lateral`` (body lengths), via :func:`rig.body.body_curve`.
@@ -181,11 +197,7 @@ def bends_from_lateral(lateral, fractions, samples=101):
     -------
     ndarray, shape (N-1,)
     """
-    lat = np.asarray(lateral, dtype=float)
-    if lat.shape != X_BODY.shape:
-        raise ValueError(f"lateral must have shape {X_BODY.shape}, got {lat.shape}")
-    curve = body.body_curve(lambda s: np.interp(s, X_BODY, lat), samples=samples)
-    return body.bends_from_bones(body.bone_angles_from_midline(curve, fractions))
+    return body.bends_from_bones(chain_from_lateral(lateral, fractions, samples))
 
 
 def load_motion(path) -> MotionFile:

@@ -29,7 +29,9 @@ def pose_at(x_along, dist, confidence=1.0):
 
 
 def drive(anim, live, seconds, rate=RATE, t_start=0.0):
-    """Run the animator at ``rate``; ``live(t)`` gives (x_along, dist), a Pose, or None (no pose)."""
+    """Run the animator at ``rate``; ``live(t)`` gives (x_along, dist), a Pose, or None (no pose). Each
+    result is the stimulus with the virtual fish's course in place of its body's position and heading,
+    the stimulus itself under ``body``."""
     out = []
     for i in range(int(seconds * rate)):
         t = t_start + i / rate
@@ -40,7 +42,8 @@ def drive(anim, live, seconds, rate=RATE, t_start=0.0):
         if p is not None:
             anim.on_pose(p, t_ns)
         s = anim.stimulus(t_ns)
-        out.append(s)
+        # the course: the stimulus less the beat's yaw and recoil (the limits hold for the course)
+        out.append({**s, "x_mm": anim.x_mm, "depth_mm": anim.depth_mm, "heading": anim.heading, "body": s})
     return out
 
 
