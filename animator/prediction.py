@@ -7,7 +7,7 @@ fish's head, heading and speed at a later instant (the display's ``t_next``), so
 to where the fish is, not to where it was.
 
 Method: a least-squares polynomial in time (degree ``degree``, at most one less than the number of poses)
-through the head positions of the poses in the last ``window_s`` before the newest one, evaluated at
+through the head positions of the poses in the last ``window_s`` (45 ms) before the newest one, evaluated at
 the wanted instant; the heading, unwrapped, is fitted by a straight line (a constant turn rate). The
 horizon is capped at ``max_horizon_s``: past it the fit is held, not extrapolated further.
 
@@ -77,7 +77,7 @@ class Predictor:
         A pose this long after the previous one starts the history again (the fish was lost).
     """
 
-    def __init__(self, window_s: float = 0.08, degree: int = 2, max_horizon_s: float = 0.1, max_gap_s: float = 0.25):
+    def __init__(self, window_s: float = 0.045, degree: int = 2, max_horizon_s: float = 0.1, max_gap_s: float = 0.25):
         if not window_s > 0:
             raise ValueError(f"window_s must be positive, got {window_s}")
         if int(degree) != degree or not 0 <= degree <= 3:

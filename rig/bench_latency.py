@@ -13,6 +13,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from rig.bench_tap import Tap, pipeline_ms, prediction_errors, sim_truth
 from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
 from rig.launch_cli import load_sim_config
@@ -28,7 +29,7 @@ def plot_latency(report: BenchReport, path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [n for n in (*STAGES, "staleness") if n in report.samples and report.samples[n].size]
+    names = [n for n in (*STAGES, "pipeline", "staleness") if n in report.samples and report.samples[n].size]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     for name in names:
         a = report.samples[name]
@@ -50,6 +51,28 @@ def plot_latency(report: BenchReport, path) -> None:
     plt.close(fig)
 
 
+def add_tap_figures(report: BenchReport, tap: Tap, config, trigger: str) -> None:
+    """``pipeline``, and where the camera free-runs, ``prediction_mm``, ``lag_mm`` and their ratio
+    (:mod:`rig.bench_tap`), with the sim fish's speeds in ``params``."""
+    a = pipeline_ms(tap.stimuli)
+    if a.size:
+        report.add_figure("pipeline", a)
+    report.params["sim_fish"] = {"swim_speed_bl_s": config.sim.swim_speed, "burst_speed_bl_s": config.sim.burst_speed,
+                                 "burst_share": config.sim.burst_share}
+    if trigger != "none":  # exposures at the box's pulses: the sim's time of a frame is not frame / fps
+        return
+    err = prediction_errors(tap.stimuli, sim_truth(config), config.fish.length_mm)
+    for name, unit in (("prediction_mm", "mm"), ("lag_mm", "mm")):
+        if err[name].size:
+            report.add_figure(name, err[name], unit=unit)
+    report.counts["prediction_samples"] = int(err["prediction_mm"].size)
+    report.counts["prediction_stimuli_with_live_fish"] = err["considered"]
+    if err["speed_bl_s"].size:
+        report.counts["sim_fish_speed_bl_s_max"] = round(float(err["speed_bl_s"].max()), 2)
+    if err["prediction_mm"].size and err["lag_mm"].size:
+        report.add_ratio("prediction_mm", "lag_mm", "p95")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="vfish bench latency", description="Latency of the whole loop on the sim camera, per stage and end to end.")
     parser.add_argument("--seconds", type=positive(float), default=20.0, help="how long to run (default 20)")
@@ -59,14 +82,23 @@ def main(argv=None) -> int:
     parser.add_argument("--config", help="rig config TOML (default: every default)")
     parser.add_argument("--display-size", type=frame_size, default=(960, 540), help="headless display pixels (default 960x540)")
     parser.add_argument("--session", help="session folder (default: a temporary one)")
+    parser.add_argument("--burst-speed", type=positive(float, zero=True), default=8.0,
+                        help="speed of the sim fish's burst runs, body lengths/s, for prediction_mm and lag_mm (default 8; 0: the config's sim fish)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     parser.add_argument("--plot", help="write a PNG of the latency histograms and the end-to-end trace")
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim", "fps": args.fps, "width": args.size[0], "height": args.size[1], "trigger": args.trigger}}
+    if args.burst_speed:
+        overrides["sim"] = {"burst_speed": args.burst_speed}
     config = load_sim_config(args.config, overrides, args.display_size)
     check_nodes(config, source=args.config)  # before a session folder is made or a node started
     session = Path(args.session) if args.session else Path(tempfile.mkdtemp(prefix="vfish-bench-latency-"))
-    launcher = launch(config, session, args.seconds, live=False)
+    tap = Tap(config)  # stimulus and shown messages, for pipeline, prediction_mm and lag_mm
+    tap.start()
+    try:
+        launcher = launch(config, session, args.seconds, live=False)
+    finally:
+        tap.stop()
     summary = launcher.summary
     report = BenchReport("latency", {"seconds": args.seconds, "fps": args.fps, "size": f"{args.size[0]}x{args.size[1]}",
                                      "trigger": args.trigger, "display_size": f"{args.display_size[0]}x{args.display_size[1]}",
@@ -75,6 +107,7 @@ def main(argv=None) -> int:
         a = launcher.latency.array(name)
         if a.size:
             report.add_figure(name, a)
+    add_tap_figures(report, tap, config, args.trigger)
     for name, st in summary["stages"].items():
         c = st["counts"]
         report.counts[name] = {"published": c.get("published", 0), "processed": c.get("processed", 0), "skipped": c.get("skipped", 0),

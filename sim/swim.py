@@ -216,6 +216,8 @@ class SwimPath:
         dur = self.rng.exponential(1.0 / rate) if rate > 0 else 1e9
         s.update(mode=RUN, end=s["t"] + float(np.clip(dur, 0.4, 6.0)),
                  v_target=self._cruise() * self.rng.uniform(0.75, 1.25), a_target=1.0, wander=0.0)
+        if self.sim.burst_speed > 0 and self.rng.uniform() < self.sim.burst_share:  # drawn only with bursts on
+            s.update(v_target=self.sim.burst_speed * self.length, end=s["t"] + float(np.clip(dur, 0.3, 1.0)))
 
     def _start_turn(self, angle: float, wall: bool = False):
         s = self._s

@@ -51,7 +51,7 @@ def test_constant_acceleration_is_extrapolated_exactly():
     assert r.speed_px_s == pytest.approx(a * s)
 
 
-def test_a_tight_turn_is_followed_within_a_pixel():
+def test_a_tight_turn_is_followed_within_a_third_of_a_pixel():
     p = Predictor()
     radius, speed = 200.0, 1000.0  # px, px/s: 5 rad/s, a tight turn
     w = speed / radius
@@ -68,7 +68,7 @@ def test_a_tight_turn_is_followed_within_a_pixel():
     truth = track((t - T0) / NS)
     lag = np.hypot(*(track((ts[-1] - T0) / NS) - truth))
     assert lag == pytest.approx(18.0, rel=0.01)  # what holding the newest pose would be off by
-    assert np.hypot(*(r.head - truth)) < 0.6  # px; a quadratic over 80 ms of a 5 rad/s circle
+    assert np.hypot(*(r.head - truth)) < 0.3  # px; a quadratic over 45 ms of a 5 rad/s circle
     assert r.heading == pytest.approx(math.remainder(w * (t - T0) / NS, 2 * math.pi), abs=1e-6)  # a straight line in heading
 
 
