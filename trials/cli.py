@@ -56,15 +56,15 @@ def check_disk(config, where: Path, seconds: float) -> None:
                            f"and [record] min_free_mb): free some space or record elsewhere (--record DIR)")
 
 
-def prefer_walls(protocol, phases, calibration, stimulus: str) -> str:
+def prefer_walls(protocol, phases, calibration, stimulus: str, start_s: float = 0.0) -> str:
     """``[sim] prefer_walls`` for a sim fish preferring ``stimulus``: the wall of the display that shows
-    it in each phase (``none`` where no display does)."""
+    it in each phase (``none`` where no display does), in camera time (the trial starts at ``start_s``)."""
     if stimulus not in protocol.stimuli:
         raise CommandError(f"--prefer / [sim] prefers: no stimulus {stimulus!r} in {protocol.source} (known: {', '.join(protocol.stimuli)})")
     parts = []
     for p in phases:
         shows = [d for d, s in p.show.items() if s == stimulus]
-        parts.append(f"{p.t0:.6g}:{calibration.display(shows[0]).wall if shows else 'none'}")
+        parts.append(f"{p.t0 + start_s:.6g}:{calibration.display(shows[0]).wall if shows else 'none'}")
     return ", ".join(parts)
 
 
@@ -118,7 +118,8 @@ def run_main(argv) -> int:
         calibration.display(d)
     prefers = args.prefer or (config.sim.prefers if args.sim else "")
     if prefers:
-        config = config.replace("sim", prefers=prefers, prefer_walls=prefer_walls(protocol, phases, calibration, prefers))
+        config = config.replace("sim", prefers=prefers, prefer_walls=prefer_walls(protocol, phases, calibration, prefers,
+                                                                                  config.trials.start_after_s))
     duration = phases[-1].t1
     from rig.launcher import launch
     from rig.nodes import check_nodes
@@ -140,7 +141,7 @@ def run_main(argv) -> int:
     row = schedule(protocol)[args.trial - 1]
     print(f"vfish trial: {protocol.name}, trial {args.trial} of {protocol.trials}{' (sides mirrored)' if row['mirrored'] else ''}: "
           + "; ".join(f"{ph.name} {ph.seconds:.1f} s [{', '.join(f'{d}: {s}' for d, s in ph.show.items())}]" for ph in phases), flush=True)
-    launcher = launch(config, session_dir, duration + BACKSTOP_S, live=not args.quiet, rig_lock=rig_lock)
+    launcher = launch(config, session_dir, config.trials.start_after_s + duration + BACKSTOP_S, live=not args.quiet, rig_lock=rig_lock)
     trial_json = session_dir / "trial.json"
     if not trial_json.exists():
         raise CommandError(f"{session_dir}: the trial did not finish (no trial.json; see logs/trials.log)")
@@ -198,7 +199,8 @@ def rescore_session(session: Path, poses_csv: Path) -> dict:
     protocol = load_protocol(session / "protocol.toml")
     calibration = cal.load_calibration(session / "calibration.toml")
     config = load_config(session / "config.toml")
-    run = TrialRun(protocol, saved["trial"], config.trials.seconds, calibration, config.fish.length_mm, saved["period_s"])
+    run = TrialRun(protocol, saved["trial"], config.trials.seconds, calibration, config.fish.length_mm, saved["period_s"],
+                   saved.get("start_after_s", 0.0))
     run.phases = [PhaseRun(i, p["phase"], p["t0_s"], p["t1_s"], p["show"]) for i, p in enumerate(saved["phases"])]
     table = read_poses(poses_csv)
     exposures = read_exposures(session / "recording")

@@ -37,7 +37,8 @@ def build_trial(config) -> TrialRun:
         calibration = cal.for_config(config)
         for name in protocol.displays:
             calibration.display(name)
-        return TrialRun(protocol, tc.trial, tc.seconds, calibration, config.fish.length_mm, 1.0 / config.capture.fps)
+        return TrialRun(protocol, tc.trial, tc.seconds, calibration, config.fish.length_mm, 1.0 / config.capture.fps,
+                        tc.start_after_s)
     except (ProtocolError, cal.CalibrationError) as exc:
         raise ConfigError(str(exc)) from None
 
@@ -84,6 +85,8 @@ class TrialsNode:
         self.last_frame = msg.frame
         if self.trial.finished(t_s):
             self.finish()
+            return
+        if t_s < 0:  # before the trial's start
             return
         for phase in self.trial.due(t_s):
             self.send_phase(phase, t_s)

@@ -1,9 +1,10 @@
 """One trial as it runs: its clock, the phase due, its samples, its switches and the files it leaves.
 
 No sockets: :class:`trials.node.TrialsNode` feeds it poses and stimuli from the wire; ``vfish trial
-rescore`` feeds it a Poses CSV. Times are seconds from the trial's start, the exposure of camera frame 0
-of the capture start the trial saw first (estimated from the first frame seen and the camera period,
-so a trials node that joins a few frames late keeps the camera's clock).
+rescore`` feeds it a Poses CSV. Times are seconds from the trial's start: ``[trials] start_after_s`` after the exposure of camera
+frame 0 of the capture start the trial saw first (frame 0's exposure is estimated from the first frame
+seen and the camera period, so a trials node that joins a few frames late keeps the camera's clock;
+the wait lets the tracker settle before the trial begins). Frames before the start are not scored.
 
 Files (in the session folder): ``trials.csv`` (one row per phase and zone, :data:`trials.scoring.COLUMNS`),
 ``trial.json`` (the protocol's name, the schedule row, the timeline, the zones, every switch, the
@@ -49,9 +50,12 @@ class TrialRun:
         ``[fish] length_mm`` (the default choice zones' depth).
     period_s : float
         The camera's frame period.
+    start_s : float
+        The trial's start after camera frame 0 (``[trials] start_after_s``).
     """
 
-    def __init__(self, protocol: Protocol, trial: int, seconds: float, calibration, body_length_mm: float, period_s: float):
+    def __init__(self, protocol: Protocol, trial: int, seconds: float, calibration, body_length_mm: float, period_s: float,
+                 start_s: float = 0.0):
         self.protocol = protocol
         self.trial = int(trial)
         self.row = schedule(protocol)[self.trial - 1] if 1 <= self.trial <= protocol.trials else None
@@ -60,6 +64,7 @@ class TrialRun:
         self.zones = zones_for(protocol, calibration, body_length_mm)
         self.pair = preference_pair(protocol)
         self.period_s = float(period_s)
+        self.start_s = float(start_s)
         self.t0_ns = None
         self.epoch = None
         self.current = -1  # index of the phase whose switches were sent
@@ -75,7 +80,7 @@ class TrialRun:
     def clock(self, frame: int, exposure_ns: int, epoch: int = 0) -> float:
         """Seconds from the trial's start of a frame's exposure (the first call starts the clock)."""
         if self.t0_ns is None:
-            self.t0_ns = int(exposure_ns - round(frame * self.period_s * 1e9))
+            self.t0_ns = int(exposure_ns - round((frame * self.period_s - self.start_s) * 1e9))
             self.epoch = epoch
         return (exposure_ns - self.t0_ns) / 1e9
 
@@ -93,7 +98,10 @@ class TrialRun:
 
     # -- what happened ---------------------------------------------------------------------------
     def add_pose(self, frame: int, t_s: float, head_px) -> None:
-        """One camera frame's pose: ``head_px`` (x, y) image px, or None where the fish was not found."""
+        """One camera frame's pose: ``head_px`` (x, y) image px, or None where the fish was not found;
+        frames before the trial's start are left out."""
+        if t_s < 0:
+            return
         if head_px is None:
             mm = (math.nan, math.nan)
         else:
@@ -138,7 +146,7 @@ class TrialRun:
                            "time_in_zone_s": {r["zone"]: r["time_in_zone_s"] for r in mine}})
         return {"protocol": self.protocol.name, "protocol_file": Path(self.protocol.source).name, "trial": self.trial,
                 "schedule_row": self.row, "preference": list(self.pair), "period_s": self.period_s,
-                "t0_ns": self.t0_ns, "epoch": self.epoch,
+                "t0_ns": self.t0_ns, "epoch": self.epoch, "start_after_s": self.start_s,
                 "frames": len(self.frames), "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
                                                        "points_mm": [list(p) for p in z.points]} for z in self.zones],
                 "switches": self.switches, "phases": phases}
