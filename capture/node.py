@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from capture.photodiode import PhotodiodeLink
 from capture.source import EndOfStream, SourceError, source_class
 from rig.node import NodeFailure, NodeRuntime, run_node
 from rig.wire import dtype_name
@@ -56,6 +57,7 @@ class CaptureNode:
         self.config = config
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.source = source or make_source(config)
+        self.photodiode = PhotodiodeLink(self.runtime, self.source, config)  # edges out; flips into a sim box
         self.max_frames = int(max_frames)
         self.recorder = None
         self._record_closed = False
@@ -139,6 +141,7 @@ class CaptureNode:
         self.runtime.counts["processed"] += 1
         self.runtime.latency.add((captured.t_captured_ns - captured.t_exposure_ns) / 1e6)
         self.runtime.figures["camera_dropped"] = self.dropped
+        self.photodiode.step()
         if hasattr(self.source, "stats") and self.runtime.counts["processed"] % 100 == 1:
             st = self.source.stats()
             self.runtime.figures["trigger"] = {k: st[k] for k in ("paired", "dropped_frames", "missed_pulses", "unpaired_frames", "reconnects")}

@@ -36,29 +36,37 @@ class Tap(threading.Thread):
         ``topic, seq, epoch, frame, t`` (the stage stamps), ``t_show``, ``live``.
     shown : list of dict
         ``topic, seq, epoch, frame, t``, ``stimulus_seq``, ``marker`` (or None).
+    edges : dict
+        The photodiode's edges from ``stats.capture`` (:mod:`capture.photodiode`), each once:
+        ``(box epoch, box µs) -> (level, t_ns)``.
     """
 
     def __init__(self, config):
         super().__init__(name="bench-tap", daemon=True)
         rig = config.rig
-        self._endpoints = [rig.endpoint("animator")] + [rig.endpoint(f"display.{d}") for d in rig.displays]
+        self._endpoints = [rig.endpoint("animator"), rig.endpoint("capture")] + [rig.endpoint(f"display.{d}") for d in rig.displays]
         self._allow_remote = rig.allow_remote
         self._halt = threading.Event()
         self._ready = threading.Event()
         self.stimuli: list[dict] = []
         self.shown: list[dict] = []
+        self.edges: dict = {}
 
     def start(self) -> None:
         super().start()
         self._ready.wait(5.0)
 
     def run(self) -> None:
-        sub = wire.Collector(self._endpoints, ["stimulus.", "shown."], allow_remote=self._allow_remote)
+        sub = wire.Collector(self._endpoints, ["stimulus.", "shown.", "stats.capture"], allow_remote=self._allow_remote)
         self._ready.set()
         try:
             while not self._halt.is_set():
                 for m in sub.receive_waiting(50):
                     h = m.header
+                    if m.kind == "stats":
+                        for level, t_ns, box_us, epoch in h["figures"].get("photodiode_edges", []):
+                            self.edges[(epoch, box_us)] = (level, t_ns)
+                        continue
                     rec = {"topic": m.topic, "seq": h["seq"], "epoch": h.get("epoch", 0), "frame": h["frame"], "t": dict(h["t"])}
                     if m.kind == "stimulus":
                         rec.update(t_show=h["t_show"], live=h.get("live"))

@@ -130,6 +130,7 @@ class BenchReport:
 BENCHES = {
     "wire": "rig.bench_wire:main",
     "latency": "rig.bench_latency:main",
+    "photon": "rig.bench_photon:main",
     "track": "tracker.bench:main",
     "render": "display.bench:main",
     "soak": "rig.bench_soak:main",

@@ -104,6 +104,7 @@ class SimConfig:
     )
     rest_s: float = field(default=3.0, metadata=_meta("duration of the long rest (s)", min=0.0, max=3600.0))
     burst_speed: float = field(default=0.0, metadata=_meta("speed of the burst runs (body lengths/s; 0: no bursts); vfish bench latency sets 8", min=0.0, max=20.0))
+    panel_lag_ms: float = field(default=8.0, metadata=_meta("the simulated monitor's lag from the refresh to light on its photodiode (ms; vfish bench photon)", min=0.0, max=200.0))
     burst_share: float = field(default=0.4, metadata=_meta("share of the runs that are bursts at burst_speed", min=0.0, max=1.0))
     # --- a preference (sim/preference.py) ----------------------------------------------------------
     prefers: str = field(default="", metadata=_meta("the stimulus the sim fish prefers in `vfish trial --sim` (a protocol's stimulus name; empty: none)"))

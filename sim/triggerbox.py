@@ -205,6 +205,14 @@ class SimTriggerBox:
         self._write(f"E {channel} {level} {box}")
         return box
 
+    def photodiode(self, level: int, t_shown_ns: int, panel_lag_ns: int = 0) -> int:
+        """The photodiode on channel 0 sees a display's marker turn white (1) or black (0): the edge,
+        ``panel_lag_ns`` after the picture's ``t.shown`` (the panel's own lag; ``[sim] panel_lag_ms``).
+
+        Returns the box time reported (µs).
+        """
+        return self.edge(0, int(level), int(t_shown_ns) + int(panel_lag_ns))
+
     # -- pty ---------------------------------------------------------------------------------
 
     def _open_pty(self) -> None:
