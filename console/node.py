@@ -68,13 +68,6 @@ def endpoint_of(config, node: str) -> str | None:
         return None
 
 
-def frame_pixels(msg):
-    """The pixels of a ``frame`` message: inline, or read from the capture's shared-memory ring."""
-    if msg.pixels is not None:
-        return msg.pixels
-    return None
-
-
 def zones_px(trial: dict | None, calibration=None) -> list:
     """The zones of a running trial as ``(name, points)`` in camera pixels: the trials node's ``zones``
     figure, each zone ``{"px": [[x, y], ...]}`` or ``{"mm": [[x, y], ...]}`` (tank mm, mapped with the
@@ -106,6 +99,7 @@ class ConsoleNode:
         self._lock = threading.Lock()
         self._jpeg: tuple[int, bytes | None] = (0, None)
         self._pose = None
+        self._ring = None  # the frame ring's reader, made at the first frame that is in it
         self._fractions = config.fish.fractions
         self._command_lock = threading.Lock()
         self.image_ms = state.SecondSeries(10)
@@ -187,16 +181,30 @@ class ConsoleNode:
                 # no page the frames wait at the high-water mark, where the publisher drops them for us
                 frame = self.frames.receive_newest(0)
                 if frame is not None and pending is None and now >= next_image:
-                    pixels = frame_pixels(frame)
+                    pixels = self._pixels(frame)
                     if pixels is not None:
                         next_image = max(next_image + period, now - period)  # on the rate's own grid
-                        pending = ((frame.epoch, frame.frame), np.array(pixels), frame.header.get("bits", 8), now + POSE_WAIT_S)
+                        pending = ((frame.epoch, frame.frame), pixels, frame.header.get("bits", 8), now + POSE_WAIT_S)
             if pending is not None:
                 pose = poses.get(pending[0])
                 if pose is not None or now >= pending[3]:
                     self._new_image(pending[1], pose if pose is not None else self._pose, pending[2])
                     pending = None
-            self.stop.wait(0.01)
+            # a pass every 10 ms while a page is open (frames, images), else every 50 ms (the state)
+            self.stop.wait(0.01 if self.viewers > 0 or pending is not None else 0.05)
+
+    def _pixels(self, msg):
+        """A copy of a ``frame`` message's pixels: inline, or out of the capture's frame ring (rig's
+        generation-checked reader); None when the slot was rewritten first or the ring is not there."""
+        if msg.pixels is not None:
+            return np.array(msg.pixels)
+        if "slot" not in msg.header:
+            return None
+        if self._ring is None:
+            from rig import ring
+
+            self._ring = ring.RingReader(ring.ring_name(self.config.rig.resolved_runtime_dir()))
+        return self._ring.read(msg.header)
 
     def _new_image(self, pixels, pose, bits) -> None:
         """Draw ``pose`` and the zones on a frame, JPEG-encode it and make it the newest image."""
@@ -232,7 +240,7 @@ class ConsoleNode:
 
         runner = web.AppRunner(app, access_log=None, handle_signals=False)
         await runner.setup()
-        site = web.TCPSite(runner, self.settings.host, port, reuse_address=False)
+        site = web.TCPSite(runner, self.settings.host, port, reuse_address=True, shutdown_timeout=0.5)
         try:
             await site.start()
         except OSError as exc:
@@ -259,6 +267,8 @@ class ConsoleNode:
             self._thread.join(2.0)
         for sub in (self.stats, self.frames, self.poses, self.stimuli, self.shown):
             sub.close()
+        if self._ring is not None:
+            self._ring.close()
         wire.close_context(self._context)
 
 

@@ -23,15 +23,17 @@ from __future__ import annotations
 
 import asyncio
 import json
+import weakref
 from importlib import resources
 from urllib.parse import urlsplit
 
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from console import token as tokens
 
 STATE_INTERVAL_S = 0.25
 HUB = web.AppKey("hub", object)
+PAGES = web.AppKey("pages", weakref.WeakSet)
 _STATIC = {"console.css": "text/css", "console.js": "application/javascript", "index.html": "text/html"}
 
 
@@ -59,6 +61,8 @@ def make_app(hub, token: str) -> web.Application:
 
     app = web.Application(middlewares=[auth], client_max_size=64 * 1024)
     app[HUB] = hub
+    app[PAGES] = weakref.WeakSet()
+    app.on_shutdown.append(_close_pages)
     app.router.add_get("/", index)
     app.router.add_get("/static/{name}", static)
     app.router.add_get("/ws", websocket)
@@ -114,6 +118,7 @@ async def websocket(request):
     hub = request.app[HUB]
     ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=64 * 1024)
     await ws.prepare(request)
+    request.app[PAGES].add(ws)
     hub.viewers += 1
     sender = asyncio.create_task(_push(ws, hub))
     try:
@@ -128,6 +133,12 @@ async def websocket(request):
         except (asyncio.CancelledError, ConnectionError):
             pass
     return ws
+
+
+async def _close_pages(app) -> None:
+    """On shutdown: close every page's WebSocket (going away), so the server stops at once."""
+    for ws in list(app[PAGES]):
+        await ws.close(code=WSCloseCode.GOING_AWAY, message=b"the console stopped")
 
 
 async def _push(ws, hub) -> None:

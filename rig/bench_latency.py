@@ -10,6 +10,7 @@ process. It covers the stages that exist in this installation.
 from __future__ import annotations
 
 import argparse
+import importlib
 import tempfile
 from pathlib import Path
 
@@ -86,6 +87,9 @@ def main(argv=None) -> int:
                         help="speed of the sim fish's burst runs, body lengths/s, for prediction_mm and lag_mm (default 8; 0: the config's sim fish)")
     parser.add_argument("-o", "--output", help="write the JSON report here")
     parser.add_argument("--plot", help="write a PNG of the latency histograms and the end-to-end trace")
+    parser.add_argument("--console", action="store_true", help="run the console too and open its page in headless chromium "
+                        "in blocks, open and closed in turn: end_to_end_console against end_to_end_plain, the console's CPU")
+    parser.add_argument("--console-block-s", type=positive(float), default=5.0, help="with --console: length of each block (s, default 5)")
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim", "fps": args.fps, "width": args.size[0], "height": args.size[1], "trigger": args.trigger}}
     if args.burst_speed:
@@ -93,10 +97,20 @@ def main(argv=None) -> int:
     config = load_sim_config(args.config, overrides, args.display_size)
     check_nodes(config, source=args.config)  # before a session folder is made or a node started
     session = Path(args.session) if args.session else Path(tempfile.mkdtemp(prefix="vfish-bench-latency-"))
+    page = None
+    if args.console:  # the console package by dotted name: rig imports no other package at import time
+        console_bench = importlib.import_module("console.bench")
+        config = console_bench.bench_config(config)
+        page = console_bench.PageBlocks(config, args.console_block_s)
+        page.start()
     tap = Tap(config)  # stimulus and shown messages, for pipeline, prediction_mm and lag_mm
     tap.start()
     try:
-        launcher = launch(config, session, args.seconds, live=False)
+        try:
+            launcher = launch(config, session, args.seconds, live=False, on_tick=page.on_tick if page else None)
+        finally:
+            if page is not None:
+                page.stop()
     finally:
         tap.stop()
     summary = launcher.summary
@@ -118,6 +132,8 @@ def main(argv=None) -> int:
     trk = report.counts.get("tracker")
     if trk and cap.get("counts", {}).get("published"):
         report.ratios["tracker_processed/capture_published"] = trk["processed"] / cap["counts"]["published"]
+    if page is not None:
+        page.add_figures(report)
     report.emit(args.output)
     if args.plot:
         plot_latency(report, args.plot)
