@@ -140,10 +140,17 @@ def main(argv=None) -> int:
     """``vfish node display [--display NAME]`` (also ``vfish node display.NAME``)."""
     import argparse
 
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("--display", default=DEFAULT_DISPLAY)
+    parser = argparse.ArgumentParser(prog="vfish node display.NAME", description="One display: the newest stimulus.NAME at each refresh, "
+                                     "latched late; shown.NAME out.",
+                                     epilog="example: vfish node display.left --config rig.toml")
+    parser.add_argument("--display", default=DEFAULT_DISPLAY, help="which display of [rig] displays (default main)")
+    parser.add_argument("--config", help="rig config TOML (default: every default)")
     known, rest = parser.parse_known_args(argv)
+    if {"-h", "--help"} & set(rest):
+        parser.print_help()
+        return 0
     name = known.display
+    rest = (["--config", known.config] if known.config else []) + rest
 
     class Named(DisplayNode):
         __doc__ = DisplayNode.__doc__

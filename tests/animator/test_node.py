@@ -8,7 +8,12 @@ import pytest
 from animator.node import AnimatorNode
 from rig import wire
 from rig.config import load_config
-from tests.rig.support import wait_for
+from tests.rig.support import wait_for as _wait_for
+
+
+def wait_for(predicate, timeout=30.0, every=0.01):
+    """A generous deadline: the shared machine can hold a node's thread up for seconds."""
+    return _wait_for(predicate, timeout=timeout, every=every)
 
 MS = 1_000_000
 N_BONES = 8

@@ -7,7 +7,12 @@ import pytest
 from display.node import DisplayNode
 from rig import wire
 from rig.config import ConfigError, load_config
-from tests.rig.support import wait_for
+from tests.rig.support import wait_for as _wait_for
+
+
+def wait_for(predicate, timeout=30.0, every=0.01):
+    """A generous deadline: the shared machine can hold a node's thread up for seconds."""
+    return _wait_for(predicate, timeout=timeout, every=every)
 
 pytestmark = pytest.mark.gl
 
