@@ -52,10 +52,13 @@ def sim_main(argv=None) -> int:
 
 def load_sim_config(path, overrides, display_size):
     """The config with the sim's overrides: the display runs headless, at a modest size (life-size is
-    kept: only the pixel count changes, the monitor's millimetres stay)."""
-    overrides["display"] = {**overrides.get("display", {}), "mode": "headless"}
+    kept: only the pixel count changes, the monitor's millimetres stay); every named display too."""
+    sim_display = {"mode": "headless"}
     if display_size:
-        overrides["display"]["width_px"], overrides["display"]["height_px"] = display_size
+        sim_display["width_px"], sim_display["height_px"] = display_size
+    overrides["display"] = {**overrides.get("display", {}), **sim_display}
+    for name, keys in load_config(path).named_tables("display").items():  # [display.NAME] over the sim's
+        overrides["display"][name] = {**keys, **overrides["display"].get(name, {}), **sim_display}
     return load_config(path, overrides)
 
 
