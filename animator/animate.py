@@ -53,7 +53,8 @@ def animate(motion, animator_cfg, fish, seconds, fps, behaviour="cruise", seed=1
     ----------
     motion : rig.motion.MotionFile
     animator_cfg : animator.config.AnimatorConfig
-        Limits, the generator's settings; ``cruise_speed_bl_s`` is set to the motion's own speed.
+        Limits, the generator's settings; ``cruise_speed_bl_s`` is set to the motion's own speed (and
+        ``max_speed_bl_s`` raised to it where it is lower).
     fish : rig.config.FishConfig
         Body length (mm) and the bone chain.
     seconds, fps : float
@@ -72,8 +73,9 @@ def animate(motion, animator_cfg, fish, seconds, fps, behaviour="cruise", seed=1
         raise ValueError(f"seconds and fps must be positive, got {seconds} and {fps}")
     cfg = dataclasses.replace(animator_cfg, behaviour=behaviour, rules=False, motion_file="")
     probe = Animator(cfg, fish, motion)
-    speed = min(motion_speed_bl_s(motion, probe.generator), cfg.max_speed_bl_s)
-    cfg = dataclasses.replace(cfg, cruise_speed_bl_s=speed)
+    # the motion's own speed, even above the rig's limit (a larva's bout is faster than a cruise)
+    speed = motion_speed_bl_s(motion, probe.generator)
+    cfg = dataclasses.replace(cfg, cruise_speed_bl_s=speed, max_speed_bl_s=max(cfg.max_speed_bl_s, speed))
     anim = Animator(cfg, fish, motion)
     rng = np.random.default_rng([int(seed), 0xA41])
     lim = anim.x_limit_mm

@@ -344,7 +344,7 @@ class Animator:
             bends = b.tolist()
             # the body yaws and recoils about its course as the fish it was learned from did
             side = recoil * self.length_mm
-            x, depth = x - side * math.sin(heading), depth + side * math.cos(heading)
+            x, depth = x - side * math.sin(heading), max(0.0, depth + side * math.cos(heading))
             heading = wrap_angle(heading + yaw)
         return {
             "x_mm": float(x),

@@ -25,6 +25,8 @@ from animator.phases import beat_phase, pooled_frequency, sine_fit_frequency
 
 #: hysteresis of the tail's zero crossings, a fraction of the beat amplitude of all stretches together
 HYSTERESIS = 0.25
+#: longest gap bridged (tail beats)
+MAX_GAP_BEATS = 0.25
 #: passes of taking a turn's C-bend out and finding the beat phase again
 CURL_PASSES = 2
 #: the frequency is searched again at the stretches' own frequency when the spectrum's peak is this far off
@@ -203,9 +205,14 @@ def extract(table, cfg) -> LearnData:
 def extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     """:func:`extract` for a given rough beat frequency ``f0`` (Hz), which sets the low-pass windows."""
     per_beat = fps / f0
-    origins, axes = swim_frames(table.midline, valid, per_beat)
+    # a gap of a few frames (a pose the tracker was unsure of) is bridged for the frame and the phase,
+    # and its frames are not learned from
+    midline, bridged = bridge_gaps(table.midline, valid, max(1, int(MAX_GAP_BEATS * per_beat)))
+    measured = valid.copy()
+    valid = valid | bridged
+    origins, axes = swim_frames(midline, valid, per_beat)
     framed = valid & np.all(np.isfinite(origins), axis=1)
-    lateral = to_body_frame(np.where(framed[:, None, None], table.midline, 0.0), np.where(framed[:, None], origins, 0.0),
+    lateral = to_body_frame(np.where(framed[:, None, None], midline, 0.0), np.where(framed[:, None], origins, 0.0),
                             np.where(framed[:, None], axes, 1.0), length_px)
     wave, slow = split_slow(lateral, framed, per_beat)
     usable = framed & np.all(np.isfinite(slow), axis=1)
@@ -226,7 +233,7 @@ def extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     # follow taken out as well (what the mean beat leaves, its quadratic part), and the phase again
     beat_only = wave.copy()
     for k in range(CURL_PASSES + 1):
-        found = _phases(t, beat_only, stretches, hyst, cfg.min_beats)
+        found = _phases(t, beat_only, stretches, hyst, cfg.min_beats, measured)
         if found is None:
             return LearnData(reason=f"{len(stretches)} swimming stretches, none with whole tail beats", length_px=length_px, fps=fps)
         rows, ph = found[0], found[1]
@@ -258,6 +265,21 @@ def extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     )
 
 
+def bridge_gaps(midlines, valid, max_frames):
+    """Midlines (T, K, 2) with gaps of at most ``max_frames`` invalid frames between valid ones filled by
+    linear interpolation in time; returns (midlines, the bridged frames)."""
+    mid = np.array(midlines, dtype=float)
+    ok = np.asarray(valid, dtype=bool)
+    bridged = np.zeros(ok.size, dtype=bool)
+    edges = np.flatnonzero(np.diff(np.concatenate(([1], ok.astype(int), [1]))))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if 0 < a and b < ok.size and b - a <= max_frames:
+            w = (np.arange(a, b) - (a - 1)) / (b - (a - 1))
+            mid[a:b] = (1 - w)[:, None, None] * mid[a - 1] + w[:, None, None] * mid[b]
+            bridged[a:b] = True
+    return mid, bridged
+
+
 def mean_beat_of(lateral, phase, phases=64):
     """The mean beat: phase means of curves (S, K) at ``phases`` phases, gaps filled, (phases, K)."""
     from animator.models import fill_periodic, phase_means
@@ -278,9 +300,9 @@ def uncurl(lateral, phase, turns, mean_beat):
     return out
 
 
-def _phases(t, wave, stretches, hyst, min_beats):
+def _phases(t, wave, stretches, hyst, min_beats, measured):
     """Beat phases of the stretches: (rows, phase, beat index, stretch index, kept stretches, their
-    BeatPhase objects), or None when no stretch has whole beats."""
+    BeatPhase objects), rows only where ``measured``, or None when no stretch has whole beats."""
     rows, ph, beat, sid, kept, phases = [], [], [], [], [], []
     offset = 0
     for a, b in stretches:
@@ -288,9 +310,11 @@ def _phases(t, wave, stretches, hyst, min_beats):
         if not bp or (bp.crossing_t.size - 1) / 2 < 0.5 * min_beats:
             continue
         inside = np.isfinite(bp.phase)
-        p = bp.phase[inside]
-        bi = np.floor(p / (2 * math.pi)).astype(int)
+        bi = np.floor(bp.phase[inside] / (2 * math.pi)).astype(int)
         bi = bi - bi.min()
+        inside &= measured[a:b]
+        bi = bi[measured[a:b][np.isfinite(bp.phase)]]
+        p = bp.phase[inside]
         rows.append(np.flatnonzero(inside) + a)
         ph.append(p)
         beat.append(bi + offset)

@@ -59,19 +59,23 @@ def load_motion_source(name: str):
 
 
 def stimulus_at(t_s: float, motion, fish, screen_w_mm: float, speed_bl_s: float, depth_mm: float, heading: float) -> dict:
-    """The stimulus at time ``t_s``: the motion's bends, the fish swimming along x and wrapping around.
+    """The stimulus at time ``t_s``: the motion's bends, yaw and recoil about a course along x that wraps
+    around (``heading`` is the course's).
 
     Returns
     -------
     dict
         ``x_mm``, ``y_mm``, ``depth_mm``, ``heading``, ``bends`` (list of N-1 floats), ``t_s``.
     """
-    bends = np.asarray(motion.bends_at(t_s, fish.fractions), dtype=float)
+    bends, yaw, recoil = motion.pose_at(t_s, fish.fractions)
     length = float(fish.length_mm)
     span = screen_w_mm + 2.0 * length
     travel = speed_bl_s * length * t_s * math.cos(heading)
     x = (travel + 0.5 * span) % span - 0.5 * span if speed_bl_s else 0.0
-    return {"x_mm": float(x), "y_mm": 0.0, "depth_mm": float(depth_mm), "heading": float(heading), "bends": bends.tolist(), "t_s": float(t_s)}
+    # the body frame's y is its x (snout to tail, against the course) turned by +pi/2
+    x, depth = x + recoil * length * math.sin(heading), max(0.0, depth_mm - recoil * length * math.cos(heading))
+    return {"x_mm": float(x), "y_mm": 0.0, "depth_mm": float(depth), "heading": float(heading + yaw),
+            "bends": np.asarray(bends, dtype=float).tolist(), "t_s": float(t_s)}
 
 
 def _open_writer(path: Path, fps: float, size):

@@ -169,6 +169,23 @@ class MotionFile:
         """
         return bends_from_lateral(self.lateral_at(t_s), fractions)
 
+    def pose_at(self, t_s, fractions):
+        """The body at time ``t_s`` (s) as it sits on its course, in the body frame of the file.
+
+        Returns
+        -------
+        bends : ndarray (N-1,)
+            As :meth:`bends_at`.
+        yaw : float
+            Bone 0's angle from the frame's x axis (rad): a fish whose course faces ``h`` has its
+            heading at ``h + yaw``.
+        recoil : float
+            Lateral displacement of the middle of the body (body lengths, along the frame's y).
+        """
+        lateral = self.lateral_at(t_s)
+        angles = chain_from_lateral(lateral, fractions)
+        return body.bends_from_bones(angles), float(angles[0]), float(np.interp(0.5, X_BODY, lateral))
+
     def to_dict(self) -> dict:
         return self.raw
 

@@ -20,10 +20,11 @@ def test_learn_writes_a_motion_file_and_figures(tmp_path, capsys):
     assert abs(m.freq_hz - 3.0) < 0.06 and m.model == "travelling"
     raw = json.loads(out.read_text())
     assert raw["source"]["poses"].endswith("poses.csv") and raw["source"]["frames"] == 300
-    for name in ("polynomials", "transition", "surface", "tail", "cv"):
+    for name in ("surface", "tail", "envelope", "phase", "polynomials", "transition", "cv"):
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 5000
     text = capsys.readouterr().out
-    assert "held-out R^2" in text and "travelling index" in text
+    assert "held-out R^2" in text and "travelling index" in text and "phase lag 0.4 BL to the tail" in text
+    assert raw["score"]["freq_hz"] == pytest.approx(m.freq_hz) and set(raw["score"]["envelope_bl"]) == {"0.2", "0.4", "0.6", "0.8", "1.0"}
 
 
 def test_config_and_overrides(tmp_path):

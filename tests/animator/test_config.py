@@ -30,6 +30,8 @@ def test_loads_through_the_rig_config(tmp_path):
     ({"min_depth_mm": 50.0, "max_depth_mm": 10.0}, "min_depth_mm: expected <= max_depth_mm"),
     ({"min_freq_hz": 5.0, "max_freq_hz": 1.0}, "min_freq_hz: expected <= max_freq_hz"),
     ({"speed": 1.0}, "unknown key"),
+    ({"run_min_beats": 3.0}, "renamed: min_beats"),
+    ({"body_frame": "run"}, "removed: the body frame follows the swimming course"),
     ({"behaviour": "playback"}, "behaviour: 'playback' needs playback_session"),
     ({"rules": True, "lost_behaviour": "playback"}, "lost_behaviour: 'playback' needs playback_session"),
 ])

@@ -1,5 +1,6 @@
 """animator.generator: bends at any time, for any speed and turn rate, at any display rate."""
 
+import math
 
 import numpy as np
 import pytest
@@ -109,3 +110,29 @@ def test_joint_weights_and_checks():
 def test_default_motion_is_a_travelling_wave():
     m = default_motion()
     assert m.model == "travelling" and m.freq_hz == 3.0
+
+
+def test_pose_gives_the_beats_yaw_and_recoil():
+    # a body held straight at a slope of 0.1 and 0.02 BL to the side of the course, whatever the phase
+    raw = motion_from_wave(body.TravellingWave(freq_hz=3.0)).raw
+    raw["table"]["lateral"] = [(0.02 + 0.1 * np.linspace(0, 1, 21)).tolist()] * 8
+    raw["table"]["phases"] = 8
+    raw["parameters"]["stride_bl"] = 0.6
+    from rig.motion import MotionFile
+
+    g = Generator(MotionFile(raw), FR, AnimatorConfig())
+    bends, yaw, recoil = g.pose(0.0, 1.8)  # the model's own speed: full amplitude
+    np.testing.assert_allclose(bends, 0.0, atol=1e-9)
+    # display convention: the image-handed body frame is mirrored, so the yaw is -asin(slope)
+    assert yaw == pytest.approx(-math.asin(0.1), abs=1e-6)
+    assert recoil == pytest.approx(0.02 + 0.1 * 0.5)
+
+
+def test_a_travelling_beat_yaws_at_its_frequency():
+    g = make()
+    t = np.arange(0, 2.0, 0.005)
+    yaw = np.array([g.pose(tt, 1.8)[1] for tt in t])
+    spec = np.abs(np.fft.rfft(yaw - yaw.mean()))
+    f = np.fft.rfftfreq(t.size, 0.005)
+    assert f[np.argmax(spec)] == pytest.approx(3.0, abs=0.5)
+    assert 0.05 < np.ptp(yaw) < 1.0

@@ -54,7 +54,8 @@ def test_stimulus_swims_and_wraps_around_the_screen():
     assert far["x_mm"] == pytest.approx(20.0)
     assert len(a["bends"]) == 7 and a["depth_mm"] == 0.0
     still = cli.stimulus_at(3.0, m, fish, 500.0, 0.0, 10.0, 0.5)
-    assert still["x_mm"] == 0.0 and still["heading"] == 0.5
+    # the built-in standing wave is straight at whole beats: no yaw, no recoil
+    assert still["x_mm"] == pytest.approx(0.0, abs=1e-9) and still["heading"] == pytest.approx(0.5, abs=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -97,3 +97,13 @@ def test_motion_from_wave_reproduces_the_wave(wave):
     assert m.model == ("standing" if isinstance(wave, body.StandingWave) else "travelling")
     for t in (0.0, 0.013, 0.21, 1.7):
         np.testing.assert_allclose(m.lateral_at(t), wave.lateral(X_BODY, t), atol=2e-5)
+
+
+def test_pose_at_gives_bends_yaw_and_recoil():
+    # a straight body at a slope of 0.1, 0.02 BL to the side: no bends, yaw asin(0.1), recoil at mid-body
+    raw = motion_from_wave(body.TravellingWave()).to_dict()
+    raw["table"]["lateral"] = [(0.02 + 0.1 * X_BODY).tolist()] * 4
+    raw["table"]["phases"] = 4
+    bends, yaw, recoil = MotionFile(raw).pose_at(0.3, body.bone_fractions(6))
+    np.testing.assert_allclose(bends, 0.0, atol=1e-9)
+    assert yaw == pytest.approx(math.asin(0.1), abs=1e-6) and recoil == pytest.approx(0.07)
