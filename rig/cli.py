@@ -21,6 +21,7 @@ COMMANDS = {
     "track": ("tracker.cli:track_main", "track a fish in a video file offline"),
     "eval": ("tracker.evaluate:main", "tracking accuracy of a Poses CSV against ground truth"),
     "learn": ("animator.cli:learn_main", "fit the swimming motion model from a Poses CSV"),
+    "animate": ("animator.cli:animate_main", "the virtual fish of a motion file as a Poses CSV"),
     "render": ("display.cli:render_main", "render the virtual fish swimming to a video, headless"),
     "bench": ("rig.bench:main", "benchmarks: latency, wire, track, render, soak, sim, record"),
     "console": ("console.node:console_main", "the operator's page in a browser (127.0.0.1:8040)"),
