@@ -1,32 +1,174 @@
-"""``vfish control behaviour NAME``: switch the virtual fish's behaviour on a running rig.
+"""``vfish control``: a command to one node of a running rig, and its answer.
 
-Publishes one ``control.behaviour`` message on ``[rig] control_endpoint``; every node subscribed to it
-(the animator acts on it; the launcher records it in the session's ``control.csv``) receives it.
+The control contract (ARCHITECTURE.md): every command names its target, the node that carries it out,
+and gets an answer, accepted or refused with a reason, which the sender shows.
+
+- Request: ``control.<command>`` on ``[rig] control_endpoint``, header ``command``, ``args``, ``target``
+  (a node name: ``animator``, ``capture``, ``trials``; a display is named in ``args``), and ``id``.
+- Answer: ``answer.<command>`` on the target node's own endpoint, header ``id``, ``node``, ``command``,
+  ``accepted`` (true or false) and ``reason`` (what it did, or why not). Nodes other than the target
+  stay silent (:meth:`rig.node.NodeRuntime.handle_control`).
+
+Commands (:data:`TARGETS`): ``behaviour B [--display NAME]`` (the animator: the virtual fish of every
+display, or of one), ``record start|stop`` (capture), ``mark LABEL`` (capture: logged with its newest
+camera frame, and in the session's control.csv), ``trial start PROTOCOL | stop`` (the trials node).
+Each is checked here before it is sent (:func:`check_command`). Exit status 0 accepted, 2 refused (or
+refused here), 1 no answer within ``--wait`` seconds.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
 
 from rig import wire
 from rig.cli import examples, positive
 from rig.config import load_config
 from rig.errors import CommandError
 
+#: command -> the node that carries it out
+TARGETS = {"behaviour": "animator", "show": "animator", "record": "capture", "mark": "capture", "trial": "trials"}
+#: the longest mark label (characters)
+MARK_MAX = 200
+
+
+class Refused(CommandError):
+    """A command refused, here before sending or by its target node; the message says why."""
+
+
+class NoAnswer(CommandError):
+    """No answer from the target node within the wait."""
+
+
+@dataclass
+class Answer:
+    """A node's answer: ``accepted``, ``reason`` (what it did, or why not), and which ``node``."""
+
+    accepted: bool
+    reason: str
+    node: str
+
+    @property
+    def ok(self) -> bool:
+        return self.accepted
+
+
+def check_command(config, command: str, args: dict) -> str:
+    """Check a command before it is sent; returns its target node. Raises :class:`Refused` (one line)."""
+    target = TARGETS.get(command)
+    if target is None:
+        raise Refused(f"unknown command {command!r} (known: {', '.join(c for c in TARGETS if c != 'show')})")
+    if target not in config.rig.nodes:
+        raise Refused(f"{command}: this rig has no {target} node ([rig] nodes: {', '.join(config.rig.nodes)})")
+    if command == "behaviour":
+        behaviours = list(getattr(importlib.import_module("animator.config"), "BEHAVIOURS"))
+        name = args.get("name")
+        if name not in behaviours + ["auto"]:
+            raise Refused(f"behaviour {name!r}: unknown (known: {', '.join(behaviours)}, auto)")
+        display = args.get("display")
+        if display is not None and display not in config.rig.displays:
+            raise Refused(f"--display {display!r}: not one of [rig] displays ({', '.join(config.rig.displays)})")
+    elif command == "record":
+        if args.get("action") not in ("start", "stop"):
+            raise Refused(f"record {args.get('action')!r}: expected start or stop")
+    elif command == "mark":
+        label = args.get("label", "")
+        if not isinstance(label, str) or not label.strip() or "\n" in label or len(label) > MARK_MAX:
+            raise Refused(f"mark: expected a label of one line, 1 to {MARK_MAX} characters")
+    elif command == "trial":
+        action = args.get("action")
+        if action == "start":
+            protocol = args.get("protocol", "")
+            load = getattr(importlib.import_module("trials.protocol"), "load_protocol")
+            try:
+                load(protocol)
+            except ValueError as exc:
+                raise Refused(f"trial start: {exc}") from None
+            args["protocol"] = str(Path(protocol).resolve())
+        elif action != "stop":
+            raise Refused(f"trial {action!r}: expected start PROTOCOL or stop")
+    return target
+
+
+def send_command(config, command: str, args: dict, wait_s: float = 3.0, target: str | None = None) -> Answer:
+    """Check ``command``, send it to its target node and wait up to ``wait_s`` for the answer.
+
+    Raises
+    ------
+    Refused
+        Refused here (:func:`check_command`); a refusal by the node is an :class:`Answer`.
+    NoAnswer
+        No node took the command (no rig listens), or the target did not answer in time.
+    """
+    args = dict(args)
+    target = target or check_command(config, command, args)
+    rig = config.rig
+    answers = wire.Collector([rig.endpoint(n) for n in rig.nodes if not n.startswith("display")] or [rig.endpoint(target)],
+                             ["answer."], allow_remote=rig.allow_remote)
+    try:
+        ident = uuid.uuid4().hex[:12]
+        t0 = time.monotonic()
+        reached = wire.send_control(rig.endpoint("control"), command, args, wait_s=wait_s, allow_remote=rig.allow_remote,
+                                    extra={"target": target, "id": ident})
+        if reached == 0:
+            raise NoAnswer(f"no running rig listens on {rig.endpoint('control')} (is it running with this config?)")
+        deadline = t0 + max(wait_s, 0.5)
+        while True:
+            for msg in answers.receive_waiting(timeout_ms=50):
+                h = msg.header
+                if h.get("id") == ident:
+                    return Answer(bool(h.get("accepted")), str(h.get("reason", "")), str(h.get("node", target)))
+            if time.monotonic() >= deadline:
+                raise NoAnswer(f"{command}: no answer from the {target} node within {wait_s:g} s (is it running?)")
+    finally:
+        answers.close()
+
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="vfish control", description="Send a command to the nodes of a running rig.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="behaviour")
-    b = sub.add_parser("behaviour", help="switch the virtual fish's behaviour (cruise, approach, follow, court, avoid, playback, static, hover)")
+    parser = argparse.ArgumentParser(prog="vfish control", description="Send a command to a node of a running rig and "
+                                     "show its answer: exit 0 accepted, 2 refused, 1 no answer within --wait.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="behaviour|record|mark|trial")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--config", help="the running rig's config TOML (for its endpoints)")
+    common.add_argument("--wait", type=positive(float, zero=True), default=3.0, help="how long to wait for the answer (s, default 3)")
+    b = sub.add_parser("behaviour", parents=[common], help="switch the virtual fish's behaviour (cruise, approach, follow, court, avoid, playback, static, hover, auto)")
     b.add_argument("name", help="behaviour name")
-    b.add_argument("--config", help="the running rig's config TOML (for its control endpoint)")
-    b.add_argument("--wait", type=positive(float, zero=True), default=3.0, help="how long to wait for the nodes to be reachable (s)")
-    examples(parser, "vfish control behaviour court --config /etc/vfish/rig.toml")
+    b.add_argument("--display", help="only the virtual fish of this display ([rig] displays; default: every display)")
+    r = sub.add_parser("record", parents=[common], help="start or stop the recording")
+    r.add_argument("action", choices=["start", "stop"])
+    m = sub.add_parser("mark", parents=[common], help="mark this moment in the session (control.csv, the capture log)")
+    m.add_argument("label", help="what happened (one line)")
+    t = sub.add_parser("trial", parents=[common], help="start a trial of a protocol on the trials node, or stop it")
+    t.add_argument("action", choices=["start", "stop"])
+    t.add_argument("protocol", nargs="?", help="trial start: the protocol file")
+    examples(parser, "vfish control behaviour court --config /etc/vfish/rig.toml",
+             "vfish control behaviour static --display left", "vfish control mark 'fish startled'",
+             "vfish control trial start protocol.toml", "vfish control trial stop")
     args = parser.parse_args(argv)
     config = load_config(args.config)
-    reached = wire.send_control(config.rig.endpoint("control"), "behaviour", {"name": args.name}, wait_s=args.wait,
-                                allow_remote=config.rig.allow_remote)
-    if reached == 0:
-        raise CommandError(f"no running rig listens on {config.rig.endpoint('control')} (is it running with this config?)")
-    print(f"behaviour {args.name}: sent to {reached} subscriber(s)")
+    if args.command == "behaviour":
+        payload = {"name": args.name, **({"display": args.display} if args.display else {})}
+        what = f"behaviour {args.name}" + (f" on display {args.display}" if args.display else "")
+    elif args.command == "record":
+        payload, what = {"action": args.action}, f"record {args.action}"
+    elif args.command == "mark":
+        payload, what = {"label": args.label}, f"mark {args.label!r}"
+    else:
+        if args.action == "start" and not args.protocol:
+            raise Refused("trial start: give the protocol file")
+        payload = {"action": args.action, **({"protocol": args.protocol} if args.action == "start" else {})}
+        what = f"trial {args.action}"
+    try:
+        answer = send_command(config, args.command, payload, wait_s=args.wait)
+    except NoAnswer as exc:
+        print(f"vfish control: {exc}", file=sys.stderr, flush=True)
+        return 1
+    if not answer.accepted:
+        raise Refused(f"{what}: refused by {answer.node}: {answer.reason}")
+    print(f"{what}: accepted by {answer.node}" + (f": {answer.reason}" if answer.reason else ""))
     return 0

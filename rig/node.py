@@ -191,7 +191,9 @@ class NodeRuntime:
         except BaseException:
             wire.close_context(self._context, linger_ms=0)
             raise
-        self.control_handlers = {}
+        #: command -> handler(**args); what a handler returns (a line of text) goes into its answer
+        self.control_handlers = {"mark": self.mark}
+        self.last_frame = -1  # the camera frame of the newest message published (a mark's)
         self._extra = []  # subscribers made by subscribe(), closed with the node
         #: the capture start (``epoch`` of the wire) the node's newest frame descends from: the capture
         #: node sets its own at each start, the others take it from what they receive
@@ -262,6 +264,7 @@ class NodeRuntime:
         """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults
         to the node's :attr:`epoch` (the capture start of the newest upstream message)."""
         header = self.publisher.publish(topic, fields, frame, t, pixels, epoch=self.epoch if epoch is None else epoch)
+        self.last_frame = frame
         self.counts["published"] += 1
         return header
 
@@ -278,16 +281,42 @@ class NodeRuntime:
             self.handle_control(msg)
 
     def handle_control(self, msg) -> None:
-        command = msg.header["command"]
+        """Carry out a command (:mod:`rig.control`) whose ``target`` is this node, and answer it on
+        ``answer.<command>``: accepted with what the handler returned, or refused with the reason. A
+        command for another node is left alone; one without a target (an older sender) is carried out
+        by every node that has a handler for it."""
+        h = msg.header
+        command, target, args = h["command"], h.get("target"), h.get("args", {})
+        if target is not None and target != self.name:
+            return
         handler = self.control_handlers.get(command)
         if handler is None:
+            if target is not None:
+                self.answer(h, False, f"{self.name} has no command {command!r} (it has: {', '.join(self.control_handlers)})")
             return
         try:
-            handler(**msg.header.get("args", {}))
-            self.log.info("control: %s %s", command, msg.header.get("args", {}))
+            done = handler(**args)
         except (TypeError, ValueError, VfishError) as exc:
             self.counts["errors"] += 1
             self.log.warning("control %s refused: %s", command, exc)
+            self.answer(h, False, str(exc))
+            return
+        self.log.info("control: %s %s", command, args)
+        self.answer(h, True, done if isinstance(done, str) else "")
+
+    def answer(self, request: dict, accepted: bool, reason: str) -> None:
+        """Publish the answer to a command (``answer.<command>``, on this node's endpoint)."""
+        command = request["command"]
+        try:
+            self.publisher.publish(f"answer.{command}", {"id": str(request.get("id", "")), "node": self.name, "command": command,
+                                                          "accepted": bool(accepted), "reason": str(reason)}, frame=-1, t={})
+        except wire.WireError as exc:
+            self.log.warning("control %s: the answer could not be sent (%s)", command, exc)
+
+    def mark(self, label: str) -> str:
+        """``vfish control mark LABEL``: the moment, in this node's log with its newest camera frame."""
+        self.log.info("mark %r at camera frame %d", label, self.last_frame)
+        return f"marked at camera frame {self.last_frame}"
 
     def publish_stats(self, now: float | None = None) -> None:
         now = time.monotonic() if now is None else now

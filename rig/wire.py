@@ -5,7 +5,7 @@ Message format
 Every message is a ZeroMQ multipart ``[topic][header][buffer ...]``:
 
 - ``topic``: UTF-8, dotted, so subscribers filter by prefix: ``frame``, ``pose``, ``stimulus``,
-  ``shown``, ``stats.<node>``, ``control.<command>``.
+  ``shown``, ``stats.<node>``, ``control.<command>`` and its ``answer.<command>`` (:mod:`rig.control`).
 - ``header``: a msgpack map. Every header has ``v`` (schema version, :data:`VERSION`), ``seq`` (per-topic
   counter of the publisher), ``frame`` (the camera frame index the message descends from), ``epoch`` (the
   capture start that frame came from: a restarted camera counts its frames from 0 again, so frames are
@@ -47,7 +47,7 @@ from rig import lockfile
 from rig.errors import VfishError
 
 VERSION = 1
-TOPICS = ("frame", "pose", "stimulus", "shown", "stats", "control")
+TOPICS = ("frame", "pose", "stimulus", "shown", "stats", "control", "answer")
 STAGES = ("exposure", "captured", "tracked", "animated", "shown")
 DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
 _ITEMSIZE = {"uint8": 1, "uint16": 2}
@@ -164,6 +164,13 @@ def _check_stats(h, buffers):
 def _check_control(h, buffers):
     _check(isinstance(h.get("command"), str), "command: expected a string")
     _check(isinstance(h.get("args", {}), dict), "args: expected a map")
+    _check(isinstance(h.get("target", ""), str), "target: expected a node name")
+
+
+def _check_answer(h, buffers):
+    for key in ("id", "node", "command", "reason"):
+        _check(isinstance(h.get(key), str), f"{key}: expected a string")
+    _check(isinstance(h.get("accepted"), bool), "accepted: expected true or false")
 
 
 _CHECKS = {
@@ -173,6 +180,7 @@ _CHECKS = {
     "shown": _check_shown,
     "stats": _check_stats,
     "control": _check_control,
+    "answer": _check_answer,
 }
 
 
@@ -735,11 +743,12 @@ def close_context(context, linger_ms: int = 0) -> None:
 
 
 def send_control(endpoint: str, command: str, args: dict, wait_s: float = 2.0, settle_s: float = 0.3,
-                 allow_remote: bool = False) -> int:
+                 allow_remote: bool = False, extra: dict | None = None) -> int:
     """Publish one ``control.<command>`` message to the nodes subscribed at ``endpoint``.
 
     Binds the control endpoint briefly, waits up to ``wait_s`` for subscribers (and ``settle_s`` after
-    the last one arrived), sends, and returns how many subscribers it reached.
+    the last one arrived), sends, and returns how many subscribers it reached. ``extra``: more header
+    fields (the command's ``target`` and ``id``, :mod:`rig.control`).
     """
     pub = Publisher(endpoint, hwm=100, allow_remote=allow_remote)
     try:
@@ -753,7 +762,7 @@ def send_control(endpoint: str, command: str, args: dict, wait_s: float = 2.0, s
             if n > 0 and time.monotonic() - last_change >= settle_s:
                 break
         if last_count:
-            pub.publish(f"control.{command}", {"command": command, "args": args}, frame=-1, t={"sent": now_ns()})
+            pub.publish(f"control.{command}", {"command": command, "args": args, **(extra or {})}, frame=-1, t={"sent": now_ns()})
         return last_count
     finally:
         pub.close(linger_ms=1000)

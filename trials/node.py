@@ -1,18 +1,22 @@
-"""The trials node: carries out one trial of a protocol and scores it live.
+"""The trials node: carries out trials of a protocol and scores them live.
 
 Subscribes: ``pose`` (every one it can: the trial's clock and samples), ``stimulus.*`` (when a switch
-reached a display's stimulus stream), ``control.*``.
-Publishes: ``control.show`` (what display NAME shows now, by stimulus name; target: the display) on
-``[rig] trials_endpoint``, which every node's control subscriber also reads, and ``stats.trials``.
-Config: ``[trials]`` (protocol, trial, seconds, out_dir), ``[rig] calibration``, ``[fish] length_mm``
-(the default zones), ``[capture] fps`` (the camera period).
+reached a display's stimulus stream), ``control.*`` (``vfish control trial start PROTOCOL | stop``).
+Publishes: ``control.show`` (target the animator: what display NAME shows now, by stimulus name) on
+``[rig] trials_endpoint``, which every node's control subscriber also reads; ``answer.trial``;
+``stats.trials``.
+Config: ``[trials]`` (protocol, trial, seconds, start_after_s, out_dir), ``[rig] calibration``,
+``[fish] length_mm`` (the default zones), ``[capture] fps`` (the camera period).
 
-The trial runs on the camera's clock (:mod:`trials.run`); at its end the node writes the trial's files
-into the session folder and exits with status 0, which ends the run.
+With ``[trials] protocol`` (``vfish trial``) the node runs that trial on the camera's clock
+(:mod:`trials.run`), writes its files into the session folder and exits with status 0, which ends the
+run. Without one it waits for ``vfish control trial start PROTOCOL``; such a trial starts at the next
+pose, writes into ``trials/<protocol>_trial<K>_<n>/`` of the session folder, and the node waits again.
 """
 
 from __future__ import annotations
 
+import shutil
 import uuid
 from pathlib import Path
 
@@ -27,62 +31,92 @@ from trials.run import TrialRun
 DRAIN = 10000
 
 
-def build_trial(config) -> TrialRun:
-    """The trial of ``config`` with no sockets; a ConfigError naming the file where it cannot be built."""
-    tc = config.trials
-    if not tc.protocol:
-        raise ConfigError("[trials] protocol: no protocol file given (vfish trial PROTOCOL sets it)")
+def make_trial(config, protocol_path, trial: int, seconds: float, start_s: float) -> TrialRun:
+    """A trial of ``protocol_path`` with no sockets; a ConfigError naming the file where it cannot be built."""
     try:
-        protocol = load_protocol(tc.protocol)
+        protocol = load_protocol(protocol_path)
         calibration = cal.for_config(config)
         for name in protocol.displays:
             calibration.display(name)
-        return TrialRun(protocol, tc.trial, tc.seconds, calibration, config.fish.length_mm, 1.0 / config.capture.fps,
-                        tc.start_after_s)
+        return TrialRun(protocol, trial, seconds, calibration, config.fish.length_mm, 1.0 / config.capture.fps, start_s)
     except (ProtocolError, cal.CalibrationError) as exc:
         raise ConfigError(str(exc)) from None
 
 
+def build_trial(config) -> TrialRun | None:
+    """The trial ``[trials]`` names (None without a protocol: the node waits for one)."""
+    tc = config.trials
+    return make_trial(config, tc.protocol, tc.trial, tc.seconds, tc.start_after_s) if tc.protocol else None
+
+
 def check(config) -> None:
     """What the trials node cannot work with (run by ``vfish config check`` and before a rig starts)."""
-    if config.trials.protocol:
-        build_trial(config)
+    build_trial(config)
 
 
 class TrialsNode:
-    """Trials node: runs one trial, switching the displays at the set times, and scores it."""
+    """Trials node: runs a trial, switching the displays at the set times, and scores it."""
 
     name = "trials"
 
     def __init__(self, config, stop=None, install_signals=True):
         self.config = config
         self.trial = build_trial(config)  # before any socket is opened
-        self.out_dir = Path(config.trials.out_dir or Path(config.source).parent)
+        self.one_trial = self.trial is not None  # vfish trial: the run ends with the trial
+        self.session_dir = Path(config.trials.out_dir or Path(config.source).parent)
+        self.out_dir = self.session_dir
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         rig = config.rig
         # every pose, in order (not the newest only, as the live path takes them): the trial scores each
         self.poses = wire.Collector([rig.endpoint("tracker")], ["pose"], allow_remote=rig.allow_remote)
         self.stimuli = wire.Collector([rig.endpoint("animator")], ["stimulus."], allow_remote=rig.allow_remote)
+        self.runtime.control_handlers["trial"] = self.command
         self.last_frame = -1
-        self.done = False
-        self.runtime.figures.update(trial=self.trial.trial, phase="", t_s=0.0)
+        self.started = 0  # trials started by command
+        self._start_next = False  # a commanded trial starts at the next pose
+        self.runtime.figures.update(trial=self.trial.trial if self.trial else 0, phase="", t_s=0.0)
 
+    # -- commands ------------------------------------------------------------------------------
+    def command(self, action: str, protocol: str = "", trial: int = 1, seconds: float = 0.0) -> str:
+        """``vfish control trial start PROTOCOL | stop``: what was done, for the answer."""
+        if action == "stop":
+            if self.trial is None:
+                raise ValueError("no trial is running")
+            k, out = self.trial.trial, self.out_dir
+            self.finish(early=True)
+            return f"trial {k} stopped; its files are in {out}"
+        if action != "start":
+            raise ValueError(f"action: expected start or stop, got {action!r}")
+        if self.trial is not None:
+            raise ValueError(f"trial {self.trial.trial} of {self.trial.protocol.name} is running: stop it first")
+        run = make_trial(self.config, protocol, int(trial), float(seconds), 0.0)
+        self.started += 1
+        self.out_dir = self.session_dir / "trials" / f"{Path(protocol).stem}_trial{run.trial}_{self.started}"
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(protocol, self.out_dir / "protocol.toml")
+        self.trial, self._start_next = run, True
+        self.runtime.figures.update(trial=run.trial, phase="")
+        return f"trial {run.trial} of {run.protocol.name} starts at the next camera frame ({run.duration_s:g} s); files in {self.out_dir}"
+
+    # -- the trial -------------------------------------------------------------------------------
     def send_phase(self, phase, t_s: float) -> None:
-        """Tell every display what it shows in ``phase`` (``control.show``, target the display)."""
+        """Tell the animator what each display shows in ``phase`` (``control.show``)."""
         for display, name in phase.show.items():
             args = {"display": display, "phase": phase.name, **self.trial.protocol.stimulus(name).command()}
-            self.runtime.publisher.publish("control.show", {"command": "show", "target": display, "id": uuid.uuid4().hex[:12],
+            self.runtime.publisher.publish("control.show", {"command": "show", "target": "animator", "id": uuid.uuid4().hex[:12],
                                                             "args": args}, frame=self.last_frame, t={"sent": wire.now_ns()})
             self.trial.sent(phase, display, name, self.last_frame, t_s)
             self.runtime.log.info("phase %s: display %s shows %s (camera frame %d)", phase.name, display, name, self.last_frame)
         self.runtime.figures["phase"] = phase.name
 
     def on_pose(self, msg) -> None:
-        exposure = msg.t.get("exposure", msg.t.get("captured"))
-        if exposure is None or self.done:
-            return
-        t_s = self.trial.clock(msg.frame, exposure, msg.epoch)
         self.last_frame = msg.frame
+        exposure = msg.t.get("exposure", msg.t.get("captured"))
+        if exposure is None or self.trial is None:
+            return
+        if self._start_next:  # a commanded trial: its clock starts here
+            self.trial.t0_ns, self.trial.epoch, self._start_next = int(exposure), msg.epoch, False
+        t_s = self.trial.clock(msg.frame, exposure, msg.epoch)
         if self.trial.finished(t_s):
             self.finish()
             return
@@ -96,13 +130,13 @@ class TrialsNode:
         self.runtime.figures["t_s"] = round(t_s, 3)
 
     def on_stimulus(self, msg) -> None:
-        display = msg.topic.partition(".")[2] or "main"
-        h = msg.header
-        name = h.get("stimulus")
+        if self.trial is None:
+            return
+        name = msg.header.get("stimulus")
         exposure = msg.t.get("exposure")
         t_s = None if exposure is None or self.trial.t0_ns is None else (exposure - self.trial.t0_ns) / 1e9
         if name is not None:
-            self.trial.shown(display, name, msg.frame, t_s)
+            self.trial.shown(msg.topic.partition(".")[2] or "main", name, msg.frame, t_s)
 
     def step(self) -> None:
         for msg in self.poses.receive_waiting(timeout_ms=20, limit=DRAIN):
@@ -111,26 +145,29 @@ class TrialsNode:
         for msg in self.stimuli.receive_waiting(timeout_ms=0):
             self.on_stimulus(msg)
 
-    def finish(self) -> None:
-        """Write the trial's files and stop the node (its exit with status 0 ends the run)."""
-        self.done = True
-        summary = self.trial.write(self.out_dir)
+    def finish(self, early: bool = False) -> None:
+        """Write the trial's files; after ``vfish trial``'s one trial, stop the node (its exit with
+        status 0 ends the run), else wait for the next ``trial start``."""
+        run, self.trial = self.trial, None
+        if early:
+            self.runtime.log.warning("trial %d stopped at %.1f s of %.1f s: writing what it has", run.trial,
+                                     self.runtime.figures.get("t_s", 0.0), run.duration_s)
+        summary = run.write(self.out_dir)
         for p in summary["phases"]:
             pi = p["preference_index"]
             self.runtime.log.info("phase %s: preference index %s, untracked %.2f s", p["phase"], "-" if pi is None else f"{pi:+.3f}",
                                   p["untracked_s"])
-        self.runtime.log.info("trial %d done: %s", self.trial.trial, self.out_dir / "trials.csv")
-        self.runtime.stop.set()
+        self.runtime.log.info("trial %d done: %s", run.trial, self.out_dir / "trials.csv")
+        self.runtime.figures["phase"] = ""
+        if self.one_trial:
+            self.runtime.stop.set()
 
     def run(self) -> None:
         self.runtime.serve(self.step)
 
     def close(self) -> None:
-        if not self.done and self.trial.t0_ns is not None:  # stopped early: keep what was scored
-            self.runtime.log.warning("trial stopped at %.1f s of %.1f s: writing what it has", self.runtime.figures["t_s"],
-                                     self.trial.duration_s)
-            self.done = True
-            self.trial.write(self.out_dir)
+        if self.trial is not None and self.trial.t0_ns is not None:  # stopped early: keep what was scored
+            self.finish(early=True)
         self.poses.close()
         self.stimuli.close()
         self.runtime.close()
