@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from display.presenter import Presenter
+from tests.display.test_context import xvfb_display  # noqa: F401 (a fixture)
 from display.timing import HeadlessClock
 from rig.config import FishConfig
 
@@ -142,3 +143,46 @@ def test_the_photodiode_marker_flips_with_each_new_stimulus(gl_surface, small_co
         assert all(c[2] for c in corners)  # the square is 8 px: the wall beyond it
     finally:
         p.scene.release()
+
+
+WINDOW_LOOP = r"""
+import json
+from display.config import DisplayConfig
+from display.presenter import Presenter
+from tests.display.test_context import xvfb_display  # noqa: F401 (a fixture)
+from rig.config import FishConfig
+
+config = DisplayConfig(mode="window", width_mm=100.0, height_mm=56.25, marker=True)
+p = Presenter(config, FishConfig())
+out = []
+for i in range(12):
+    plan = p.plan()
+    p.wait_for_latch()
+    s = p.show(dict(STIM) if i % 2 else None)
+    out.append([plan.t_next, plan.t_latch, s.t_shown_ns, s.refresh, s.marker])
+print(json.dumps({"refresh_hz": p.surface.refresh_hz, "period_ns": p.clock.period_ns, "out": out,
+                  "error": p.surface.ctx.error}))
+p.close()
+""".replace("dict(STIM)", repr(STIM))
+
+
+def test_window_mode_latches_on_the_monitors_refresh(xvfb_display):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, DISPLAY=xvfb_display, LP_NUM_THREADS="1")
+    env.pop("WAYLAND_DISPLAY", None)
+    proc = subprocess.run([sys.executable, "-c", WINDOW_LOOP], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert r["error"] == "GL_NO_ERROR"
+    out = r["out"]
+    assert all(b[2] > a[2] for a, b in zip(out, out[1:]))  # t.shown after each swap, increasing
+    assert all(t_latch <= t_next for t_next, t_latch, *_ in out)
+    assert out[0][1] == out[0][0]  # before the first swap no refresh is known: it draws at once
+    assert [o[4] for o in out] == [0, 1, 1, 0, 0, 1, 1, 0, 0, 1, 1, 0]  # the marker flips with each new stimulus
+    assert out[-1][3] >= 12
+    if r["refresh_hz"]:  # the video mode's rate starts the measured period
+        assert r["period_ns"] > 0
