@@ -313,3 +313,32 @@ class HeadTail:
         self._settle(len(self._log))
         out, self._pending = self._pending, []
         return out
+
+    def take_settled(self):
+        """The frames settled so far that the trace back turned round, and the oldest frame still open.
+
+        Frames before the present segment's first logged frame are settled (their segment ended, or it
+        grew past :data:`MAX_LOG`); the present segment stays open. Each turned frame is returned once.
+
+        Returns
+        -------
+        turned : list
+            Keys of the settled frames to turn round (head and tail swapped).
+        open_from : key or None
+            Key of the oldest frame not yet settled (None: every frame is).
+        """
+        out, self._pending = self._pending, []
+        return out, (self._log[0][0] if self._log else None)
+
+    def corrections(self):
+        """:attr:`corrected` plus the frames of the open segment whose live decision the best path so far
+        reverses (nothing is settled: a live count of the backward revisions)."""
+        if not self._log:
+            return self.corrected
+        state = 0 if self._cost[0] <= self._cost[1] else 1
+        n = 0
+        for _, _, live, back in reversed(self._log):
+            n += live != state
+            state = back[state]
+        return self.corrected + n
+

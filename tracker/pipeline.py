@@ -164,6 +164,16 @@ class Tracker:
         frames = [to_uint8(f, bits or self.bits) for f in frames]
         self.background.set(learn_background(frames, self.config.polarity), frames)
 
+    def turn_round(self, pose: Pose) -> Pose:
+        """The pose with head and tail swapped: the midline reversed, its bones and heading fitted again
+        (what the backward revision of :meth:`tracker.headtail.HeadTail.revisions` does to a frame)."""
+        if not pose.found:
+            return pose
+        chain = fit_chain(np.asarray(pose.midline)[::-1], self.fractions)
+        return Pose(found=True, confidence=pose.confidence, reason=pose.reason, head=chain.midline[0].copy(),
+                    tail=chain.midline[-1].copy(), heading=heading_of(float(chain.bones[0])), midline=chain.midline,
+                    bones=chain.bones, length=chain.length, area=pose.area)
+
     def _length_tolerance(self):
         """Log-ratio tolerance of the length check: 0.08, or three times the lengths' usual relative
         scatter where they vary more (a faint tail that comes and goes)."""

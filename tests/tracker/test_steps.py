@@ -509,6 +509,8 @@ def test_head_tail_revisions_turn_a_wrong_start_backwards():
         live.append(h.decide((x, 0.0), (x + 100.0, 0.0), u, w, (x + 50.0, 0.0), key=i).first_is_head)
     assert live[0] is False and live[-1] is True  # the live decision starts wrong, then turns
     wrong = [i for i, v in enumerate(live) if not v]
+    assert h.corrections() == len(wrong)  # the live count, nothing settled
+    assert h.take_settled() == ([], 0)  # the segment is still open from its first frame
     assert h.revisions() == wrong  # the trace back turns exactly the wrong frames
     assert h.corrected == len(wrong)
     assert h.revisions() == []  # settled once
