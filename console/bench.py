@@ -120,7 +120,7 @@ class PageBlocks(threading.Thread):
                 if not self._halt.is_set():  # a block cut short by the end of the run is not counted
                     self.blocks.append(block)
         except Exception as exc:  # a browser that cannot start: the report says so, the run goes on
-            if not self._halt.is_set():  # (the rig stopping under an open page is no error)
+            if not self._halt.is_set() and self._answers():  # (the rig stopping under an open page is no error)
                 self.error = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
         finally:
             sub.close()

@@ -3,7 +3,8 @@
 The page posts ``{"command": NAME, "args": {...}}``; :func:`parse` turns it into one of the known
 commands of the ``control`` topic, or refuses it with a reason (:class:`Refused`). Nothing else can be
 sent: no free-form topic, no unknown argument, no shell. :func:`send` hands a checked command to the
-rig's control sender and returns the answer the page shows.
+rig's control sender (:mod:`rig.control`, which checks it against the rig too: the behaviour names, the
+protocol file) and returns the target node's answer as the page shows it.
 
 ======================  ==========================================  =====================================
 page command            args                                        control message
@@ -104,36 +105,25 @@ def parse(body, displays=("main",)) -> tuple[str, dict]:
     return command, {"action": "start", "protocol": protocol}
 
 
-def send(config, command: str, args: dict, wait_s: float = 3.0) -> dict:
-    """Send a checked command on the rig's control topic and wait for the answer.
+def send(config, command: str, args: dict, wait_s: float = 5.0) -> dict:
+    """Send a checked command through the rig's control sender (:func:`rig.control.send_command`, which
+    checks it again against the rig) and wait for the target node's answer.
 
-    Returns ``{"command", "args", "ok", "answer"}``: ``ok`` is True when accepted, False when refused
-    or unanswered, ``answer`` the node's reason or what happened.
+    Returns ``{"command", "args", "ok", "answer", "node"}``: ``ok`` True when the node accepted it,
+    False when it or the sender refused it or no answer came; ``answer`` the reason, or what happened.
     """
     from rig import control
 
-    sender = getattr(control, "send_command", None)
-    if sender is not None:
-        try:
-            answer = sender(config, command, args, wait_s=wait_s)
-        except VfishError as exc:
-            return {"command": command, "args": args, "ok": False, "answer": str(exc)}
-        return {"command": command, "args": args, **_as_answer(answer)}
-    from rig import wire
-
-    reached = wire.send_control(config.rig.endpoint("control"), command, args, wait_s=wait_s,
-                                allow_remote=config.rig.allow_remote)
-    if not reached:
-        return {"command": command, "args": args, "ok": False, "answer": "no node listens on the control topic"}
-    return {"command": command, "args": args, "ok": True, "answer": f"sent to {reached} subscriber(s)"}
+    try:
+        answer = control.send_command(config, command, args, wait_s=wait_s)
+    except VfishError as exc:  # refused before sending, or no answer in time
+        return {"command": command, "args": args, "ok": False, "answer": str(exc), "node": None}
+    return {"command": command, "args": args, **as_answer(answer)}
 
 
-def _as_answer(answer) -> dict:
-    """An answer of :func:`rig.control.send_command` as ``{ok, answer}``."""
-    if isinstance(answer, dict):
-        ok = answer.get("ok", answer.get("accepted"))
-        text = answer.get("answer") or answer.get("reason") or answer.get("text") or ""
-        return {"ok": bool(ok), "answer": str(text)}
-    ok = getattr(answer, "ok", getattr(answer, "accepted", None))
-    text = getattr(answer, "reason", None) or getattr(answer, "text", None) or str(answer)
-    return {"ok": bool(ok), "answer": str(text)}
+def as_answer(answer) -> dict:
+    """A node's :class:`rig.control.Answer` as the page shows it: ``ok``, ``answer`` (its reason, or
+    accepted/refused by the node), ``node``."""
+    verdict = "accepted" if answer.accepted else "refused"
+    text = f"{verdict} by {answer.node}" + (f": {answer.reason}" if answer.reason else "")
+    return {"ok": bool(answer.accepted), "answer": text, "node": answer.node}

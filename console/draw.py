@@ -1,10 +1,13 @@
-"""The camera image of the page: the frame downscaled, the newest pose and the zones drawn on it, JPEG.
+"""The camera image of the page: the frame in grey, downscaled, JPEG; and what is drawn over it.
 
-Points are image coordinates of the camera frame: pixels, x to the right, y down, (0, 0) the centre of
-the top-left pixel; they are scaled with the image. Colours are BGR (OpenCV's order):
+The server sends a grey JPEG and, with it, the overlay (:func:`overlay`): the newest pose's contour,
+midline, bones (the chain laid out from the head with the pose's bone angles and length) and head, and
+the zones, as points of the scaled image. The page strokes them over the image (``console.js``:
+contour green, midline yellow, bones magenta with a dot at each joint, head a red ring, zones cyan
+with their names): a grey JPEG costs the rig's CPU half of a colour one.
 
-- contour: green; midline: yellow; bones (the chain laid out from the head with the pose's bone angles
-  and length): magenta with a dot at each joint; head: a red ring; zones: cyan outlines with their name.
+Points are image coordinates: pixels, x to the right, y down, (0, 0) the centre of the top-left pixel;
+the frame's, scaled with the image.
 """
 
 from __future__ import annotations
@@ -13,12 +16,6 @@ import cv2
 import numpy as np
 
 from rig import body
-
-CONTOUR = (80, 220, 80)
-MIDLINE = (0, 230, 255)
-BONES = (255, 60, 230)
-HEAD = (40, 40, 255)
-ZONE = (255, 200, 0)
 
 
 def to_grey8(pixels: np.ndarray, bits: int = 8) -> np.ndarray:
@@ -50,12 +47,6 @@ def scale_for(shape, width_px: int) -> float:
     return min(1.0, width_px / float(shape[1]))
 
 
-def _pts(points, scale: float) -> np.ndarray:
-    """Points (x, y) in frame pixels as rounded int32 pixel positions of the image scaled by ``scale``."""
-    p = np.asarray(points, dtype=float).reshape(-1, 2) * scale
-    return np.round(p).astype(np.int32)
-
-
 def bone_chain(pose: dict, fractions=None) -> np.ndarray | None:
     """The joints (N+1, 2) of a pose's bones laid out from its head, or None when there is no pose.
 
@@ -69,58 +60,72 @@ def bone_chain(pose: dict, fractions=None) -> np.ndarray | None:
     return body.chain_from_bone_angles(pose["head"], angles, float(pose["length"]), body.bone_fractions(angles.size, f))
 
 
-def camera_view(pixels: np.ndarray, pose: dict | None = None, zones=(), width_px: int = 640, bits: int = 8,
-                fractions=None) -> np.ndarray:
-    """The camera image for the page, with the pose and the zones drawn on it.
+def camera_image(pixels: np.ndarray, width_px: int = 640, bits: int = 8) -> tuple[np.ndarray, float]:
+    """The camera image for the page: the frame in 8-bit grey, downscaled (INTER_AREA) to ``width_px``
+    wide, never enlarged.
 
     Parameters
     ----------
     pixels : ndarray, shape (h, w), uint8 or uint16
         The camera frame (not modified).
-    pose : dict, optional
-        A ``pose`` header (``found``, ``contour``, ``midline``, ``head``, ``bones``, ``length``), in frame
-        pixels; nothing is drawn for a pose that was not found.
-    zones : sequence of (name, points)
-        Zone outlines, each a closed polygon of (x, y) frame pixels, drawn with the name at its first point.
     width_px : int
-        Width of the result; the frame is downscaled (INTER_AREA) to it, never enlarged.
+        Width of the result.
     bits : int
         Significant bits of a uint16 frame.
-    fractions : array_like, optional
-        The ``[fish]`` bone fractions, to lay out the bones (see :func:`bone_chain`).
 
     Returns
     -------
-    ndarray, shape (round(h * s), round(w * s), 3), uint8
-        BGR, where s = :func:`scale_for`.
+    image : ndarray, shape (round(h * s), round(w * s)), uint8
+    s : float
+        The scale, :func:`scale_for`.
     """
     grey = to_grey8(pixels, bits)
     s = scale_for(grey.shape, width_px)
     if s < 1.0:
         size = (max(1, round(grey.shape[1] * s)), max(1, round(grey.shape[0] * s)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-    img = cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    for name, points in zones:
-        p = _pts(points, s)
-        if len(p) >= 2:
-            cv2.polylines(img, [p], True, ZONE, 1, cv2.LINE_8)
-            cv2.putText(img, str(name), (int(p[0, 0]) + 3, int(p[0, 1]) + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, ZONE, 1,
-                        cv2.LINE_AA)
+    return grey, s
+
+
+def _scaled(points, scale: float) -> list:
+    """Points (x, y) in frame pixels as [x, y] lists in the scaled image, to 0.1 px."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2) * scale
+    return np.round(p, 1).tolist()
+
+
+def overlay(pose: dict | None, zones=(), scale: float = 1.0, fractions=None) -> dict:
+    """What the page draws over the camera image, in the scaled image's pixels.
+
+    Parameters
+    ----------
+    pose : dict, optional
+        A ``pose`` header (``found``, ``contour``, ``midline``, ``head``, ``bones``, ``length``) in frame
+        pixels; a pose that was not found gives no fish.
+    zones : sequence of (name, points)
+        Zone outlines, closed polygons of (x, y) frame pixels.
+    scale : float
+        The image's scale (:func:`camera_image`).
+    fractions : array_like, optional
+        The ``[fish]`` bone fractions (:func:`bone_chain`).
+
+    Returns
+    -------
+    dict
+        ``contour`` (closed), ``midline``, ``joints`` (the bone chain, N+1 points) and ``head`` ([x, y]),
+        each None where the pose has none; ``zones``: ``[{"name", "points"}]``.
+    """
+    out = {"contour": None, "midline": None, "joints": None, "head": None,
+           "zones": [{"name": str(name), "points": _scaled(points, scale)} for name, points in zones if len(points) >= 2]}
     if pose and pose.get("found"):
         if pose.get("contour"):
-            cv2.polylines(img, [_pts(pose["contour"], s)], True, CONTOUR, 1, cv2.LINE_8)
+            out["contour"] = _scaled(pose["contour"], scale)
+        if pose.get("midline"):
+            out["midline"] = _scaled(pose["midline"], scale)
         chain = bone_chain(pose, fractions)
         if chain is not None:
-            c = _pts(chain, s)
-            cv2.polylines(img, [c], False, BONES, 1, cv2.LINE_8)
-        if pose.get("midline"):  # over the bones, which run close to it
-            cv2.polylines(img, [_pts(pose["midline"], s)], False, MIDLINE, 1, cv2.LINE_8)
-        if chain is not None:
-            for x, y in c[1:]:
-                cv2.circle(img, (int(x), int(y)), 2, BONES, -1, cv2.LINE_AA)
-        hx, hy = _pts(pose["head"], s)[0]
-        cv2.circle(img, (int(hx), int(hy)), 5, HEAD, 2, cv2.LINE_AA)
-    return img
+            out["joints"] = _scaled(chain, scale)
+        out["head"] = _scaled(pose["head"], scale)[0]
+    return out
 
 
 def encode_jpeg(img: np.ndarray, quality: int = 70) -> bytes:

@@ -1,8 +1,8 @@
 """The console node: the operator's page in a browser, fed from the wire.
 
 Subscribes: ``frame`` (while a page is open, drained every pass and the newest taken at ``[console]
-fps``, drawn with the pose of its own frame when that comes within :data:`POSE_WAIT_S`; with no page
-open, frames drop at its high-water mark), ``pose`` (the newest few), ``stimulus.*`` and ``shown.*`` of
+fps``, drawn with the pose of its own frame when that comes within :data:`POSE_WAIT_S`, else with the
+newest pose before it; with no page open, frames drop at its high-water mark), ``pose`` (the newest few), ``stimulus.*`` and ``shown.*`` of
 every display (newest), ``stats.*`` of every node (all).
 Publishes: nothing on the wire; commands from the page go out through the rig's control sender
 (:func:`console.commands.send`), as ``vfish control`` sends them.
@@ -97,8 +97,7 @@ class ConsoleNode:
         self.token = tokens.load_or_create(config.rig.resolved_state_dir())
         self.state = state.ConsoleState(rig_nodes(config), displays_of(config), config.rig.stats_interval_s)
         self._lock = threading.Lock()
-        self._jpeg: tuple[int, bytes | None] = (0, None)
-        self._pose = None
+        self._image: tuple = (0, None, None)
         self._ring = None  # the frame ring's reader, made at the first frame that is in it
         self._fractions = config.fish.fractions
         self._command_lock = threading.Lock()
@@ -135,8 +134,9 @@ class ConsoleNode:
         snap["console"] = {"fps": self.fps, "viewers": self.viewers, "image_ms": self.image_ms.recent(time.monotonic())}
         return snap
 
-    def latest_jpeg(self):
-        return self._jpeg
+    def latest_image(self):
+        """``(seq, jpeg, overlay)`` of the newest camera image (``jpeg`` None before the first)."""
+        return self._image
 
     def command(self, body) -> dict:
         """Check and send one command from the page; the answer for the page (and the state's list)."""
@@ -167,7 +167,7 @@ class ConsoleNode:
                 with self._lock:
                     self.state.on_stats(msg.header, now)
             for msg in self.poses.receive_latest(0, limit=8):
-                poses[(msg.epoch, msg.frame)] = self._pose = msg.header
+                poses[(msg.epoch, msg.frame)] = msg.header
                 while len(poses) > 64:
                     poses.popitem(last=False)
             for msg in self.stimuli.receive_latest(0, limit=8):
@@ -187,8 +187,12 @@ class ConsoleNode:
                         pending = ((frame.epoch, frame.frame), pixels, frame.header.get("bits", 8), now + POSE_WAIT_S)
             if pending is not None:
                 pose = poses.get(pending[0])
-                if pose is not None or now >= pending[3]:
-                    self._new_image(pending[1], pose if pose is not None else self._pose, pending[2])
+                if pose is None and now >= pending[3]:  # not tracked (skipped): the newest pose before it
+                    epoch, index = pending[0]
+                    pose = next((p for (e, f), p in reversed(poses.items()) if e == epoch and f < index), None)
+                    pose = pose if pose is not None else {"found": False}
+                if pose is not None:
+                    self._new_image(pending[1], pose, pending[2])
                     pending = None
             # a pass every 10 ms while a page is open (frames, images), else every 50 ms (the state)
             self.stop.wait(0.01 if self.viewers > 0 or pending is not None else 0.05)
@@ -207,14 +211,15 @@ class ConsoleNode:
         return self._ring.read(msg.header)
 
     def _new_image(self, pixels, pose, bits) -> None:
-        """Draw ``pose`` and the zones on a frame, JPEG-encode it and make it the newest image."""
+        """Make the newest image: the frame downscaled to grey JPEG, and the pose and zones over it."""
         t0 = time.perf_counter()
         with self._lock:
             zones = zones_px(self.state.trial)
-        img = draw.camera_view(pixels, pose, zones, self.settings.width_px, bits, self._fractions)
-        jpeg = draw.encode_jpeg(img, self.settings.jpeg_quality)
+        grey, scale = draw.camera_image(pixels, self.settings.width_px, bits)
+        jpeg = draw.encode_jpeg(grey, self.settings.jpeg_quality)
+        shapes = draw.overlay(pose, zones, scale, self._fractions)
         self.image_ms.add(time.monotonic(), (time.perf_counter() - t0) * 1e3)
-        self._jpeg = (self._jpeg[0] + 1, jpeg)
+        self._image = (self._image[0] + 1, jpeg, shapes)
 
     # -- life ----------------------------------------------------------------------------------
 

@@ -3,10 +3,10 @@
 Routes, every one behind the token (:mod:`console.token`; 401 without it):
 
 - ``GET /`` the page; ``GET /static/NAME`` its CSS and JavaScript (from ``console/static``);
-- ``GET /ws`` a WebSocket on which the server pushes the newest camera image (a binary message, JPEG)
-  at up to ``[console] fps`` and the state (a text message, JSON: :meth:`console.state.ConsoleState.snapshot`)
+- ``GET /ws`` a WebSocket on which the server pushes the newest camera image (a binary message: the
+  JPEG and what is drawn over it) at up to ``[console] fps`` and the state (a text message, JSON: :meth:`console.state.ConsoleState.snapshot`)
   four times a second; a slow page gets fewer images, never a queue;
-- ``GET /frame.jpg`` the newest camera image; ``GET /api/state`` the state as JSON;
+- ``GET /frame.jpg`` the newest camera image (grey, nothing drawn on it); ``GET /api/state`` the state as JSON;
 - ``POST /api/control`` ``{"command", "args"}``: one of the known commands (:mod:`console.commands`),
   answered with ``{"ok", "answer"}``.
 
@@ -14,15 +14,19 @@ A token given as ``?token=`` is kept in a cookie (HttpOnly, SameSite=Strict), so
 carry it. Requests that change something (the control POST, the WebSocket) must come from the page
 itself: an ``Origin`` other than the server's is refused (403).
 
+An image on the WebSocket is one binary message: a 4-byte little-endian length, that many bytes of
+JSON (``seq``, ``overlay``: :func:`console.draw.overlay`), then the JPEG.
+
 The server gets its data from a *hub* (:class:`console.node.ConsoleNode`), with ``snapshot()``,
-``latest_jpeg()`` → ``(seq, bytes or None)``, ``viewers`` (pages open; the hub encodes images only while
-one is), ``fps`` and ``command(body)`` → answer dict (blocking: run in a worker thread).
+``latest_image()`` → ``(seq, jpeg or None, overlay)``, ``viewers`` (pages open; the hub makes images
+only while one is), ``fps`` and ``command(body)`` → answer dict (blocking: run in a worker thread).
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import struct
 import weakref
 from importlib import resources
 from urllib.parse import urlsplit
@@ -87,12 +91,12 @@ async def frame_jpeg(request):
     hub = request.app[HUB]
     hub.viewers += 1  # a request for the image counts as a page open until the image is there
     try:
-        seq, jpeg = hub.latest_jpeg()
+        seq, jpeg, _ = hub.latest_image()
         waited = 0.0
         while jpeg is None and waited < 2.0:
             await asyncio.sleep(0.05)
             waited += 0.05
-            seq, jpeg = hub.latest_jpeg()
+            seq, jpeg, _ = hub.latest_image()
     finally:
         hub.viewers -= 1
     if jpeg is None:
@@ -135,6 +139,12 @@ async def websocket(request):
     return ws
 
 
+def image_message(seq: int, jpeg: bytes, shapes) -> bytes:
+    """One image for the WebSocket: length of the JSON header (4 bytes, little-endian), the header, the JPEG."""
+    header = json.dumps({"seq": seq, "overlay": shapes}, separators=(",", ":")).encode("utf-8")
+    return struct.pack("<I", len(header)) + header + jpeg
+
+
 async def _close_pages(app) -> None:
     """On shutdown: close every page's WebSocket (going away), so the server stops at once."""
     for ws in list(app[PAGES]):
@@ -148,10 +158,10 @@ async def _push(ws, hub) -> None:
     last_seq, last_state = -1, 0.0
     next_at = loop.time()
     while not ws.closed:
-        seq, jpeg = hub.latest_jpeg()
+        seq, jpeg, shapes = hub.latest_image()
         if jpeg is not None and seq != last_seq:
             last_seq = seq
-            await ws.send_bytes(jpeg)
+            await ws.send_bytes(image_message(seq, jpeg, shapes))
         now = loop.time()
         if now - last_state >= STATE_INTERVAL_S:
             last_state = now

@@ -1,9 +1,11 @@
 // The console page: draws what the server pushes on /ws (JPEG images, JSON state) and posts the controls.
 "use strict";
 
-const BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "static", "hover", "playback"];
+const BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "static", "hover", "playback", "auto"];
 const $ = (id) => document.getElementById(id);
-let images = 0, lastImageUrl = null, lastState = null;
+// what is drawn over the camera image (console/draw.py's overlay), as the legend shows it
+const COLOURS = { contour: "rgb(80,220,80)", midline: "rgb(255,230,0)", bones: "rgb(230,60,255)", head: "rgb(255,40,40)", zone: "rgb(0,200,255)" };
+let images = 0, lastState = null, drawing = false;
 
 function connect() {
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws" + location.search);
@@ -12,13 +14,49 @@ function connect() {
   ws.onclose = () => { $("link").textContent = "disconnected"; $("link").className = "badge down"; setTimeout(connect, 1000); };
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") { lastState = JSON.parse(ev.data); render(lastState); return; }
-    const url = URL.createObjectURL(ev.data);
-    const img = $("camera");
-    img.onload = () => { if (lastImageUrl && lastImageUrl !== url) URL.revokeObjectURL(lastImageUrl); lastImageUrl = url; };
-    img.src = url;
-    images += 1;
-    img.dataset.images = String(images);
+    if (!drawing) showImage(ev.data);  // still drawing the last one: this one is skipped
   };
+}
+
+// an image message: 4-byte little-endian header length, the JSON header {seq, overlay}, the JPEG
+async function showImage(blob) {
+  drawing = true;
+  try {
+    const n = new DataView(await blob.slice(0, 4).arrayBuffer()).getUint32(0, true);
+    const header = JSON.parse(await blob.slice(4, 4 + n).text());
+    const bitmap = await createImageBitmap(blob.slice(4 + n, blob.size, "image/jpeg"));
+    const canvas = $("camera");
+    if (canvas.width !== bitmap.width || canvas.height !== bitmap.height) { canvas.width = bitmap.width; canvas.height = bitmap.height; }
+    const g = canvas.getContext("2d");
+    g.drawImage(bitmap, 0, 0);
+    bitmap.close();
+    drawOverlay(g, header.overlay || {});
+    images += 1;
+    canvas.dataset.images = String(images);
+    canvas.dataset.seq = String(header.seq);
+  } finally { drawing = false; }
+}
+
+function polyline(g, points, closed, colour) {
+  if (!points || points.length < 2) return;
+  g.strokeStyle = colour; g.beginPath();
+  points.forEach(([x, y], k) => (k ? g.lineTo(x, y) : g.moveTo(x, y)));
+  if (closed) g.closePath();
+  g.stroke();
+}
+
+function drawOverlay(g, o) {
+  g.lineWidth = 1.5; g.font = "12px sans-serif";
+  for (const z of o.zones || []) {
+    polyline(g, z.points, true, COLOURS.zone);
+    g.fillStyle = COLOURS.zone; g.fillText(z.name, z.points[0][0] + 3, z.points[0][1] + 14);
+  }
+  polyline(g, o.contour, true, COLOURS.contour);
+  polyline(g, o.joints, false, COLOURS.bones);
+  polyline(g, o.midline, false, COLOURS.midline);
+  g.fillStyle = COLOURS.bones;
+  for (const [x, y] of (o.joints || []).slice(1)) { g.beginPath(); g.arc(x, y, 2, 0, 2 * Math.PI); g.fill(); }
+  if (o.head) { g.strokeStyle = COLOURS.head; g.lineWidth = 2; g.beginPath(); g.arc(o.head[0], o.head[1], 5, 0, 2 * Math.PI); g.stroke(); }
 }
 
 let imagesBefore = 0;

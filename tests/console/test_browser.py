@@ -80,25 +80,30 @@ def shot(driver, name):
         driver.save_screenshot(str(Path(folder) / f"{name}.png"))
 
 
-# the camera image as the page shows it, summed over its pixels (the <img> drawn on a canvas)
+# the camera image as the page shows it (its canvas): size, a sum over its pixels, the images drawn so
+# far, and how many pixels have the head ring's red
 IMAGE_SUM = """
-const img = document.getElementById('camera');
-if (!img.complete || !img.naturalWidth) return null;
-const c = document.createElement('canvas'); c.width = img.naturalWidth; c.height = img.naturalHeight;
-const g = c.getContext('2d'); g.drawImage(img, 0, 0);
-const d = g.getImageData(0, 0, c.width, c.height).data;
-let s = 0; for (let i = 0; i < d.length; i += 4) s += d[i] * 3 + d[i + 1] * 5 + d[i + 2] * 7;
-return [c.width, c.height, s, img.dataset.images || '0'];
+const c = document.getElementById('camera');
+if (!c.dataset.images) return null;
+const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+let s = 0, red = 0;
+for (let i = 0; i < d.length; i += 4) {
+  s += d[i] * 3 + d[i + 1] * 5 + d[i + 2] * 7;
+  if (d[i] > 200 && d[i + 1] < 100 && d[i + 2] < 100) red += 1;
+}
+return [c.width, c.height, s, c.dataset.images, red];
 """
 
 
 def test_the_camera_image_changes(page):
     first = []
     assert wait_for(lambda: first.append(page.execute_script(IMAGE_SUM)) or first[-1] is not None, 30, 0.2)
-    width, height, total, count = first[-1]
+    width, height, total, count, _ = first[-1]
     assert (width, height) == (640, 512)  # the frame at [console] width_px (640): not scaled
     later = []
     assert wait_for(lambda: later.append(page.execute_script(IMAGE_SUM)) or (later[-1][2] != total and later[-1][3] != count), 10, 0.2), later[-1]
+    # the tracked fish is drawn over it: the head ring (the sim fish is found in nearly every frame)
+    assert wait_for(lambda: later.append(page.execute_script(IMAGE_SUM)) or later[-1][4] > 20, 10, 0.2), later[-1]
     shot(page, "camera")
 
 

@@ -42,6 +42,17 @@ def test_anything_else_is_refused(body, match):
         parse(body, displays=("left", "right"))
 
 
-def test_answers_of_the_control_sender_become_ok_and_text():
-    assert commands._as_answer({"accepted": True, "reason": ""}) == {"ok": True, "answer": ""}
-    assert commands._as_answer({"ok": False, "answer": "no such behaviour"}) == {"ok": False, "answer": "no such behaviour"}
+def test_a_node_answer_as_the_page_shows_it():
+    from rig.control import Answer
+
+    assert commands.as_answer(Answer(True, "", "animator")) == {"ok": True, "answer": "accepted by animator", "node": "animator"}
+    assert commands.as_answer(Answer(False, "no recording configured", "capture")) == {
+        "ok": False, "answer": "refused by capture: no recording configured", "node": "capture"}
+
+
+def test_no_rig_is_an_answer_too(tmp_path):
+    from rig.config import load_config
+
+    config = load_config(None, {"rig": {"runtime_dir": str(tmp_path)}})
+    answer = commands.send(config, "mark", {"label": "x"}, wait_s=0.2)
+    assert answer["ok"] is False and "no running rig listens" in answer["answer"]

@@ -1,4 +1,4 @@
-"""The console's camera image: downscaling, 8-bit conversion, and the pose and zones drawn where they are."""
+"""The console's camera image: downscaling, 8-bit conversion; the pose and the zones where the page draws them."""
 
 import cv2
 import numpy as np
@@ -43,44 +43,42 @@ def test_scale_never_enlarges():
         draw.scale_for((100, 200), 0)
 
 
-def test_no_pose_is_the_downscaled_frame_in_grey():
+def test_the_image_is_the_frame_downscaled_in_grey():
     a = np.zeros((200, 400), np.uint8)
     a[:, 200:] = 200
-    img = draw.camera_view(a, None, width_px=200)
-    assert img.shape == (100, 200, 3) and img.dtype == np.uint8
-    assert (img[:, :, 0] == img[:, :, 1]).all() and (img[:, :, 1] == img[:, :, 2]).all()
-    assert (img[:, :100] == 0).all() and (img[:, 100:] == 200).all()
-    lost = {"found": False, "head": None, "midline": None, "bones": None}
-    assert (draw.camera_view(a, lost, width_px=200) == img).all()
-
-
-def test_pose_is_drawn_where_it_is_in_the_scaled_image():
-    a = frame()
     before = a.copy()
-    img = draw.camera_view(a, straight_pose(), width_px=200)  # scale 0.5
+    img, scale = draw.camera_image(a, width_px=200)
+    assert scale == 0.5 and img.shape == (100, 200) and img.dtype == np.uint8
+    assert (img[:, :100] == 0).all() and (img[:, 100:] == 200).all()
     assert (a == before).all()  # the frame is not touched
-    # the head ring (radius 5 around (50, 50)) in red, the bones' joints (every 25 px) in magenta
-    assert tuple(img[50, 55]) == draw.HEAD and tuple(img[50, 45]) == draw.HEAD
-    for x in (75, 100, 125, 150):
-        assert tuple(img[50, x]) == draw.BONES
-    # the contour's long sides, 5 px above and below the midline, in green
-    assert tuple(img[45, 100]) == draw.CONTOUR and tuple(img[55, 100]) == draw.CONTOUR
-    # far from the fish, the frame's grey
-    assert tuple(img[90, 10]) == (60, 60, 60)
+    img, scale = draw.camera_image(np.full((50, 60), 0x0AB0, np.uint16), width_px=640, bits=12)
+    assert scale == 1.0 and img.shape == (50, 60) and (img == 0xAB).all()
 
 
-def test_midline_shows_where_no_bone_is():
+def test_the_overlay_is_the_pose_in_the_scaled_image():
+    shapes = draw.overlay(straight_pose(), scale=0.5)
+    assert shapes["head"] == [50.0, 50.0]
+    assert shapes["joints"] == [[50.0, 50.0], [75.0, 50.0], [100.0, 50.0], [125.0, 50.0], [150.0, 50.0]]
+    assert shapes["midline"][0] == [50.0, 50.0] and shapes["midline"][-1] == [150.0, 50.0] and len(shapes["midline"]) == 21
+    assert shapes["contour"] == [[50.0, 45.0], [150.0, 45.0], [150.0, 55.0], [50.0, 55.0]]
+    assert shapes["zones"] == []
+
+
+def test_no_fish_no_overlay_but_the_zones():
+    zones = [("left", [[20, 20], [180, 20], [180, 180], [20, 180]]), ("bad", [[1, 1]])]
+    for pose in (None, {"found": False, "head": None, "midline": None, "bones": None}):
+        shapes = draw.overlay(pose, zones, scale=0.5)
+        assert shapes == {"contour": None, "midline": None, "joints": None, "head": None,
+                          "zones": [{"name": "left", "points": [[10.0, 10.0], [90.0, 10.0], [90.0, 90.0], [10.0, 90.0]]}]}
+
+
+def test_a_pose_without_contour_or_bones():
     pose = straight_pose()
+    pose["contour"] = None
     pose["bones"] = None
-    img = draw.camera_view(frame(), pose, width_px=400)  # scale 1: midline along y = 100 from x = 100
-    assert tuple(img[100, 150]) == draw.MIDLINE
-
-
-def test_zones_are_outlined():
-    img = draw.camera_view(frame(), None, zones=[("left", [[20, 20], [180, 20], [180, 180], [20, 180]])], width_px=200)
-    assert tuple(img[10, 50]) == draw.ZONE  # the top edge at y = 20 / 2
-    assert tuple(img[50, 10]) == draw.ZONE  # the left edge
-    assert tuple(img[50, 50]) == (60, 60, 60)  # inside, no fill
+    shapes = draw.overlay(pose, scale=1.0)
+    assert shapes["contour"] is None and shapes["joints"] is None
+    assert shapes["head"] == [100.0, 100.0] and shapes["midline"][10] == [200.0, 100.0]
 
 
 def test_bone_chain_follows_the_fractions():
@@ -95,9 +93,9 @@ def test_bone_chain_follows_the_fractions():
 
 
 def test_jpeg_round_trip():
-    img = draw.camera_view(frame(value=128), straight_pose(), width_px=200)
+    img, _ = draw.camera_image(frame(value=128), width_px=200)
     data = draw.encode_jpeg(img, 80)
     assert data[:2] == b"\xff\xd8"
-    back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    back = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
     assert back.shape == img.shape
-    assert abs(int(back[90, 10, 0]) - 128) <= 3
+    assert abs(int(back[90, 10]) - 128) <= 3

@@ -3,13 +3,14 @@ Origin check, the WebSocket's images and state, and the control endpoint's answe
 
 import asyncio
 import json
+import struct
 
 import pytest
 from aiohttp import WSMsgType
 from aiohttp.test_utils import TestClient, TestServer
 
 from console import token as tokens
-from console.server import make_app
+from console.server import image_message, make_app
 
 TOKEN = "t" * 43
 
@@ -19,14 +20,14 @@ class Hub:
 
     def __init__(self):
         self.viewers = 0
-        self.jpeg = (1, b"\xff\xd8jpeg-1")
+        self.image = (1, b"\xff\xd8jpeg-1", {"head": [1.0, 2.0]})
         self.commands = []
 
     def snapshot(self):
         return {"nodes": [{"name": "capture", "state": "up"}], "viewers": self.viewers}
 
-    def latest_jpeg(self):
-        return self.jpeg
+    def latest_image(self):
+        return self.image
 
     def command(self, body):
         self.commands.append(body)
@@ -110,14 +111,17 @@ def test_websocket_pushes_new_images_and_the_state():
             msg = await asyncio.wait_for(ws.receive(), 5.0)
             if msg.type == WSMsgType.BINARY:
                 got_image = msg.data
-                hub.jpeg = (2, b"\xff\xd8jpeg-2")
+                hub.image = (2, b"\xff\xd8jpeg-2", None)
             elif msg.type == WSMsgType.TEXT:
                 got_state = json.loads(msg.data)
-        assert got_image == b"\xff\xd8jpeg-1" and got_state["viewers"] == 1
+        assert got_image == image_message(1, b"\xff\xd8jpeg-1", {"head": [1.0, 2.0]}) and got_state["viewers"] == 1
+        n = struct.unpack("<I", got_image[:4])[0]
+        assert json.loads(got_image[4:4 + n]) == {"seq": 1, "overlay": {"head": [1.0, 2.0]}}
+        assert got_image[4 + n:] == b"\xff\xd8jpeg-1"
         while True:  # the next image is the new one, sent once
             msg = await asyncio.wait_for(ws.receive(), 5.0)
             if msg.type == WSMsgType.BINARY:
-                assert msg.data == b"\xff\xd8jpeg-2"
+                assert msg.data.endswith(b"}\xff\xd8jpeg-2")
                 break
         await ws.close()
         for _ in range(50):
