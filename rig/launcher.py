@@ -464,6 +464,9 @@ def run_launcher(launcher: "Launcher", on_tick=None) -> "Launcher":
         try:
             launcher.start()
             status = launcher.run(on_tick)
+        except BaseException as exc:
+            launcher.error = exc  # the session's summary.json says what failed
+            raise
         finally:
             exit_s = launcher.stop()
             summary = launcher.finish(exit_s)

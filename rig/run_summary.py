@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from rig.session_summary import run_status
+
 
 def summary_line(launcher) -> str:
     """The live one-line summary: each node's rate, skipped or dropped frames and latency, then end to end."""
@@ -80,8 +82,10 @@ def finish(launcher, exit_s: dict) -> dict:
             latency["histograms"][name] = {"counts": counts.tolist(), "edges_ms": edges.tolist()}
     summary["latency_ms"] = latency["figures"]
     launcher.session.write_json("latency.json", latency)
-    launcher.session.write_json("summary.json", summary)
-    return summary
+    failed = launcher.failed_node
+    status = run_status(failed, launcher.procs[failed].reason() if failed in launcher.procs else "", launcher.stop_failures,
+                        getattr(launcher, "error", None), cap.get("published", 0))
+    return launcher.session.write_summary(summary, status)  # with the wall clock, status and spans; report.html
 
 def total_counts(launcher, name: str) -> dict:
     """A node's counts over the whole run: the last stats of each of its processes (a restarted node

@@ -12,7 +12,12 @@
 - ``shown.csv`` — ``t_shown_ns, frame, stimulus_seq, refresh, missed``;
 - ``control.csv`` — behaviour switches and other commands;
 - ``stats.jsonl`` — every node's stats messages; ``latency.json`` — the latency histogram and figures;
-- ``summary.json`` — counts and figures at the end; and, when recording is on, the video.
+- ``summary.json`` — when (wall clock), whether it went well (``status``), counts and figures, each with
+  the span it covers (:mod:`rig.session_summary`); ``report.html`` with its PNGs — the same as plots
+  (:mod:`rig.report`); and, when recording is on, the video.
+
+A stream's file is made with its first message, so a run that fails before its first frame leaves its
+config, logs and ``summary.json`` saying why, and no empty CSVs.
 
 Every stream (the CSVs and ``stats.jsonl``) is flushed to the kernel as each message is recorded, so a
 killed run (SIGKILL, OOM: not a power cut, nothing is fsynced) leaves every row, at most the last one
@@ -34,9 +39,11 @@ import datetime as dt
 import json
 import time
 from pathlib import Path
+from time import monotonic_ns
 
 from rig import version
 from rig.errors import VfishError
+from rig.session_summary import Clock, LatencySeries, readable
 from rig.poses import Pose, PosesError, PosesWriter, replace_text
 
 FLUSH_S = 0.0  # every message: measured cheap (module docstring)
@@ -206,29 +213,27 @@ class SessionRecord:
         self._logs: dict = {}
         self._streams: dict = {}
         self.counts = {"pose": 0, "stimulus": 0, "shown": 0, "control": 0, "stats": 0}
+        self.clock = Clock()  # the wall clock beside the monotonic one, for summary.json
+        self.series = LatencySeries()  # latency per stage against time, for the report
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             (self.path / "logs").mkdir(exist_ok=True)
         except OSError as exc:
             raise _session_error(f"{self.path}: cannot create the session folder ({_why(exc)})", exc.errno) from None
-        try:
-            write_atomic(self.path / "config.toml", config.to_toml())
-            write_atomic(self.path / "version.txt", version.describe() + "\n")
-            self._stimulus = self._open("stimulus.csv", stimulus_columns(self.n_bones))
-            self._shown = self._open("shown.csv", ["t_shown_ns", "frame", "stimulus_seq", "refresh", "missed"])
-            self._control = self._open("control.csv", ["t_ns", "command", "args"])
-            self._stats = self._open("stats.jsonl", None)
-        except SessionError:
-            for stream in self._streams.values():
-                try:
-                    stream.close()
-                except SessionError:  # the first failure, raised below, is the one to report
-                    pass
-            raise
+        write_atomic(self.path / "config.toml", config.to_toml())
+        write_atomic(self.path / "version.txt", version.describe() + "\n")
         self._flushed_t = time.monotonic()
 
-    def _open(self, name: str, header) -> _Stream:
-        stream = self._streams[name] = _Stream(self.path / name, header)
+    #: the streams other than poses: file -> CSV header (None: JSON lines)
+    STREAMS = {"shown.csv": ["t_shown_ns", "frame", "stimulus_seq", "refresh", "missed"], "control.csv": ["t_ns", "command", "args"],
+               "stats.jsonl": None}
+
+    def _stream(self, name: str) -> _Stream:
+        """The stream ``name``, its file made with its first message."""
+        stream = self._streams.get(name)
+        if stream is None:
+            header = stimulus_columns(self.n_bones) if name == "stimulus.csv" else self.STREAMS[name]
+            stream = self._streams[name] = _Stream(self.path / name, header)
         return stream
 
     def write_calibration(self, text: str) -> None:
@@ -254,20 +259,23 @@ class SessionRecord:
         elif kind == "stimulus":
             bends = list(h["bends"])[: max(0, self.n_bones - 1)]
             bends += [""] * (max(0, self.n_bones - 1) - len(bends))
-            stream = self._stimulus
+            stream = self._stream("stimulus.csv")
             stream.write([h["t_show"], h["frame"], h["x_mm"], h["y_mm"], h["depth_mm"], h["heading"], h["behaviour"], *bends])
         elif kind == "shown":
-            stream = self._shown
+            stream = self._stream("shown.csv")
             stream.write([h["t"].get("shown", ""), h["frame"], h["stimulus_seq"], h["refresh"], h["missed"]])
         elif kind == "control":
-            stream = self._control
+            stream = self._stream("control.csv")
             stream.write([h["t"].get("sent", ""), h["command"], json.dumps(h.get("args", {}))])
             stream.flush()
         elif kind == "stats":
-            stream = self._stats
-            stream.write_line(json.dumps({"topic": msg.topic, **{k: v for k, v in h.items() if k not in ("v",)}}))
+            stream = self._stream("stats.jsonl")
+            # stamped on arrival (stats carry no time of their own), for the report's frames per second
+            stream.write_line(json.dumps({"topic": msg.topic, "t_received_ns": monotonic_ns(), **{k: v for k, v in h.items() if k not in ("v",)}}))
         else:
             return
+        if kind in ("pose", "stimulus", "shown"):
+            self.series.add(h["t"], h["frame"], h.get("epoch", 0))
         self.counts[kind] += 1
         if self.flush_s <= 0:
             if stream is not None:  # a pose is flushed by its writer (flush_every=1)
@@ -337,6 +345,29 @@ class SessionRecord:
 
     def write_json(self, name: str, content: dict) -> None:
         write_atomic(self.path / name, json.dumps(content, indent=2) + "\n")
+
+    def write_summary(self, summary: dict, status: str) -> dict:
+        """Write ``summary.json`` as a biologist reads it (:func:`rig.session_summary.readable`: wall
+        clock, ``status``, spans, rounding) and ``report.html`` with its plots (:mod:`rig.report`) beside
+        it; returns the summary written. A report that cannot be drawn is named in the summary's
+        ``report`` and in the raised error's place: the summary is what must not be lost.
+
+        ``status``: ``ok`` or what failed (:func:`rig.session_summary.run_status`).
+        """
+        frames = summary.get("stages", {}).get("capture", {}).get("counts", {}).get("published", self.counts["pose"])
+        out = readable(summary, self.clock, status, int(frames or 0))
+        self.write_json("summary.json", out)
+        try:
+            self.flush()
+            from rig.report import write_report
+
+            exposures = [s[0][0] for s in self.series.samples.values() if s]
+            write_report(self.path, out, self.series.samples, min(exposures) if exposures else None,
+                         frame_size=(self.config.capture.width, self.config.capture.height))
+        except Exception as exc:  # a plot that fails must not cost the run its summary
+            out["report"] = f"not written: {type(exc).__name__}: {exc}"
+            self.write_json("summary.json", out)
+        return out
 
     def close(self) -> None:
         """Close every file, each in its own try.

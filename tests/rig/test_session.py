@@ -230,3 +230,20 @@ def test_a_config_no_node_can_work_with_is_refused_before_anything_is_written(tm
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "fish_length_px 4000 is too long for a tank" in err
     assert not sessions.exists() and not (tmp_path / "run").exists()
+
+
+def test_a_run_that_fails_before_its_first_frame_leaves_its_status_and_no_empty_streams(tmp_path, capsys):
+    """A camera that is not there: the folder says why, in summary.json and report.html, and holds no CSV."""
+    from rig.cli import main
+
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[rig]\nruntime_dir = "{tmp_path / "run"}"\nrestart_limit = 0\nnodes = ["capture", "tracker"]\n'
+                      '[capture]\nsource = "v4l2"\ndevice = "/dev/video-not-here"\n')
+    assert main(["run", "--config", str(config), "--quiet", "--sessions", str(tmp_path / "s")]) == 2
+    (folder,) = (tmp_path / "s").iterdir()
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["status"].startswith("failed: node capture failed: ") and "/dev/video-not-here" in summary["status"]
+    assert summary["frames"] == 0
+    assert not [p.name for p in folder.iterdir() if p.suffix == ".csv"]
+    assert summary["status"] in (folder / "report.html").read_text().replace("&#x27;", "'").replace("&quot;", '"')
+    capsys.readouterr()
