@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from rig.cli import frame_size, positive
+from rig.cli import examples, frame_size, positive
 from rig.config import load_config
 from rig.launcher import launch
 from rig.riglock import claim_rig
@@ -36,6 +36,8 @@ def sim_main(argv=None) -> int:
     parser.add_argument("--display-size", type=frame_size, default=(960, 540),
                         help="pixels of the headless display (default 960x540; the monitor's mm from [display] are kept)")
     _common_args(parser)
+    examples(parser, "vfish sim --seconds 10                 10 s of the loop; the session in ./sessions/<date-time>/",
+             "vfish sim --seconds 60 --record run1    and the camera recorded into run1/ (report.html there too)")
     args = parser.parse_args(argv)
     overrides = {"capture": {"source": "sim"}}
     if args.fps is not None:
@@ -67,6 +69,8 @@ def run_main(argv=None) -> int:
                                      "(camera, trigger box, monitor), recording a session folder.")
     parser.add_argument("--config", required=True, help="rig config TOML")
     _common_args(parser)
+    examples(parser, "vfish run --config rig.toml                      until Ctrl-C, the session in ./sessions/<date-time>/",
+             "vfish run --config rig.toml --record fish07-day1  the camera recorded too")
     args = parser.parse_args(argv)
     config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
     return _launch_session(config, args)

@@ -12,6 +12,7 @@ NODES = {
     "tracker": "tracker.node:main",
     "animator": "animator.node:main",
     "display": "display.node:main",
+    "session": "rig.session_node:main",  # the session recorder of a rig under systemd
     "console": "console.node:main",
     "trials": "trials.node:main",
 }

@@ -14,16 +14,20 @@ import time
 from rig import wire
 from rig.cli import positive
 from rig.config import load_config
-from rig.node import PIPELINE
+from rig.node import nodes_in_run
 
 
 def format_table(stats: dict, seen: dict, now: float, interval: float, nodes) -> str:
-    lines = [f"{'node':<10}{'state':<7}{'rate/s':>8}{'skipped':>9}{'errors':>8}{'p50 ms':>9}{'p99 ms':>9}  other"]
-    for name in nodes:
+    lines = [f"{'node':<14}{'state':<7}{'rate/s':>8}{'skipped':>9}{'errors':>8}{'p50 ms':>9}{'p99 ms':>9}  other"]
+    # a node kind with named instances (display.left, display.right) has a row per instance
+    rows = []
+    for node in nodes:
+        rows += sorted(n for n in stats if n.partition(".")[0] == node and n != node) or [node]
+    for name in rows:
         s = stats.get(name)
         up = s is not None and now - seen.get(name, 0) < 3 * interval
         if s is None:
-            lines.append(f"{name:<10}{'down':<7}")
+            lines.append(f"{name:<14}{'down':<7}")
             continue
         c, f = s["counts"], s["figures"]
         lat = f.get("latency_ms", {})
@@ -34,7 +38,7 @@ def format_table(stats: dict, seen: dict, now: float, interval: float, nodes) ->
         other += [f"{k}={v}" for k, v in f.items() if k.startswith("behaviour.")]  # one per display
         p50 = f"{lat['p50']:9.2f}" if lat.get("n") else f"{'-':>9}"
         p99 = f"{lat['p99']:9.2f}" if lat.get("n") else f"{'-':>9}"
-        lines.append(f"{name:<10}{'up' if up else 'down':<7}{s['rates'].get('processed_hz', 0):8.1f}{c.get('skipped', 0):9d}"
+        lines.append(f"{name:<14}{'up' if up else 'down':<7}{s['rates'].get('processed_hz', 0):8.1f}{c.get('skipped', 0):9d}"
                      f"{c.get('errors', 0) + c.get('errors_wire', 0):8d}{p50}{p99}  {' '.join(other)}")
     return "\n".join(lines)
 
@@ -67,7 +71,7 @@ def main(argv=None) -> int:
                              "how long to listen before the table (s, default 2.5)")
     args = parser.parse_args(argv)
     config = load_config(args.config)
-    nodes = [n for n in PIPELINE if n in config.rig.nodes]
+    nodes = nodes_in_run(config)
     sub = wire.Collector([config.rig.endpoint(n) for n in nodes], ["stats."], allow_remote=config.rig.allow_remote)
     stats, seen = {}, {}
     interval = config.rig.stats_interval_s

@@ -7,6 +7,8 @@ import sys
 import pytest
 
 from rig.cli import main as vfish
+from rig.config import load_config
+from rig.node import nodes_in_run
 
 
 @pytest.fixture
@@ -21,7 +23,8 @@ def test_status_without_a_rig_says_so_after_wait(empty_rig, tmp_path, capsys, on
     assert vfish(["status", "--config", str(empty_rig), "--wait", "0.2", *(["--once"] if once else [])]) == 1
     out, err = capsys.readouterr()
     assert out == ""
-    assert err == (f"vfish status: no rig is running: no stats from capture, tracker, animator, display within 0.2 s "
+    nodes = ", ".join(nodes_in_run(load_config(empty_rig)))  # capture, tracker, animator, display.main
+    assert err == (f"vfish status: no rig is running: no stats from {nodes} within 0.2 s "
                    f"in the runtime directory {tmp_path / 'run'}; is it running with this config (--config)?\n")
 
 
@@ -33,3 +36,18 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     err = proc.stderr.read()
     assert proc.wait(60) == 141
     assert err == b""
+
+
+@pytest.mark.parametrize("argv", [["sim"], ["run"], ["track"], ["eval"], ["learn"], ["render"], ["status"], ["control"],
+                                  ["config"], ["systemd", "install"], ["synth"], ["node", "session"]])
+def test_the_main_commands_show_an_example(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        vfish([*argv, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert f"\nexamples:\n  vfish {argv[0]}" in out or "\nexamples:\n  vfish synth" in out, out
+
+
+def test_bench_lists_examples(capsys):
+    assert vfish(["bench", "--help"]) == 0
+    assert "examples:\n  vfish bench latency" in capsys.readouterr().out
