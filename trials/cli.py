@@ -141,14 +141,21 @@ def run_main(argv) -> int:
     row = schedule(protocol)[args.trial - 1]
     print(f"vfish trial: {protocol.name}, trial {args.trial} of {protocol.trials}{' (sides mirrored)' if row['mirrored'] else ''}: "
           + "; ".join(f"{ph.name} {ph.seconds:.1f} s [{', '.join(f'{d}: {s}' for d, s in ph.show.items())}]" for ph in phases), flush=True)
-    launcher = launch(config, session_dir, config.trials.start_after_s + duration + BACKSTOP_S, live=not args.quiet, rig_lock=rig_lock)
+    error = None
+    try:
+        status = launch(config, session_dir, config.trials.start_after_s + duration + BACKSTOP_S, live=not args.quiet,
+                        rig_lock=rig_lock).status
+    except CommandError as exc:  # a node that failed, or had to be killed while stopping: the trial may be whole
+        error, status = exc, 2
     trial_json = session_dir / "trial.json"
     if not trial_json.exists():
-        raise CommandError(f"{session_dir}: the trial did not finish (no trial.json; see logs/trials.log)")
+        raise error or CommandError(f"{session_dir}: the trial did not finish (no trial.json; see logs/trials.log)")
     summary = json.loads(trial_json.read_text())
     _merge_summary(session_dir, summary)
     print(format_phases(summary))
-    return launcher.status
+    if error is not None:
+        raise error
+    return status
 
 
 def _merge_summary(session_dir: Path, trial: dict) -> None:

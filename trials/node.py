@@ -17,8 +17,11 @@ pose, writes into ``trials/<protocol>_trial<K>_<n>/`` of the session folder, and
 from __future__ import annotations
 
 import shutil
+import time
 import uuid
 from pathlib import Path
+
+import numpy as np
 
 from rig import calibration as cal
 from rig import wire
@@ -49,6 +52,24 @@ def build_trial(config) -> TrialRun | None:
     return make_trial(config, tc.protocol, tc.trial, tc.seconds, tc.start_after_s) if tc.protocol else None
 
 
+#: the figures of a running trial in ``stats.trials``, for the console's page (:func:`live_figures`)
+LIVE_FIGURES = ("time_left_s", "phase_time_left_s", "time_in_zone_s", "preference_index", "zones")
+
+
+def live_figures(run: TrialRun, t_s: float) -> dict:
+    """A running trial as the console shows it: time left in the trial and in its phase (s), each zone's
+    time so far in the phase (s) and its preference index (scored as trials.csv scores them), and the
+    zones as camera-pixel polygons (``{"name": {"px": [[x, y], ...]}}``, the tank outside the others left out)."""
+    if run.current < 0 or run.t0_ns is None:
+        return {}
+    phase = run.phases[run.current]
+    rows = [r for r in run.rows() if r["phase"] == phase.name]
+    zones = {z.name: {"px": run.calibration.mm_to_px(np.asarray(z.points, float)).round(1).tolist()} for z in run.zones if not z.rest}
+    return {"time_left_s": round(max(0.0, run.duration_s - t_s), 1), "phase_time_left_s": round(max(0.0, phase.t1 - t_s), 1),
+            "time_in_zone_s": {r["zone"]: round(r["time_in_zone_s"] or 0.0, 2) for r in rows},
+            "preference_index": rows[0]["preference_index"] if rows else None, "zones": zones}
+
+
 def check(config) -> None:
     """What the trials node cannot work with (run by ``vfish config check`` and before a rig starts)."""
     build_trial(config)
@@ -74,6 +95,7 @@ class TrialsNode:
         self.last_frame = -1
         self.started = 0  # trials started by command
         self._start_next = False  # a commanded trial starts at the next pose
+        self._live_at = 0.0  # when the live figures were last scored
         self.runtime.figures.update(trial=self.trial.trial if self.trial else 0, phase="", t_s=0.0)
 
     # -- commands ------------------------------------------------------------------------------
@@ -116,7 +138,8 @@ class TrialsNode:
             return
         if self._start_next:  # a commanded trial: its clock starts here
             self.trial.t0_ns, self.trial.epoch, self._start_next = int(exposure), msg.epoch, False
-        t_s = self.trial.clock(msg.frame, exposure, msg.epoch)
+            self.trial.frame0_ns = int(exposure - round(msg.frame * self.trial.period_s * 1e9))
+        t_s = self.trial.clock(msg.frame, exposure, msg.epoch, bool(msg.header.get("found")))
         if self.trial.finished(t_s):
             self.finish()
             return
@@ -142,6 +165,10 @@ class TrialsNode:
         for msg in self.poses.receive_waiting(timeout_ms=20, limit=DRAIN):
             self.runtime.counts["received"] += 1
             self.on_pose(msg)
+        now = time.monotonic()
+        if self.trial is not None and now - self._live_at >= self.config.rig.stats_interval_s:  # for the console
+            self._live_at = now
+            self.runtime.figures.update(live_figures(self.trial, self.runtime.figures.get("t_s", 0.0)))
         for msg in self.stimuli.receive_waiting(timeout_ms=0):
             self.on_stimulus(msg)
 
@@ -159,6 +186,8 @@ class TrialsNode:
                                   p["untracked_s"])
         self.runtime.log.info("trial %d done: %s", run.trial, self.out_dir / "trials.csv")
         self.runtime.figures["phase"] = ""
+        for key in LIVE_FIGURES:
+            self.runtime.figures.pop(key, None)
         if self.one_trial:
             self.runtime.stop.set()
 

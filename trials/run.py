@@ -1,10 +1,11 @@
 """One trial as it runs: its clock, the phase due, its samples, its switches and the files it leaves.
 
 No sockets: :class:`trials.node.TrialsNode` feeds it poses and stimuli from the wire; ``vfish trial
-rescore`` feeds it a Poses CSV. Times are seconds from the trial's start: ``[trials] start_after_s`` after the exposure of camera
-frame 0 of the capture start the trial saw first (frame 0's exposure is estimated from the first frame
-seen and the camera period, so a trials node that joins a few frames late keeps the camera's clock;
-the wait lets the tracker settle before the trial begins). Frames before the start are not scored.
+rescore`` feeds it a Poses CSV. Times are seconds from the trial's start: the first frame with the fish found at least ``[trials]
+start_after_s`` after the exposure of camera frame 0 of the capture start the trial saw first (frame
+0's exposure is estimated from the first frame seen and the camera period, so a trials node that joins
+a few frames late keeps the camera's clock; the wait lets the tracker settle before the trial begins).
+Frames before the start are not scored.
 
 Files (in the session folder): ``trials.csv`` (one row per phase and zone, :data:`trials.scoring.COLUMNS`),
 ``trial.json`` (the protocol's name, the schedule row, the timeline, the zones, every switch, the
@@ -65,7 +66,8 @@ class TrialRun:
         self.pair = preference_pair(protocol)
         self.period_s = float(period_s)
         self.start_s = float(start_s)
-        self.t0_ns = None
+        self.t0_ns = None  # the trial's start (exposure ns)
+        self.frame0_ns = None  # camera frame 0's exposure (ns)
         self.epoch = None
         self.current = -1  # index of the phase whose switches were sent
         self.frames, self.t_s, self.head = [], [], []
@@ -77,12 +79,26 @@ class TrialRun:
         return self.phases[-1].t1
 
     # -- the clock -----------------------------------------------------------------------------
-    def clock(self, frame: int, exposure_ns: int, epoch: int = 0) -> float:
-        """Seconds from the trial's start of a frame's exposure (the first call starts the clock)."""
+    def clock(self, frame: int, exposure_ns: int, epoch: int = 0, found: bool = True) -> float:
+        """Seconds from the trial's start of a frame's exposure, negative before it. The trial starts at
+        the first frame with the fish found at least ``start_s`` after camera frame 0 (whose exposure
+        the first call estimates)."""
         if self.t0_ns is None:
-            self.t0_ns = int(exposure_ns - round((frame * self.period_s - self.start_s) * 1e9))
-            self.epoch = epoch
+            if self.frame0_ns is None:
+                self.frame0_ns = int(exposure_ns - round(frame * self.period_s * 1e9))
+                self.epoch = epoch
+            camera_s = (exposure_ns - self.frame0_ns) / 1e9
+            if camera_s < self.start_s or not found:
+                return min(camera_s - self.start_s, -1e-9)
+            self.t0_ns = int(exposure_ns)
         return (exposure_ns - self.t0_ns) / 1e9
+
+    @property
+    def camera_start_s(self):
+        """When the trial started, in seconds after camera frame 0 (None before it)."""
+        if self.t0_ns is None or self.frame0_ns is None:
+            return None
+        return (self.t0_ns - self.frame0_ns) / 1e9
 
     def due(self, t_s: float) -> list:
         """The phases that began by ``t_s`` and whose switches have not been sent, oldest first; each
@@ -146,7 +162,7 @@ class TrialRun:
                            "time_in_zone_s": {r["zone"]: r["time_in_zone_s"] for r in mine}})
         return {"protocol": self.protocol.name, "protocol_file": Path(self.protocol.source).name, "trial": self.trial,
                 "schedule_row": self.row, "preference": list(self.pair), "period_s": self.period_s,
-                "t0_ns": self.t0_ns, "epoch": self.epoch, "start_after_s": self.start_s,
+                "t0_ns": self.t0_ns, "epoch": self.epoch, "start_after_s": self.start_s, "camera_start_s": self.camera_start_s,
                 "frames": len(self.frames), "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
                                                        "points_mm": [list(p) for p in z.points]} for z in self.zones],
                 "switches": self.switches, "phases": phases}

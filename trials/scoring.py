@@ -3,7 +3,8 @@
 Input is one sample per camera frame: its exposure time (s from the trial's start) and the head point
 in tank mm (NaN where the fish was not tracked). Each frame stands for the time until the next frame
 (or the phase's end), at most :func:`max_gap_s` (a longer gap, frames dropped or skipped, is untracked
-beyond that), so dropped frames do not bias the times. Per phase and zone:
+beyond that), so dropped frames do not bias the times: a short gap in the tracking (up to 0.5 s, in
+which the fish swims about a body length at most) is bridged by the frame before it. Per phase and zone:
 
 - ``time_in_zone_s``: the time of the frames whose head is in the zone;
 - ``entries``: how often the head came into the zone: a frame inside after a tracked frame outside, or
@@ -77,8 +78,8 @@ def score_phase(t_s, head_mm, period_s: float, phase, zones: list[Zone], pair=()
 
 
 def max_gap_s(period_s: float) -> float:
-    """The longest time one frame stands for: 4 camera periods, at least 0.1 s."""
-    return max(4.0 * period_s, 0.1)
+    """The longest time one frame stands for: 4 camera periods, at least 0.5 s."""
+    return max(4.0 * period_s, 0.5)
 
 
 def frame_weights(t_s, t_end: float, period_s: float) -> np.ndarray:

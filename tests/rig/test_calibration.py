@@ -199,3 +199,25 @@ def test_test_pattern_square_is_50_mm():
     ys, xs = np.nonzero(np.all(img == SQUARE, axis=2))
     assert xs.max() - xs.min() == pytest.approx(250, abs=2) and ys.max() - ys.min() == pytest.approx(250, abs=2)
     assert np.all(img[0, :] == 255) and np.all(img[:, -1] == 255)  # the frame on the screen's edges
+
+
+def test_vfish_run_without_a_calibration_stops_at_once_naming_the_command(tmp_path, capsys):
+    from rig.cli import main as vfish
+
+    config = tmp_path / "rig.toml"
+    config.write_text(f'[capture]\nsource = "v4l2"\n[rig]\nruntime_dir = "{tmp_path / "run"}"\ncalibration = "{tmp_path / "calibration.toml"}"\n')
+    assert vfish(["run", "--config", str(config), "--sessions", str(tmp_path / "sessions")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no calibration: run `vfish calibrate camera`" in err[0]
+    assert not (tmp_path / "sessions").exists()  # nothing written
+
+
+def test_the_sim_writes_its_own_exact_calibration():
+    from rig.config import load_config
+
+    config = load_config(None, {"capture": {"source": "sim", "width": 640, "height": 512}, "rig": {"displays": ["left", "right"]}})
+    c = cal.for_config(config)
+    # the sim fish is [fish] length_mm (40) long and 100 px at 640x512: 0.4 mm per px, from the tank's corner
+    assert c.mm_per_px_at((320, 256)) == pytest.approx(0.4)
+    np.testing.assert_allclose(c.px_to_mm([[31.5, 25.1]]), [[0.0, 0.0]], atol=1e-9)
+    assert (c.displays["left"].wall, c.displays["right"].wall) == ("left", "right")

@@ -27,7 +27,8 @@ def truth_rows(session) -> list[dict]:
     start = saved.get("start_after_s", 0.0)
     run = TrialRun(protocol, saved["trial"], config.trials.seconds, calibration, config.fish.length_mm, 1.0 / cap.fps, start)
     run.phases = [PhaseRun(i, p["phase"], p["t0_s"], p["t1_s"], p["show"]) for i, p in enumerate(saved["phases"])]
-    for i in range(int(math.ceil((start + run.duration_s) * cap.fps))):
+    start = saved["camera_start_s"]  # the trial began at this camera time
+    for i in range(int(math.ceil((start + run.duration_s) * cap.fps)) + 1):
         run.add_pose(i, i / cap.fps - start, camera.truth(i).head)
     return run.rows()
 

@@ -42,9 +42,15 @@ def make_run():
     return TrialRun(protocol, 1, 0.0, cal, 40.0, 0.1)
 
 
-def test_clock_starts_at_frame_zero_and_phases_come_due_once():
+def test_clock_starts_at_the_first_found_frame_after_the_wait_and_phases_come_due_once():
     run = make_run()
-    assert run.clock(3, 1_000_300_000_000) == pytest.approx(0.3)  # joined at frame 3: frame 0 was 0.3 s before
+    run.start_s = 0.5
+    t0 = 1_000_000_000_000
+    assert run.clock(3, t0 + 300_000_000) < 0  # joined at frame 3: frame 0 was 0.3 s before, the wait is 0.5 s
+    assert run.clock(6, t0 + 600_000_000, found=False) < 0  # waited, but the fish is not found yet
+    assert run.clock(7, t0 + 700_000_000) == 0.0  # the trial starts here
+    assert run.camera_start_s == pytest.approx(0.7)
+    assert run.clock(10, t0 + 1_000_000_000) == pytest.approx(0.3)
     assert [p.name for p in run.due(0.3)] == ["acclimation"]
     assert run.due(0.9) == []
     assert [p.name for p in run.due(1.0)] == ["one"]

@@ -41,7 +41,7 @@ def test_default_zones_one_body_length_in_front_of_each_display():
 
 
 def test_weights_cap_gaps():
-    np.testing.assert_allclose(frame_weights([0.0, 0.1, 0.2, 1.0], 1.05, 0.1), [0.1, 0.1, 0.4, 0.05])
+    np.testing.assert_allclose(frame_weights([0.0, 0.1, 0.2, 1.0], 1.05, 0.1), [0.1, 0.1, 0.5, 0.05])
 
 
 def phase(show=None):
