@@ -372,7 +372,7 @@ class _AvVideo:
                         int(rows[k - 1, 1]) if k else "none")
 
     def pick(self, picks, threads):
-        """Whole frames at the picked positions; recordings: keyframes only (see VideoReader.sample)."""
+        """Whole frames at the picked positions (a ``roi`` frame: its keyframe with its crop pasted)."""
         import av
 
         picks = sorted(set(int(i) for i in picks))
@@ -381,15 +381,28 @@ class _AvVideo:
         if self.rows is not None:
             c, streams = self._open(threads)
             want = set(picks)
+            key_packet = key = None
             try:
                 k = 0
                 for packet in c.demux(*streams):
                     if not packet.size:
                         continue
-                    if k in want and packet.stream.index == streams[0].index:
+                    whole = packet.stream.index == streams[0].index
+                    if whole:
+                        key_packet, key = packet, None
+                    if k in want and key_packet is not None:
                         try:
-                            yield from (av_grey(f) for f in packet.decode())
-                        except av.FFmpegError:
+                            if key is None:
+                                key = av_grey(key_packet.decode()[0])
+                            if whole:
+                                yield key
+                            else:
+                                crop = av_grey(packet.decode()[0])
+                                x, y = int(self.rows[k, 5]), int(self.rows[k, 6])
+                                out = key.copy()
+                                out[y:y + crop.shape[0], x:x + crop.shape[1]] = crop
+                                yield out
+                        except (av.FFmpegError, IndexError):
                             pass
                     k += 1
                     if k > picks[-1]:
@@ -598,24 +611,18 @@ class VideoReader:
     def sample(self, n: int) -> list[np.ndarray]:
         """Up to ``n`` grey frames spread evenly over the source (for learning a background).
 
-        Videos are sampled by seeking (where seeking fails, fewer frames come back); recordings give
-        whole frames only (every frame of a ``full`` recording; the keyframes of a ``roi`` one).
+        Videos are sampled by seeking (where seeking fails, fewer frames come back); a ``roi``
+        recording's frames come back whole, as when read in order.
         """
         n = int(n)
         if n <= 0:
             return []
         out = []
         if self.kind == "recording":
-            keys = []  # (part, position in it) of every frame stored whole
-            for j, part in enumerate(self._parts):
-                rows = getattr(part, "rows", None)
-                if isinstance(part, _Raw) or rows is None:
-                    keys += [(j, i) for i in range(part.count)]
-                else:
-                    keys += [(j, int(i)) for i in np.flatnonzero(rows[:, 5] < 0)]
-            if not keys:
+            every = [(j, i) for j, part in enumerate(self._parts) for i in range(part.count)]
+            if not every:
                 return []
-            chosen = [keys[i] for i in np.unique(np.linspace(0, len(keys) - 1, min(n, len(keys))).astype(int))]
+            chosen = [every[i] for i in np.unique(np.linspace(0, len(every) - 1, min(n, len(every))).astype(int))]
             for j, part in enumerate(self._parts):
                 picks = [i for jj, i in chosen if jj == j]
                 if picks:

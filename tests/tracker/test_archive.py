@@ -1,0 +1,124 @@
+"""``vfish track`` over many inputs: names, resuming, -j, a real Dask LocalCluster, recorded times."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from capture.recorder import Plan, Recorder
+from capture.source import CapturedFrame
+from rig.config import RecordConfig
+from rig.errors import CommandError
+from rig.poses import read_poses
+from tracker import archive, cli
+from tests.tracker import shapes
+
+
+def fish_frame(i, h=128, w=160):
+    img = np.full((h, w), 200, np.uint8)
+    shapes.tapered_fish(img, (30 + 2 * (i % 40), 64), 0.0, 70, head_radius=6)
+    return img
+
+
+def record(folder, n=40, skip=(), fps=100.0, t0=10**12, mode="roi"):
+    """A recording of ``n`` frames (the camera indices in ``skip`` dropped), 10 ms apart."""
+    plan = Plan.fixed("ffv1", mode, (128, 160), crop_px=96)
+    rec = Recorder(folder, RecordConfig(enabled=True, min_free_mb=0), fps, (128, 160), np.uint8, plan=plan, epoch=5)
+    for i in range(n):
+        if i in skip:
+            continue
+        t = t0 + i * 10_000_000
+        assert rec.submit(CapturedFrame(fish_frame(i), i, t, t + 1, -1))
+    assert rec.close()["error"] == ""
+    return folder
+
+
+def test_a_recording_with_dropped_frames_gets_its_recorded_times_and_frames(tmp_path):
+    rec = record(tmp_path / "rec", skip=range(10, 15))
+    out = tmp_path / "p.csv"
+    assert cli.track_main([str(rec), "-o", str(out), "--no-progress"]) == 0
+    t = read_poses(out)
+    want = [i for i in range(40) if not 10 <= i < 15]
+    assert list(t.frame) == want
+    np.testing.assert_allclose(t.t_s, [0.01 * i for i in want], atol=1e-12)  # exposure time since the first
+    assert set(t.epoch) == {5}
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["complete"] and side["t0_exposure_ns"] == 10**12 and side["record_mode"] == "roi"
+    assert t.found.all()
+
+
+@pytest.mark.parametrize("paths, names", [
+    (["s/a/recording", "s/b/recording"], ["a__recording.csv", "b__recording.csv"]),
+    (["v/x/clip.mkv", "v/y/clip.mkv", "v/z.avi"], ["x__clip.csv", "y__clip.csv", "z.csv"]),
+    (["one/clip.mkv"], ["clip.csv"]),
+])
+def test_outputs_are_named_by_the_path_below_the_common_parent(tmp_path, paths, names):
+    assert archive.output_names([str(tmp_path / p) for p in paths]) == names
+
+
+def test_two_inputs_that_would_share_a_name_are_refused(tmp_path):
+    with pytest.raises(CommandError, match=r"clip\.mkv and .*clip\.avi would both be written to clip\.csv"):
+        archive.output_names([str(tmp_path / "clip.mkv"), str(tmp_path / "clip.avi")])
+
+
+def test_a_folder_of_sessions_expands_to_its_recordings_and_videos(tmp_path):
+    for s in ("a", "b"):
+        record(tmp_path / "sessions" / s / "recording", n=3)
+    (tmp_path / "sessions" / "a" / "notes.txt").write_text("not a video")
+    (tmp_path / "sessions" / "clip.avi").write_bytes(b"")
+    got = archive.expand([str(tmp_path / "sessions")])
+    assert got == [str(tmp_path / "sessions" / "a" / "recording"), str(tmp_path / "sessions" / "b" / "recording"),
+                   str(tmp_path / "sessions" / "clip.avi")]
+
+
+def test_many_inputs_resume_skipping_finished_and_redoing_half_written(tmp_path, capsys):
+    inputs = [str(record(tmp_path / "s" / k / "recording", n=20)) for k in ("a", "b")]
+    out = tmp_path / "poses"
+    assert cli.track_main([*inputs, "-o", str(out), "-j", "1", "--no-progress"]) == 0
+    first = {p.name: p.read_bytes() for p in out.glob("*.csv")}
+    assert sorted(first) == ["a__recording.csv", "b__recording.csv"]
+    half = out / "b__recording.csv"
+    half.write_bytes(first["b__recording.csv"][:500])  # killed half-way: its sidecar not complete
+    side = json.loads(half.with_suffix(".json").read_text())
+    side["complete"] = False
+    half.with_suffix(".json").write_text(json.dumps(side))
+    a_mtime = os.stat(out / "a__recording.csv").st_mtime_ns
+    capsys.readouterr()
+    assert cli.track_main([*inputs, "-o", str(out), "-j", "1", "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "1 of 2 inputs already tracked" in captured.err and "b__recording.csv: 20 frames" in captured.out
+    assert os.stat(out / "a__recording.csv").st_mtime_ns == a_mtime
+    assert half.read_bytes() == first["b__recording.csv"]
+
+
+def test_jobs_and_a_local_cluster_write_the_same_csvs_byte_for_byte(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    inputs = [str(record(tmp_path / "s" / k / "recording", n=15, skip=(3,))) for k in ("a", "b", "c")]
+    assert cli.track_main([*inputs, "-o", str(tmp_path / "j1"), "-j", "1", "--no-progress"]) == 0
+    assert cli.track_main([*inputs, "-o", str(tmp_path / "j2"), "-j", "2", "--no-progress"]) == 0
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        run = subprocess.run([sys.executable, "-m", "rig.cli", "track", *inputs, "-o", str(tmp_path / "dask"), "--cluster",
+                              cluster.scheduler_address, "--no-progress"], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
+    names = ["a__recording.csv", "b__recording.csv", "c__recording.csv"]
+    for name in names:
+        want = (tmp_path / "j1" / name).read_bytes()
+        assert (tmp_path / "j2" / name).read_bytes() == want
+        assert (tmp_path / "dask" / name).read_bytes() == want
+
+
+def test_a_bad_input_among_many_is_refused_before_anything_is_tracked(tmp_path):
+    good = record(tmp_path / "s" / "a" / "recording", n=3)
+    bad = tmp_path / "s" / "b.avi"
+    bad.write_bytes(b"not a video at all" * 10)
+    with pytest.raises(Exception, match=r"b\.avi"):
+        cli.track_main([str(good), str(bad), "-o", str(tmp_path / "out"), "--no-progress"])
+    assert not list((tmp_path / "out").glob("*.csv"))
+
+
+def test_preview_takes_one_input(tmp_path):
+    with pytest.raises(CommandError, match="--preview: only with one input"):
+        cli.track_main(["a.mkv", "b.mkv", "-o", str(tmp_path), "--preview", "x.mp4"])
