@@ -31,6 +31,7 @@ import numpy as np
 from rig.config import FRAME_SIZE_RANGE, FishConfig
 from rig.poses import Pose
 from sim import fish as fishmod
+from sim import scene
 from sim.config import SimConfig, fish_length_for
 from sim.preference import swim_path
 from sim.swim import SWIM_DT, DriftPath, SwimState, Tank, check_fits, make_wave, wave_travelling_index
@@ -193,6 +194,17 @@ class SimCamera:
                 density=int(round(min(1.0, sim.distractor_contrast * sim.fish_contrast) * 255)),
             )
         self._ti = None
+        L = sim.fish_length_px
+        self.flow = scene.Flow(self.width, self.height, sim.flow, sim.flow_speed * L, 0.6 * L, self.seed) if sim.flow > 0 else None
+        self.splash = None
+        if sim.splash_at_s >= 0:
+            # beside the fish when it comes: 1.2 body lengths to its side, kept in the tank
+            st = self.path.state_at(sim.splash_at_s)
+            a = st.heading + math.pi / 2
+            cx = min(max(st.x + 1.2 * L * math.cos(a), self.tank.x0 + 0.3 * L), self.tank.x1 - 0.3 * L)
+            cy = min(max(st.y + 1.2 * L * math.sin(a), self.tank.y0 + 0.3 * L), self.tank.y1 - 0.3 * L)
+            self.splash = scene.Splash(cx, cy, sim.splash_at_s, sim.splash_s, 0.6 * L, self.seed)
+        self.overlay = scene.Overlay(self.width, self.height, self.fps) if sim.overlay else None
 
     @property
     def shape(self) -> tuple:
@@ -240,6 +252,10 @@ class SimCamera:
             cv2.add(self._bg_offset, self._noise[dy : dy + self.height, dx : dx + self.width], dst=out)
         else:
             np.copyto(out, self.background)
+        if self.flow is not None:
+            self.flow.draw(out, t_s)
+        if self.splash is not None:
+            self.splash.draw(out, t_s)
         if self.distractor is not None:
             self._draw_distractor(out, t_s)
         midline = self.model.midline(state, t_s)
@@ -247,6 +263,10 @@ class SimCamera:
         if self.sim.reflections and self.sim.reflection_strength > 0:
             self._draw_reflections(out, shapes)
         self._composite(out, shapes.layers, shapes.bbox)
+        if self.sim.polarity == "bright":
+            cv2.bitwise_not(out, dst=out)  # a bright fish on a dark tank: the backlit scene's negative
+        if self.overlay is not None:
+            self.overlay.draw(out, t_s)
         return out
 
     def _composite(self, out, layers, bbox, keep=None):

@@ -51,6 +51,14 @@ class SimConfig:
     caudal_opacity: float = field(
         default=0.55, metadata=_meta("caudal-fin opacity relative to the body (truth area counts it when >= 0.5)", min=0.05, max=1.0)
     )
+    caudal_spread: float = field(
+        default=0.9, metadata=_meta("caudal-fin trailing-edge width relative to the widest body width (broad fins of adults: 1.2-1.5)",
+                                    min=0.3, max=2.0)
+    )
+    polarity: str = field(
+        default="dark", metadata=_meta("dark fish on a bright (backlit) tank, or bright fish on a dark tank (the frame inverted)",
+                                       choices=["dark", "bright"])
+    )
     # --- the camera ----------------------------------------------------------------------------
     noise_sigma: float = field(default=4.0, metadata=_meta("sensor noise, standard deviation (grey levels)", min=0.0, max=40.0))
     blur_sigma: float = field(
@@ -76,6 +84,18 @@ class SimConfig:
     reflections: bool = field(default=True, metadata=_meta("faint mirror images of the fish in the tank walls"))
     reflection_strength: float = field(
         default=0.25, metadata=_meta("darkness of a wall reflection relative to the fish", min=0.0, max=1.0)
+    )
+    flow: float = field(
+        default=0.0, metadata=_meta("moving water: amplitude of the drifting caustic ripples (grey levels; 0: still water)", min=0.0, max=60.0)
+    )
+    flow_speed: float = field(default=0.5, metadata=_meta("drift of the ripples (body lengths/s)", min=0.0, max=20.0))
+    splash_at_s: float = field(
+        default=-1.0, metadata=_meta("a splash beside the fish at this time (s; negative: none): bright and dark blobs that spread, drift and fade",
+                                     min=-1.0, max=1e6)
+    )
+    splash_s: float = field(default=1.5, metadata=_meta("how long a splash lasts (s)", min=0.05, max=60.0))
+    overlay: bool = field(
+        default=False, metadata=_meta("burned-in overlays: a frame counter and a clock (top left, changing every frame) and a logo (bottom right)")
     )
     # --- the body wave -------------------------------------------------------------------------
     wave: str = field(

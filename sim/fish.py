@@ -67,15 +67,16 @@ def body_half_width(s, width: float):
     return np.where(s <= 0.2, head, taper)
 
 
-def caudal_half_width(s, width: float):
+def caudal_half_width(s, width: float, spread: float = 0.9):
     """Half-width of the caudal fin (body lengths) at ``s`` in [0.8, 1]: from the peduncle to a wide edge.
 
-    At s = 0.8 it is the body's width there, so body and fin abut without a seam or an overlap.
+    At s = 0.8 it is the body's width there, so body and fin abut without a seam or an overlap; the
+    trailing edge is ``spread`` times the widest body width.
     """
     s = np.asarray(s, dtype=float)
     h = 0.5 * width
     u = np.clip((s - 0.8) / 0.2, 0.0, 1.0)
-    return h * (PEDUNCLE + (0.9 - PEDUNCLE) * u**1.5)
+    return h * (PEDUNCLE + (float(spread) - PEDUNCLE) * u**1.5)
 
 
 # outline samples along the body: dense near the round snout and the rounded end
@@ -148,7 +149,7 @@ class FishModel:
             raise ValueError("fish_length_px is 0 (auto): resolve it for the frame with sim.config.fish_length_for first")
         self.d_body = float(sim.fish_contrast) * 255.0
         sb, hb = _S_BODY, body_half_width(_S_BODY, sim.body_width)
-        sc, hc = _S_CAUDAL, caudal_half_width(_S_CAUDAL, sim.body_width)
+        sc, hc = _S_CAUDAL, caudal_half_width(_S_CAUDAL, sim.body_width, sim.caudal_spread)
         self._nb, self._nc = sb.size, sc.size
         s_all = np.concatenate([sb, sc, [0.2, 0.075]])
         self._wi, self._ww = _interp_weights(s_all, K_RENDER)

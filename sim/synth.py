@@ -49,8 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="vfish synth", description="Write a synthetic top-view fish video (lossless FFV1) and its ground truth "
                 "(Poses CSV and JSON sidecar). Defaults are realistic: sensor noise, semi-transparent fins, a "
                 "distractor, wall reflections, turns, pauses and one long rest.")
-    p.add_argument("-o", "--output", required=True, metavar="CLIP", help="video file to write (.mkv or .avi, FFV1)")
-    p.add_argument("--truth", required=True, metavar="CSV", help="ground-truth Poses CSV to write (sidecar: same name, .json)")
+    p.add_argument("-o", "--output", metavar="CLIP", help="video file to write (.mkv or .avi, FFV1)")
+    p.add_argument("--truth", metavar="CSV", help="ground-truth Poses CSV to write (sidecar: same name, .json)")
+    p.add_argument("--preset", metavar="NAME", default=None,
+                   help="what the scene looks like (default: default, the [sim] section as it is); see --list-presets")
+    p.add_argument("--list-presets", action="store_true", help="list the presets and what each films, then exit")
     p.add_argument("--config", metavar="F", help="rig config whose [sim], [fish] and [capture] sections set the defaults")
     p.add_argument("--seconds", type=_ranged(float, 0.001, 86400.0, "--seconds"), default=None,
                    help="clip duration in s (default 10)")
@@ -72,15 +75,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verify", action="store_true", help="read the clip back and check every frame is bit-exact")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return examples(p, "vfish synth -o clip.mkv --truth truth.csv --seconds 10   10 s of the realistic defaults",
-                    "vfish synth -o clean.mkv --truth clean.csv --noise 0 --no-distractor --seed 1")
+                    "vfish synth -o clean.mkv --truth clean.csv --noise 0 --no-distractor --seed 1",
+                    "vfish synth -o adult.mkv --truth adult.csv --preset adult --size 640x480 --length 70",
+                    "vfish synth --list-presets")
 
 
 def _settings(args):
     """Camera arguments (width, height, fps, seed, fish, sim) and seconds from config and flags."""
     from rig.config import load_config
 
+    from sim import presets
+
     cfg = load_config(args.config)
     sim = cfg.sim
+    if args.preset is not None:
+        try:
+            sim = presets.apply(args.preset, sim)
+        except ValueError as exc:
+            raise CommandError(f"--preset: {exc}") from None
     overrides = {}
     if args.length is not None:
         overrides["fish_length_px"] = args.length
@@ -154,6 +166,14 @@ def verify_clip(path, crcs, shape) -> int:
 def main(argv=None) -> int:
     """``vfish synth``: see the module docstring and ``vfish synth --help``."""
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.list_presets:
+        from sim import presets
+
+        for name in presets.names():
+            print(f"{name:<14} {presets.describe(name)}")
+        return 0
+    if not args.output or not args.truth:
+        raise CommandError("-o CLIP and --truth CSV are required (or --list-presets)")
     clip, truth = Path(args.output), Path(args.truth)
     if clip.suffix.lower() not in LOSSLESS_SUFFIXES:
         raise CommandError(f"-o {clip}: expected a .mkv or .avi file name (lossless FFV1)")
@@ -179,7 +199,7 @@ def main(argv=None) -> int:
     if not writer.isOpened():
         raise CommandError(f"-o {clip}: cannot open an FFV1 video writer")
     sidecar = cam.sidecar()
-    sidecar.update(video=clip.name, codec="FFV1", frames_planned=n, seconds=n / cam.fps)
+    sidecar.update(video=clip.name, codec="FFV1", frames_planned=n, seconds=n / cam.fps, preset=args.preset or "default")
     crcs = []
     frame = np.empty(cam.shape, np.uint8)
     try:

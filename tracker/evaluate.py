@@ -170,6 +170,7 @@ def evaluate(poses: PoseTable, truth: PoseTable) -> dict:
         "flip_frames": int(flipped.sum()),
         "flip_events": events,
         "n_bones": int(truth.n_bones),
+        "preset": truth.sidecar.get("preset"),
         "difficulty": dict(truth.sidecar),
         "per_frame": {
             "frame": [int(f) for f in truth.frame[sel_t]],
@@ -190,7 +191,8 @@ def format_report(report: dict) -> str:
     def num(v, unit=""):
         return "-" if v is None else f"{v:.3f}{unit}"
 
-    lines = [
+    lines = [] if not report.get("preset") else [f"preset {report['preset']}"]
+    lines += [
         f"frames {report['frames']}  visible {report['frames_visible']}  found {report['frames_found']}  "
         f"detection {num(None if report['detection_rate'] is None else 100 * report['detection_rate'], ' %')}",
     ]
