@@ -1,11 +1,15 @@
 """The capture node: reads the camera and publishes ``frame``.
 
 Subscribes: ``control.*`` (from ``vfish control``).
-Publishes: ``frame`` (grey pixels, zero-copy, with ``t.exposure`` and ``t.captured``) and ``stats.capture``.
+Publishes: ``frame`` (grey pixels, with ``t.exposure`` and ``t.captured``) and ``stats.capture``. The
+pixels go into the frame ring (:mod:`rig.ring`, one copy) and the message carries ``slot`` and ``gen``;
+on a ``tcp://`` endpoint they travel inline instead, zero-copy.
 Config: ``[capture]`` (source, size, rate, trigger box), ``[record]`` (the recorder), ``[rig]``, ``[fish]``
 and ``[sim]`` for the sim camera.
 
 Whatever must be lossless is done here, before publishing: the recorder is fed every frame first.
+The ring is made at the first frame of each start (unlinking one a killed capture left) and unlinked
+when the node closes.
 """
 
 from __future__ import annotations
@@ -15,8 +19,9 @@ from pathlib import Path
 
 from capture.photodiode import PhotodiodeLink
 from capture.source import EndOfStream, SourceError, source_class
+from rig import ring
 from rig.node import NodeFailure, NodeRuntime, run_node
-from rig.wire import dtype_name
+from rig.wire import dtype_name, pixels_inline
 
 
 def make_source(config, realtime: bool | None = None):
@@ -63,6 +68,8 @@ class CaptureNode:
         self._record_closed = False
         self._last_index = None
         self.dropped = 0
+        self.inline = pixels_inline(config.rig.endpoint(self.name))
+        self.ring = None
 
     def open(self) -> None:
         try:
@@ -133,11 +140,12 @@ class CaptureNode:
             self.record(captured)
         pixels = captured.pixels
         t = {"exposure": int(captured.t_exposure_ns), "captured": int(captured.t_captured_ns)}
-        self.runtime.publish(
-            "frame",
-            {"shape": list(pixels.shape), "dtype": dtype_name(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name},
-            frame=captured.index, t=t, pixels=pixels,
-        )
+        fields = {"shape": list(pixels.shape), "dtype": dtype_name(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name}
+        if self.inline:
+            self.runtime.publish("frame", fields, frame=captured.index, t=t, pixels=pixels)
+        else:
+            slot, gen = self.write_ring(pixels)
+            self.runtime.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=captured.index, t=t)
         self.runtime.counts["processed"] += 1
         self.runtime.latency.add((captured.t_captured_ns - captured.t_exposure_ns) / 1e6)
         self.runtime.figures["camera_dropped"] = self.dropped
@@ -148,6 +156,16 @@ class CaptureNode:
             self.runtime.figures["trigger_clock"] = st["clock"]
         if self.max_frames and self.runtime.counts["processed"] >= self.max_frames:
             self.runtime.stop.set()
+
+    def write_ring(self, pixels) -> tuple[int, int]:
+        """Copy a frame into the ring (made at the first frame, for its shape and dtype); its slot and gen."""
+        try:
+            if self.ring is None:
+                self.ring = ring.FrameRing(ring.ring_name(self.config.rig.resolved_runtime_dir()), ring.slots_for(self.config.rig.hwm),
+                                           pixels.shape, pixels.dtype, self.runtime.epoch)
+            return self.ring.write(pixels)
+        except ring.RingError as exc:
+            raise NodeFailure(str(exc)) from None
 
     def run(self) -> None:
         # the camera (and its trigger box) start only once the tracker listens: the run's first
@@ -168,6 +186,9 @@ class CaptureNode:
         self.source.close()
         if getattr(self.source, "sim_box", None) is not None:
             self.source.sim_box.close()
+        if self.ring is not None:
+            self.ring.close()  # and unlinked: readers keep their mapping until they let it go
+            self.ring = None
         self.runtime.close()
 
 

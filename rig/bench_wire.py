@@ -1,11 +1,14 @@
 """``vfish bench wire``: our frame transport against bare pyzmq, measured in the same run.
 
 Figures (ARCHITECTURE.md): ``ours`` and ``bare_pyzmq``, the one-way latency (ms) of a 1280x1024 uint8
-frame from just before the send to just after the receive (and, for ``ours``, the decode and checks),
-same transport and high-water marks. ``bare_pyzmq`` is a PUB/SUB multipart ``[small header, frame
-buffer]`` sent with ``copy=False`` and received with ``copy=False``, nothing else. The two run in
-alternating blocks so that a noisy machine affects both alike; the ratio ``ours/bare_pyzmq`` compares
-their medians.
+frame, same transport and high-water marks. ``ours`` is the rig's path: on ``ipc`` from the capture
+starting to write the frame into its slot of the frame ring (:mod:`rig.ring`) until the reader holds a
+generation-checked copy of its pixels (the header over ZeroMQ, decoded and checked, one copy out of
+the slot); on ``tcp`` the pixels travel inline, from just before the send to just after the decode.
+``bare_pyzmq`` is a PUB/SUB multipart ``[small header, frame buffer]`` sent with ``copy=False`` and
+received with ``copy=False``, nothing else. The two run in alternating blocks so that a noisy machine
+affects both alike; the ratio ``ours/bare_pyzmq`` compares their medians. Frames whose slot was
+rewritten before they were read are counted (``ours_dropped``), not timed.
 
 A third phase slows the subscriber on purpose (it sleeps after every frame) while the publisher
 runs at full rate: its memory must stay bounded and ``received + skipped`` must equal what was sent.
@@ -19,6 +22,7 @@ import resource
 import struct
 import tempfile
 import time
+import uuid
 
 import numpy as np
 
@@ -42,18 +46,25 @@ def paced(n: int, rate_hz: float):
         yield i
 
 
-def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, started, done):
+def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, started, done, ring_name=None):
     import zmq
 
-    from rig import wire
+    from rig import ring, wire
 
     pixels = np.random.default_rng(0).integers(0, 255, size=shape, dtype=np.uint8)
+    frames = None
     if mode == "ours":
         pub = wire.Publisher(endpoint, hwm=hwm)
         fields = {"shape": list(shape), "dtype": "uint8", "trigger": -1, "source": "bench"}
+        if wire.pixels_inline(endpoint):
+            def send(i, t_ns):
+                pub.publish("frame", fields, frame=i, t={"captured": t_ns}, pixels=pixels)
+        else:
+            frames = ring.FrameRing(ring_name, ring.slots_for(hwm), shape, np.uint8, epoch=1)
 
-        def send(i, t_ns):
-            pub.publish("frame", fields, frame=i, t={"captured": t_ns}, pixels=pixels)
+            def send(i, t_ns):
+                slot, gen = frames.write(pixels)
+                pub.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=i, t={"captured": t_ns}, epoch=1)
     else:
         ctx = zmq.Context.instance()
         pub = ctx.socket(zmq.PUB)
@@ -76,14 +87,19 @@ def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, s
         send(i, time.monotonic_ns())
     done.wait(30)
     pub.close()
+    if frames is not None:
+        frames.close()
 
 
-def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float = 0.0, timeout_s: float = 30.0):
-    """Receive ``n`` measured frames; returns (latencies ms, received, skipped, max RSS MB growth)."""
+def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float = 0.0, timeout_s: float = 30.0, ring_name=None):
+    """Receive ``n`` measured frames; returns (latencies ms, received, skipped, last frame, max RSS MB
+    growth, frames dropped from the ring)."""
     import zmq
 
-    from rig import wire
+    from rig import ring, wire
 
+    reader = ring.RingReader(ring_name) if ring_name else None
+    dropped = 0
     if mode == "ours":
         sub = wire.NewestSubscriber([endpoint], ["frame"], hwm=hwm)
     else:
@@ -105,6 +121,12 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
             msg = sub.receive_newest(timeout_ms=100)
             if msg is None:
                 continue
+            if msg.pixels is None and msg.frame >= 0:
+                if reader.read(msg.header) is None:
+                    dropped += 1
+                    started.set()
+                    last_rx = time.monotonic()
+                    continue
             t_rx = time.monotonic_ns()
             i, t_tx = msg.frame, msg.t["captured"]
         else:
@@ -137,8 +159,10 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
         sub.close()
     else:
         sub.close(0)
+    if reader is not None:
+        reader.close()
     rss_growth_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024.0
-    return latencies, received, skipped, last_seq, rss_growth_mb
+    return latencies, received, skipped, last_seq, rss_growth_mb, dropped
 
 
 def run_block(mode: str, n: int, rate_hz: float, hwm: int, shape, transport: str, slow_s: float = 0.0):
@@ -152,15 +176,20 @@ def run_block(mode: str, n: int, rate_hz: float, hwm: int, shape, transport: str
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
             endpoint = f"tcp://127.0.0.1:{s.getsockname()[1]}"
-    proc = ctx.Process(target=_sender, args=(mode, endpoint, shape, n, rate_hz, hwm, started, done), daemon=True)
+    ring_name = f"vfish-bench-{uuid.uuid4().hex[:12]}" if mode == "ours" and transport == "ipc" else None
+    proc = ctx.Process(target=_sender, args=(mode, endpoint, shape, n, rate_hz, hwm, started, done, ring_name), daemon=True)
     proc.start()
     try:
-        result = _receive(mode, endpoint, n, hwm, started, slow_s=slow_s)
+        result = _receive(mode, endpoint, n, hwm, started, slow_s=slow_s, ring_name=ring_name)
     finally:
         done.set()
         proc.join(10)
         if proc.is_alive():
             proc.kill()
+        if ring_name:
+            from rig import ring
+
+            ring.unlink(ring_name)  # gone already when the sender closed it
     return result
 
 
@@ -182,22 +211,25 @@ def main(argv=None) -> int:
                                   "rate_hz": args.rate, "hwm": args.hwm, "transport": args.transport})
     samples = {"ours": [], "bare_pyzmq": []}
     lost = {"ours": 0, "bare_pyzmq": 0}
+    ring_dropped = 0
     for b in range(args.blocks):
         order = ("ours", "bare") if b % 2 == 0 else ("bare", "ours")
         for mode in order:
-            lat, received, _, _, _ = run_block(mode, per_block, args.rate, args.hwm, shape, args.transport)
+            lat, received, _, _, _, dropped = run_block(mode, per_block, args.rate, args.hwm, shape, args.transport)
             key = "ours" if mode == "ours" else "bare_pyzmq"
             samples[key] += lat
             lost[key] += per_block - received
+            ring_dropped += dropped
         print(f"block {b + 1}/{args.blocks}: ours p50 {np.median(samples['ours']):.3f} ms, bare p50 {np.median(samples['bare_pyzmq']):.3f} ms", flush=True)
     report.add_figure("ours", samples["ours"])
     report.add_figure("bare_pyzmq", samples["bare_pyzmq"])
     report.add_ratio("ours", "bare_pyzmq", "p50")
     report.ratios["ours/bare_pyzmq p99"] = (report.figures["ours"]["p99"] / report.figures["bare_pyzmq"]["p99"]) if samples["bare_pyzmq"] else None
-    report.counts.update({"ours_not_received": lost["ours"], "bare_not_received": lost["bare_pyzmq"]})
+    report.counts.update({"ours_not_received": lost["ours"], "bare_not_received": lost["bare_pyzmq"], "ours_dropped": ring_dropped})
     if args.slow_frames:
         slow_s = 0.02
-        lat, received, skipped, last_seq, rss = run_block("ours", args.slow_frames, args.rate, args.hwm, shape, args.transport, slow_s=slow_s)
+        lat, received, skipped, last_seq, rss, dropped = run_block("ours", args.slow_frames, args.rate, args.hwm, shape, args.transport,
+                                                                    slow_s=slow_s)
         acc = skipped or {"received": 0, "skipped": 0, "first_seq": 0, "last_seq": -1}
         report.counts.update({
             "slow_sent": args.slow_frames,
@@ -207,6 +239,7 @@ def main(argv=None) -> int:
             "slow_accounting_exact": acc["received"] + acc["skipped"] == acc["last_seq"] - acc["first_seq"] + 1,
             "slow_last_frame": last_seq,
             "slow_rss_growth_mb": round(rss, 1),
+            "slow_dropped": dropped,
         })
         report.params["slow_subscriber_sleep_ms"] = slow_s * 1000
     report.emit(args.output)

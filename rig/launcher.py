@@ -42,7 +42,7 @@ import threading
 import time
 from pathlib import Path
 
-from rig import run_summary, wire
+from rig import ring, run_summary, wire
 from rig.calibration import for_run as calibration_for_run
 from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
@@ -428,6 +428,9 @@ class Launcher:
         for sock in (self.collector, self.control):
             if sock is not None:
                 sock.close()
+        capture = self.procs.get("capture")
+        if capture is not None and capture.poll() is not None:  # a capture that had to be killed left its frame ring
+            ring.unlink(ring.ring_name(self.config.rig.resolved_runtime_dir()))
         if self._rig_lock is not None:
             os.close(self._rig_lock)
             self._rig_lock = None

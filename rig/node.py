@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from rig import wire
+from rig import ring, wire
 from rig.errors import VfishError
 
 #: the order of the loop; each node's downstream is the next one present in the run
@@ -194,6 +194,8 @@ class NodeRuntime:
         #: command -> handler(**args); what a handler returns (a line of text) goes into its answer
         self.control_handlers = {"mark": self.mark}
         self.last_frame = -1  # the camera frame of the newest message published (a mark's)
+        self._ring = None  # the frame ring's reader, made at the first frame that is in it
+        self._ring_logged = 0.0
         self._extra = []  # subscribers made by subscribe(), closed with the node
         #: the capture start (``epoch`` of the wire) the node's newest frame descends from: the capture
         #: node sets its own at each start, the others take it from what they receive
@@ -259,6 +261,26 @@ class NodeRuntime:
                                     allow_remote=rig.allow_remote, context=self._context)
         self._extra.append(sub)
         return sub
+
+    def pixels(self, msg):
+        """The pixels of a ``frame`` message: inline, or a generation-checked copy out of the frame ring
+        (:mod:`rig.ring`). None when the slot was rewritten before the copy was complete (counted in
+        ``counts["dropped"]``: a frame that is never tracked) or the ring is not there (counted in
+        ``counts["ring_missing"]``, logged at most every 5 s)."""
+        if msg.pixels is not None:
+            return msg.pixels
+        if self._ring is None:
+            self._ring = ring.RingReader(ring.ring_name(self.config.rig.resolved_runtime_dir()))
+        pixels = self._ring.read(msg.header)
+        if pixels is None:
+            self.counts["dropped"] = self._ring.dropped
+            self.counts["ring_missing"] = self._ring.missing
+            now = time.monotonic()
+            if self._ring.missing and self._ring.last_error and now - self._ring_logged >= 5.0:
+                self._ring_logged = now
+                self.log.warning("frame %d not read: %s (%d so far)", msg.frame, self._ring.last_error, self._ring.missing)
+                self._ring.last_error = ""
+        return pixels
 
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None) -> dict:
         """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults
@@ -367,6 +389,8 @@ class NodeRuntime:
         for sock in (self.input, self.control, *self._extra):
             if sock is not None:
                 sock.close()
+        if self._ring is not None:
+            self._ring.close()
         self.publisher.close(linger_ms=CLOSE_LINGER_MS)
         wire.close_context(self._context, linger_ms=0)
 

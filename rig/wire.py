@@ -12,8 +12,10 @@ Every message is a ZeroMQ multipart ``[topic][header][buffer ...]``:
   keyed on (epoch, frame); 0 where no camera frame is involved) and ``t``, a map of stage timestamps in
   integer nanoseconds of CLOCK_MONOTONIC (``exposure``, ``captured``, ``tracked``, ``received``,
   ``animated``, ``shown``). Small arrays (midline, bones, bends) are msgpack lists.
-- ``buffer``: only ``frame`` has one, the raw pixels (C order, ``shape`` and ``dtype`` in the header),
-  sent and received zero-copy.
+- ``buffer``: only a ``frame`` sent inline has one, the raw pixels (C order, ``shape`` and ``dtype`` in
+  the header), sent and received zero-copy. On one machine the pixels are in the frame ring
+  (:mod:`rig.ring`) instead, and the header carries ``slot`` and ``gen``; a ``tcp://`` endpoint always
+  carries them inline (:func:`pixels_inline`).
 
 No pickle anywhere. :func:`decode` checks everything (frame count, msgpack, field types, buffer size
 against shape x dtype, version) and raises :class:`WireError` with a reason, never anything else.
@@ -103,8 +105,14 @@ def _check_frame(h, buffers):
         raise WireError(f"dtype: expected one of {sorted(DTYPES)}")
     _check(_is_int(h.get("trigger")), "trigger: expected an integer")
     _check(isinstance(h.get("source"), str), "source: expected a string")
+    if "slot" in h or "gen" in h:  # the pixels are in the frame ring (rig.ring)
+        _check(_is_int(h.get("slot")) and h["slot"] >= 0, "slot: expected a non-negative integer")
+        _check(_is_int(h.get("gen")) and h["gen"] > 0 and h["gen"] % 2 == 0, "gen: expected a positive even integer")
+        if buffers:
+            raise WireError(f"frame: expected no pixel buffer with slot and gen, got {len(buffers)}")
+        return
     if not (len(buffers) == 1):
-        raise WireError(f"frame: expected 1 pixel buffer, got {len(buffers)}")
+        raise WireError(f"frame: expected 1 pixel buffer (or slot and gen), got {len(buffers)}")
     expected = _ITEMSIZE[h["dtype"]]
     for n in shape:
         expected *= n
@@ -213,7 +221,8 @@ def check_header(kind: str, header, buffers=()):
 
 @dataclass
 class Message:
-    """A decoded message. ``pixels`` is a read-only array over the received buffer (frames only)."""
+    """A decoded message. ``pixels`` is a read-only array over the received buffer (frames sent
+    inline only; a frame in the ring has ``slot`` and ``gen`` and no pixels here)."""
 
     topic: str
     header: dict
@@ -331,7 +340,7 @@ def _decode(topic_raw, header_raw, buffers) -> Message:
         raise WireError(f"{topic}: header is not valid msgpack ({type(exc).__name__})") from None
     check_header(kind, header, buffers)
     pixels = None
-    if kind == "frame":
+    if kind == "frame" and buffers:
         pixels = np.ndarray(header["shape"], DTYPES[header["dtype"]], buffers[0])
     return Message(topic, header, pixels)
 
@@ -403,6 +412,12 @@ def check_endpoint(endpoint: str, allow_remote: bool = False) -> str:
             )
         log.warning("endpoint %s is reachable from other machines (allow_remote); use CURVE keys on a shared network", endpoint)
     return endpoint
+
+
+def pixels_inline(endpoint: str) -> bool:
+    """Whether frames published on ``endpoint`` carry their pixels inline: a ``tcp://`` endpoint may
+    reach another host, which cannot see this one's frame ring."""
+    return endpoint.startswith("tcp://")
 
 
 def _prepare_ipc(endpoint: str):

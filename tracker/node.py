@@ -2,7 +2,9 @@
 
 Subscribes: ``frame``. Latency first: whenever more than one frame waits, the node takes the newest;
 the ones it skipped are counted from ``seq`` gaps (a fresh pose matters more than a complete one:
-``vfish track`` on the recording gives every frame).
+``vfish track`` on the recording gives every frame). The pixels come out of the frame ring (a copy
+checked against the slot's generation); a frame whose slot was rewritten before it was read is
+*dropped*, counted and never tracked, and the next pose lists it in ``dropped_frames``.
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
 frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
@@ -41,20 +43,34 @@ class TrackerNode:
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
+        self.dropped_frames: list[int] = []  # frames of this epoch dropped since the last pose (at most 64)
 
     def step(self) -> None:
         msg = self.runtime.receive(timeout_ms=50)
-        if msg is not None:
-            self.track(msg)
+        if msg is None:
+            return
+        pixels = self.runtime.pixels(msg)
+        if pixels is None:
+            if len(self.dropped_frames) < 64:
+                self.dropped_frames.append(msg.frame)
+            return
+        self.track(msg, pixels)
 
-    def track(self, msg) -> None:
-        pose = self.tracker.track(msg.pixels)
+    def track(self, msg, pixels) -> None:
+        pose = self.tracker.track(pixels, msg.header.get("bits"))  # uint16: scaled by the camera's declared bits
         t = {**msg.t, "tracked": now_ns()}
-        self.runtime.publish("pose", pose.to_fields(), frame=msg.frame, t=t, epoch=msg.epoch)
+        fields = pose.to_fields()
+        if self.dropped_frames:
+            fields["dropped_frames"] = self.dropped_frames
+            self.dropped_frames = []
+        self.runtime.publish("pose", fields, frame=msg.frame, t=t, epoch=msg.epoch)
         self.runtime.counts["processed"] += 1
         if not pose.found:
             self.lost += 1
         self.runtime.figures["lost"] = self.lost
+        if self.runtime.counts["processed"] % 50 == 1:
+            # frames whose head/tail vfish track's backward revision would turn round (the node cannot)
+            self.runtime.figures["headtail_corrected"] = self.tracker.headtail.corrections()
         if "captured" in msg.t:
             self.runtime.latency.add((t["tracked"] - msg.t["captured"]) / 1e6)
 

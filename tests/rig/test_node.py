@@ -8,7 +8,7 @@ import pytest
 
 from capture.node import CaptureNode
 from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
-from rig import wire
+from rig import ring, wire
 from rig.config import load_config
 from rig.config import ConfigError
 from rig.node import EXIT_CONFIG, NodeFailure, NodeRuntime, run_node, sd_notify
@@ -55,7 +55,10 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
         frames = [m for m in got if m.kind == "frame"]
         # the node waited for us: the run starts at frame 0 and nothing was lost
         assert [m.frame for m in frames] == list(range(50))
-        assert frames[7].pixels[0, 0] == 7
+        # the pixels are in the frame ring: the newest frame's slot holds them still
+        reader = ring.RingReader(ring.ring_name(tmp_path))
+        assert frames[7].pixels is None and reader.read(frames[49].header)[0, 0] == 49
+        assert len({m.epoch for m in frames}) == 1 and frames[0].epoch > 0
         assert all("exposure" in m.t and "captured" in m.t for m in frames)
         assert wait_for(lambda: not t.is_alive())  # end of stream stops the node
         node.close()  # publishes the last stats
@@ -67,6 +70,39 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
         t.join(5)
         node.close()
         sub.close()
+
+
+def test_a_tcp_capture_endpoint_carries_the_pixels_inline(tmp_path):
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    config = cfg(tmp_path, nodes=["capture", "tracker"], capture_endpoint=f"tcp://127.0.0.1:{port}")
+    node = CaptureNode(config, install_signals=False, source=CountingSource(5))
+    sub = wire.Collector([config.rig.endpoint("capture")], ["frame"])
+    got = []
+    t = threading.Thread(target=node.run)
+    t.start()
+    try:
+        assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or len(got) == 5)
+        assert [int(m.pixels[0, 0]) for m in got] == [0, 1, 2, 3, 4] and "slot" not in got[0].header
+        assert node.ring is None and not ring.exists(ring.ring_name(tmp_path))
+    finally:
+        t.join(5)
+        node.close()
+        sub.close()
+
+
+def test_the_capture_node_unlinks_its_ring_when_it_closes(tmp_path):
+    config = cfg(tmp_path, nodes=["capture"])
+    node = CaptureNode(config, install_signals=False, source=CountingSource(3))
+    try:
+        node.run()  # no downstream in this run: it publishes its 3 frames and ends
+        assert ring.exists(ring.ring_name(tmp_path))
+    finally:
+        node.close()
+    assert not ring.exists(ring.ring_name(tmp_path))
 
 
 def test_frame_queues_are_the_rig_hwm_on_both_sides(tmp_path):

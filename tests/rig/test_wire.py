@@ -41,6 +41,17 @@ def test_frame_round_trip_is_zero_copy_on_send():
     np.testing.assert_array_equal(msg.pixels, pixels)
 
 
+def test_a_frame_in_the_ring_carries_slot_and_gen_and_no_pixels():
+    msg = wire.decode(wire.encode("frame", frame_header(slot=3, gen=8, epoch=12)))
+    assert msg.pixels is None and (msg.header["slot"], msg.header["gen"], msg.epoch) == (3, 8, 12)
+    assert wire.decode(wire.encode("frame", frame_header(), np.zeros((4, 6), np.uint8))).epoch == 0  # none given: 0
+
+
+def test_only_tcp_endpoints_carry_pixels_inline():
+    assert wire.pixels_inline("tcp://127.0.0.1:5555")
+    assert not wire.pixels_inline("ipc:///run/vfish/capture.sock")
+
+
 def test_uint16_frame_round_trip():
     pixels = np.arange(12, dtype=np.uint16).reshape(3, 4) * 1000
     msg = wire.decode(wire.encode("frame", frame_header((3, 4), "uint16"), pixels))
@@ -95,8 +106,13 @@ def _parts(topic, header, *buffers):
     (_parts("pose", pose_header(), b"extra"), "pose: expected no buffers"),
     (_parts("stimulus", {**stimulus_header(), "t_show": 1.0}), "t_show: expected integer nanoseconds"),
     (_parts("stimulus", {**stimulus_header(), "bends": "x"}), "bends: expected a list of numbers"),
-    (_parts("frame", frame_header()), "expected 1 pixel buffer, got 0"),
+    (_parts("frame", frame_header()), r"expected 1 pixel buffer \(or slot and gen\), got 0"),
     (_parts("frame", frame_header(), b"\0" * 23), "buffer has 23 bytes, shape x dtype needs 24"),
+    (_parts("frame", frame_header(slot=1, gen=3)), "gen: expected a positive even integer"),
+    (_parts("frame", frame_header(slot=-1, gen=2)), "slot: expected a non-negative integer"),
+    (_parts("frame", frame_header(gen=2)), "slot: expected a non-negative integer"),
+    (_parts("frame", frame_header(slot=0, gen=2), b"\0" * 24), "expected no pixel buffer with slot and gen, got 1"),
+    (_parts("frame", frame_header(epoch="x"), b"\0" * 24), "epoch: expected an integer"),
     (_parts("frame", frame_header(dtype="float32"), b"\0" * 96), "dtype: expected one of"),
     (_parts("frame", frame_header(shape=(0, 6)), b""), "shape: expected"),
 ])

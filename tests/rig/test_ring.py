@@ -1,0 +1,191 @@
+"""The frame ring: pixels out as they went in, torn reads refused, readers that leave it alone, stale
+rings cleaned up."""
+
+import os
+import signal
+import subprocess
+import sys
+import uuid
+
+import numpy as np
+import pytest
+
+from rig import ring
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@pytest.fixture
+def name():
+    n = f"vfish-test-{uuid.uuid4().hex[:12]}"
+    yield n
+    ring.unlink(n)
+
+
+def frame(i, shape=(6, 10), dtype=np.uint8):
+    return (np.arange(np.prod(shape)).reshape(shape) + i).astype(dtype)
+
+
+def header(slot, gen, epoch=5, shape=(6, 10), dtype="uint8"):
+    return {"slot": slot, "gen": gen, "epoch": epoch, "shape": list(shape), "dtype": dtype}
+
+
+def test_a_frame_reads_back_as_written_as_a_copy_of_its_own(name):
+    writer = ring.FrameRing(name, 4, (6, 10), np.uint16, epoch=5)
+    reader = ring.RingReader(name)
+    try:
+        px = frame(1000, dtype=np.uint16)
+        slot, gen = writer.write(px)
+        assert (slot, gen) == (0, 2)
+        got = reader.read(header(slot, gen, dtype="uint16"))
+        np.testing.assert_array_equal(got, px)
+        assert got.dtype == np.uint16 and not got.flags.writeable
+        for i in range(4):  # the ring goes round: slot 0 is written again, gen 4
+            writer.write(frame(i, dtype=np.uint16))
+        np.testing.assert_array_equal(got, px)  # the copy is the reader's own
+        assert reader.read(header(0, 4, dtype="uint16")) is not None
+        assert (reader.dropped, reader.missing) == (0, 0)
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_a_slot_rewritten_before_the_read_is_a_dropped_frame(name):
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    try:
+        slot, gen = writer.write(frame(0))
+        writer.write(frame(1))
+        writer.write(frame(2))  # slot 0 again: the message for frame 0 is too late
+        assert reader.read(header(slot, gen)) is None
+        assert (reader.dropped, reader.missing) == (1, 0)
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_a_slot_rewritten_while_it_is_copied_out_is_a_dropped_frame_not_torn_pixels(name, monkeypatch):
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    real_copy = ring._copy_out
+
+    def overtaken(dst, src):
+        dst[:3] = src[:3]  # half of the old frame is out
+        writer.write(frame(50))
+        writer.write(frame(60))  # slot 0 rewritten under the reader
+        real_copy(dst[3:], src[3:])
+
+    try:
+        slot, gen = writer.write(frame(0))
+        monkeypatch.setattr(ring, "_copy_out", overtaken)
+        assert reader.read(header(slot, gen)) is None
+        assert reader.dropped == 1
+        monkeypatch.setattr(ring, "_copy_out", real_copy)
+        np.testing.assert_array_equal(reader.read(header(0, 4)), frame(60))  # the next read is whole
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_a_frame_of_another_epoch_or_shape_or_ring_is_missing_not_read(name):
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    try:
+        slot, gen = writer.write(frame(0))
+        assert reader.read(header(slot, gen, epoch=4)) is None
+        assert "holds epoch 5, the frame is of epoch 4" in reader.last_error
+        assert reader.read(header(slot, gen, shape=(6, 11))) is None
+        assert reader.read(header(7, gen)) is None
+        assert reader.missing == 3 and reader.dropped == 0
+        assert ring.RingReader(name + "-none").read(header(0, 2)) is None
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_a_restarted_capture_makes_a_new_ring_and_readers_follow_its_epoch(name):
+    first = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    slot, gen = first.write(frame(0))
+    assert reader.read(header(slot, gen)) is not None
+    first.close()
+    second = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=9)
+    try:
+        slot, gen = second.write(frame(7))
+        np.testing.assert_array_equal(reader.read(header(slot, gen, epoch=9)), frame(7))
+    finally:
+        reader.close()
+        second.close()
+
+
+READER = """
+import sys
+sys.path.insert(0, {root!r})
+from rig import ring
+r = ring.RingReader({name!r})
+px = r.read({{"slot": 0, "gen": 2, "epoch": 5, "shape": [6, 10], "dtype": "uint8"}})
+print(int(px.sum()))
+"""
+
+
+def test_a_reader_that_exits_leaves_the_ring_alone(name):
+    """A reader process (a tracker that is restarted) attaches without Python's resource tracker, which on
+    Python 3.11 unlinks a shared-memory segment when any process that attached it exits."""
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    try:
+        writer.write(frame(0))
+        for _ in range(2):
+            run = subprocess.run([sys.executable, "-c", READER.format(root=ROOT, name=name)], capture_output=True, text=True,
+                                 timeout=60)
+            assert run.returncode == 0 and run.stdout.strip() == str(int(frame(0).sum())), run.stderr
+            assert "leaked" not in run.stderr
+        assert ring.exists(name)
+        slot, gen = writer.write(frame(1))
+        np.testing.assert_array_equal(ring.RingReader(name).read(header(slot, gen)), frame(1))
+    finally:
+        writer.close()
+    assert not ring.exists(name)  # a clean close unlinks it
+
+
+KILLED_WRITER = """
+import os, signal, sys
+sys.path.insert(0, {root!r})
+import numpy as np
+from rig import ring
+w = ring.FrameRing({name!r}, 3, (6, 10), np.uint8, epoch=1)
+w.write(np.ones((6, 10), np.uint8))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_ring_left_by_a_killed_capture_is_unlinked_by_the_next_start(name):
+    run = subprocess.run([sys.executable, "-c", KILLED_WRITER.format(root=ROOT, name=name)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == -signal.SIGKILL, run.stderr
+    assert ring.exists(name)  # nothing cleaned up after the SIGKILL
+    writer = ring.FrameRing(name, 2, (4, 4), np.uint8, epoch=2)  # the next start: a ring of its own
+    try:
+        slot, gen = writer.write(np.full((4, 4), 3, np.uint8))
+        got = ring.RingReader(name).read({"slot": slot, "gen": gen, "epoch": 2, "shape": [4, 4], "dtype": "uint8"})
+        assert got is not None and got.sum() == 48
+    finally:
+        writer.close()
+    subprocess.run([sys.executable, "-c", KILLED_WRITER.format(root=ROOT, name=name)], capture_output=True, timeout=60)
+    assert ring.unlink(name) and not ring.exists(name)  # what the launcher does after a rig stops
+    assert not ring.unlink(name)
+
+
+def test_ring_names_are_one_per_runtime_directory(tmp_path):
+    a, b = ring.ring_name(tmp_path / "a"), ring.ring_name(tmp_path / "b")
+    assert a != b and a == ring.ring_name(str(tmp_path / "a")) and "/" not in a and a.startswith("vfish-")
+
+
+def test_the_ring_holds_more_frames_than_the_sockets(name):
+    assert ring.slots_for(4) == 12 and ring.slots_for(1) == 8
+    with pytest.raises(ValueError, match="slots: expected 2 to"):
+        ring.FrameRing(name, 1, (4, 4), np.uint8, epoch=1)
+    writer = ring.FrameRing(name, 2, (4, 4), np.uint8, epoch=1)
+    try:
+        with pytest.raises(ring.RingError, match=r"a uint8 frame of \[4, 5\] does not fit slots of uint8 \[4, 4\]"):
+            writer.write(np.zeros((4, 5), np.uint8))
+    finally:
+        writer.close()
