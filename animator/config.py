@@ -111,7 +111,7 @@ class AnimatorConfig:
     predict_window_s: float = field(default=0.045, metadata=_meta("prediction: poses of the last this long are fitted (s)", min=0.005, max=2.0))
     predict_degree: int = field(default=2, metadata=_meta("prediction: degree of the fit of the head position in time (1: constant velocity, 2: constant acceleration)", min=0, max=3))
     predict_max_s: float = field(default=0.1, metadata=_meta("prediction: extrapolate at most this far past the newest pose (s)", min=0.0, max=1.0))
-    publish_lead_ms: float = field(default=0.5, metadata=_meta("publish each display's stimulus this long before the display latches it (ms)", min=0.05, max=1.0))
+    publish_lead_ms: float = field(default=0.8, metadata=_meta("publish each display's stimulus this long before the display latches it (ms)", min=0.05, max=1.0))
     pose_smooth_s: float = field(default=0.1, metadata=_meta("time constant of the live fish's smoothed position (s)", min=0.0, max=10.0))
     playback_session: str = field(default="", metadata=_meta("playback: session folder whose stimulus.csv is replayed"))
     playback_loop: bool = field(default=True, metadata=_meta("playback: start again at the end"))

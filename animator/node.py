@@ -2,14 +2,15 @@
 
 Subscribes: ``pose`` (newest only), ``shown.NAME`` of every display (its next refresh: ``t_next``,
 ``t_latch``), ``control.behaviour`` (``vfish control behaviour B [--display NAME]``).
-Publishes: ``stimulus.NAME``, one per refresh of display NAME, ``[animator] publish_lead_ms`` (≤ 1 ms)
+Publishes: ``stimulus.NAME``, one per refresh of display NAME, ``[animator] publish_lead_ms`` (0.8, ≤ 1 ms)
 before that display's ``t_latch``, for its ``t_next`` (``t_show``), from the newest pose with the live
 fish predicted to ``t_next`` (:mod:`animator.prediction`); each carries the ``frame`` and ``t`` chain of
 the newest pose plus ``t.received`` (when that pose arrived) and ``t.animated``, and ``live``: the newest
 tracked head and the predicted head, heading and speed (image px) it responded to; and
 ``stats.animator`` (figures ``behaviour.NAME``, ``horizon_ms``).
-Config: ``[animator.NAME]`` over ``[animator]`` per display (behaviour, limits, calibration, motion
-file, prediction), ``[display.NAME]`` (``refresh_hz``), ``[fish]``, ``[rig]``.
+Config: ``[animator.NAME]`` over ``[animator]`` per display (behaviour, limits, motion file,
+prediction), ``[display.NAME]`` (``refresh_hz``), ``[fish]``, ``[rig]``; camera pixels -> tank mm, each
+display's glass and visible width from the calibration (``[rig] calibration``, :mod:`rig.calibration`).
 
 While a display has said nothing for :data:`QUIET_S` (not started yet, or stopped), its stimuli go
 out at its ``refresh_hz`` so the stream and the session's record go on; its first ``shown.NAME`` puts
@@ -22,6 +23,8 @@ import dataclasses
 import time
 
 from animator.behaviour import Animator
+from animator.calibration import Calibration
+from rig import calibration as rig_calibration
 from animator.prediction import Predictor
 from rig.config import ConfigError
 from rig.errors import VfishError
@@ -39,7 +42,14 @@ def build_animator(config, display: str | None = None) -> Animator:
     display = display or config.rig.displays[0]
     where = "[animator]" if len(config.rig.displays) == 1 else f"[animator.{display}]"
     try:
-        return Animator(config.named("animator", display), config.fish)
+        camera = rig_calibration.for_config(config)
+        placement = camera.display(display)
+    except VfishError as exc:  # no calibration.toml, or no [display.NAME] in it
+        raise ConfigError(str(exc)) from None
+    # the screen's width and the glass come from the calibration, as the pixels-to-tank map does
+    cfg = dataclasses.replace(config.named("animator", display), screen_width_mm=placement.width_mm)
+    try:
+        return Animator(cfg, config.fish, calibration=Calibration.for_display(camera, display))
     except VfishError as exc:
         raise ConfigError(f"{where} {exc}") from None
 
@@ -73,13 +83,20 @@ class DisplayLink:
         """(when to publish, for which refresh) of the next stimulus (ns).
 
         A refresh the display announced and nothing was published for yet: ``lead_ns`` before its
-        latch. Otherwise (published for it already, or the display is silent) the refresh after the
+        latch; where that latch has passed when the announcement comes (a display whose render takes
+        about its period latches right after each refresh), the first later refresh whose latch is
+        still ahead, at the same lead. Otherwise (published for it already, or the display is silent) the refresh after the
         last one published for, at its refresh rate, half a period before it: the display's next
         ``shown.NAME`` normally comes first and says better.
         """
         heard = self.heard_ns is not None and now - self.heard_ns < QUIET_S * 1e9
-        if heard and self.t_next is not None and (self.done_for is None or self.t_next > self.done_for):
-            return self.t_latch - lead_ns, self.t_next
+        if heard and self.t_next is not None:
+            latch_lead = self.t_next - self.t_latch
+            target = self.t_next
+            while target - latch_lead <= now:  # it latched already (its render fills the period): the refresh after
+                target += self.period_ns
+            if self.done_for is None or target > self.done_for:
+                return target - latch_lead - lead_ns, target
         if self.done_for is None:
             return now, now
         t_show = max(self.done_for + self.period_ns, now)
@@ -202,7 +219,7 @@ class AnimatorNode:
         now = now_ns()
         due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}
         first = min(at for at, _ in due.values())
-        wait_ms = max(0, min(50, (first - now) // 1_000_000))
+        wait_ms = max(0, min(50, (first - now) // 1_000_000 - 1))  # wake a millisecond early: a busy machine oversleeps
         msg = self.runtime.receive(timeout_ms=int(wait_ms))
         if msg is not None:
             self.on_pose(msg)
@@ -210,7 +227,7 @@ class AnimatorNode:
         now = now_ns()
         due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}
         first = min(at for at, _ in due.values())
-        if 0 < first - now < 1_000_000:  # the last fraction of a millisecond: sleep it exactly
+        if 0 < first - now < 2_000_000:  # the last millisecond or two: slept, not waited on a socket timeout
             time.sleep((first - now) / 1e9)
             now = now_ns()
         for d, (at, t_show) in due.items():

@@ -73,17 +73,18 @@ def test_one_stimulus_per_refresh_just_before_its_latch_with_the_fish_predicted(
         tracker.publish("pose", pose_fields(100.0 + 5.0 * i, 300.0), frame=i, t={"exposure": t_exp, "tracked": t_exp + MS})
         assert wait_for(lambda: node._frame == i)  # newest first: one at a time, or it takes only the last
     got = []
-    t_next, t_latch = announce(screens["main"], "main")
+    t_next, t_latch = announce(screens["main"], "main", lead_ms=60.0)
+    period = node.links["main"].period_ns
     # the display says nothing more: the refreshes after it are paced at its rate, none repeated
     assert wait_for(lambda: sum(m.header["t_show"] > t_next for m in stimuli(sub, got, "stimulus.main")) >= 3)
-    mine = [m for m in stimuli(sub, got, "stimulus.main") if m.header["t_show"] == t_next]
-    assert len(mine) == 1  # one per refresh
     shows = [m.header["t_show"] for m in stimuli(sub, got, "stimulus.main")]
-    assert all(b > a for a, b in zip(shows, shows[1:]))
-    m = mine[0]
+    assert all(b > a for a, b in zip(shows, shows[1:]))  # one per refresh
+    # the announced refresh (or, where this machine held the animator up past its latch, a later one)
+    m = next(m for m in stimuli(sub, got, "stimulus.main") if m.header["t_show"] >= t_next and (m.header["t_show"] - t_next) % period == 0)
     assert m.frame == 19 and m.t["exposure"] == t0 + 95 * MS and m.t["received"] <= m.t["animated"]
-    # published just before the latch: not earlier than the lead (0.5 ms) and a little scheduling slack
-    assert t_latch - 3 * MS <= m.t["animated"]
+    # published just before its latch (4 ms before it): not earlier than the lead (0.8 ms) and some slack
+    assert m.header["t_show"] - 4 * MS - 3 * MS <= m.t["animated"]
+    t_next = m.header["t_show"]
     live = m.header["live"]
     assert live["head"] == [195.0, 300.0]
     horizon_s = (t_next - (t0 + 95 * MS)) / 1e9
@@ -99,17 +100,21 @@ def test_each_display_gets_its_own_fish_on_its_own_refreshes(rig):
     with pytest.raises(ValueError, match="no display 'middle'"):
         node.switch_behaviour("static", display="middle")
     got = []
-    left, _ = announce(screens["left"], "left", lead_ms=15.0)
-    right, _ = announce(screens["right"], "right", lead_ms=25.0)
+    left, _ = announce(screens["left"], "left", lead_ms=150.0)
+    right, _ = announce(screens["right"], "right", lead_ms=250.0)
+    period = node.links["left"].period_ns
+
+    def on_its_refreshes(topic, t_next):
+        # the announced refresh, or (where this machine held the animator up past the latch) a later one
+        return [m for m in got if m.topic == topic and m.header["t_show"] >= t_next and (m.header["t_show"] - t_next) % period == 0]
 
     def both():
         got.extend(sub.receive_waiting(20))
-        return {(m.topic, m.header["t_show"]) for m in got if m.kind == "stimulus"} >= {("stimulus.left", left), ("stimulus.right", right)}
+        return on_its_refreshes("stimulus.left", left) and on_its_refreshes("stimulus.right", right)
 
     assert wait_for(both)
-    by_topic = {t: [m for m in got if m.topic == t] for t in ("stimulus.left", "stimulus.right")}
-    assert {m.header["behaviour"] for m in by_topic["stimulus.right"] if m.header["t_show"] == right} == {"static"}
-    assert {m.header["behaviour"] for m in by_topic["stimulus.left"] if m.header["t_show"] == left} == {"cruise"}
+    assert on_its_refreshes("stimulus.right", right)[0].header["behaviour"] == "static"
+    assert on_its_refreshes("stimulus.left", left)[0].header["behaviour"] == "cruise"
     assert wait_for(lambda: any(m.topic == "stats.animator" and m.header["figures"].get("behaviour.right") == "static"
                                 for m in got + sub.receive_waiting(20)))
 
@@ -122,3 +127,18 @@ def test_a_silent_display_is_paced_at_its_refresh_rate(rig):
     shows = [m.header["t_show"] for m in stimuli(sub, got, "stimulus.main")]
     assert all(b > a for a, b in zip(shows, shows[1:]))
     assert all(m.header["live"] is None for m in got if m.kind == "stimulus")  # no live fish seen
+
+
+def test_a_latch_already_past_is_published_for_the_refresh_after(rig):
+    node, tracker, screens, sub = rig()
+    got = []
+    period = node.links["main"].period_ns
+    # the display latched 5 ms ago for its refresh in 10 ms (its render takes most of a period)
+    t_next, t_latch = announce(screens["main"], "main", lead_ms=10.0, latch_ms=15.0)
+    assert wait_for(lambda: any(m.header["t_show"] >= t_next for m in stimuli(sub, got, "stimulus.main")))
+    first = next(m for m in stimuli(sub, got, "stimulus.main") if m.header["t_show"] >= t_next)
+    # a later refresh of the display's (the next, unless this machine held the animator up), published
+    # for its latch (15 ms before it), not after
+    k, rest = divmod(first.header["t_show"] - t_next, period)
+    assert k >= 1 and rest == 0
+    assert t_latch < first.t["animated"] < first.header["t_show"] - 10 * MS
