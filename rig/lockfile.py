@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import stat
 
 
 class LockBusy(Exception):
@@ -30,6 +31,7 @@ def claim(path) -> int:
     """
     path = os.fspath(path)
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    share_with_group(path, fd)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as exc:
@@ -41,3 +43,24 @@ def claim(path) -> int:
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     return fd
+
+
+def group_shared(path) -> bool:
+    """Whether ``path``'s folder is shared with a group: setgid, as systemd makes ``/run/vfish``
+    (``RuntimeDirectoryMode=2770``) for the service account and the lab users of group vfish."""
+    try:
+        return bool(os.stat(os.path.dirname(os.path.abspath(path))).st_mode & stat.S_ISGID)
+    except OSError:
+        return False
+
+
+def share_with_group(path, fd: int | None = None) -> None:
+    """In a group-shared folder, let the group read and write ``path`` (a lock file, an ipc socket that
+    ``vfish control`` of one lab user binds and the service account's nodes connect to), whatever the
+    umask of whoever made it. Elsewhere, and for a file of another owner, nothing changes."""
+    if not group_shared(path):
+        return
+    try:
+        os.chmod(fd if fd is not None else path, 0o660 if fd is not None else 0o770)
+    except OSError:  # not ours: its owner made it shared already
+        pass

@@ -98,13 +98,22 @@ def _plot_latency_time(plt, series: dict, t0_ns: int, path: Path) -> bool:
         ax.plot(centres, p99, color="tab:red", lw=1, label="p99")
         ax.plot(centres, p50, color="tab:blue", lw=1.2, label="median")
         ax.set_ylabel(f"{stage.replace('_', ' ')}\n(ms)")
-        ax.set_ylim(bottom=0)
+        # a start-up second (the background being learned) would flatten the rest: cut the scale there, say so
+        top = float(np.max(p99))
+        usual = 3.0 * float(np.median(p99))
+        if top > usual > 0:
+            ax.set_ylim(0, usual)
+            worst = int(np.argmax(p99))
+            ax.annotate(f"off scale: p99 {top:.0f} ms at {centres[worst]:.0f} s", xy=(centres[worst], usual), xytext=(4, -12),
+                        textcoords="offset points", fontsize=8, color="tab:red")
+        else:
+            ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     axes[0, 0].legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("time since the first camera frame (s)")
     fig.suptitle(f"Latency per stage, each {BIN_S:g} s of the whole run: median and 99th percentile")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return True
 
@@ -132,7 +141,7 @@ def _plot_latency_hist(plt, series: dict, path: Path) -> bool:
         ax.legend(fontsize=7)
     fig.suptitle("Latency per stage over the whole run, one sample per camera frame (ms)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return True
 
@@ -162,7 +171,7 @@ def _plot_frames(plt, rates: dict, nodes: list, path: Path) -> bool:
     bar.set_title("whole run", fontsize=10)
     bar.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return True
 
@@ -198,7 +207,7 @@ def _plot_path(plt, session_dir: Path, frame_size, path: Path) -> dict | None:
     ax.set_title(f"The fish's head over the camera's view, {span}\n{int(found.sum())} of {len(table)} frames with a pose "
                  f"(without: {missing})", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return {"frames": len(table), "found": int(found.sum()), "without_pose": reasons}
 
@@ -220,17 +229,19 @@ display:inline-block}} .ok{{background:#d9f2d9}} .bad{{background:#f8d7d7}} img{
 <p>{when}</p>
 {tables}
 {figures}
-<p><small>Written by vfish {version}. Figures and numbers: summary.json, latency.json; every stream as CSV beside this page.</small></p>
+<p><small>Written by {version}. Figures and numbers: summary.json, latency.json; every stream as CSV beside this page.</small></p>
 </body></html>
 """
 
 
-def write_report(session_dir: Path, summary: dict, series: dict, t0_ns: int | None, frame_size=(1280, 1024)) -> list[Path]:
+def write_report(session_dir: Path, summary: dict, series: dict, t0_ns: int | None, frame_size=(1280, 1024),
+                 fps: float | None = None) -> list[Path]:
     """Write ``report.html`` and its PNGs into ``session_dir``; returns the files written.
 
     ``summary``: the readable summary (:func:`rig.session_summary.readable`); ``series``: stage ->
     sequence of (exposure ns, latency ms) (:class:`rig.session_summary.LatencySeries`); ``t0_ns``: the
-    first camera frame's exposure (ns), the origin of the time axes.
+    first camera frame's exposure (ns), the origin of the time axes; ``frame_size`` (w, h) and ``fps``:
+    the camera's, as configured.
     """
     session_dir = Path(session_dir)
     written, figures = [], []
@@ -253,18 +264,20 @@ def write_report(session_dir: Path, summary: dict, series: dict, t0_ns: int | No
     stage_rows = []
     for name, st in summary.get("stages", {}).items():
         c = st.get("counts", {})
-        stage_rows.append([name, c.get("published", ""), c.get("processed", ""), c.get("skipped", ""),
+        dropped = st.get("figures", {}).get("camera_dropped", "") if name == "capture" else ""
+        stage_rows.append([name, c.get("published", ""), c.get("processed", ""), c.get("skipped", ""), dropped,
                            c.get("errors", 0) + c.get("errors_wire", 0), st.get("restarts", 0)])
     lat_rows = [[name, f["n"], f"{f['p50']:.2f}", f"{f['p95']:.2f}", f"{f['p99']:.2f}", f"{f['max']:.2f}"]
                 for name, f in summary.get("latency_ms", {}).items() if isinstance(f, dict)]
     tables = ""
     if stage_rows:
-        tables += "<h2>Frames per node (whole run)</h2>" + _table(stage_rows, ["node", "published", "processed", "skipped", "errors", "restarts"])
+        tables += "<h2>Frames per node (whole run)</h2>" + _table(stage_rows, ["node", "published", "processed", "skipped", "camera drops", "errors", "restarts"])
     if lat_rows:
         tables += "<h2>Latency (ms, whole run, one sample per camera frame)</h2>" + _table(lat_rows, ["stage", "n", "median", "p95", "p99", "max"])
-    fps = f", camera at {summary['camera_fps_achieved']} fps" if "camera_fps_achieved" in summary else ""
+    rate = f", camera at {summary['camera_fps_achieved']} fps" if "camera_fps_achieved" in summary else ""
+    rate += f" ({fps:g} configured)" if rate and fps else ""
     when = (f"From {summary.get('started', '?')} to {summary.get('ended', '?')}: {summary.get('duration_s', 0)} s of camera frames"
-            f"{fps}, {summary.get('frames', 0)} frames.")
+            f"{rate}, {summary.get('frames', 0)} frames.")
     from rig import version
 
     page = PAGE.format(name=html.escape(session_dir.name), status=html.escape(status), cls="ok" if status == "ok" else "bad",

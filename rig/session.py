@@ -29,7 +29,7 @@ record, of which flushing per message is 0.4-1.0 ms (0.1 % of a core) more than 
 after a kill it is at most that far behind. Logs are line-buffered.
 
 A file that cannot be written (disk full, quota, I/O error) is a :class:`SessionError`, one line naming
-it; the other files go on.
+it; the other files go on. (Over 400 lines: every file of the folder and its failure handling in one place.)
 """
 
 from __future__ import annotations
@@ -363,7 +363,7 @@ class SessionRecord:
 
             exposures = [s[0][0] for s in self.series.samples.values() if s]
             write_report(self.path, out, self.series.samples, min(exposures) if exposures else None,
-                         frame_size=(self.config.capture.width, self.config.capture.height))
+                         frame_size=(self.config.capture.width, self.config.capture.height), fps=self.config.capture.fps)
         except Exception as exc:  # a plot that fails must not cost the run its summary
             out["report"] = f"not written: {type(exc).__name__}: {exc}"
             self.write_json("summary.json", out)

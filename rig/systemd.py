@@ -37,6 +37,8 @@ Real-time knobs, set per node in its drop-in (edit them there; ``systemctl daemo
 display gets the last core to itself and the tracker the one before it), ``CPUSchedulingPolicy=fifo``
 (commented out in the display's drop-in: a runaway real-time process can starve the machine), and
 ``IOSchedulingClass=`` for the capture node when it records.
+
+(Longer than most modules: the unit files are written out here in full, as the lab reads them.)
 """
 
 from __future__ import annotations
@@ -479,7 +481,8 @@ def main(argv=None) -> int:
               f"(or useradd --system --gid {GROUP} {run_as})", file=sys.stderr)
     ctl = "systemctl --user" if args.user else "systemctl"
     print(f"next: {ctl} daemon-reload && {ctl} enable --now vfish.target   (logs: journalctl{' --user' if args.user else ''} -u 'vfish-node@*')")
-    if not args.user:
-        print("      systemctl --global enable vfish-node@display.main.service   (the display, in the desktop session; "
+    displays = [p.name for p in written if p.name.startswith("vfish-node@display")]
+    if displays and not args.user:
+        print(f"      systemctl --global enable {' '.join(displays)}   (the display, in the desktop session; "
               f"desktop users join group {GROUP})")
     return 0

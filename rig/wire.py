@@ -481,6 +481,8 @@ class Publisher:
             self._sock.close(0)
             self._release()
             raise WireError(f"cannot bind {self.endpoint}: {exc}") from None
+        if self.endpoint.startswith("ipc://"):  # in /run/vfish, the group's nodes and users may connect
+            lockfile.share_with_group(self.endpoint[len("ipc://"):])
         self.subscriptions: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.sent = 0

@@ -208,7 +208,7 @@ def test_a_lab_user_in_group_vfish_reaches_a_rig_run_by_the_service_account(tmp_
     had_account = _exists(pwd.getpwnam, "vfish")
     had_group = _exists(grp.getgrnam, "vfish")
     base = Path(tempfile.mkdtemp(prefix="vfish-runtime-test-"))  # beside /run/vfish's place: reachable by every user
-    pid = None
+    stop_capture = None
     try:
         os.chmod(base, 0o755)
         config = tmp_path / "rig.toml"
@@ -227,32 +227,41 @@ def test_a_lab_user_in_group_vfish_reaches_a_rig_run_by_the_service_account(tmp_
         runtime.mkdir()
         os.chown(runtime, account.pw_uid, gid)
         os.chmod(runtime, 0o2770)
-        endpoint = f"ipc://{runtime}/capture.sock"
-        ready_r, ready_w = os.pipe()
-        done_r, done_w = os.pipe()
+        def bind_as(uid, user_gid, groups, umask, endpoint):
+            """A publisher bound at ``endpoint`` by another user, until the returned stop() (a forked child)."""
+            ready_r, ready_w = os.pipe()
+            done_r, done_w = os.pipe()
 
-        def publish():
-            os.close(ready_r)
-            pub = wire.Publisher(endpoint)
-            os.write(ready_w, b"1")
-            os.read(done_r, 1)  # until the test is done with it
-            pub.close()
-            return True
+            def publish():
+                os.close(ready_r)
+                pub = wire.Publisher(endpoint)
+                os.write(ready_w, b"1")
+                os.read(done_r, 1)  # until the test is done with it
+                pub.close()
+                return True
 
-        pid = os.fork()
-        if pid == 0:
-            os._exit(_as_user(account.pw_uid, gid, [], 0o007, publish))
-        os.close(ready_w)
-        assert select.select([ready_r], [], [], 60)[0] and os.read(ready_r, 1) == b"1", "the service account's node did not bind"
+            child = os.fork()
+            if child == 0:
+                os._exit(_as_user(uid, user_gid, groups, umask, publish))
+            os.close(ready_w)
+            assert select.select([ready_r], [], [], 60)[0] and os.read(ready_r, 1) == b"1", f"{endpoint} was not bound"
+
+            def stop():
+                os.write(done_w, b"x")
+                return os.waitstatus_to_exitcode(os.waitpid(child, 0)[1])
+
+            return stop
+
+        stop_capture = bind_as(account.pw_uid, gid, [], 0o007, f"ipc://{runtime}/capture.sock")
         sock = runtime / "capture.sock"
         assert sock.stat().st_gid == gid and sock.stat().st_mode & 0o060 == 0o060  # group vfish may connect
 
-        def connect():
+        def connect(path=sock):
             import socket
 
             with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
                 try:
-                    s.connect(str(sock))
+                    s.connect(str(path))
                     return True
                 except PermissionError:
                     return False
@@ -260,10 +269,18 @@ def test_a_lab_user_in_group_vfish_reaches_a_rig_run_by_the_service_account(tmp_
         lab_user, out_user = pwd.getpwnam(lab), pwd.getpwnam(outsider)
         assert _as_user(lab_user.pw_uid, lab_user.pw_gid, [gid], 0o022, connect) == 0
         assert _as_user(out_user.pw_uid, out_user.pw_gid, [], 0o022, connect) == 3
+        # `vfish control` of the lab user (umask 022) binds the control socket: the account's nodes connect
+        # to it, and the next one to bind it (here the account) takes its lock after it
+        control = f"ipc://{runtime}/control.sock"
+        stop_control = bind_as(lab_user.pw_uid, lab_user.pw_gid, [gid], 0o022, control)
+        assert _as_user(account.pw_uid, gid, [], 0o007, lambda: connect(runtime / "control.sock")) == 0
+        assert stop_control() == 0
+        assert _as_user(account.pw_uid, gid, [], 0o007, lambda: wire.Publisher(control).close() is None) == 0
+        assert stop_capture() == 0
+        stop_capture = None
     finally:
-        if pid is not None:
-            os.write(done_w, b"x")
-            assert os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0
+        if stop_capture is not None:
+            stop_capture()
         for kind, name in made:
             subprocess.run(["userdel" if kind == "user" else "groupdel", name], capture_output=True)
         shutil.rmtree(base, ignore_errors=True)
