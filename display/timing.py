@@ -168,8 +168,9 @@ class LatchTimer:
     Notes
     -----
     ``lead = p99(render) + margin``, at most one period. A missed refresh (the picture was ready after
-    its refresh) doubles the excess margin plus the amount it was late by; ``settle`` good refreshes in
-    a row take back a quarter of the excess.
+    its refresh) adds what it was late by to the margin, at most a quarter period (a stall of the whole
+    machine is not what a margin can absorb); ``settle`` good refreshes in a row take back a quarter of
+    the margin above its floor.
     """
 
     def __init__(self, margin_ns: int, window: int = 300, settle: int = 300):
@@ -204,8 +205,7 @@ class LatchTimer:
     def on_refresh(self, late_ns: int, period_ns: int) -> None:
         """Learn from one refresh: ``late_ns`` > 0 when the picture was ready that long after its refresh."""
         if late_ns > 0:
-            excess = self.margin_ns - self.floor_ns
-            self.margin_ns = min(int(period_ns), self.floor_ns + 2 * excess + int(late_ns))
+            self.margin_ns = min(int(period_ns), self.margin_ns + min(int(late_ns), int(period_ns) // 4))
             self._good = 0
             return
         self._good += 1

@@ -97,10 +97,13 @@ def test_latch_lead_is_the_render_p99_plus_the_margin():
 def test_latch_margin_grows_after_a_miss_and_settles_back():
     lt = LatchTimer(1 * MS, settle=10)
     lt.on_refresh(late_ns=2 * MS, period_ns=P)
-    assert lt.margin_ns == 3 * MS  # the floor plus twice the excess (0) plus what it was late by
+    assert lt.margin_ns == 3 * MS  # the floor plus what it was late by
     lt.on_refresh(late_ns=1 * MS, period_ns=P)
-    assert lt.margin_ns == 1 * MS + 2 * (2 * MS) + 1 * MS
+    assert lt.margin_ns == 4 * MS
     lt.on_refresh(late_ns=50 * MS, period_ns=P)
+    assert lt.margin_ns == 4 * MS + P // 4  # a stall adds at most a quarter period
+    for _ in range(3):
+        lt.on_refresh(late_ns=P, period_ns=P)
     assert lt.margin_ns == P  # at most a period
     for _ in range(10):
         lt.on_refresh(late_ns=-1, period_ns=P)
