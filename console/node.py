@@ -22,6 +22,7 @@ import asyncio
 import collections
 import errno
 import logging
+import math
 import os
 import signal
 import sys
@@ -83,6 +84,17 @@ def zones_px(trial: dict | None, calibration=None) -> list:
     return out
 
 
+def finite(value):
+    """``value`` with every NaN or infinite float (a figure of no samples) as None: JSON has neither."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
 class ConsoleNode:
     """The ``console`` node: the wire thread and the page's data (the server's hub)."""
 
@@ -129,10 +141,11 @@ class ConsoleNode:
     # -- the hub the server reads ------------------------------------------------------------------
 
     def snapshot(self) -> dict:
+        """The page's state (:meth:`console.state.ConsoleState.snapshot`), NaN and infinities as null."""
         with self._lock:
             snap = self.state.snapshot(time.monotonic())
         snap["console"] = {"fps": self.fps, "viewers": self.viewers, "image_ms": self.image_ms.recent(time.monotonic())}
-        return snap
+        return finite(snap)
 
     def latest_image(self):
         """``(seq, jpeg, overlay)`` of the newest camera image (``jpeg`` None before the first)."""

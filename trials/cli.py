@@ -109,10 +109,14 @@ def run_main(argv) -> int:
     p.add_argument("--size", type=frame_size, default=(640, 512), help="--sim: camera frame size (default 640x512)")
     p.add_argument("--display-size", type=frame_size, default=(480, 270), help="--sim: pixels of each headless display (default 480x270)")
     p.add_argument("--quiet", action="store_true", help="no live summary line")
+    p.add_argument("--console", action="store_true",
+                   help="start the operator's page with the rig and print its URL (also: [console] enabled = true)")
     args = p.parse_args(argv)
     protocol = load_protocol(args.protocol)
     phases = timeline(protocol, args.trial, args.seconds)
     config = trial_config(args, protocol)
+    if args.console:
+        config = config.replace("console", enabled=True)
     calibration = cal.for_config(config)  # without one: exit 2, naming vfish calibrate
     for d in protocol.displays:
         calibration.display(d)

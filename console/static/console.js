@@ -49,7 +49,10 @@ function drawOverlay(g, o) {
   g.lineWidth = 1.5; g.font = "12px sans-serif";
   for (const z of o.zones || []) {
     polyline(g, z.points, true, COLOURS.zone);
-    g.fillStyle = COLOURS.zone; g.fillText(z.name, z.points[0][0] + 3, z.points[0][1] + 14);
+    // the name inside the zone's top-left corner, kept on the image
+    const x = Math.min(...z.points.map((p) => p[0])), y = Math.min(...z.points.map((p) => p[1]));
+    g.fillStyle = COLOURS.zone;
+    g.fillText(z.name, Math.max(2, Math.min(x + 3, g.canvas.width - g.measureText(z.name).width - 2)), Math.max(12, y + 14));
   }
   polyline(g, o.contour, true, COLOURS.contour);
   polyline(g, o.joints, false, COLOURS.bones);
