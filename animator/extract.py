@@ -20,7 +20,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from animator.bodyframe import box_weights, curl_part, split_slow, swim_frames, to_body_frame, turning
+from animator.bodyframe import (
+    box_weights,
+    curl_part,
+    split_slow,
+    swim_frames,
+    to_body_frame,
+    turning,
+)
 from animator.phases import beat_phase, pooled_frequency, sine_fit_frequency
 
 #: hysteresis of the tail's zero crossings, a fraction of the beat amplitude of all stretches together

@@ -1,13 +1,12 @@
 """animator.fit: learning both motion models from poses built from rig.body wave models."""
 
-import math
 
 import numpy as np
 import pytest
 
 from animator import fit
-from animator.models import BODY_X
 from animator.config import AnimatorConfig
+from animator.models import BODY_X
 from rig import body
 from rig.motion import MotionFile
 from tests.animator.helpers import table_from_poses, wave_poses

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from animator.config import AnimatorConfig
-from animator.generator import HOVER_SPEED_BL_S, Generator, default_motion, joint_weights
+from animator.generator import (
+    HOVER_SPEED_BL_S,
+    Generator,
+    default_motion,
+    joint_weights,
+)
 from rig import body
 from rig.motion import motion_from_wave
 
