@@ -181,6 +181,8 @@ class CaptureNode:
             self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
                                   st["dropped_frames"][:10] if st["dropped"] else "")
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
+            if st["error"]:  # the session summary says when and why the recording stopped
+                self.runtime.figures.update({"record_error": st["error"], "record_stopped_at": st["stopped_at"]})
             self.recorder = None
             self._record_closed = True
         self.source.close()

@@ -5,18 +5,24 @@ the recorder will use, on this machine as loaded now, and, when FFV1 cannot hold
 frames to the recording's disk (with ``fsync``) for a fraction of a second. The order is that of
 ARCHITECTURE.md's Recordings: FFV1 if it keeps up, else raw if the disk keeps up, else a refusal naming
 the rates measured, unless ``[record] allow_drops = true`` (then the faster of the two, dropping what
-does not fit, counted). A codec named in ``[record] codec`` is measured the same way.
+does not fit, counted). A codec named in ``[record] codec`` is measured the same way. A short disk test
+can overstate what a disk sustains (the page cache; a virtual disk whose host acknowledges ``fsync``
+early): a raw recording that falls behind keeps the rate it sustained, per machine and disk
+(:func:`remember_disk_mb_s`), and later starts on that disk go by the lower figure.
 
 The writer's queue holds what it drains in 0.5 s at the measured rate, so a stop waits at most that long.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
+import socket
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 
@@ -163,6 +169,39 @@ def measure_disk(directory, nbytes: int, chunk: int) -> float:
     return done / 1e6 / max(dt, 1e-9)
 
 
+def _disk_key(directory) -> str:
+    return f"{socket.gethostname()}:{os.stat(directory).st_dev}"
+
+
+def disk_cache_path() -> Path:
+    """Where the disk rates recordings sustained are kept (``$XDG_CACHE_HOME/vfish/record-disk.json``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "vfish" / "record-disk.json"
+
+
+def cached_disk_mb_s(directory) -> float | None:
+    """The MB/s a raw recording on this machine and disk sustained before it fell behind, if one did."""
+    try:
+        return float(json.loads(disk_cache_path().read_text())[_disk_key(directory)])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def remember_disk_mb_s(directory, mb_s: float) -> None:
+    """Keep what a raw recording sustained on this disk (the short test at a start can overstate it: the
+    page cache, a host that acknowledges fsync early), so the next start on it refuses in time."""
+    path = disk_cache_path()
+    try:
+        known = json.loads(path.read_text()) if path.exists() else {}
+        known[_disk_key(directory)] = round(float(mb_s), 1)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(known, indent=1))
+        os.replace(tmp, path)
+    except (OSError, ValueError) as exc:
+        log.warning("%s: cannot keep the disk rate (%s)", path, exc)
+
+
 def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, directory) -> Plan:
     """Measure and choose how to record (see the module docstring).
 
@@ -218,6 +257,10 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
     if need_disk:
         nbytes = int(min(64e6, max(8e6, record * fps * 0.25)))
         disk = measure_disk(directory, nbytes, record)
+        cached = cached_disk_mb_s(directory)
+        if cached is not None and cached < disk:
+            measured["disk_mb_s_test"] = round(disk, 1)
+            disk = cached  # what a recording on this disk sustained before (see remember_disk_mb_s)
         raw_fps = disk * 1e6 / record
         measured.update(disk_mb_s=round(disk, 1), raw_fps=round(raw_fps, 1))
     raw_ok = need_disk and raw_fps >= MARGIN * fps
@@ -235,10 +278,14 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
             said.append(f"FFV1 ({mode}) holds {ffv1_fps:.0f} fps")
         if need_disk:
             said.append(f"the disk takes raw frames at {raw_fps:.0f} fps ({measured['disk_mb_s']:.0f} MB/s)")
+        options = ["lower [capture] fps or the frame size"]
+        if mode == "full":
+            options.append('use [record] mode = "roi"')
+        if config.codec != "auto":
+            options.append('use [record] codec = "auto"')
         raise RecorderError(
             f"recording {w}x{h} at {fps:g} fps cannot keep up on this machine: {', '.join(said)} (needs {MARGIN:g}x "
-            f"the camera's rate); lower [capture] fps or the frame size, use [record] mode = \"roi\" or codec = "
-            f"\"auto\", or set [record] allow_drops = true to record what it can")
+            f"the camera's rate); {', '.join(options)}, or set [record] allow_drops = true to record what it can")
     codec, mode, crop, sustained, gb = chosen
     queue = max(2, int(DRAIN_S * min(sustained, 1e5)))
     if config.queue_frames:

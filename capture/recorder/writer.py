@@ -192,6 +192,8 @@ class Recorder:
                 self._count_dropped(frame.index, stopped=False)
                 return False
             held = self.written / ((self._t_last - self._t_start) / 1e9) if self._t_start and self._t_last and self._t_last > self._t_start else 0.0
+            if self.plan.codec == "raw" and held > 0:
+                estimate.remember_disk_mb_s(self.directory, held * self._raw_bytes / 1e6)
             self._stop_soon(frame, f"the writer fell behind (its queue of {self._queue.maxsize} frames, 0.5 s, is full; "
                                    f"about {held:.0f} fps written, the camera gives {self.fps:g}: a slow disk or a busier machine); "
                                    f"recording stopped at frame {frame.index}, {self.written} frames written "

@@ -36,6 +36,12 @@ from rig.video import VideoReader
 SUFFIX = {"ffv1": "mkv", "raw": "raw"}
 
 
+@pytest.fixture(autouse=True)
+def own_cache(tmp_path, monkeypatch):
+    """Disk rates kept by a recording go to this test's folder, not the user's cache."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+
 def frames_for(n, shape=(48, 64), dtype=np.uint8, seed=0, fps=100.0, t0=10**12):
     rng = np.random.default_rng(seed)
     hi = 256 if dtype == np.uint8 else 65536
@@ -306,6 +312,22 @@ def test_a_writer_that_falls_behind_stops_the_recording_cleanly_saying_when_and_
     assert "the writer fell behind" in stats["error"] and "recording stopped at frame 5, " in stats["error"]
     assert stats["dropped_frames"] == [[5, 11]] and stats["written"] == 5
     assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2, 3, 4])  # what was queued is written, complete
+
+
+def test_a_raw_recording_that_falls_behind_keeps_the_rate_and_the_next_start_refuses(tmp_path, monkeypatch):
+    frames = frames_for(12, shape=(512, 640))
+    rec = recorder(tmp_path / "rec", "raw", shape=(512, 640), queue=4, cls=GatedRecorder)
+    assert rec.submit(frames[0]) and rec.entered.wait(30)
+    rec.written, rec._t_start, rec._t_last = 50, 10**9, 2 * 10**9  # as if 50 frames had taken 1 s
+    assert [rec.submit(f) for f in frames[1:]] == [True] * 4 + [False] * 7
+    rec.release.set()
+    rec.close()
+    kept = estimate.cached_disk_mb_s(tmp_path / "rec")
+    assert kept == pytest.approx(50 * (512 * 640 + 32 + 48) / 1e6, abs=0.1)
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 2000.0)  # the short test overstates it
+    with pytest.raises(RecorderError, match=r"the disk takes raw frames at 50 fps \(16 MB/s\)"):
+        estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path / "rec")
 
 
 def test_refuses_to_start_without_disk(tmp_path):
