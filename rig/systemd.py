@@ -354,10 +354,11 @@ def install(config_path: str, directory: Path, user: bool = False, cores: int | 
         runtime_mode = "2770"
         user_directory = user_directory or (directory / "user" if directory != Path("/etc/systemd/system") else Path("/etc/systemd/user"))
     data = Path(data).resolve()
-    rig_keys = {"runtime_dir": str(runtime)}
+    rig_keys = {"runtime_dir": str(runtime), "calibration": str(Path(config.rig.calibration).resolve())}
     if not user and not config.rig.state_dir:  # the console's StateDirectory=vfish, for `vfish console --config`
         rig_keys["state_dir"] = "/var/lib/vfish"
     installed = config.replace("rig", **rig_keys)
+    _check_in(data, installed, config_file)
     u = " --user" if user else ""
     exe = vfish_executable()
     # the program (a virtualenv in a home folder) or the data folder there: the home folders stay readable
@@ -395,6 +396,18 @@ def install(config_path: str, directory: Path, user: bool = False, cores: int | 
     write(directory / "vfish.target", TARGET.format(user=u, nodes=", ".join(nodes), wants=wants, doc=common["doc"], data=data,
                                                     wanted_by="default.target" if user else "multi-user.target"))
     return written
+
+
+def _check_in(data: Path, config, source: Path) -> None:
+    """The nodes' config checks as the units will run them: in the data folder (``WorkingDirectory=``),
+    where a relative path of the config (a motion file, a texture) is looked up."""
+    data.mkdir(parents=True, exist_ok=True)
+    here = os.getcwd()
+    os.chdir(data)
+    try:
+        check_nodes(config, source=f"{source} (run by the units in {data}: give its paths absolute, or relative to it)")
+    finally:
+        os.chdir(here)
 
 
 def session_dropin() -> str:

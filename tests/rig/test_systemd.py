@@ -25,6 +25,18 @@ needs_root = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("useradd") is 
 HARDWARE = '[capture]\nsource = "v4l2"\ntrigger = "serial"\n'
 
 
+def rig_config(tmp_path, section: str) -> Path:
+    """A config file with ``section``; a camera other than the sim gets a calibration (the nodes need one)."""
+    config = tmp_path / "rig.toml"
+    if "v4l2" in section:
+        from rig.calibration import save_calibration, sim_calibration_for
+
+        save_calibration(sim_calibration_for(load_config()), tmp_path / "calibration.toml")
+        section = f'[rig]\ncalibration = "{tmp_path / "calibration.toml"}"\n' + section
+    config.write_text(section)
+    return config
+
+
 @pytest.fixture
 def units(tmp_path):
     config = tmp_path / "rig.toml"
@@ -96,8 +108,7 @@ def test_affinity_defaults(cores, display, tracker):
 @pytest.mark.parametrize("section, capture", [("", ["PrivateDevices=yes"]),
                                               (HARDWARE, ["DeviceAllow=char-video4linux rw", "DeviceAllow=char-ttyACM rw"])])
 def test_each_node_may_open_only_the_devices_it_needs(tmp_path, section, capture):
-    config = tmp_path / "rig.toml"
-    config.write_text(section)
+    config = rig_config(tmp_path, section)
     install(str(config), tmp_path / "u", data=tmp_path / "data")
     text = (tmp_path / "u" / "vfish-node@capture.service.d" / "vfish.conf").read_text()
     assert all(line in text for line in capture)
@@ -132,8 +143,7 @@ def test_systemd_analyze_verify_is_clean(units):
 @pytest.mark.parametrize("section", ["", HARDWARE], ids=["sim", "camera-and-trigger-box"])
 def test_systemd_analyze_security_rates_every_unit_ok(tmp_path, section):
     """Targets: 3.0 ("OK") for the headless nodes, 5.0 for the display in the desktop session."""
-    config = tmp_path / "rig.toml"
-    config.write_text(section)
+    config = rig_config(tmp_path, section)
     install(str(config), tmp_path / "u", data=tmp_path / "data")
     scores = {}
     for path, name in [(tmp_path / "u", f"vfish-node@{n}.service") for n in ("capture", "tracker", "animator", "session")] + \
@@ -345,3 +355,17 @@ def test_nodes_started_as_the_units_start_them_are_all_up_and_record_a_session(t
     assert summary["status"] == "ok" and summary["frames"] > 0
     assert summary["stages"]["capture"]["counts"]["published"] > 0
     assert (folder / "poses.csv").exists() and (folder / "report.html").exists()
+
+
+def test_a_relative_path_the_units_would_not_find_is_refused_at_install(tmp_path, monkeypatch, capsys):
+    """The units run in the data folder: a motion file given relative to where install ran is not there."""
+    from rig import body
+    from rig.motion import motion_from_wave, save_motion
+
+    monkeypatch.chdir(tmp_path)
+    save_motion(tmp_path / "motion.json", motion_from_wave(body.StandingWave(freq_hz=5.0)).raw)
+    config = tmp_path / "rig.toml"
+    config.write_text('[animator]\nmotion_file = "motion.json"\n')
+    assert vfish(["systemd", "install", "--config", str(config), "--dir", str(tmp_path / "u"), "--data", str(tmp_path / "data")]) == 2
+    err = capsys.readouterr().err
+    assert f"run by the units in {tmp_path / 'data'}" in err and "motion" in err and err.count("\n") == 1
