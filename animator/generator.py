@@ -10,8 +10,8 @@ number St = f * A_pp / U = A_pp / stride then stays in the efficient band 0.2-0.
     f(U) = clip(U / (stride * L), min_freq_hz, max_freq_hz)        U > 0
     a(U) = clip(U / U_full, idle_amplitude, 1)                      amplitude, a fraction of the model's
 
-with U in body lengths/s, the stride learned from the poses (speed / frequency over the straight runs,
-stored in the motion file), or ``stride_bl`` from the config, or 0.7 where neither is known; U_full is
+with U in body lengths/s, the stride learned from the poses (speed = stride * f over the whole beats of every swimming
+stretch, stored in the motion file), or ``stride_bl`` from the config, or 0.7 where neither is known; U_full is
 the model's own speed (f_model * stride) unless ``full_amplitude_bl_s`` is set. Below a hover speed the
 target is the slow idle motion (``idle_freq_hz``, ``idle_amplitude``). Frequency and amplitude follow
 their targets with a first-order lag (``smooth_s``), solved exactly for each time step, and the beat

@@ -1,7 +1,7 @@
 """Tail beats: zero crossings and extremes of the tail tip's lateral displacement, the beat phase, and
 the outgoing / returning phases of the Virtual fish paper.
 
-The tail-tip signal y(t) (body lengths, in the body frame of a straight run) crosses zero going up at
+The tail-tip signal y(t) (body lengths, in the body frame of a swimming stretch) crosses zero going up at
 beat phase 0 (mod 2 pi) and going down at pi; its extremes are at pi/2 and 3 pi/2. The phase is
 linear in time between these knots, so an asymmetric beat still has its extremes at quarter phases.
 Within each half beat, the *outgoing* phase runs from zero to the extreme (the paper's concave curves),

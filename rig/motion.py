@@ -11,6 +11,7 @@ A motion file is a small JSON object::
       "table": {"phases": M, "lateral": [[21 floats] * M]},
       "parameters": {...},                      # both fitted models (polynomial coefficients, ...)
       "fit": {...},                             # fit quality (held-out R^2, travelling index, ...)
+      "score": {...},                           # what the source fish's swimming measures (animator.score)
       "source": {...}                           # where it was learned from
     }
 
@@ -94,7 +95,7 @@ def validate_motion(d, path="<motion>") -> dict:
                 _fail(path, f"table.lateral[{m}]", f"expected finite numbers, got {v!r}")
     if "phases" in table and table["phases"] != len(lat):
         _fail(path, "table.phases", f"expected {len(lat)} (the number of rows), got {table['phases']!r}")
-    for key in ("parameters", "fit", "source"):
+    for key in ("parameters", "fit", "score", "source"):
         if key in d and not isinstance(d[key], dict):
             _fail(path, key, "expected an object")
     return d

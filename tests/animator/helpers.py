@@ -1,4 +1,4 @@
-"""Poses built directly from rig.body wave models along straight runs (test data for the animator)."""
+"""Poses built directly from rig.body wave models along straight or circling courses (test data for the animator)."""
 
 from __future__ import annotations
 
