@@ -53,7 +53,9 @@ from rig.procstat import cpu_seconds, rss_mb
 from rig.riglock import claim_rig
 from rig.session import SessionRecord
 
-MONITOR_TOPICS = ("pose", "stimulus", "shown")
+#: what the launcher records (the frame headers give poses.csv a row per published frame; on ipc they
+#: carry no pixels)
+MONITOR_TOPICS = ("frame", "pose", "stimulus", "shown")
 #: the longest restart back-off (s), however many restarts in a row
 BACKOFF_CAP_S = 30.0
 #: a node that had run this long (s) since its last start when it died counts its restarts from zero
@@ -428,6 +430,9 @@ class Launcher:
         for sock in (self.collector, self.control):
             if sock is not None:
                 sock.close()
+        capture = self.procs.get("capture")
+        if capture is not None and capture.poll() is not None:  # a capture that had to be killed left its frame ring
+            ring.unlink(ring.ring_name(self.config.rig.resolved_runtime_dir()))
         capture = self.procs.get("capture")
         if capture is not None and capture.poll() is not None:  # a capture that had to be killed left its frame ring
             ring.unlink(ring.ring_name(self.config.rig.resolved_runtime_dir()))

@@ -386,6 +386,95 @@ class PosesWriter:
             log.warning("%s", err)
 
 
+class LiveRows:
+    """A live session's Poses CSV rows: one per published camera frame, in (epoch, frame) order.
+
+    The live loop takes the newest frame (latency first), so a frame that was published may never get
+    a pose: its row says ``skipped``, or ``dropped`` where the tracker found its ring slot rewritten
+    before it read it (a pose's ``dropped_frames``). Fed the run's frame headers and poses as they
+    arrive; the two come on different sockets, and a subscriber takes from them in turn, so a pose may
+    come before the header of an earlier frame that was skipped. A pose goes out once its own frame's
+    header is in (the headers come in order, so every earlier one is in too), taking every earlier frame
+    still without a pose with it; with no frame stream at all, at once. A frame without a pose goes
+    out when a later pose does, when its exposure is :attr:`HOLD_NS` older than the newest frame's,
+    or at :meth:`finish`. The tracker never goes back to an older frame, so nothing that went out can
+    still get a pose; one that comes anyway (after the hold) is counted in ``counts["late"]``.
+
+    Each call returns the rows that are due, as ``(epoch, frame, t_exposure_ns, Pose)``.
+    """
+
+    #: how long (ns of exposure time) a frame without a pose waits for one
+    HOLD_NS = 2_000_000_000
+
+    def __init__(self):
+        self._frames: dict = {}  # (epoch, frame) -> t_exposure_ns, a header without a pose yet
+        self._poses: dict = {}  # (epoch, frame) -> (t_exposure_ns, Pose), waiting for its header
+        self._dropped: set = set()
+        self._newest = None  # (key, t_exposure_ns) of the newest frame header
+        self.last = None  # the key of the last row out
+        self.counts = {"rows": 0, "tracked": 0, "skipped": 0, "dropped": 0, "late": 0}
+
+    def frame(self, epoch: int, frame: int, t_exposure_ns: int) -> list:
+        """A published frame's header."""
+        key = (int(epoch), int(frame))
+        if self.last is not None and key <= self.last:
+            return []  # its row went out already (a pose after it came first, then the hold passed)
+        self._frames[key] = int(t_exposure_ns)
+        if self._newest is None or key > self._newest[0]:
+            self._newest = (key, int(t_exposure_ns))
+        return self._due()
+
+    def pose(self, epoch: int, frame: int, t_exposure_ns: int, pose: Pose, dropped=()) -> list:
+        """A pose, with the frames the tracker dropped since its previous one (``dropped_frames``)."""
+        key = (int(epoch), int(frame))
+        self._dropped.update((key[0], int(f)) for f in dropped)
+        if self.last is not None and key <= self.last:
+            self.counts["late"] += 1
+            return []
+        self._poses[key] = (int(t_exposure_ns), pose)
+        return self._due()
+
+    def finish(self) -> list:
+        """Every row still waiting (the run has ended)."""
+        return self._due(final=True)
+
+    def _due(self, final: bool = False) -> list:
+        keys = set(self._frames) | set(self._poses)
+        if not keys:
+            return []
+        if final:
+            upto = max(keys)
+        else:
+            upto = None
+            if self._newest is None:  # no frame stream recorded: every pose goes out as it comes
+                upto = max(self._poses) if self._poses else None
+            else:
+                ready = [k for k in self._poses if k <= self._newest[0]]
+                if ready:
+                    upto = max(ready)
+                held = [k for k, t in self._frames.items() if t < self._newest[1] - self.HOLD_NS]
+                if held and (upto is None or max(held) > upto):
+                    upto = max(held)
+            if upto is None:
+                return []
+        rows = []
+        for key in sorted(k for k in keys if k <= upto):
+            if key in self._poses:
+                t, pose = self._poses.pop(key)
+                self._frames.pop(key, None)
+                self.counts["tracked"] += 1
+            else:
+                t = self._frames.pop(key)
+                reason = "dropped" if key in self._dropped else "skipped"
+                pose = Pose.lost(reason)
+                self.counts[reason] += 1
+            rows.append((key[0], key[1], t, pose))
+        self.counts["rows"] += len(rows)
+        self.last = upto
+        self._dropped = {k for k in self._dropped if k > upto}
+        return rows
+
+
 def _close_quietly(f) -> None:
     """Close a file whose last flush may fail (what is still buffered is then lost; the file is closed)."""
     try:

@@ -81,6 +81,7 @@ def finish(launcher, exit_s: dict) -> dict:
             counts, edges = np.histogram(a, bins=60)
             latency["histograms"][name] = {"counts": counts.tolist(), "edges_ms": edges.tolist()}
     summary["latency_ms"] = latency["figures"]
+    summary["poses"] = launcher.session.pose_summary()  # rows per published frame: how many have no pose, and why
     launcher.session.write_json("latency.json", latency)
     failed = launcher.failed_node
     status = run_status(failed, launcher.procs[failed].reason() if failed in launcher.procs else "", launcher.stop_failures,

@@ -44,7 +44,7 @@ from time import monotonic_ns
 from rig import version
 from rig.errors import VfishError
 from rig.session_summary import Clock, LatencySeries, readable
-from rig.poses import Pose, PosesError, PosesWriter, replace_text
+from rig.poses import LiveRows, Pose, PosesError, PosesWriter, replace_text
 
 FLUSH_S = 0.0  # every message: measured cheap (module docstring)
 SIDECAR_S = 5.0
@@ -213,6 +213,7 @@ class SessionRecord:
         self._logs: dict = {}
         self._streams: dict = {}
         self.counts = {"pose": 0, "stimulus": 0, "shown": 0, "control": 0, "stats": 0}
+        self.pose_rows = LiveRows()  # poses.csv: a row per published frame, fed the frame headers and the poses
         self.clock = Clock()  # the wall clock beside the monotonic one, for summary.json
         self.series = LatencySeries()  # latency per stage against time, for the report
         try:
@@ -253,6 +254,10 @@ class SessionRecord:
     def add(self, msg) -> None:
         """Record one message of the pose, stimulus, shown, control or stats topics."""
         kind, h = msg.kind, msg.header
+        if kind == "frame":  # a published frame: its row waits for its pose, or says why it has none
+            t = h["t"]
+            self._poses_do(self._write_rows, self.pose_rows.frame(h.get("epoch", 0), h["frame"], t.get("exposure", t.get("captured", 0))))
+            return
         if kind == "pose":
             self._add_pose(h)
             stream = None
@@ -285,13 +290,29 @@ class SessionRecord:
 
     def _add_pose(self, h) -> None:
         t = h["t"]
-        if self.t0_ns is None:
-            self.t0_ns = t.get("exposure", 0)
-        t_s = (t.get("exposure", self.t0_ns) - self.t0_ns) / 1e9
         pose = Pose.from_fields(h)
         if pose.found and (len(pose.bones) != self.n_bones or len(pose.midline) != 21):
             pose = Pose.lost("pose does not match the [fish] bone chain", pose.confidence)
-        self._poses_do(self._write_pose, h.get("epoch", 0), h["frame"], t_s, pose)
+        rows = self.pose_rows.pose(h.get("epoch", 0), h["frame"], t.get("exposure", 0), pose, h.get("dropped_frames") or ())
+        self._poses_do(self._write_rows, rows)
+
+    def _write_rows(self, rows) -> None:
+        """Write the pose rows that are due (:class:`rig.poses.LiveRows`), ``t_s`` from the first exposure."""
+        for epoch, frame, t_exposure, pose in rows:
+            if self.t0_ns is None:
+                self.t0_ns = t_exposure
+            self._write_pose(epoch, frame, (t_exposure - self.t0_ns) / 1e9, pose)
+
+    def pose_summary(self) -> dict:
+        """Write the pose rows still waiting (the run is over), and say how many frames have no pose and why
+        (for summary.json)."""
+        if self._poses_error is None:
+            self._poses_do(self._write_rows, self.pose_rows.finish())
+        c = self.pose_rows.counts
+        return {"rows": c["rows"], "with_pose": c["tracked"], "skipped": c["skipped"], "dropped": c["dropped"],
+                "note": "poses.csv has a row per published frame; the live loop takes the newest frame, so a row says "
+                        "skipped where it took a newer one and dropped where the frame's ring slot was rewritten before it "
+                        "was read: vfish track on the recording gives every frame"}
 
     def _write_pose(self, epoch, frame, t_s, pose) -> None:
         if self._poses is None:
@@ -378,8 +399,14 @@ class SessionRecord:
             One line naming every file that failed, now or earlier in the run.
         """
         failures = []
+        if self._poses_error is None:
+            try:
+                self._poses_do(self._write_rows, self.pose_rows.finish())
+            except SessionError as exc:
+                failures.append(exc)
         if self._poses_error is not None:
-            failures.append(self._poses_error)
+            if self._poses_error not in failures:
+                failures.append(self._poses_error)
         elif self._poses is not None:
             try:
                 self._poses_do(self._poses.close)

@@ -7,7 +7,7 @@ import logging
 import numpy as np
 import pytest
 
-from rig.poses import Pose, PosesError, PosesWriteError, PosesWriter, columns, read_poses, sidecar_path
+from rig.poses import LiveRows, Pose, PosesError, PosesWriteError, PosesWriter, columns, read_poses, sidecar_path
 from tests.rig.diskfull import fail_writes
 
 
@@ -334,3 +334,75 @@ def test_in_a_with_block_the_first_failure_is_raised_and_the_close_failure_logge
                     w.write(i, i / 100, a_pose(3))
     assert "poses.json: cannot write the sidecar; the previous one is kept" in caplog.text
     assert w._file.closed
+
+
+def _keys(rows):
+    return [(e, f, p.reason if not p.found else "pose") for e, f, _, p in rows]
+
+
+def test_live_rows_give_every_published_frame_a_row_in_order_with_why_it_has_no_pose():
+    rows = LiveRows()
+    out = []
+    out += rows.frame(3, 0, 1000)
+    out += rows.pose(3, 0, 1000, a_pose())
+    for f in (1, 2, 3):
+        out += rows.frame(3, f, 1000 + f)
+    # the tracker took frame 3 (2 and 3 waited together); frame 1's slot was rewritten before it read it
+    out += rows.pose(3, 3, 1003, a_pose(), dropped=[1])
+    assert _keys(out) == [(3, 0, "pose"), (3, 1, "dropped"), (3, 2, "skipped"), (3, 3, "pose")]
+    assert rows.counts == {"rows": 4, "tracked": 2, "skipped": 1, "dropped": 1, "late": 0}
+
+
+def test_a_pose_that_comes_before_an_earlier_frames_header_waits_for_its_own():
+    """A subscriber takes from the frame and pose sockets in turn: pose 5 may come before header 4."""
+    rows = LiveRows()
+    assert _keys(rows.frame(1, 3, 3)) == []
+    assert _keys(rows.pose(1, 5, 5, a_pose())) == []  # frame 5's header is not in: 4 may still come
+    assert _keys(rows.frame(1, 4, 4)) == []
+    assert _keys(rows.frame(1, 5, 5)) == [(1, 3, "skipped"), (1, 4, "skipped"), (1, 5, "pose")]
+    assert _keys(rows.frame(1, 6, 6)) == []  # waits for a pose, or the hold
+    assert _keys(rows.finish()) == [(1, 6, "skipped")]
+
+
+def test_frames_without_a_pose_go_out_after_the_hold_and_a_restarted_camera_comes_after():
+    rows = LiveRows()
+    s = 1_000_000_000
+    rows.frame(1, 0, 0)
+    assert _keys(rows.frame(1, 1, 1 * s)) == []
+    assert _keys(rows.frame(1, 2, 3 * s)) == [(1, 0, "skipped")]  # more than 2 s older than the newest
+    assert _keys(rows.pose(1, 0, 0, a_pose())) == [] and rows.counts["late"] == 1  # its row went out: not again
+    assert _keys(rows.frame(2, 0, 4 * s)) == [(1, 1, "skipped")]  # the camera restarted: frame 0 of a later epoch
+    assert _keys(rows.pose(2, 0, 4 * s, a_pose())) == [(1, 2, "skipped"), (2, 0, "pose")]
+
+
+def test_without_a_frame_stream_every_pose_is_a_row_as_it_comes():
+    rows = LiveRows()
+    assert _keys(rows.pose(0, 7, 7, a_pose())) == [(0, 7, "pose")]
+    assert _keys(rows.pose(0, 9, 9, Pose.lost("no blob"))) == [(0, 9, "no blob")]
+
+
+def test_a_live_session_has_a_row_per_published_frame_and_its_summary_says_why_some_have_no_pose(tmp_path):
+    import types
+
+    from rig.config import load_config
+    from rig.session import SessionRecord
+
+    def msg(kind, frame, **fields):
+        return types.SimpleNamespace(kind=kind, topic=kind, header={"v": 1, "seq": frame, "frame": frame, "epoch": 42,
+                                                                     "t": {"exposure": 10**12 + frame * 5_000_000}, **fields})
+
+    found = a_pose().to_fields()
+    rec = SessionRecord(tmp_path / "s", load_config())
+    for f in range(6):
+        rec.add(msg("frame", f))
+        if f in (0, 3, 5):  # the tracker took these; it found frame 1's slot rewritten
+            rec.add(msg("pose", f, **found, **({"dropped_frames": [1]} if f == 3 else {})))
+    rec.add(msg("frame", 6))  # published as the run ended: no pose
+    summary = rec.pose_summary()
+    rec.close()
+    t = read_poses(tmp_path / "s" / "poses.csv")
+    assert list(t.frame) == [0, 1, 2, 3, 4, 5, 6] and set(t.epoch) == {42}
+    assert list(t.reason) == ["", "dropped", "skipped", "", "skipped", "", "skipped"]
+    np.testing.assert_allclose(t.t_s, np.arange(7) * 0.005)
+    assert {k: summary[k] for k in ("rows", "with_pose", "skipped", "dropped")} == {"rows": 7, "with_pose": 3, "skipped": 3, "dropped": 1}
+    assert "vfish track on the recording gives every frame" in summary["note"]
