@@ -433,9 +433,6 @@ class Launcher:
         capture = self.procs.get("capture")
         if capture is not None and capture.poll() is not None:  # a capture that had to be killed left its frame ring
             ring.unlink(ring.ring_name(self.config.rig.resolved_runtime_dir()))
-        capture = self.procs.get("capture")
-        if capture is not None and capture.poll() is not None:  # a capture that had to be killed left its frame ring
-            ring.unlink(ring.ring_name(self.config.rig.resolved_runtime_dir()))
         if self._rig_lock is not None:
             os.close(self._rig_lock)
             self._rig_lock = None
