@@ -207,8 +207,8 @@ class ConsoleNode:
                 if pose is not None:
                     self._new_image(pending[1], pose, pending[2])
                     pending = None
-            # a pass every 10 ms while a page is open (frames, images), else every 50 ms (the state)
-            self.stop.wait(0.01 if self.viewers > 0 or pending is not None else 0.05)
+            # a pass every 20 ms while a page is open (frames, images), else every 50 ms (the state)
+            self.stop.wait(0.02 if self.viewers > 0 or pending is not None else 0.05)
 
     def _pixels(self, msg):
         """A copy of a ``frame`` message's pixels: inline, or out of the capture's frame ring (rig's
@@ -303,9 +303,13 @@ def main(argv=None, prog: str = "vfish node console") -> int:
     from rig.config import load_config
     from rig.errors import VfishError
 
+    from rig.cli import examples
+
     parser = argparse.ArgumentParser(prog=prog, description="The operator's page in a browser: the live rig, its "
-                                     "nodes, the trial and a few controls.",
-                                     epilog="example: vfish console --config rig.toml --port 8041")
+                                     "nodes, the trial and a few controls. Prints the page's URL with its token.")
+    examples(parser, "vfish console --config /etc/vfish/rig.toml  the page of the rig that config runs",
+             "vfish console --port 8041  on another port (default [console] port, 8040)",
+             "vfish sim --console  the sim rig with its console")
     parser.add_argument("--config", help="the running rig's config TOML (default: every default)")
     parser.add_argument("--port", type=int, help="TCP port of the page (default: [console] port, 8040)")
     args = parser.parse_args(argv)
