@@ -254,6 +254,8 @@ class SessionRecord:
     def add(self, msg) -> None:
         """Record one message of the pose, stimulus, shown, control or stats topics."""
         kind, h = msg.kind, msg.header
+        if kind in ("frame", "pose", "stimulus", "shown"):  # each stage's latency against time, for the report
+            self.series.add(h["t"], h["frame"], h.get("epoch", 0))
         if kind == "frame":  # a published frame: its row waits for its pose, or says why it has none
             t = h["t"]
             self._poses_do(self._write_rows, self.pose_rows.frame(h.get("epoch", 0), h["frame"], t.get("exposure", t.get("captured", 0))))
@@ -279,8 +281,6 @@ class SessionRecord:
             stream.write_line(json.dumps({"topic": msg.topic, "t_received_ns": monotonic_ns(), **{k: v for k, v in h.items() if k not in ("v",)}}))
         else:
             return
-        if kind in ("pose", "stimulus", "shown"):
-            self.series.add(h["t"], h["frame"], h.get("epoch", 0))
         self.counts[kind] += 1
         if self.flush_s <= 0:
             if stream is not None:  # a pose is flushed by its writer (flush_every=1)

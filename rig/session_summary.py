@@ -90,7 +90,9 @@ def run_status(failed_node: str | None = None, reason: str = "", stop_failures: 
     if error is not None and not isinstance(error, KeyboardInterrupt):
         return f"failed: {error}"
     if stop_failures:
-        return "failed: " + "; ".join(f"node {n} did not stop cleanly (status {code})" for n, code in stop_failures.items())
+        return "failed: " + "; ".join(f"node {n} " + ("had to be killed: it did not stop within 2 s of SIGTERM" if code == -9
+                                                        else f"did not stop cleanly (status {code})")
+                                      for n, code in stop_failures.items())
     if frames == 0:
         return "no frames: the run stopped before its first camera frame"
     return "ok"

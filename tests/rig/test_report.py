@@ -79,7 +79,8 @@ def test_summary_says_when_how_the_clocks_convert_and_the_span_of_each_figure():
     ({"frames": 5, "error": KeyboardInterrupt()}, "ok"),
     ({"failed_node": "tracker", "reason": "tracker: no GL"}, "failed: node tracker failed: tracker: no GL"),
     ({"error": RuntimeError("node(s) display not ready after 50 s")}, "failed: node(s) display not ready after 50 s"),
-    ({"frames": 5, "stop_failures": {"capture": -9}}, "failed: node capture did not stop cleanly (status -9)"),
+    ({"frames": 5, "stop_failures": {"capture": 1}}, "failed: node capture did not stop cleanly (status 1)"),
+    ({"frames": 5, "stop_failures": {"capture": -9}}, "failed: node capture had to be killed: it did not stop within 2 s of SIGTERM"),
 ])
 def test_run_status_is_ok_or_says_what_failed(args, status):
     assert run_status(**args) == status
