@@ -28,6 +28,7 @@ from animator.bodyframe import (
     to_body_frame,
     turning,
 )
+from animator.models import fill_periodic, phase_means, predict
 from animator.phases import beat_phase, pooled_frequency, sine_fit_frequency
 
 #: hysteresis of the tail's zero crossings, a fraction of the beat amplitude of all stretches together
@@ -224,7 +225,8 @@ def extract_at(table, cfg, t, valid, length_px, fps, f0) -> LearnData:
     wave, slow = split_slow(lateral, framed, per_beat)
     usable = framed & np.all(np.isfinite(slow), axis=1)
     if not usable.any():
-        return LearnData(reason=f"no stretch of {int(math.ceil(4 * per_beat))} frames with a pose in each", length_px=length_px, fps=fps)
+        return LearnData(reason=f"no stretch of two beats ({int(math.ceil(2 * per_beat))} frames) with a pose in each frame",
+                         length_px=length_px, fps=fps)
     # the tail-beat amplitude over one beat (what of it lies in the stretch): sqrt(2) x its RMS
     box = box_weights(per_beat)
     sq = np.convolve(np.where(usable, wave[:, -1], 0.0) ** 2, box, "same")
@@ -289,16 +291,12 @@ def bridge_gaps(midlines, valid, max_frames):
 
 def mean_beat_of(lateral, phase, phases=64):
     """The mean beat: phase means of curves (S, K) at ``phases`` phases, gaps filled, (phases, K)."""
-    from animator.models import fill_periodic, phase_means
-
     return fill_periodic(phase_means(lateral, phase, phases)[0])
 
 
 def uncurl(lateral, phase, turns, mean_beat):
     """Curves (S, K) with, where ``turns``, the quadratic (C-bend) part of what ``mean_beat`` (M, K)
     leaves of them taken out."""
-    from animator.models import predict
-
     lat = np.asarray(lateral, dtype=float)
     sel = np.asarray(turns, dtype=bool)
     out = lat.copy()

@@ -25,6 +25,8 @@ import math
 import numpy as np
 
 from animator.bodyframe import body_positions
+from animator.extract import extract
+from animator.models import fill_periodic, phase_means
 from rig import body
 
 #: body positions at which the envelope is reported (body lengths from the snout)
@@ -93,8 +95,6 @@ def score_data(data, mean_beat=None) -> dict:
     x = body_positions(data.lateral.shape[1])
     env, lag = wave_shape(first_harmonic(data.lateral, data.phase))
     if mean_beat is None:
-        from animator.models import fill_periodic, phase_means
-
         mean_beat = fill_periodic(phase_means(data.lateral, data.phase, 64)[0])
     return {
         "freq_hz": float(data.freq_hz),
@@ -118,8 +118,6 @@ def score_poses(table, cfg) -> dict:
     ValueError
         When the poses hold no swimming (the reason says why).
     """
-    from animator.extract import extract
-
     data = extract(table, cfg)
     if not data:
         raise ValueError(f"no swimming to score: {data.reason}")
