@@ -66,7 +66,7 @@ class PageBlocks(threading.Thread):
         self.error = None
         self._halt = threading.Event()
         rig = config.rig
-        nodes = [f"display.{d}" for d in getattr(rig, "displays", ["main"])]
+        nodes = [f"display.{d}" for d in rig.displays]
         self._endpoints = sorted({rig.endpoint(n) for n in nodes})
 
     def on_tick(self, launcher) -> None:

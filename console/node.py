@@ -35,7 +35,7 @@ from console import commands, draw, state
 from console import token as tokens
 from rig import wire
 from rig.config import ConfigError
-from rig.node import EXIT_CONFIG, sd_notify, setup_logging
+from rig.node import EXIT_CONFIG, nodes_in_run, sd_notify, setup_logging
 
 log = logging.getLogger("vfish.console")
 #: how long an image waits for the pose of its own frame before it is drawn with the newest one (s)
@@ -44,22 +44,12 @@ POSE_WAIT_S = 0.1
 
 def rig_nodes(config) -> list[str]:
     """The nodes whose stats the console shows, in pipeline order (``display.NAME`` per display)."""
-    try:
-        from rig.node import nodes_in_run
-
-        return nodes_in_run(config)
-    except ImportError:
-        return [n for n in ("capture", "tracker", "animator", "display") if n in config.rig.nodes]
+    return nodes_in_run(config)
 
 
 def displays_of(config) -> dict:
-    """Display name -> (width_mm, height_mm) of its visible picture."""
-    names = list(getattr(config.rig, "displays", ["main"]))
-    out = {}
-    for name in names:
-        section = config.named("display", name) if hasattr(config, "named") else config.display
-        out[name] = (section.width_mm, section.height_mm)
-    return out
+    """Display name -> (width_mm, height_mm) of its visible picture (``[display.NAME]`` over ``[display]``)."""
+    return {name: (config.named("display", name).width_mm, config.named("display", name).height_mm) for name in config.rig.displays}
 
 
 def endpoint_of(config, node: str) -> str | None:
@@ -69,19 +59,12 @@ def endpoint_of(config, node: str) -> str | None:
         return None
 
 
-def zones_px(trial: dict | None, calibration=None) -> list:
-    """The zones of a running trial as ``(name, points)`` in camera pixels: the trials node's ``zones``
-    figure, each zone ``{"px": [[x, y], ...]}`` or ``{"mm": [[x, y], ...]}`` (tank mm, mapped with the
-    calibration)."""
+def zones_px(trial: dict | None) -> list:
+    """The zones of a running trial as ``(name, points)`` in camera pixels, from the trials node's
+    ``zones`` figure (``{"name": {"px": [[x, y], ...]}}``, :func:`trials.node.live_figures`)."""
     if not trial or not isinstance(trial.get("zones"), dict):
         return []
-    out = []
-    for name, zone in trial["zones"].items():
-        if isinstance(zone, dict) and zone.get("px"):
-            out.append((name, zone["px"]))
-        elif isinstance(zone, dict) and zone.get("mm") and calibration is not None:
-            out.append((name, calibration.mm_to_px(zone["mm"]).tolist()))
-    return out
+    return [(name, zone["px"]) for name, zone in trial["zones"].items() if isinstance(zone, dict) and zone.get("px")]
 
 
 def finite(value):
@@ -117,10 +100,10 @@ class ConsoleNode:
         rig = config.rig
         remote = rig.allow_remote
         self._context = wire.new_context()
-        displays = list(getattr(rig, "displays", ["main"]))
+        displays = list(rig.displays)
         try:
             nodes = rig_nodes(config)
-            endpoints = [e for e in (endpoint_of(config, n) for n in nodes + ["trials"]) if e]
+            endpoints = sorted({e for e in (endpoint_of(config, n) for n in nodes + ["trials"]) if e})
             self.stats = wire.Collector(endpoints, ["stats."], hwm=1000, context=self._context, allow_remote=remote)
             self.frames = wire.NewestSubscriber([rig.endpoint("capture")], ["frame"], hwm=1, context=self._context,
                                                 allow_remote=remote)
@@ -135,8 +118,6 @@ class ConsoleNode:
             wire.close_context(self._context)
             raise
         self._thread = threading.Thread(target=self._wire_loop, name="console-wire", daemon=True)
-        # rig.wire's Collector reads what waits with receive_waiting (receive_all before it)
-        self._drain_stats = getattr(self.stats, "receive_waiting", None) or self.stats.receive_all
 
     # -- the hub the server reads ------------------------------------------------------------------
 
@@ -154,7 +135,7 @@ class ConsoleNode:
     def command(self, body) -> dict:
         """Check and send one command from the page; the answer for the page (and the state's list)."""
         try:
-            command, args = commands.parse(body, tuple(getattr(self.config.rig, "displays", ["main"])))
+            command, args = commands.parse(body, tuple(self.config.rig.displays))
         except commands.Refused as exc:
             answer = {"command": str(body.get("command") if isinstance(body, dict) else body)[:40], "ok": False,
                       "answer": str(exc), "sent": False}
@@ -176,7 +157,7 @@ class ConsoleNode:
         poses: collections.OrderedDict = collections.OrderedDict()  # (epoch, frame) -> pose header, the last few
         while not self.stop.is_set():
             now = time.monotonic()
-            for msg in self._drain_stats(timeout_ms=0, limit=200):
+            for msg in self.stats.receive_waiting(timeout_ms=0, limit=200):
                 with self._lock:
                     self.state.on_stats(msg.header, now)
             for msg in self.poses.receive_latest(0, limit=8):

@@ -174,7 +174,7 @@ function renderDisplays(state) {
       controls.appendChild(row);
     }
     const f = d.fish;
-    panel.querySelector(".title").textContent = name + (f ? ": " + f.behaviour + ", x " + fmt(f.x_mm, 0) + " mm, y " + fmt(f.y_mm, 0) +
+    panel.querySelector(".title").textContent = name + (f && f.blank ? ": blank" : f ? ": " + f.behaviour + ", x " + fmt(f.x_mm, 0) + " mm, y " + fmt(f.y_mm, 0) +
       " mm, depth " + fmt(f.depth_mm, 0) + " mm, heading " + fmt(f.heading * 180 / Math.PI, 0) + "°" : ": no stimulus yet");
     drawScreen(panel.querySelector("canvas"), d);
     for (const b of BEHAVIOURS) {

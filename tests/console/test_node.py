@@ -25,7 +25,7 @@ def test_finite_makes_nan_null():
 
 
 def test_zones_of_a_running_trial():
-    trial = {"phase": "choice", "zones": {"left": {"px": [[0, 0], [10, 0], [10, 10]]}, "odd": {"mm": [[0, 0]]}, "bad": 3}}
+    trial = {"phase": "choice", "zones": {"left": {"px": [[0, 0], [10, 0], [10, 10]]}, "none": {"px": []}, "bad": 3}}
     assert zones_px(trial) == [("left", [[0, 0], [10, 0], [10, 10]])]
     assert zones_px(None) == [] and zones_px({"phase": ""}) == []
 
