@@ -211,8 +211,56 @@ class Blob:
         return self.ok
 
 
-def select_blob(contours, min_area, max_area, frame_shape, region=None, near=None, prefer_area=None):
-    """The fish among contours: within [min_area, max_area], nearest ``near`` (else the largest).
+def elongation(moments):
+    """sqrt(major / minor) of a blob's second central moments: 1 for a disc, about 6-9 for a straight fish."""
+    mu20, mu02, mu11 = moments["mu20"], moments["mu02"], moments["mu11"]
+    d = math.sqrt(4.0 * mu11 * mu11 + (mu20 - mu02) ** 2)
+    major, minor = 0.5 * (mu20 + mu02 + d), 0.5 * (mu20 + mu02 - d)
+    return math.sqrt(major / minor) if minor > 1e-9 else 100.0
+
+
+def fish_likeness(area, elong, contrast, top_contrast, touches_edge, distance=None, length=None, prefer_area=None):
+    """How fish-like a blob is (higher: more), for the search of the whole frame.
+
+    log area; an elongation below 4 costs 2 log(4 / e) (a counter's digit or a logo is round, a fish
+    long); a contrast below the strongest candidate's costs 2 log of the ratio (a wall reflection is
+    fainter than the fish it mirrors); touching the frame edge costs 1; with the fish's running median
+    area, (log ratio / 0.5)^2; near its last position, 2 (d / L)^2.
+
+    Parameters
+    ----------
+    area : float
+        Pixel area (px^2).
+    elong : float
+        :func:`elongation`.
+    contrast, top_contrast : float
+        The blob's mean background difference, and the largest among the candidates.
+    touches_edge : bool
+    distance : float, optional
+        From the fish's last position (px).
+    length : float, optional
+        The fish's running median length (px).
+    prefer_area : float, optional
+        The fish's running median area (px^2).
+
+    Returns
+    -------
+    float
+    """
+    score = math.log(max(area, 1.0)) + 2.0 * min(0.0, math.log(max(elong, 1e-3) / 4.0))
+    if top_contrast > 0:
+        score += 2.0 * math.log(max(contrast, 1e-3) / top_contrast)
+    if touches_edge:
+        score -= 1.0
+    if prefer_area:
+        score -= (math.log(area / prefer_area) / 0.5) ** 2
+    if distance is not None:
+        score -= 2.0 * (distance / max(length or 50.0, 1.0)) ** 2
+    return score
+
+
+def select_blob(contours, min_area, max_area, frame_shape, region=None, near=None, prefer_area=None, diff=None, length=None):
+    """The fish among contours: within [min_area, max_area], nearest ``near`` (else the largest), or the most fish-like.
 
     Parameters
     ----------
@@ -228,6 +276,11 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
     prefer_area : float, optional
         Without ``near``, the blob whose area is closest to this (in log ratio) wins instead of the
         largest.
+    diff : ndarray (h, w) uint8, optional
+        The whole frame's background difference: the candidates are then ranked by
+        :func:`fish_likeness` (``near``, ``prefer_area`` and ``length`` as its terms).
+    length : float, optional
+        The fish's running median length (px), for the distance term.
 
     Returns
     -------
@@ -243,6 +296,7 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
     best = None
     best_key = None
     n = 0
+    ranked = []
     for c in contours:
         if len(c) < min_len:
             continue
@@ -257,6 +311,14 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
             cen = np.array((m["m10"] / m00, m["m01"] / m00))
         else:
             cen = c.reshape(-1, 2).mean(axis=0).astype(float)
+        if diff is not None:
+            x, y, bw, bh = cv2.boundingRect(c)
+            mask = np.zeros((bh, bw), np.uint8)
+            cv2.drawContours(mask, [c], -1, 255, -1, offset=(-x, -y))
+            contrast = cv2.mean(diff[y : y + bh, x : x + bw], mask=mask)[0]
+            edge = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+            ranked.append(((c, area, oriented, cen), area, elongation(m), contrast, edge))
+            continue
         if near is not None:
             key = math.hypot(float(cen[0]) - float(near[0]), float(cen[1]) - float(near[1]))
         elif prefer_area:
@@ -265,6 +327,13 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
             key = -area
         if best_key is None or key < best_key:
             best, best_key = (c, area, oriented, cen), key
+    if ranked:
+        top = max(r[3] for r in ranked)
+        for cand, area, elong, contrast, edge in ranked:
+            dist = None if near is None else math.hypot(float(cand[3][0]) - float(near[0]), float(cand[3][1]) - float(near[1]))
+            key = -fish_likeness(area, elong, contrast, top, edge, dist, length, prefer_area)
+            if best_key is None or key < best_key:
+                best, best_key = cand, key
     if best is None:
         return Blob(False, reason=f"no blob with area in [{min_area:.0f}, {max_area:.0f}] px^2", candidates=0)
     c, area, oriented, cen = best
@@ -379,7 +448,7 @@ class FishArea:
         blob.diff, blob.origin, blob.level = diff, (roi[0], roi[1]), float(self._level)
         return blob
 
-    def _whole_frame(self, frame, area):
+    def _whole_frame(self, frame, area, length):
         """Full-frame search (fallback): the floor pipeline."""
         c = self.config
         h, w = frame.shape
@@ -395,7 +464,8 @@ class FishArea:
         near = None
         if self.prev is not None and self.missing < c.lost_frames:
             near = self.prev.centroid
-        return select_blob(find_contours(mask), c.min_area_px * 0.5, c.max_area_px, frame.shape, None, near=near, prefer_area=area)
+        return select_blob(find_contours(mask), c.min_area_px * 0.5, c.max_area_px, frame.shape, None, near=near, prefer_area=area,
+                           diff=diff, length=length)
 
     def _margin(self, length):
         if self.config.roi_margin_px > 0:
@@ -453,7 +523,7 @@ class FishArea:
                 return blob
         self.last_fallback = True
         self.fallbacks += 1
-        found = self._whole_frame(frame, area)
+        found = self._whole_frame(frame, area, length)
         if not found:
             return found
         x0, y0, x1, y1 = found.box

@@ -2,6 +2,7 @@
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -583,3 +584,49 @@ def test_running_median_relative_spread():
         m.add(v)
     # deviations from 100: 0, 0, 1, 1, 2, 2 -> median 1
     assert m.relative_spread() == pytest.approx(1.4826 * 1 / 100)
+
+
+# ---------------------------------------------------------------------------------- fish-like blobs
+
+
+def _blobs_frame():
+    """A difference image: a round logo (r 12, diff 150), a fish-shaped ellipse (50 x 8, diff 120) and a
+    fainter copy of the fish (its wall reflection, diff 50)."""
+    diff = np.zeros((200, 300), np.uint8)
+    cv2.circle(diff, (40, 40), 12, 150, -1)
+    cv2.ellipse(diff, (150, 100), (25, 4), 0, 0, 360, 120, -1)
+    cv2.ellipse(diff, (150, 170), (25, 4), 0, 0, 360, 50, -1)
+    return diff
+
+
+def test_elongation_of_a_disc_and_an_ellipse():
+    disc = np.zeros((60, 60), np.uint8)
+    cv2.circle(disc, (30, 30), 20, 255, -1)
+    ell = np.zeros((60, 120), np.uint8)
+    cv2.ellipse(ell, (60, 30), (48, 8), 0, 0, 360, 255, -1)
+    e_disc = seg.elongation(cv2.moments(seg.find_contours(disc)[0]))
+    e_ell = seg.elongation(cv2.moments(seg.find_contours(ell)[0]))
+    assert e_disc == pytest.approx(1.0, abs=0.02)
+    assert e_ell == pytest.approx(6.0, rel=0.05)  # sqrt of the ratio of the moments: the axes' ratio 48 / 8
+
+
+def test_the_whole_frame_search_takes_the_most_fish_like_blob():
+    diff = _blobs_frame()
+    contours = seg.find_contours(cv2.threshold(diff, 20, 255, cv2.THRESH_BINARY)[1])
+    largest = seg.select_blob(contours, 50, 10000, diff.shape)
+    assert largest.centroid[1] < 60  # by area alone the logo (452 px^2) beats the fish (~330 px^2)
+    blob = seg.select_blob(contours, 50, 10000, diff.shape, diff=diff)
+    np.testing.assert_allclose(blob.centroid, (150, 100), atol=0.5)  # not the logo, not the faint reflection
+    # the fish's last place (and length) weigh in: next to the reflection, with the fish far away, it wins
+    near = seg.select_blob(contours, 50, 10000, diff.shape, near=(150, 172), diff=diff, length=50.0)
+    np.testing.assert_allclose(near.centroid, (150, 170), atol=0.5)
+
+
+def test_fish_likeness_terms():
+    base = seg.fish_likeness(300.0, 6.0, 100.0, 100.0, False)
+    assert base == pytest.approx(math.log(300.0))
+    assert seg.fish_likeness(300.0, 1.0, 100.0, 100.0, False) == pytest.approx(base - 2 * math.log(4.0))
+    assert seg.fish_likeness(300.0, 6.0, 50.0, 100.0, False) == pytest.approx(base - 2 * math.log(2.0))
+    assert seg.fish_likeness(300.0, 6.0, 100.0, 100.0, True) == pytest.approx(base - 1.0)
+    assert seg.fish_likeness(300.0, 6.0, 100.0, 100.0, False, distance=50.0, length=50.0) == pytest.approx(base - 2.0)
+    assert seg.fish_likeness(300.0, 6.0, 100.0, 100.0, False, prefer_area=300.0 * math.exp(0.5)) == pytest.approx(base - 1.0)
