@@ -13,9 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from animator.fit import LearnResult
-from animator.models import BODY_X as X
-from animator.models import poly_curve as polyval
-from animator.models import predict, table_spline
+from animator.models import BODY_X, poly_curve, predict, table_spline
 from animator.phases import OUTGOING, RETURNING, phase_kind
 from animator.score import first_harmonic, wave_shape
 
@@ -41,9 +39,9 @@ def plot_polynomials(res: LearnResult, path):
         sel = np.flatnonzero((kind == k) & (np.abs(s) > 0.5))
         rng = np.random.default_rng(0)
         for i in rng.choice(sel, size=min(80, sel.size), replace=False) if sel.size else []:
-            ax.plot(X, d.lateral[i] / s[i], color="0.7", lw=0.6)
-        ax.plot(X, polyval(res.standing[key]), color="C0" if k == OUTGOING else "C3", lw=2.5, label=f"P_{key}(x)")
-        ax.plot(X, polyval(res.standing["averaged"]), "k--", lw=1, label="averaged")
+            ax.plot(BODY_X, d.lateral[i] / s[i], color="0.7", lw=0.6)
+        ax.plot(BODY_X, poly_curve(res.standing[key]), color="C0" if k == OUTGOING else "C3", lw=2.5, label=f"P_{key}(x)")
+        ax.plot(BODY_X, poly_curve(res.standing["averaged"]), "k--", lw=1, label="averaged")
         ax.set_title(f"{name}: y / sin(phi), {sel.size} curves")
         ax.set_xlabel("x (body lengths from the snout)")
         ax.legend(loc="upper left")
@@ -63,20 +61,20 @@ def plot_transition(res: LearnResult, path):
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4.2))
     m = res.tables["data"].shape[0]
     q = m // 4
-    ax0.plot(X, polyval(res.standing["outgoing"]), "C0", lw=1.5, label="P_outgoing (concave)")
-    ax0.plot(X, polyval(res.standing["returning"]), "C3", lw=1.5, label="P_returning (convex)")
-    ax0.plot(X, polyval(res.standing["averaged"]), "C1--", lw=1.5, label="averaged polynomial")
-    ax0.plot(X, res.tables["standing"][q], "b", lw=2.2, alpha=0.6, label="mean values (motion table)")
-    ax0.plot(X, res.tables["data"][q], "k.", ms=6, label="measured mean curve")
+    ax0.plot(BODY_X, poly_curve(res.standing["outgoing"]), "C0", lw=1.5, label="P_outgoing (concave)")
+    ax0.plot(BODY_X, poly_curve(res.standing["returning"]), "C3", lw=1.5, label="P_returning (convex)")
+    ax0.plot(BODY_X, poly_curve(res.standing["averaged"]), "C1--", lw=1.5, label="averaged polynomial")
+    ax0.plot(BODY_X, res.tables["standing"][q], "b", lw=2.2, alpha=0.6, label="mean values (motion table)")
+    ax0.plot(BODY_X, res.tables["data"][q], "k.", ms=6, label="measured mean curve")
     ax0.set_xlabel("x (body lengths from the snout)")
     ax0.set_ylabel("y (body lengths)")
     ax0.set_title("body curve at the switch (phase 1/4 beat)")
     ax0.legend(fontsize=8)
     u = np.linspace(0, 1, 600)
     phi = 2 * math.pi * u
-    j = int(round(0.7 * (X.size - 1)))
+    j = int(round(0.7 * (BODY_X.size - 1)))
     kind = phase_kind(phi)
-    hard = np.where(kind == OUTGOING, polyval(res.standing["outgoing"], [X[j]])[0], polyval(res.standing["returning"], [X[j]])[0]) * np.sin(phi)
+    hard = np.where(kind == OUTGOING, poly_curve(res.standing["outgoing"], [BODY_X[j]])[0], poly_curve(res.standing["returning"], [BODY_X[j]])[0]) * np.sin(phi)
     ax1.plot(u, hard, color="0.6", lw=1, label="phase polynomials, hard switch")
     ax1.plot(u, table_spline(res.tables["standing_averaged"])(u)[:, j], "C1", lw=1.5, label="averaged polynomial transition")
     ax1.plot(u, table_spline(res.tables["standing"])(u)[:, j], "C0", lw=2, label="mean values + cubic spline")
@@ -87,7 +85,7 @@ def plot_transition(res: LearnResult, path):
         ax1.axvspan(c - w, c + w, color="C0", alpha=0.07)
     ax1.set_xlim(0, 1)
     ax1.set_xlabel("beat phase (beats)")
-    ax1.set_ylabel(f"lateral at x = {X[j]:.2f} (body lengths)")
+    ax1.set_ylabel(f"lateral at x = {BODY_X[j]:.2f} (body lengths)")
     ax1.set_title("transitions (shaded windows)")
     ax1.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
@@ -109,7 +107,7 @@ def plot_surface(res: LearnResult, path):
     fit = res.motion["fit"]
     for ax, y, title in ((axes[0], src, f"source: mean beat of {fit['beats']} beats, TI {fit['travelling_index']:.2f}"),
                          (axes[1], mod, f"{model} model, TI {fit[f'travelling_index_{model}']:.2f}, held-out R² {fit[f'r2_{model}']:.3f}")):
-        im = ax.pcolormesh(X, t * 1000, y, cmap="coolwarm", shading="auto", vmin=-lim, vmax=lim)
+        im = ax.pcolormesh(BODY_X, t * 1000, y, cmap="coolwarm", shading="auto", vmin=-lim, vmax=lim)
         ax.set_xlabel("x (body lengths from the snout)")
         ax.set_title(title, fontsize=9)
     axes[0].set_ylabel(f"t (ms), tail beat {f:.3f} Hz")
@@ -156,8 +154,8 @@ def plot_envelope(res: LearnResult, path):
     env_s, _ = wave_shape(first_harmonic(res.data.lateral, res.data.phase))
     env_m, _ = _model_wave(res)
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(X, env_s, "ko", ms=4, label="source (first harmonic)")
-    ax.plot(X, env_m, "C3", lw=2, label=f"{res.motion['model']} model")
+    ax.plot(BODY_X, env_s, "ko", ms=4, label="source (first harmonic)")
+    ax.plot(BODY_X, env_m, "C3", lw=2, label=f"{res.motion['model']} model")
     ax.set_xlabel("x (body lengths from the snout)")
     ax.set_ylabel("amplitude (body lengths)")
     ax.set_title(f"body-wave envelope, tail {env_s[-1]:.3f} BL")
@@ -177,9 +175,9 @@ def plot_phase(res: LearnResult, path):
     env_m, lag_m = _model_wave(res)
     fig, ax = plt.subplots(figsize=(6, 4))
     strong = env_s >= 0.1 * env_s.max()
-    ax.plot(X[~strong], lag_s[~strong], "o", color="0.7", ms=4)
-    ax.plot(X[strong], lag_s[strong], "ko", ms=4, label="source")
-    ax.plot(X, lag_m, "C3", lw=2, label=f"{res.motion['model']} model")
+    ax.plot(BODY_X[~strong], lag_s[~strong], "o", color="0.7", ms=4)
+    ax.plot(BODY_X[strong], lag_s[strong], "ko", ms=4, label="source")
+    ax.plot(BODY_X, lag_m, "C3", lw=2, label=f"{res.motion['model']} model")
     sc = res.score
     ax.set_xlabel("x (body lengths from the snout)")
     ax.set_ylabel("phase (rad, 0 at the tail tip)")
