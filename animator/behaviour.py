@@ -102,6 +102,9 @@ class Animator:
         Body length (mm) and the bone chain.
     motion : rig.motion.MotionFile, optional
         The beat; default: ``config.motion_file`` if set, else the built-in travelling wave.
+    calibration : animator.calibration.Calibration, optional
+        Camera pixels -> tank -> glass (the animator node's, from calibration.toml); default: from
+        ``config``'s calibration fields.
 
     Attributes
     ----------
@@ -109,7 +112,7 @@ class Animator:
         The behaviour now in force.
     """
 
-    def __init__(self, config: AnimatorConfig, fish, motion=None):
+    def __init__(self, config: AnimatorConfig, fish, motion=None, calibration: Calibration | None = None):
         self.cfg = config
         self.fish = fish
         self.length_mm = float(fish.length_mm)
@@ -122,7 +125,7 @@ class Animator:
             else:
                 motion = default_motion()
         self.motion = motion
-        self.calibration = Calibration.from_config(config)
+        self.calibration = calibration if calibration is not None else Calibration.from_config(config)
         self.generator = Generator(motion, fish.fractions, config)
         self.live = LiveFish(config.pose_smooth_s)
         self._playback = None

@@ -47,14 +47,23 @@ class Calibration:
     origin_px: tuple = (0.0, 0.0)
     glass_mm: tuple = (0.0, 0.0)
     glass_angle: float = 0.0
+    #: the rig's camera calibration (rig.calibration.Calibration): where given, it maps pixels to the
+    #: tank (homography and lens) instead of ``mm_per_px`` and ``origin_px``
+    camera: object = None
 
     def __post_init__(self):
         if not (self.mm_per_px > 0 and math.isfinite(self.mm_per_px)):
             raise ValueError(f"mm_per_px must be positive, got {self.mm_per_px}")
 
     @classmethod
-    def from_config(cls, cfg) -> "Calibration":
-        return cls(cfg.mm_per_px, (cfg.origin_x_px, cfg.origin_y_px), (cfg.glass_x_mm, cfg.glass_y_mm), cfg.glass_angle_rad)
+    def from_config(cls, cfg, camera=None) -> "Calibration":
+        return cls(cfg.mm_per_px, (cfg.origin_x_px, cfg.origin_y_px), (cfg.glass_x_mm, cfg.glass_y_mm), cfg.glass_angle_rad, camera)
+
+    @classmethod
+    def for_display(cls, camera, display: str) -> "Calibration":
+        """Display ``display``'s glass and the camera of the rig's calibration (``rig.calibration``)."""
+        glass, angle = camera.glass(display)
+        return cls(glass_mm=(float(glass[0]), float(glass[1])), glass_angle=float(angle), camera=camera)
 
     @property
     def u(self):
@@ -67,6 +76,8 @@ class Calibration:
 
     def px_to_tank(self, xy):
         """Image pixels (x right, y down) -> tank mm, same axes. Shape (..., 2) -> (..., 2)."""
+        if self.camera is not None:
+            return self.camera.px_to_mm(xy)
         return (np.asarray(xy, dtype=float) - np.asarray(self.origin_px, dtype=float)) * self.mm_per_px
 
     def tank_to_glass(self, p_mm):

@@ -23,6 +23,15 @@ class AnimatorConfig:
         "run_max_curl_rad": "removed: a turn's curvature is taken out as the slow component",
         "run_min_beats": "renamed: min_beats",
         "run_min_amplitude_bl": "renamed: min_amplitude_bl",
+        # one setting per quantity: the rig's millimetres are calibration.toml's (rig.calibration); the
+        # fields below stay, set by the animator node from it
+        **dict.fromkeys(("mm_per_px", "origin_x_px", "origin_y_px"),
+                        "removed: camera pixels -> tank mm come from calibration.toml [camera] homography "
+                        "(vfish calibrate camera; the sim writes its own)"),
+        **dict.fromkeys(("glass_x_mm", "glass_y_mm", "glass_angle_rad"),
+                        "removed: where a display stands is calibration.toml [display.NAME] wall and offset_mm "
+                        "(vfish calibrate display NAME)"),
+        "screen_width_mm": "removed: the screen's visible width is calibration.toml [display.NAME] width_mm (vfish calibrate display NAME)",
     }
 
     # --- motion model and generator
@@ -72,7 +81,7 @@ class AnimatorConfig:
         default=0.15, metadata=_meta("time constant of frequency/amplitude changes (s)", min=0.0, max=10.0)
     )
 
-    # --- calibration: camera pixels -> tank millimetres -> display
+    # --- calibration (not config keys: set from calibration.toml by the animator node, see REMOVED)
     mm_per_px: float = field(default=0.2, metadata=_meta("camera scale (tank mm per pixel); 0.2 fits the sim (a 40 mm fish is 200 px)", min=1e-6, max=1e6))
     origin_x_px: float = field(default=0.0, metadata=_meta("camera pixel x of the tank origin", min=-1e6, max=1e6))
     origin_y_px: float = field(default=0.0, metadata=_meta("camera pixel y of the tank origin", min=-1e6, max=1e6))

@@ -36,20 +36,23 @@ from rig.wire import now_ns
 QUIET_S = 0.5
 
 
-def build_animator(config, display: str | None = None) -> Animator:
+def build_animator(config, display: str | None = None, calibrated: bool = True) -> Animator:
     """The animator of one display of ``config`` (``[animator.NAME]`` over ``[animator]``: motion file,
     behaviour, limits), with no sockets; ConfigError where it cannot be built (the node then exits 78)."""
     display = display or config.rig.displays[0]
     where = "[animator]" if len(config.rig.displays) == 1 else f"[animator.{display}]"
+    cfg, calibration = config.named("animator", display), None
+    if calibrated:  # (a config check leaves the calibration to the node's start: it may come later)
+        try:
+            camera = rig_calibration.for_config(config)
+            placement = camera.display(display)
+        except VfishError as exc:  # no calibration.toml, or no [display.NAME] in it
+            raise ConfigError(str(exc)) from None
+        # the screen's width and the glass come from the calibration, as the pixels-to-tank map does
+        cfg = dataclasses.replace(cfg, screen_width_mm=placement.width_mm)
+        calibration = Calibration.for_display(camera, display)
     try:
-        camera = rig_calibration.for_config(config)
-        placement = camera.display(display)
-    except VfishError as exc:  # no calibration.toml, or no [display.NAME] in it
-        raise ConfigError(str(exc)) from None
-    # the screen's width and the glass come from the calibration, as the pixels-to-tank map does
-    cfg = dataclasses.replace(config.named("animator", display), screen_width_mm=placement.width_mm)
-    try:
-        return Animator(cfg, config.fish, calibration=Calibration.for_display(camera, display))
+        return Animator(cfg, config.fish, calibration=calibration)
     except VfishError as exc:
         raise ConfigError(f"{where} {exc}") from None
 
@@ -58,7 +61,7 @@ def check(config) -> None:
     """Raise ConfigError where the animator cannot work with ``config`` (:func:`build_animator` for each
     display); run by ``vfish config check`` and before a rig starts."""
     for display in config.rig.displays:
-        build_animator(config, display)
+        build_animator(config, display, calibrated=False)
 
 
 class DisplayLink:

@@ -23,6 +23,11 @@ DEFAULT_WIDTH = [0.0, 0.020, 0.038, 0.054, 0.064, 0.068, 0.066, 0.058, 0.045, 0.
 class DisplayConfig:
     """[display]: the monitor, the view into the virtual tank, the fish's look and its mesh."""
 
+    #: keys that went, and what a config that still has one is told; the fields stay, set by the
+    #: display node from calibration.toml (one setting per quantity: the rig's millimetres are its)
+    REMOVED = dict.fromkeys(("width_mm", "height_mm"), "removed: the visible picture's size is calibration.toml "
+                            "[display.NAME] width_mm and height_mm (vfish calibrate display NAME)")
+
     # --- the monitor and the window
     mode: str = field(default="window", metadata=_meta("window (glfw, on the rig) or headless (EGL, tests and CI)", choices=["window", "headless"]))
     monitor: int = field(default=0, metadata=_meta("which monitor the window goes fullscreen on (glfw order)", min=0, max=16))

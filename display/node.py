@@ -8,7 +8,8 @@ takes the newest stimulus for it), ``marker`` (the photodiode marker's level, wh
 is on), and the stimulus's ``frame`` and ``t`` chain plus ``t.shown``; and ``stats.display.NAME``
 (figures ``missed.NAME``, ``render_ms_p99``, ``lead_ms``, ``refresh_hz``).
 Config: ``[display.NAME]`` over ``[display]`` (mode window|headless, monitor, size, refresh rate, latch
-margin, marker, look), ``[fish]``, ``[rig]``.
+margin, marker, look), ``[fish]``, ``[rig]``; the visible picture's mm from the calibration
+(``[rig] calibration``: ``[display.NAME] width_mm, height_mm``).
 
 The refresh loop is :class:`display.presenter.Presenter`'s: plan the next refresh, sleep until its latch,
 take the newest stimulus, draw, swap, publish. A stimulus that decodes but cannot be drawn (a bad field)
@@ -17,8 +18,11 @@ is counted in ``errors``, logged and not shown; the last good picture stays up.
 
 from __future__ import annotations
 
+import dataclasses
+
 from display.context import DisplayError, create_surface
 from display.presenter import Presenter
+from rig import calibration as rig_calibration
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.node import NodeFailure, NodeRuntime, run_node
@@ -55,6 +59,10 @@ class DisplayNode:
         if display not in config.rig.displays:
             raise ConfigError(f"display {display!r}: not in [rig] displays ({', '.join(config.rig.displays)})")
         check(config)  # a missing image is the config's fault: exit 78, not restarted (before any window or socket)
+        try:  # the visible picture's mm are the calibration's ([display.NAME] width_mm, height_mm)
+            self.placement = rig_calibration.for_config(config).display(display)
+        except VfishError as exc:
+            raise ConfigError(str(exc)) from None
         self.config = config
         self.display = display
         self.name = f"display.{display}"
@@ -66,7 +74,8 @@ class DisplayNode:
 
     def open(self) -> None:
         """Make the window (or the headless surface) and the presenter; NodeFailure without a display or GL."""
-        dc = self.config.named("display", self.display)
+        dc = dataclasses.replace(self.config.named("display", self.display), width_mm=self.placement.width_mm,
+                                 height_mm=self.placement.height_mm)
         try:
             surface = create_surface(dc.mode, (dc.width_px, dc.height_px), monitor=dc.monitor, vsync=dc.vsync,
                                      fullscreen=dc.fullscreen)

@@ -264,19 +264,27 @@ def section_class(name: str):
     return getattr(importlib.import_module(module), attr)
 
 
-def build_section(name: str, table: dict, source: str = "<config>", cls=None):
-    """Validate one TOML table against its section dataclass (default: that of ``name``) and build it."""
+def file_keys(cls, values: dict) -> tuple[dict, dict]:
+    """``values`` of a section split into its config-file keys and the fields that are no keys any more
+    (``REMOVED``: a value the code sets, such as the monitor's mm from the calibration)."""
+    removed = getattr(cls, "REMOVED", {})
+    return {k: v for k, v in values.items() if k not in removed}, {k: v for k, v in values.items() if k in removed}
+
+
+def build_section(name: str, table: dict, source: str = "<config>", cls=None, kept: dict | None = None):
+    """Validate one TOML table against its section dataclass (default: that of ``name``) and build it;
+    ``kept``: fields that are no config keys (:func:`file_keys`), passed on unchecked."""
     cls = section_class(name) if cls is None else cls
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
+    removed = getattr(cls, "REMOVED", {})
     values = {}
     for key, value in table.items():
         where = f"{source}: [{name}] {key}"
+        if key in removed:  # gone from the file, whether or not the code still keeps a field of the name
+            raise ConfigError(f"{where}: {removed[key]}")
         if key not in fields:
-            removed = getattr(cls, "REMOVED", {})
-            if key in removed:
-                raise ConfigError(f"{where}: {removed[key]}")
-            known = ", ".join(sorted(fields))
+            known = ", ".join(sorted(k for k in fields if k not in removed))
             raise ConfigError(f"{where}: unknown key (known keys: {known})")
         meta = fields[key].metadata
         v = _coerce(value, hints[key], where)
@@ -289,7 +297,7 @@ def build_section(name: str, table: dict, source: str = "<config>", cls=None):
                     raise ConfigError(f"{where}: expected a value in [{lo}, {hi}], got {item!r}")
         values[key] = v
     try:
-        return cls(**values)
+        return cls(**values, **(kept or {}))
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{source}: [{name}] {exc}") from None
 
@@ -314,8 +322,9 @@ class Config:
 
     def replace(self, section: str, **changes) -> "Config":
         """A copy with some keys of one section changed (validated like the file's keys)."""
-        current = dataclasses.asdict(getattr(self, section))
-        built = build_section(section, {**current, **changes}, self.source)
+        current = getattr(self, section)
+        table, kept = file_keys(type(current), {**dataclasses.asdict(current), **changes})
+        built = build_section(section, table, self.source, kept=kept)
         return Config({**self._sections, section: built}, self.source, self._named)
 
     def named(self, section: str, display: str):
@@ -336,7 +345,7 @@ class Config:
 
     def to_dict(self) -> dict:
         """Every section and key with its effective value (TOML-ready)."""
-        out = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        out = {name: file_keys(type(getattr(self, name)), dataclasses.asdict(getattr(self, name)))[0] for name in SECTIONS}
         for (section, display), keys in self._named.items():
             out[section][display] = dict(keys)
         return out
@@ -398,8 +407,8 @@ def load_config(path=None, overrides: dict | None = None) -> Config:
     for (name, display), table in per_display.items():
         if display not in displays:
             raise ConfigError(f"{source}: [{name}.{display}]: no display {display!r} in [rig] displays ({', '.join(displays)})")
-        base = dataclasses.asdict(sections[name]) if name in sections else {}
-        built = build_section(f"{name}.{display}", {**base, **table}, source, cls=section_class(name))
+        base, kept = file_keys(section_class(name), dataclasses.asdict(sections[name]) if name in sections else {})
+        built = build_section(f"{name}.{display}", {**base, **table}, source, cls=section_class(name), kept=kept)
         named[(name, display)] = {k: getattr(built, k) for k in table}
     return Config(sections, source, named)
 
@@ -426,6 +435,8 @@ def dumps_toml(config: Config, with_help: bool = False) -> str:
         if with_help and cls.__doc__:
             lines.append(f"# {cls.__doc__.strip().splitlines()[0]}")
         for f in dataclasses.fields(cls):
+            if f.name in getattr(cls, "REMOVED", {}):  # set by the code, not a key of the file
+                continue
             if with_help and f.metadata.get("help"):
                 extra = ""
                 if "choices" in f.metadata:

@@ -178,8 +178,11 @@ def test_config_checks_its_values(kwargs, match):
 
 def test_config_file_errors_name_file_and_key(tmp_path):
     f = tmp_path / "rig.toml"
-    f.write_text("[display]\nwidth_mm = 5.0\n")
-    with pytest.raises(ConfigError, match=r"rig.toml: \[display\] width_mm: expected a value in"):
+    f.write_text("[display]\nrefresh_hz = 0.5\n")
+    with pytest.raises(ConfigError, match=r"rig.toml: \[display\] refresh_hz: expected a value in"):
+        load_config(f)
+    f.write_text("[display]\nwidth_mm = 600\n")  # the monitor's mm are the calibration's
+    with pytest.raises(ConfigError, match=r"rig.toml: \[display\] width_mm: removed: .* calibration.toml \[display.NAME\] width_mm"):
         load_config(f)
     f.write_text("[display]\nmode = \"projector\"\n")
     with pytest.raises(ConfigError, match="mode"):
@@ -187,9 +190,8 @@ def test_config_file_errors_name_file_and_key(tmp_path):
     f.write_text("[display]\nprofile_top = [0.1]\n")
     with pytest.raises(ConfigError, match="profile_top"):
         load_config(f)
-    f.write_text("[display]\nmonitor = 1\nwidth_mm = 600\nheight_mm = 340\n")
-    cfg = load_config(f).display
-    assert cfg.screen_mm == (600.0, 340.0) and cfg.monitor == 1
+    f.write_text("[display]\nmonitor = 1\n")
+    assert load_config(f).display.monitor == 1
 
 
 def test_vertex_normals_of_a_flat_square():
