@@ -161,7 +161,10 @@ def _live_views(config_path, n: int):
     with make_source(config, realtime=True) as source:
         for i in range(n):
             input(f"view {i + 1}/{n}: place the board (the first flat on the tank floor at its origin), then press Enter ")
-            views.append(source.read().pixels)
+            frame = None
+            while frame is None:  # a read returns None while no frame is due (capture.source.READ_WAIT_S)
+                frame = source.read()
+            views.append(frame.pixels)
     return views
 
 
@@ -242,8 +245,9 @@ def display_main(argv) -> int:
 
 def display_config(config, name: str):
     """The ``[display]`` settings of display ``name`` (its own section where the config has one)."""
-    for_name = getattr(config, "display_for", None)
-    return for_name(name) if callable(for_name) else config.display
+    if name not in config.rig.displays:
+        raise CommandError(f"display {name!r}: not one of [rig] displays ({', '.join(config.rig.displays)})")
+    return config.named("display", name)
 
 
 def _ask(question: str, kind):

@@ -179,7 +179,7 @@ def test_display_records_its_placement_and_shows_the_pattern(tmp_path):
     cal.save_calibration(example(), out)
     png = tmp_path / "pattern.png"
     try:
-        code = display_main(["extra", "--headless", "--wall", "bottom", "--offset-mm", "120", "--width-mm", "100",
+        code = display_main(["main", "--headless", "--wall", "bottom", "--offset-mm", "120", "--width-mm", "100",
                              "--height-mm", "56.25", "--png", str(png), "-o", str(out)])
     except Exception as exc:  # no EGL here
         if "EGL" in str(exc) or "OpenGL" in str(exc):
@@ -187,8 +187,8 @@ def test_display_records_its_placement_and_shows_the_pattern(tmp_path):
         raise
     assert code == 0
     c = cal.load_calibration(out)
-    assert c.displays["extra"] == cal.DisplayPlacement("bottom", 120.0, 100.0, 56.25)
-    assert set(c.displays) == {"left", "right", "extra"}
+    assert c.displays["main"] == cal.DisplayPlacement("bottom", 120.0, 100.0, 56.25)
+    assert set(c.displays) == {"left", "right", "main"}
     assert png.exists()
 
 
@@ -221,3 +221,42 @@ def test_the_sim_writes_its_own_exact_calibration():
     assert c.mm_per_px_at((320, 256)) == pytest.approx(0.4)
     np.testing.assert_allclose(c.px_to_mm([[31.5, 25.1]]), [[0.0, 0.0]], atol=1e-9)
     assert (c.displays["left"].wall, c.displays["right"].wall) == ("left", "right")
+
+
+def test_display_must_be_one_of_the_rigs(tmp_path):
+    out = tmp_path / "calibration.toml"
+    cal.save_calibration(example(), out)
+    with pytest.raises(Exception, match=r"display 'side': not one of \[rig\] displays \(main\)"):
+        display_main(["side", "--headless", "--wall", "top", "--offset-mm", "1", "-o", str(out)])
+
+
+@pytest.mark.parametrize("section, key, replacement", [
+    ("animator", "mm_per_px", r"calibration.toml \[camera\] homography \(vfish calibrate camera"),
+    ("animator", "origin_x_px", r"calibration.toml \[camera\] homography"),
+    ("animator", "glass_x_mm", r"calibration.toml \[display.NAME\] wall and offset_mm \(vfish calibrate display NAME\)"),
+    ("animator", "screen_width_mm", r"calibration.toml \[display.NAME\] width_mm"),
+    ("display", "width_mm", r"calibration.toml \[display.NAME\] width_mm and height_mm"),
+    ("display", "height_mm", r"calibration.toml \[display.NAME\] width_mm and height_mm"),
+])
+def test_one_setting_per_quantity_old_keys_name_their_replacement(tmp_path, section, key, replacement):
+    from rig.config import ConfigError, load_config
+
+    path = tmp_path / "rig.toml"
+    path.write_text(f"[{section}]\n{key} = 1.0\n")
+    with pytest.raises(ConfigError, match=rf"rig.toml: \[{section}\] {key}: removed: .*{replacement}"):
+        load_config(path)
+    assert f"{key} =" not in load_config(None).to_toml().split(f"[{section}]")[1].split("\n[")[0]
+
+
+def test_the_nodes_take_their_mm_from_the_calibration():
+    from animator.node import build_animator
+    from rig.config import load_config
+
+    config = load_config(None, {"capture": {"source": "sim", "width": 640, "height": 512}, "rig": {"displays": ["left", "right"]}})
+    right = build_animator(config, "right")
+    assert right.cfg.screen_width_mm == pytest.approx(184.32)  # the right wall's height of the sim tank
+    # a head at the tank's middle, seen from the right display: along its glass 0, a tank half-width away
+    c = cal.for_config(config)
+    middle_px = c.mm_to_px([[115.2, 92.16]])[0]
+    x, distance = right.calibration.px_to_glass(middle_px)
+    assert float(x) == pytest.approx(0.0, abs=1e-6) and float(distance) == pytest.approx(115.2)
