@@ -134,24 +134,33 @@ class AnimatorNode:
         for d, link in self.links.items():
             self.runtime.figures[f"behaviour.{d}"] = link.animator.behaviour
 
-    def switch_behaviour(self, name: str, display: str | None = None) -> None:
-        """``vfish control behaviour NAME [--display D]``: every display's fish, or display D's."""
+    def switch_behaviour(self, name: str, display: str | None = None) -> str:
+        """``vfish control behaviour NAME [--display D]``: every display's fish, or display D's; says which."""
         if display is not None and display not in self.links:
             raise ValueError(f"no display {display!r} (displays: {', '.join(self.links)})")
-        for d in [display] if display is not None else list(self.links):
+        names = [display] if display is not None else list(self.links)
+        for d in names:
             self.links[d].animator.set_behaviour(name)
             self.runtime.figures[f"behaviour.{d}"] = self.links[d].animator.behaviour
+        return f"{name} on {', '.join(names)}"
 
     def show(self, display: str, stimulus: str, kind: str, behaviour: str = "", session: str = "", motion: str = "",
-             look: str = "", phase: str = "") -> None:
+             look: str = "", phase: str = "") -> str:
         """``control.show`` (the trials node): display D shows stimulus S, a behaviour, a playback of a
-        session, a still fish or nothing (``blank``); its stimuli carry the name (``stimulus``)."""
+        session, a still fish or nothing (``blank``), with its own beat (``motion``, a motion file) where
+        it has one; its stimuli carry the name (``stimulus``). What it shows is the answer."""
         link = self.links.get(display)
         if link is None:
             raise ValueError(f"no display {display!r} (displays: {', '.join(self.links)})")
-        if motion or look:
-            raise ValueError(f"stimulus {stimulus}: a motion or look of its own is not switched during a run yet; "
-                             f"give it as [animator.{display}] motion_file or [display.{display}] texture")
+        if look:
+            raise ValueError(f"stimulus {stimulus}: a look of its own is not switched during a run yet; "
+                             f"give it as [display.{display}] texture")
+        if motion:  # the stimulus's own beat (a vfish learn motion file)
+            from animator.generator import Generator
+            from rig.motion import load_motion
+
+            link.animator.motion = load_motion(motion)
+            link.animator.generator = Generator(link.animator.motion, self.config.fish.fractions, link.animator.cfg)
         if kind == "playback":
             link.animator.cfg = dataclasses.replace(link.animator.cfg, playback_session=session)
             link.animator._playback = None
@@ -159,6 +168,7 @@ class AnimatorNode:
             link.animator.set_behaviour(behaviour)
         link.blank, link.stimulus = kind == "blank", stimulus
         self.runtime.figures[f"behaviour.{display}"] = "blank" if link.blank else link.animator.behaviour
+        return f"display {display} shows {stimulus}" + ("" if link.blank else f" ({link.animator.behaviour})")
 
     # -- input
 

@@ -95,7 +95,7 @@ def test_one_stimulus_per_refresh_just_before_its_latch_with_the_fish_predicted(
 
 def test_each_display_gets_its_own_fish_on_its_own_refreshes(rig):
     node, tracker, screens, sub = rig(("left", "right"))
-    node.switch_behaviour("static", display="right")
+    assert node.switch_behaviour("static", display="right") == "static on right"
     assert node.links["left"].animator.behaviour == "cruise" and node.links["right"].animator.behaviour == "static"
     with pytest.raises(ValueError, match="no display 'middle'"):
         node.switch_behaviour("static", display="middle")

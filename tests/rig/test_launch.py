@@ -145,9 +145,9 @@ def test_status_and_control_reach_a_running_rig(tmp_path, capsys):
         if "animator" in launcher.nodes:
             assert vfish(["control", "behaviour", "hover", "--config", str(cfg_file)]) == 0
             deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and launcher.stats.get("animator", {}).get("figures", {}).get("behaviour") != "hover":
+            while time.monotonic() < deadline and launcher.stats.get("animator", {}).get("figures", {}).get("behaviour.main") != "hover":
                 time.sleep(0.05)
-            assert launcher.stats["animator"]["figures"]["behaviour"] == "hover"
+            assert launcher.stats["animator"]["figures"]["behaviour.main"] == "hover"
     finally:
         launcher.request_stop()
         runner.join(10)
