@@ -97,24 +97,10 @@ def to_grey(image) -> np.ndarray:
 
 
 def av_grey(frame) -> np.ndarray:
-    """A PyAV video frame as grey pixels: grey formats as stored (10-16 bit as uint16), RGB formats
-    through :func:`to_grey`, YUV and others their luma, converted to full-range grey by FFmpeg."""
-    name = frame.format.name
-    if name.startswith("gray") and not name.startswith("gray9") and "f32" not in name:
-        return np.ascontiguousarray(frame.to_ndarray())
-    if any(k in name for k in ("rgb", "bgr", "gbr", "argb", "abgr")):
-        return to_grey(frame.to_ndarray(format="bgr24"))
-    return np.ascontiguousarray(frame.reformat(format="gray").to_ndarray())
+    """A PyAV video frame as grey pixels (:func:`rig.video_av.av_grey`)."""
+    from rig.video_av import av_grey as grey
 
-
-def _ffmpeg_quiet() -> None:
-    import av.logging
-
-    try:
-        level = int(os.environ.get("OPENCV_FFMPEG_LOGLEVEL", "8"))
-    except ValueError:
-        level = 8
-    av.logging.set_level(av.logging.WARNING if level >= 24 else None)
+    return grey(frame)
 
 
 def _printf_files(pattern: str) -> list[str]:
@@ -147,73 +133,11 @@ def timestamps_path(video: Path) -> Path | None:
     return None
 
 
-# ---------------------------------------------------------------------------------------------- parts
-# Each part is one file (or list of images) and yields (pixels | None, error, stamp, roi, file).
 
 
-class _Images:
-    def __init__(self, files: list[str]):
-        self.files = files
-        self.count = len(files)
-        self.fps = 0.0
 
-    def frames(self, threads):
-        import cv2
-
-        for f in self.files:
-            try:
-                img = cv2.imread(f, cv2.IMREAD_UNCHANGED)
-                why = "cannot decode"
-            except cv2.error as exc:
-                img, why = None, str(exc).strip().splitlines()[-1]
-            if img is None:
-                yield None, f"{os.path.basename(f)}: {why}", None, None, f
-            else:
-                yield to_grey(img), "", None, None, f
-
-    def pick(self, picks, threads):
-        import cv2
-
-        for i in picks:
-            img = cv2.imread(self.files[i], cv2.IMREAD_UNCHANGED)
-            if img is not None:
-                yield to_grey(img)
-
-
-class _Tiff:
-    def __init__(self, path: str):
-        import cv2
-
-        self.path = path
-        try:
-            self.count = int(cv2.imcount(path, cv2.IMREAD_UNCHANGED))
-        except cv2.error:
-            self.count = 0
-        if self.count <= 0:
-            raise VideoError(f"{path}: not a readable TIFF")
-        self.fps = 0.0
-
-    def _page(self, i):
-        import cv2
-
-        try:
-            ok, pages = cv2.imreadmulti(self.path, start=int(i), count=1, flags=cv2.IMREAD_UNCHANGED)
-        except cv2.error as exc:
-            return None, str(exc).strip().splitlines()[-1]
-        if not ok or not pages:
-            return None, f"{os.path.basename(self.path)}: page {i}: cannot decode"
-        return to_grey(pages[0]), ""
-
-    def frames(self, threads):
-        for i in range(self.count):
-            px, why = self._page(i)
-            yield px, why, None, None, self.path
-
-    def pick(self, picks, threads):
-        for i in picks:
-            px, _ = self._page(i)
-            if px is not None:
-                yield px
+# Each part (one file, or a list of images; :mod:`rig.video_av`, :mod:`rig.video_cv`, raw below) yields
+# (pixels | None, error, stamp, roi, file) per frame.
 
 
 class _Raw:
@@ -238,271 +162,23 @@ class _Raw:
             yield np.array(self.rec.pixels[i])
 
 
-class _AvVideo:
-    """A video through PyAV; with ``rows``, a recording segment (packet k is the frame of row k)."""
-
-    def __init__(self, path: str, rows=None):
-        import av
-
-        _ffmpeg_quiet()
-        self.path, self.rows = path, rows
-        try:
-            with av.open(path) as c:
-                streams = list(c.streams.video)
-                if not streams:
-                    raise VideoError(f"{path}: holds no video stream")
-                s = streams[0]
-                rate = s.average_rate or s.guessed_rate or 0
-                self.fps = float(rate) if rate and 0 < float(rate) < 1e6 else 0.0
-                self.n_streams = len(streams)
-                count = int(s.frames or 0)
-                if not count and self.fps:
-                    if s.duration is not None and s.time_base:
-                        count = int(round(float(s.duration * s.time_base) * self.fps))
-                    elif c.duration:
-                        count = int(round(c.duration / 1e6 * self.fps))
-        except av.FFmpegError as exc:
-            raise VideoError(f"{path}: not a readable video ({exc.strerror or type(exc).__name__})") from None
-        self.count = len(rows) if rows is not None else count
-
-    def _open(self, threads):
-        import av
-
-        c = av.open(self.path)
-        streams = list(c.streams.video)
-        for s in streams:
-            s.thread_type = "SLICE" if self.rows is not None else "AUTO"
-            s.codec_context.thread_count = int(threads)
-        return c, streams
-
-    def frames(self, threads):
-        if self.rows is not None:
-            yield from self._recorded(threads)
-            return
-        import av
-
-        c, streams = self._open(threads)
-        n = 0
-        try:
-            packets = c.demux(streams[0])
-            while True:
-                try:
-                    packet = next(packets)
-                except StopIteration:
-                    break
-                except av.FFmpegError:
-                    break  # the container is broken from here on: what follows is missing
-                try:
-                    decoded = packet.decode()
-                except av.FFmpegError as exc:
-                    if packet.size:
-                        n += 1
-                        yield None, f"cannot decode ({type(exc).__name__})", None, None, self.path
-                    continue
-                for frame in decoded:
-                    n += 1
-                    yield av_grey(frame), "", None, None, self.path
-        finally:
-            c.close()
-        for _ in range(n, self.count):
-            yield None, "missing (file ends early)", None, None, self.path
-
-    def _recorded(self, threads):
-        import av
-
-        rows = self.rows
-        c, streams = self._open(threads)
-        key = None
-        k = 0
-        stopped_early = True  # the consumer stopped reading: no warning about the end
-        try:
-            packets = c.demux(*streams)
-            while True:
-                try:
-                    packet = next(packets)
-                except (StopIteration, av.FFmpegError):
-                    break
-                if not packet.size:
-                    continue
-                if k >= len(rows):  # a video longer than its CSV: whole frames go on without a row
-                    if packet.stream.index != streams[0].index:
-                        break
-                    try:
-                        decoded = packet.decode()
-                    except av.FFmpegError:
-                        decoded = []
-                    k += 1
-                    for frame in decoded:
-                        yield av_grey(frame), "", None, None, self.path
-                    continue
-                row = rows[k]
-                stamp = tuple(int(v) for v in row[:5])
-                crop = packet.stream.index != streams[0].index
-                if crop != (row[5] >= 0):
-                    raise VideoError(f"{self.path}: frame {k} is stored {'cropped' if crop else 'whole'} but its CSV row "
-                                     f"(camera frame {stamp[1]}) says {'whole' if crop else 'cropped'}")
-                k += 1
-                try:
-                    decoded = packet.decode()
-                except av.FFmpegError as exc:
-                    yield None, f"cannot decode ({type(exc).__name__})", stamp, None, self.path
-                    continue
-                if not decoded:
-                    yield None, "no picture in its packet", stamp, None, self.path
-                    continue
-                px = av_grey(decoded[0])
-                if not crop:
-                    key = px
-                    yield px, "", stamp, None, self.path
-                    continue
-                if key is None:
-                    yield None, "a crop before any keyframe", stamp, None, self.path
-                    continue
-                x, y = int(row[5]), int(row[6])
-                h, w = px.shape
-                out = key.copy()
-                out[y:y + h, x:x + w] = px
-                yield out, "", stamp, (x, y, w, h), self.path
-            stopped_early = False
-        finally:
-            c.close()
-        if k < len(rows) and not stopped_early:
-            log.warning("%s: its CSV lists %d frames more than the video holds (a capture that stopped before "
-                        "they were written): the segment ends at camera frame %s", self.path, len(rows) - k,
-                        int(rows[k - 1, 1]) if k else "none")
-
-    def pick(self, picks, threads):
-        """Whole frames at the picked positions (a ``roi`` frame: its keyframe with its crop pasted)."""
-        import av
-
-        picks = sorted(set(int(i) for i in picks))
-        if not picks:
-            return
-        if self.rows is not None:
-            c, streams = self._open(threads)
-            want = set(picks)
-            key_packet = key = None
-            try:
-                k = 0
-                for packet in c.demux(*streams):
-                    if not packet.size:
-                        continue
-                    whole = packet.stream.index == streams[0].index
-                    if whole:
-                        key_packet, key = packet, None
-                    if k in want and key_packet is not None:
-                        try:
-                            if key is None:
-                                key = av_grey(key_packet.decode()[0])
-                            if whole:
-                                yield key
-                            else:
-                                crop = av_grey(packet.decode()[0])
-                                x, y = int(self.rows[k, 5]), int(self.rows[k, 6])
-                                out = key.copy()
-                                out[y:y + crop.shape[0], x:x + crop.shape[1]] = crop
-                                yield out
-                        except (av.FFmpegError, IndexError):
-                            pass
-                    k += 1
-                    if k > picks[-1]:
-                        break
-            except av.FFmpegError:
-                pass
-            finally:
-                c.close()
-            return
-        c, streams = self._open(threads)
-        s = streams[0]
-        try:
-            base = s.start_time or 0
-            for i in picks:
-                target = base + int(round(i / self.fps / s.time_base)) if self.fps and s.time_base else None
-                try:
-                    if target is not None:
-                        c.seek(target, stream=s, backward=True, any_frame=False)
-                    got = None
-                    for frame in c.decode(s):
-                        if target is None or frame.pts is None or frame.pts >= target - 0.5 / self.fps / s.time_base:
-                            got = frame
-                            break
-                except av.FFmpegError:
-                    break
-                if got is None:
-                    break
-                yield av_grey(got)
-        finally:
-            c.close()
-
-
-class _CvVideo:
-    """A video (or printf pattern) through OpenCV, for what PyAV cannot open."""
-
-    def __init__(self, path: str):
-        import cv2
-
-        self.path = path
-        cap = cv2.VideoCapture(path)
-        if not cap.isOpened():
-            raise VideoError(f"{path}: neither PyAV nor OpenCV can open it as a video")
-        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
-        self.fps = fps if np.isfinite(fps) and 0 < fps < 1e6 else 0.0
-        count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
-        self.count = int(count) if np.isfinite(count) and count > 0 else 0
-        cap.release()
-
-    def frames(self, threads):
-        import cv2
-
-        cap = cv2.VideoCapture(self.path)
-        n = failures = 0
-        try:
-            while True:
-                ok, img = cap.read()
-                if ok and img is not None:
-                    failures = 0
-                    n += 1
-                    yield to_grey(img), "", None, None, self.path
-                    continue
-                if not self.count or n >= self.count:
-                    return
-                failures += 1
-                n += 1
-                yield None, "cannot decode", None, None, self.path
-                if failures >= 25:
-                    break
-        finally:
-            cap.release()
-        for _ in range(n, self.count):
-            yield None, "missing (file ends early)", None, None, self.path
-
-    def pick(self, picks, threads):
-        import cv2
-
-        cap = cv2.VideoCapture(self.path)
-        try:
-            for i in picks:
-                if not cap.set(cv2.CAP_PROP_POS_FRAMES, float(i)):
-                    break
-                ok, img = cap.read()
-                if ok and img is not None:
-                    yield to_grey(img)
-        finally:
-            cap.release()
-
-
 def _segment_part(video: Path, csv: Path | None):
+    from rig.video_av import AvVideo
+
     rows = recording.read_csv(csv) if csv is not None else None
     if video.suffix.lower() == ".raw":
         return _Raw(video, rows)
-    return _AvVideo(str(video), rows)
+    return AvVideo(str(video), rows)
 
 
 def _video_part(path: str):
+    from rig.video_av import AvVideo
+    from rig.video_cv import CvVideo
+
     try:
-        return _AvVideo(path)
+        return AvVideo(path)
     except VideoError:
-        return _CvVideo(path)
+        return CvVideo(path)
 
 
 class VideoReader:
@@ -569,7 +245,7 @@ class VideoReader:
         elif not p.exists():
             raise VideoError(f"{self.path}: no such file")
         elif p.suffix.lower() in TIFF_SUFFIXES:
-            self.kind, self._parts, self.files = "tiff", [_Tiff(self.path)], [self.path]
+            self.kind, self._parts, self.files = "tiff", [self._tiff()], [self.path]
         elif p.suffix.lower() in IMAGE_SUFFIXES:
             self._images([self.path])
         elif p.suffix.lower() == ".raw":
@@ -589,7 +265,14 @@ class VideoReader:
         self.count = sum(part.count for part in self._parts)
 
     def _images(self, files):
-        self.kind, self._parts, self.files = "images", [_Images(files)], list(files)
+        from rig.video_cv import Images
+
+        self.kind, self._parts, self.files = "images", [Images(files)], list(files)
+
+    def _tiff(self):
+        from rig.video_cv import Tiff
+
+        return Tiff(self.path)
 
     @property
     def recorded(self) -> bool:

@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 import time
@@ -27,6 +28,8 @@ from pathlib import Path
 from rig.errors import CommandError, VfishError
 from rig.recording import segments
 from rig.video import IMAGE_SUFFIXES, VideoReader
+
+log = logging.getLogger(__name__)
 
 VIDEO_SUFFIXES = (".mkv", ".avi", ".mp4", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".raw", ".tif", ".tiff")
 
@@ -239,5 +242,5 @@ def _drain(progress, bar) -> None:
             for v in progress.get(batch=n):
                 if bar is not None:
                     bar.update(v)
-    except Exception:  # noqa: BLE001 - progress is cosmetic; the results say what happened
-        pass
+    except Exception as exc:  # noqa: BLE001 - progress is cosmetic; the results say what happened
+        log.debug("progress from the cluster: %s", exc)

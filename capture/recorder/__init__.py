@@ -47,6 +47,21 @@ def bench_main(argv=None) -> int:
     return main(argv)
 
 
-__all__ = ["CSV_COLUMNS", "CSV_HEADER", "Plan", "Recorder", "RecorderError", "RecordingError", "bench_main",
-           "estimate", "estimate_gb_per_hour", "next_segment_number", "raw_header", "raw_record_dtype", "read_csv",
-           "read_raw", "read_video", "_disk_free_mb"]
+__all__ = [
+    "CSV_COLUMNS",
+    "CSV_HEADER",
+    "Plan",
+    "Recorder",
+    "RecorderError",
+    "RecordingError",
+    "_disk_free_mb",
+    "bench_main",
+    "estimate",
+    "estimate_gb_per_hour",
+    "next_segment_number",
+    "raw_header",
+    "raw_record_dtype",
+    "read_csv",
+    "read_raw",
+    "read_video",
+]

@@ -90,7 +90,7 @@ def run_alone(width, height, fps, seconds, mode, codec, allow_drops, directory, 
         rec = Recorder(directory, cfg, fps, first.shape, first.dtype, sample=first)
     except RecorderError as exc:
         return {"refused": str(exc)}
-    n = max(1, int(round(seconds * fps)))
+    n = max(1, round(seconds * fps))
     period = 1e9 / fps
     late = 0
     t0 = time.monotonic_ns()
@@ -120,7 +120,7 @@ def run_with_loop(width, height, fps, seconds, mode, codec, allow_drops, directo
     cfg.write_text(f'[record]\nmode = "{mode}"\ncodec = "{codec}"\nallow_drops = {str(allow_drops).lower()}\n')
     cmd = [sys.executable, "-m", "rig.cli", "sim", "--config", str(cfg), "--record", str(session), "--seconds", str(seconds),
            "--size", f"{width}x{height}", "--fps", f"{fps:g}", "--quiet"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True)
     recording = session / "recording"
     capture = {}
     stats_file = session / "stats.jsonl"

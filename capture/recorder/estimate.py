@@ -76,7 +76,7 @@ class Plan:
 
     @classmethod
     def fixed(cls, codec: str, mode: str, shape: tuple, crop_px: int = 320, queue_frames: int = 256,
-              allow_drops: bool = False) -> "Plan":
+              allow_drops: bool = False) -> Plan:
         """A plan chosen without measuring (tests, tools that know what they want)."""
         crop = crop_size(mode if codec == "ffv1" else "full", crop_px, shape)
         return cls(codec, "roi" if crop else "full", crop, float("inf"), int(queue_frames), 0.0, allow_drops)

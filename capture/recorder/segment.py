@@ -240,7 +240,7 @@ class Ffv1Segment(_Segment):
         stream = self.streams[0 if roi is None else 1]
         if self.t0_ns is None:
             self.t0_ns = int(t_exp)
-        pts = int(round((t_exp - self.t0_ns) / 1e6))
+        pts = round((t_exp - self.t0_ns) / 1e6)
         pts = max(pts, self._last_pts.get(stream.index, pts - 1) + 1)  # strictly increasing per stream
         target = self.csv_path
         try:

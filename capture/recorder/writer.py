@@ -1,5 +1,8 @@
 """The recorder: frames handed over by capture before it publishes them, written by a thread.
 
+(Over 400 lines: the capture side and the writer thread share one object's counts, queue and stop
+state; split apart, each half would reach into the other's.)
+
 :meth:`Recorder.submit` runs in the capture loop and never blocks: it takes a copy of what is to be
 stored (the ring slot the frame goes to is reused), decides whether the frame is stored whole or as the
 fish's crop (``roi`` mode, :class:`~capture.recorder.roi.CropFinder`) and queues it. A thread writes the
@@ -120,9 +123,11 @@ class Recorder:
         except OSError as exc:
             raise RecorderError(f"{self.directory}: cannot make the recording folder ({exc.strerror})") from None
         if disk_free_mb is None:
-            from capture import recorder as package  # looked up at each call: tests replace it
+            from capture import (
+                recorder as package,  # looked up at each call: tests replace it
+            )
 
-            disk_free_mb = lambda: package._disk_free_mb(self.directory)  # noqa: E731
+            disk_free_mb = lambda: package._disk_free_mb(self.directory)
         self._free = disk_free_mb
         free = self._free()
         if free < config.min_free_mb:

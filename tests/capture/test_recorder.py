@@ -431,7 +431,7 @@ def test_next_segment_number_goes_past_every_file_of_a_segment_name(tmp_path, na
 def test_a_segment_name_that_exists_is_refused_and_left_as_it_was(tmp_path, monkeypatch, codec, existing):
     """Should the numbering ever pick a taken name (another recorder in the folder), the recorder refuses
     with one line naming the file, and neither the file nor its partner is touched."""
-    import capture.recorder.writer as writer
+    from capture.recorder import writer
 
     taken = tmp_path / (f"video_0000.{SUFFIX[codec]}" if existing == "video" else "video_0000.csv")
     taken.write_bytes(b"yesterday's recording")
@@ -515,7 +515,7 @@ def record_with(tmp_path, codec, n=6, video_kw=None, csv_kw=None, shape=(8, 8)):
 
 
 def test_raw_short_writes_are_completed_so_records_stay_aligned(tmp_path, thread_errors):
-    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(chunk=7), csv_kw=dict(chunk=5))
+    rec, frames, st = record_with(tmp_path, "raw", video_kw={"chunk": 7}, csv_kw={"chunk": 5})
     assert (st["written"], st["dropped"], st["error"]) == (6, 0, "")
     assert read_raw(rec.segments[0]).torn_bytes == 0
     assert_recording_exact(tmp_path, frames)
@@ -524,7 +524,7 @@ def test_raw_short_writes_are_completed_so_records_stay_aligned(tmp_path, thread
 
 def test_a_write_that_takes_no_byte_fails_the_recording_and_cuts_the_record_back(tmp_path, thread_errors):
     # writes: prefix 0, pixels 0, prefix 1, pixels 1, prefix 2, pixels 2 (the 6th) takes nothing
-    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(fail_at=6, fail=takes_nothing))
+    rec, frames, st = record_with(tmp_path, "raw", video_kw={"fail_at": 6, "fail": takes_nothing})
     video = rec.segments[0]
     assert st["error"].startswith(f"writer failed at frame 2: {video}: a write took 0 of the 64 bytes left")
     assert (st["written"], st["dropped_frames"]) == (2, [[2, 5]])
@@ -537,7 +537,7 @@ def test_a_write_that_takes_no_byte_fails_the_recording_and_cuts_the_record_back
 def test_enospc_in_the_middle_of_a_csv_row(tmp_path, codec, thread_errors):
     """The disk fills while frame 3's row is written: the half row is cut off, the video does not get
     frame 3, it is counted as dropped, and the error names the CSV."""
-    rec, frames, st = record_with(tmp_path, codec, csv_kw=dict(fail_at=4, fail=enospc_after_half))
+    rec, frames, st = record_with(tmp_path, codec, csv_kw={"fail_at": 4, "fail": enospc_after_half})
     csv = rec.segments[0].with_suffix(".csv")
     assert st["error"] == f"writer failed at frame 3: {csv}: No space left on device; recording stopped"
     assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
@@ -550,8 +550,8 @@ def test_enospc_in_the_middle_of_a_csv_row(tmp_path, codec, thread_errors):
 def test_enospc_in_the_middle_of_a_raw_record_and_again_at_close(tmp_path, thread_errors):
     """The disk fills inside frame 3's pixels, and closing the CSV fails as well (a full disk fails
     flushes): the writer thread survives, frame 3 is counted, the torn record is cut off."""
-    rec, frames, st = record_with(tmp_path, "raw", video_kw=dict(fail_at=8, fail=enospc_after_half),
-                                  csv_kw=dict(close_error=OSError(28, "No space left on device")))
+    rec, frames, st = record_with(tmp_path, "raw", video_kw={"fail_at": 8, "fail": enospc_after_half},
+                                  csv_kw={"close_error": OSError(28, "No space left on device")})
     video = rec.segments[0]
     assert st["error"] == f"writer failed at frame 3: {video}: No space left on device; recording stopped"
     assert (st["written"], st["dropped"], st["dropped_frames"]) == (3, 3, [[3, 5]])
@@ -563,7 +563,7 @@ def test_enospc_in_the_middle_of_a_raw_record_and_again_at_close(tmp_path, threa
 def test_enospc_in_an_ffv1_video_stops_the_recording_and_claims_no_frame_it_lacks(tmp_path, monkeypatch, thread_errors):
     """The Matroska file's disk fills after about 40 frames of noise: PyAV raises, the recording stops,
     and written, dropped and the CSV match what the video holds (whole frames, readable)."""
-    import capture.recorder.segment as segment
+    from capture.recorder import segment
 
     budget = {"bytes": 40 * 3000}
 
@@ -617,10 +617,10 @@ def test_submit_checks_the_frame(tmp_path):
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [(dict(fps=0.0), "fps"), (dict(shape=(0, 5)), "shape"), (dict(dtype=np.float32), "dtype")],
+    [({"fps": 0.0}, "fps"), ({"shape": (0, 5)}, "shape"), ({"dtype": np.float32}, "dtype")],
 )
 def test_recorder_validates(tmp_path, kwargs, match):
-    args = dict(fps=100.0, shape=(48, 64), dtype=np.uint8) | kwargs
+    args = {"fps": 100.0, "shape": (48, 64), "dtype": np.uint8} | kwargs
     with pytest.raises(ValueError, match=match):
         Recorder(tmp_path, cfg(), args["fps"], args["shape"], args["dtype"], plan=fixed())
 

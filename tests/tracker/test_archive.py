@@ -13,8 +13,8 @@ from capture.source import CapturedFrame
 from rig.config import RecordConfig
 from rig.errors import CommandError
 from rig.poses import read_poses
-from tracker import archive, cli
 from tests.tracker import shapes
+from tracker import archive, cli
 
 
 def fish_frame(i, h=128, w=160):
@@ -101,7 +101,7 @@ def test_jobs_and_a_local_cluster_write_the_same_csvs_byte_for_byte(tmp_path):
     assert cli.track_main([*inputs, "-o", str(tmp_path / "j2"), "-j", "2", "--no-progress"]) == 0
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         run = subprocess.run([sys.executable, "-m", "rig.cli", "track", *inputs, "-o", str(tmp_path / "dask"), "--cluster",
-                              cluster.scheduler_address, "--no-progress"], capture_output=True, text=True, timeout=300)
+                              cluster.scheduler_address, "--no-progress"], check=False, capture_output=True, text=True, timeout=300)
         assert run.returncode == 0, run.stderr
     names = ["a__recording.csv", "b__recording.csv", "c__recording.csv"]
     for name in names:
