@@ -95,11 +95,7 @@ class DisplayNode:
         msg = self.runtime.receive(timeout_ms=0)
         if msg is not None and msg.topic != self.stimulus_topic:  # a display whose name starts with ours
             msg = None
-        stimulus = None
-        if msg is not None:
-            stimulus = msg.header
-            if stimulus.get("blank"):
-                stimulus = None
+        stimulus = msg.header if msg is not None else None  # blank: the empty tank
         try:
             shown = p.show(stimulus)
             if msg is not None:

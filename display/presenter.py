@@ -150,8 +150,8 @@ class Presenter:
         self.surface.fbo.clear(level, level, level, 1.0, viewport=(x, y, s, s))
 
     def show(self, stimulus: dict | None = None) -> Shown:
-        """Draw ``stimulus`` (a new one; ``None``: the last one again) for the planned refresh and put it
-        on the screen.
+        """Draw ``stimulus`` (a new one; ``None``: the last one again; one with ``blank`` true: the empty
+        tank) for the planned refresh and put it on the screen.
 
         Raises
         ------
@@ -160,8 +160,10 @@ class Presenter:
             counts it and calls ``show(None)`` to keep the refresh going.
         """
         if stimulus is not None:
-            skinning.check_stimulus(stimulus, self.n_bones)
-            self.last = stimulus
+            blank = bool(stimulus.get("blank"))
+            if not blank:
+                skinning.check_stimulus(stimulus, self.n_bones)
+            self.last = None if blank else stimulus
             if self.marker is not None:
                 self.marker ^= 1
         plan = self.plan()

@@ -108,6 +108,17 @@ def test_a_slow_refresh_counts_the_refreshes_it_missed(presenter):
     assert back.missed == 0 and back.missed_total == slow.missed_total
 
 
+def test_a_blank_stimulus_empties_the_tank(presenter, gl_surface):
+    presenter.fake_time.render_ns = MS // 2
+    refresh(presenter)
+    blank = gl_surface.read_rgb()
+    refresh(presenter, STIM)
+    assert np.abs(gl_surface.read_rgb().astype(int) - blank).max() > 50
+    _, shown = refresh(presenter, {"blank": True, "t_show": 0})
+    assert not shown.drew and presenter.last is None
+    np.testing.assert_array_equal(gl_surface.read_rgb(), blank)
+
+
 def test_a_bad_stimulus_raises_before_drawing(presenter):
     refresh(presenter, STIM)
     t = presenter.fake_time.t
