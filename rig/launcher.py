@@ -314,7 +314,7 @@ class Launcher:
                     return
                 p.down_since = p.down_since or now
                 self.event("exit", p.name, status=code, reason=reason)
-                topic = PUBLISHES.get(p.name)
+                topic = PUBLISHES.get(node_kind(p.name))  # display.NAME publishes shown.NAME
                 if topic in self._last_frame and topic not in self._gaps:
                     epoch, frame = self._last_frame[topic]
                     self._gaps[topic] = {"node": p.name, "last_frame": frame, "epoch": epoch}
