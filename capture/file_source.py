@@ -130,12 +130,7 @@ class FileSource(FrameSource):
         """
         self._queued = []
         while True:
-            try:
-                f = next(self._frames)
-            except StopIteration:
-                f = None
-            except VfishError as exc:
-                raise SourceError(str(exc)) from None
+            f = self._pull()
             if f is None:
                 if self._queued and self._reader.kind == "images":
                     raise SourceError(f"{self.path}: none of its {len(self._queued)} images can be read (e.g. {self._queued[0].source})")
@@ -150,18 +145,19 @@ class FileSource(FrameSource):
             self._warned.add(key)
             log.warning(message, *args)
 
+    def _pull(self):
+        """The reader's next frame (decodable or not), None at the end of this pass."""
+        try:
+            return next(self._frames)
+        except StopIteration:
+            return None
+        except VfishError as exc:
+            raise SourceError(str(exc)) from None
+
     def _next_frame(self):
         """The next decodable frame of the input (:class:`rig.video.VideoFrame`), or None at its end."""
         while True:
-            if self._queued:
-                f = self._queued.pop(0)
-            else:
-                try:
-                    f = next(self._frames)
-                except StopIteration:
-                    f = None
-                except VfishError as exc:
-                    raise SourceError(str(exc)) from None
+            f = self._queued.pop(0) if self._queued else self._pull()
             if f is None:
                 if self.loop and self._served > 0:
                     self._rebase = True
