@@ -24,10 +24,12 @@ import time
 
 from animator.behaviour import Animator
 from animator.calibration import Calibration
-from rig import calibration as rig_calibration
+from animator.generator import Generator
 from animator.prediction import Predictor
+from rig import calibration as rig_calibration
 from rig.config import ConfigError
 from rig.errors import VfishError
+from rig.motion import load_motion
 from rig.node import NodeRuntime, run_node
 from rig.poses import Pose
 from rig.wire import now_ns
@@ -156,9 +158,6 @@ class AnimatorNode:
             raise ValueError(f"stimulus {stimulus}: a look of its own is not switched during a run yet; "
                              f"give it as [display.{display}] texture")
         if motion:  # the stimulus's own beat (a vfish learn motion file)
-            from animator.generator import Generator
-            from rig.motion import load_motion
-
             link.animator.motion = load_motion(motion)
             link.animator.generator = Generator(link.animator.motion, self.config.fish.fractions, link.animator.cfg)
         if kind == "playback":

@@ -90,7 +90,8 @@ class TrialsNode:
         rig = config.rig
         # every pose, in order (not the newest only, as the live path takes them): the trial scores each
         self.poses = wire.Collector([rig.endpoint("tracker")], ["pose"], allow_remote=rig.allow_remote)
-        self.stimuli = wire.Collector([rig.endpoint("animator")], ["stimulus."], allow_remote=rig.allow_remote)
+        self.stimuli = wire.Collector([rig.endpoint("animator")], ["stimulus.", "answer.show"], allow_remote=rig.allow_remote)
+        self._asked: dict = {}  # command id -> the switch it carries (for the animator's answer)
         self.runtime.control_handlers["trial"] = self.command
         self.last_frame = -1
         self.started = 0  # trials started by command
@@ -125,9 +126,10 @@ class TrialsNode:
         """Tell the animator what each display shows in ``phase`` (``control.show``)."""
         for display, name in phase.show.items():
             args = {"display": display, "phase": phase.name, **self.trial.protocol.stimulus(name).command()}
-            self.runtime.publisher.publish("control.show", {"command": "show", "target": "animator", "id": uuid.uuid4().hex[:12],
-                                                            "args": args}, frame=self.last_frame, t={"sent": wire.now_ns()})
-            self.trial.sent(phase, display, name, self.last_frame, t_s)
+            ident = uuid.uuid4().hex[:12]
+            self.runtime.publisher.publish("control.show", {"command": "show", "target": "animator", "id": ident, "args": args},
+                                           frame=self.last_frame, t={"sent": wire.now_ns()})
+            self._asked[ident] = self.trial.sent(phase, display, name, self.last_frame, t_s)
             self.runtime.log.info("phase %s: display %s shows %s (camera frame %d)", phase.name, display, name, self.last_frame)
         self.runtime.figures["phase"] = phase.name
 
@@ -152,7 +154,22 @@ class TrialsNode:
         self.runtime.counts["processed"] += 1
         self.runtime.figures["t_s"] = round(t_s, 3)
 
+    def on_answer(self, msg) -> None:
+        """The animator's answer to a switch: kept with it; a refusal is logged (the display did not switch)."""
+        record = self._asked.pop(msg.header.get("id"), None)
+        if record is None:
+            return
+        h = msg.header
+        record["answer"] = "accepted" if h["accepted"] else f"refused: {h['reason']}"
+        if not h["accepted"]:
+            self.runtime.counts["errors"] += 1
+            self.runtime.log.warning("phase %s: display %s did not switch to %s: %s", record["phase"], record["display"],
+                                     record["stimulus"], h["reason"])
+
     def on_stimulus(self, msg) -> None:
+        if msg.kind == "answer":
+            self.on_answer(msg)
+            return
         if self.trial is None:
             return
         name = msg.header.get("stimulus")

@@ -10,7 +10,8 @@ Frames before the start are not scored.
 Files (in the session folder): ``trials.csv`` (one row per phase and zone, :data:`trials.scoring.COLUMNS`),
 ``trial.json`` (the protocol's name, the schedule row, the timeline, the zones, every switch, the
 per-phase figures), ``switches.csv`` (each display switch: when it was due, the camera frame of the
-newest pose when it was sent, and the camera frame of the first stimulus that showed it),
+newest pose when it was sent, the camera frame of the first stimulus that showed it, and the
+animator's answer),
 ``trial_samples.csv`` (frame, t_s, head in tank mm) and ``trial.png`` (:mod:`trials.pictures`).
 """
 
@@ -126,12 +127,14 @@ class TrialRun:
         self.t_s.append(float(t_s))
         self.head.append(mm)
 
-    def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float) -> None:
-        """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``."""
+    def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float) -> dict:
+        """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``;
+        returns its record (its ``answer`` is the animator's, set when it comes)."""
         record = {"phase": phase.name, "display": display, "stimulus": stimulus, "due_s": round(phase.t0, 6),
-                  "sent_s": round(t_s, 6), "sent_frame": int(frame), "shown_frame": None, "shown_s": None}
+                  "sent_s": round(t_s, 6), "sent_frame": int(frame), "shown_frame": None, "shown_s": None, "answer": None}
         self.switches.append(record)
         self._pending[display] = record
+        return record
 
     def shown(self, display: str, stimulus: str, frame: int, t_s: float | None) -> None:
         """A stimulus of ``display`` showing ``stimulus`` (descending from camera frame ``frame``): the
@@ -175,7 +178,7 @@ class TrialRun:
         rows = self.rows()
         write_rows(out / f"{prefix}trials.csv", rows)
         with open(out / f"{prefix}switches.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, ["phase", "display", "stimulus", "due_s", "sent_s", "sent_frame", "shown_frame", "shown_s"])
+            w = csv.DictWriter(f, ["phase", "display", "stimulus", "due_s", "sent_s", "sent_frame", "shown_frame", "shown_s", "answer"])
             w.writeheader()
             w.writerows({k: ("" if v is None else v) for k, v in s.items()} for s in self.switches)
         t, head = self.samples()

@@ -66,7 +66,7 @@ def test_switch_takes_effect_at_the_first_stimulus_showing_it():
     run.shown("left", "blank", 7, 0.7)
     run.shown("left", "blank", 9, 0.9)
     assert run.switches == [{"phase": "acclimation", "display": "left", "stimulus": "blank", "due_s": 0.0, "sent_s": 0.0,
-                             "sent_frame": 0, "shown_frame": 7, "shown_s": 0.7}]
+                             "sent_frame": 0, "shown_frame": 7, "shown_s": 0.7, "answer": None}]
 
 
 def test_writes_the_trials_files(tmp_path):

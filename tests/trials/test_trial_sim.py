@@ -43,6 +43,7 @@ def test_every_switch_reached_its_display(session):
     assert [(s["phase"], s["display"]) for s in switches] == [(p, d) for p in ("acclimation", "choice 1", "choice 2") for d in ("left", "right")]
     for s in switches:
         assert s["shown_frame"] != "" and int(s["shown_frame"]) >= int(s["sent_frame"]), s
+        assert s["answer"] == "accepted", s
     shows = {(s["phase"], s["display"]): s["stimulus"] for s in switches}
     assert shows[("choice 1", "left")] == shows[("choice 2", "right")] != shows[("choice 1", "right")]
 
