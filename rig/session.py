@@ -9,7 +9,8 @@
   the exposure time from the start of the run;
 - ``stimulus.csv`` — ``t_show_ns, frame, x_mm, y_mm, depth_mm, heading, behaviour, bend_00 .. bend_{N-2}``,
   what ``playback`` replays as a yoked control;
-- ``shown.csv`` — ``t_shown_ns, frame, stimulus_seq, refresh, missed``;
+- ``shown.csv`` — ``t_shown_ns, frame, stimulus_seq, refresh, missed``; with several displays
+  (``[rig] displays``) one ``stimulus.NAME.csv`` and ``shown.NAME.csv`` per display instead;
 - ``control.csv`` — behaviour switches and other commands;
 - ``stats.jsonl`` — every node's stats messages; ``latency.json`` — the latency histogram and figures;
 - ``summary.json`` — when (wall clock), whether it went well (``status``), counts and figures, each with
@@ -233,9 +234,16 @@ class SessionRecord:
         """The stream ``name``, its file made with its first message."""
         stream = self._streams.get(name)
         if stream is None:
-            header = stimulus_columns(self.n_bones) if name == "stimulus.csv" else self.STREAMS[name]
+            kind = name.partition(".")[0]  # stimulus.left.csv, shown.left.csv: one display's of several
+            header = stimulus_columns(self.n_bones) if kind == "stimulus" else self.STREAMS["shown.csv" if kind == "shown" else name]
             stream = self._streams[name] = _Stream(self.path / name, header)
         return stream
+
+    def _display_file(self, topic: str) -> str:
+        """``stimulus.csv``/``shown.csv`` of a rig with one display; ``stimulus.NAME.csv``/``shown.NAME.csv``
+        each with several (``[rig] displays``)."""
+        kind, _, display = topic.partition(".")
+        return f"{kind}.{display}.csv" if display and len(self.config.rig.displays) > 1 else f"{kind}.csv"
 
     def write_calibration(self, text: str) -> None:
         """The run's ``calibration.toml`` (its text, :meth:`rig.calibration.Calibration.to_toml`)."""
@@ -266,10 +274,10 @@ class SessionRecord:
         elif kind == "stimulus":
             bends = list(h["bends"])[: max(0, self.n_bones - 1)]
             bends += [""] * (max(0, self.n_bones - 1) - len(bends))
-            stream = self._stream("stimulus.csv")
+            stream = self._stream(self._display_file(msg.topic))
             stream.write([h["t_show"], h["frame"], h["x_mm"], h["y_mm"], h["depth_mm"], h["heading"], h["behaviour"], *bends])
         elif kind == "shown":
-            stream = self._stream("shown.csv")
+            stream = self._stream(self._display_file(msg.topic))
             stream.write([h["t"].get("shown", ""), h["frame"], h["stimulus_seq"], h["refresh"], h["missed"]])
         elif kind == "control":
             stream = self._stream("control.csv")
