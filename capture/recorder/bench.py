@@ -8,8 +8,9 @@ Two ways to run it:
   for the time asked, recording, and the bench reads its session folder afterwards.
 
 Report (ARCHITECTURE.md, Benchmarks): figure ``encode`` (ms per frame in the writer; with the loop, as the
-capture node measured it at its start); counts ``frames_in`` (frames the camera handed over),
-``frames_lost`` (of those, not in the recording), ``frames_verified`` (``--verify``: read back and found
+capture node measured it at its start); counts ``frames_in`` (frames the camera handed over; with the
+loop, every frame capture published: the session's ``poses.csv`` has a row for each), ``frames_lost``
+(of those, not in the recording, by epoch and frame), ``frames_verified`` (``--verify``: read back and found
 bit-exact: whole frames entire, crops over the crop, against the sim camera's own rendering of that
 frame index, with the CSV's row), ``gb_per_hour``; params ``mode``, ``size``, ``fps``, ``minutes``. A
 recording that cannot keep up is refused at its start: the report's ``counts.refused`` holds that line.
@@ -140,8 +141,14 @@ def run_with_loop(width, height, fps, seconds, mode, codec, allow_drops, directo
     from rig.recording import read_csv, segments
 
     rows = np.concatenate([read_csv(s.with_suffix(".csv")) for s in segments(recording)] or [np.zeros((0, 7), np.int64)])
-    published = int(capture.get("counts", {}).get("published", capture.get("counts", {}).get("processed", len(rows))))
-    out = {"frames_in": published, "csv_rows": len(rows), "sim_status": proc.returncode, "capture_figures": figures,
+    recorded = {(int(e), int(f)) for e, f in rows[:, :2]}
+    published = _published(session)  # every frame capture published: poses.csv has a row for each
+    if published is None:
+        counts = capture.get("counts", {})
+        published_n, lost = int(counts.get("published", counts.get("processed", len(rows)))), None
+    else:
+        published_n, lost = len(published), len(published - recorded)
+    out = {"frames_in": published_n, "frames_lost": lost, "csv_rows": len(rows), "sim_status": proc.returncode, "capture_figures": figures,
            "bytes": _folder_bytes(recording) if recording.exists() else 0, "stderr_tail": proc.stderr.strip().splitlines()[-3:]}
     if do_verify and recording.exists():
         from rig.config import load_config
@@ -150,6 +157,18 @@ def run_with_loop(width, height, fps, seconds, mode, codec, allow_drops, directo
         camera = _camera(width, height, fps, conf.capture.seed, conf.fish, conf.sim)
         out["verify"] = verify(recording, camera)
     return out
+
+
+def _published(session: Path):
+    """(epoch, frame) of every frame the session's capture published (its poses.csv), None without one."""
+    from rig.poses import read_poses
+
+    try:
+        table = read_poses(session / "poses.csv")
+    except Exception:  # noqa: BLE001 - no poses.csv (the run failed early): the stats' count stands in
+        return None
+    epochs = table.epoch if getattr(table, "epoch", None) is not None else np.zeros(len(table.frame), np.int64)
+    return {(int(e), int(f)) for e, f in zip(epochs, table.frame)}
 
 
 def bench(width=1280, height=1024, fps=200.0, seconds=10.0, mode="roi", codec="auto", allow_drops=False,
@@ -181,14 +200,17 @@ def bench(width=1280, height=1024, fps=200.0, seconds=10.0, mode="roi", codec="a
         key = "encode_ms_crop" if mode == "roi" and "encode_ms_crop" in plan else "encode_ms_whole"
         if key in plan:
             report.add_figure("encode", [plan[key]], "ms")
+        lost = run["frames_lost"] if run["frames_lost"] is not None else max(0, run["frames_in"] - recorded)
         report.counts.update({
-            "frames_in": run["frames_in"], "frames_lost": max(0, run["frames_in"] - recorded),
+            "frames_in": run["frames_in"], "frames_lost": lost,
             "frames_verified": v.get("frames_verified"), "csv_rows": run["csv_rows"],
             "gb_per_hour": run["bytes"] / max(1, recorded) * fps * 3600 / 1e9,
             "codec": plan.get("codec"), "mode": plan.get("mode"), "camera_dropped": run["capture_figures"].get("camera_dropped"),
             "record_error": run["capture_figures"].get("record_error"), "mismatches": v.get("mismatches"),
             "sim_status": run["sim_status"],
         })
+        if run["sim_status"]:
+            report.counts["sim_error"] = (run["stderr_tail"] or [""])[-1]
     else:
         st, v = run["stats"], run.get("verify", {})
         report.add_figure("encode", run["write_ms"], "ms")

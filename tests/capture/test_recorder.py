@@ -742,3 +742,25 @@ def test_the_package_keeps_the_disk_check_where_the_node_tests_replace_it(tmp_pa
     monkeypatch.setattr(recorder_module, "_disk_free_mb", lambda path: 50.0)
     with pytest.raises(RecorderError, match="50 MB free"):
         Recorder(tmp_path, cfg(min_free_mb=100), 100.0, (48, 64), plan=fixed())
+
+
+# ---------------------------------------------------------------------------------------------- bench
+
+
+def test_bench_record_reports_frames_in_lost_verified_and_gb_per_hour(tmp_path):
+    from capture.recorder.bench import bench
+
+    report = bench(320, 256, 50.0, 1.0, mode="roi", directory=tmp_path / "rec", do_verify=True).to_dict()
+    c = report["counts"]
+    assert (c["frames_in"], c["frames_lost"], c["frames_verified"], c["csv_rows"]) == (50, 0, 50, 50)
+    assert c["gb_per_hour"] > 0 and report["figures"]["encode"]["n"] == 50
+    assert {"mode": "roi", "size": "320x256", "fps": 50.0}.items() <= report["params"].items()
+
+
+def test_bench_record_reports_a_refusal_at_start(tmp_path, monkeypatch):
+    from capture.recorder.bench import bench
+
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (100.0, 1000.0))
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 1.0)
+    c = bench(320, 256, 50.0, 1.0, mode="full", directory=tmp_path / "rec").to_dict()["counts"]
+    assert c["refused"].startswith("recording 320x256 at 50 fps cannot keep up") and c["frames_in"] == 0
