@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.source import CapturedFrame, EndOfStream, FrameSource, SourceError
+from capture.source import READ_WAIT_S, CapturedFrame, EndOfStream, FrameSource, SourceError
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.recording import read_csv
@@ -114,6 +114,7 @@ class FileSource(FrameSource):
         self._last_index = -1
         self._rebase = False  # after a loop: the next recorded index continues from the last one served
         self._ended = False
+        self._due_frame = None  # a frame read but not due yet (realtime): served by a later read
         self._warned: set[str] = set()  # files already named in a warning (once each, not every loop)
         self._t0 = time.monotonic_ns()
         self._file_t0 = None
@@ -175,8 +176,9 @@ class FileSource(FrameSource):
                 continue
             return f
 
-    def read(self) -> CapturedFrame:
-        """The next frame; blocks until it is due when ``realtime``.
+    def read(self) -> CapturedFrame | None:
+        """The next frame; when ``realtime``, once it is due (None when that is more than
+        :data:`~capture.source.READ_WAIT_S` away: call again).
 
         Raises
         ------
@@ -185,6 +187,8 @@ class FileSource(FrameSource):
         SourceError
             A file of the input cannot be read.
         """
+        if self._due_frame is not None:
+            return self._serve(*self._due_frame)
         if self._ended:
             raise EndOfStream(f"{self.path}: end of input after {self._position} frames")
         f = self._next_frame()
@@ -214,8 +218,17 @@ class FileSource(FrameSource):
             due = self._t0 + int(round(index * 1e9 / self.fps))
         self._last_index = index
         self._last_due = due
+        return self._serve(f, index, trigger, due)
+
+    def _serve(self, f, index: int, trigger: int, due: int) -> CapturedFrame | None:
+        """The frame once it is due (realtime), waiting at most READ_WAIT_S; else None, and it waits."""
+        self._due_frame = None
         if self.realtime:
             wait = due - time.monotonic_ns()
+            if wait > READ_WAIT_S * 1e9:
+                self._due_frame = (f, index, trigger, due)
+                time.sleep(READ_WAIT_S)
+                return None
             if wait > 0:
                 time.sleep(wait / 1e9)
         self._served += 1

@@ -3,7 +3,9 @@
 Frame ``i`` is exposed at ``t0 + i / fps``. The exposure stamp is that scheduled instant, taken before the
 frame is rendered, so rendering counts against the capture stage. When rendering (or the consumer)
 falls behind by more than a frame period, the camera skips ahead as a real free-running camera drops
-frames: the skipped indices are gaps in ``CapturedFrame.index`` and counted in ``dropped``.
+frames: the skipped indices are gaps in ``CapturedFrame.index`` and counted in ``dropped``. A read
+waits at most :data:`capture.source.READ_WAIT_S` for its frame (or trigger pulse) and returns None
+when it is not due by then.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import time
 
 import numpy as np
 
-from capture.source import CapturedFrame, FrameSource, SourceError
+from capture.source import READ_WAIT_S, CapturedFrame, FrameSource, SourceError
 from rig.config import ConfigError
 
 
@@ -50,6 +52,7 @@ class SimSource(FrameSource):
         self.camera = None
         self._next = 0
         self._t0 = 0
+        self._waiting_since = None  # when a triggered read began waiting for a pulse (ns)
 
     @classmethod
     def check_config(cls, config) -> None:
@@ -80,10 +83,15 @@ class SimSource(FrameSource):
     def exposure_ns(self, index: int) -> int:
         return self._t0 + int(round(index * 1e9 / self.fps))
 
-    def _read_triggered(self) -> CapturedFrame:
-        pulse = self.trigger_box.next_exposure(timeout=self.config.stall_timeout_s)
+    def _read_triggered(self) -> CapturedFrame | None:
+        pulse = self.trigger_box.next_exposure(timeout=READ_WAIT_S)
         if pulse is None:
-            raise SourceError(f"sim camera: no trigger pulse for {self.config.stall_timeout_s:g} s")
+            now = time.monotonic_ns()
+            self._waiting_since = self._waiting_since or now
+            if now - self._waiting_since >= self.config.stall_timeout_s * 1e9:
+                raise SourceError(f"sim camera: no trigger pulse for {self.config.stall_timeout_s:g} s")
+            return None
+        self._waiting_since = None
         # exposures we were too late for are gone, as from a camera whose buffers were full: the
         # newest one is taken, the camera indices of the others are gaps (counted as drops downstream)
         while (newer := self.trigger_box.next_exposure(timeout=0)) is not None:
@@ -95,7 +103,7 @@ class SimSource(FrameSource):
         pixels = self.camera.render_at(max(0.0, (pulse.t_ns - self._t0) / 1e9))
         return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=pulse.t_ns + self.READOUT_NS, t_captured_ns=time.monotonic_ns())
 
-    def read(self) -> CapturedFrame:
+    def read(self) -> CapturedFrame | None:
         if self.camera is None:
             raise SourceError("sim camera: read() before open()")
         if self.trigger_box is not None:
@@ -109,6 +117,9 @@ class SimSource(FrameSource):
                 self.dropped += skip
                 index += skip
             wait = self.exposure_ns(index) - time.monotonic_ns()
+            if wait > READ_WAIT_S * 1e9:  # a slow rate: not due yet, come back
+                time.sleep(READ_WAIT_S)
+                return None
             if wait > 0:
                 time.sleep(wait / 1e9)
         t_exposure = self.exposure_ns(index)

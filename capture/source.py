@@ -2,7 +2,9 @@
 
 A source is opened, read frame by frame, and closed. ``read()`` returns a :class:`CapturedFrame` with
 grey pixels (uint8 or uint16, shape (h, w)) and its timestamps in integer nanoseconds of
-CLOCK_MONOTONIC (``time.monotonic_ns()``). Backends live one per file and are chosen by the config
+CLOCK_MONOTONIC (``time.monotonic_ns()``), or None when no frame came within :data:`READ_WAIT_S`: no
+read blocks longer than that, so the capture node sees SIGTERM and stops within its 1.5 s (a camera
+that delivers nothing for ``stall_timeout_s`` in all is a :class:`SourceError`). Backends live one per file and are chosen by the config
 string ``[capture] source`` from :data:`SOURCES`, imported only when chosen.
 """
 
@@ -21,6 +23,10 @@ SOURCES = {
     "file": "capture.file_source:FileSource",
     "v4l2": "capture.v4l2:V4l2Source",
 }
+
+
+#: the longest one ``read()`` may block (s); a source with no frame by then returns None
+READ_WAIT_S = 0.1
 
 
 class SourceError(VfishError):
@@ -82,8 +88,9 @@ class FrameSource:
     def open(self) -> None:
         raise NotImplementedError
 
-    def read(self) -> CapturedFrame:
-        """The next frame; blocks until it is due. Raises SourceError (EndOfStream at the end)."""
+    def read(self) -> CapturedFrame | None:
+        """The next frame, once it is due; None when it is not due within :data:`READ_WAIT_S` (call
+        again). Raises SourceError (EndOfStream at the end)."""
         raise NotImplementedError
 
     def close(self) -> None:

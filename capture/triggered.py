@@ -134,8 +134,10 @@ class TriggeredSource(FrameSource):
                 self.inner.close()
             raise SourceError(message) from None
 
-    def read(self) -> CapturedFrame:
+    def read(self) -> CapturedFrame | None:
         f = self.inner.read()
+        if f is None:  # no frame yet (capture.source.READ_WAIT_S): nothing to pair
+            return None
         first_missing = 0 if self._last_camera is None else self._last_camera + 1
         self.camera_gaps.add(first_missing, f.index - 1)  # nothing unless the index jumped (or starts above 0)
         self._last_camera = f.index

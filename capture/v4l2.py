@@ -7,8 +7,9 @@ real size is taken from the first frame. Every format becomes grey: GREY as uint
 luma plane, MJPG decoded to grey.
 
 A missing device, a busy one, or one that stops delivering is a :class:`~capture.source.SourceError` with
-one line, never a hang: frames are read in a worker thread and ``read()`` waits at most
-``stall_timeout_s``. The driver's buffer sequence number gives the frame index (gaps are driver drops)
+one line, never a hang: frames are read in a worker thread; ``read()`` waits at most
+:data:`~capture.source.READ_WAIT_S` (None: no frame yet, the node calls again) and a camera that has
+delivered nothing for ``stall_timeout_s`` is an error. The driver's buffer sequence number gives the frame index (gaps are driver drops)
 and its CLOCK_MONOTONIC buffer timestamp the exposure stamp, where the driver provides them.
 
 cv2 is reached only through a *backend* (:class:`Cv2Backend`): ``backend.open(device)`` returns an object
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.source import CapturedFrame, FrameSource, SourceError
+from capture.source import READ_WAIT_S, CapturedFrame, FrameSource, SourceError
 
 log = logging.getLogger(__name__)
 
@@ -188,6 +189,7 @@ class V4l2Source(FrameSource):
         self._requests: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._dead = ""
+        self._asked_at = None  # when the frame the worker is reading now was asked for (monotonic s)
         self._seq0 = None
         self._last_seq = None
         self._use_seq = True
@@ -223,13 +225,15 @@ class V4l2Source(FrameSource):
             self.shape = got
         self.dtype = px.dtype
 
-    def read(self) -> CapturedFrame:
+    def read(self) -> CapturedFrame | None:
         if self.cap is None:
             raise SourceError(f"v4l2 {self.device}: read() before open()")
         if self._first is not None:
             item, self._first = self._first, None
         else:
-            item = self._grab("the camera stopped delivering frames (unplugged, or the trigger stopped?)")
+            item = self._grab("the camera stopped delivering frames (unplugged, or the trigger stopped?)", READ_WAIT_S)
+            if item is None:
+                return None
         pixels, t_arrival, seq, ts_ms = item
         return CapturedFrame(pixels, self._index(seq), self._stamp(ts_ms, t_arrival), t_arrival, -1)
 
@@ -237,7 +241,7 @@ class V4l2Source(FrameSource):
         cap, self.cap = self.cap, None
         if self._worker is not None and self._worker.is_alive() and not self._dead:
             self._requests.put(None)
-            self._worker.join(1.0)
+            self._worker.join(0.3)  # within the node's 1.5 s stop: a read stuck in the driver is left to the exit
         if cap is not None and not (self._worker is not None and self._worker.is_alive()):
             cap.release()  # never while the worker is stuck inside read(): the process is ending anyway
         self._worker = None
@@ -320,16 +324,24 @@ class V4l2Source(FrameSource):
             except Exception as exc:  # cv2 raising in read(): reported as one line
                 self._results.put(("error", f"v4l2 {self.device}: read failed ({exc})"))
 
-    def _grab(self, stopped_reason: str):
+    def _grab(self, stopped_reason: str, wait_s: float | None = None):
+        """The worker's next frame; None when it has none within ``wait_s`` (the request stays out, and
+        the next call waits on for it); SourceError once it has had none for ``stall_timeout_s``."""
         if self._dead:
             raise SourceError(self._dead)
-        self._requests.put(True)
+        if self._asked_at is None:
+            self._requests.put(True)
+            self._asked_at = time.monotonic()
         timeout = float(self.config.stall_timeout_s)
+        left = self._asked_at + timeout - time.monotonic()
         try:
-            status, value = self._results.get(timeout=timeout)
+            status, value = self._results.get(timeout=max(0.0, left if wait_s is None else min(wait_s, left)))
         except queue.Empty:
+            if time.monotonic() - self._asked_at < timeout:
+                return None
             self._dead = f"v4l2 {self.device}: no frame for {timeout:g} s (stalled: unplugged, or no trigger?)"
             raise SourceError(self._dead) from None
+        self._asked_at = None
         if status == "stopped":
             self._dead = f"v4l2 {self.device}: {stopped_reason}"
             raise SourceError(self._dead)

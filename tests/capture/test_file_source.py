@@ -42,9 +42,11 @@ def read_all(src):
     with src:
         while True:
             try:
-                out.append(src.read())
+                f = src.read()
             except EndOfStream:
                 return out
+            if f is not None:  # None: not due within READ_WAIT_S (a gap in a realtime recording)
+                out.append(f)
 
 
 @pytest.mark.parametrize("colour", [False, True])

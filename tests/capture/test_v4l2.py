@@ -3,9 +3,11 @@
 import logging
 import struct
 import threading
+import time
 
 import cv2
 import numpy as np
+
 import pytest
 
 from capture.config import CaptureConfig
@@ -181,8 +183,13 @@ def test_a_stalled_camera_times_out_instead_of_hanging():
     src = V4l2Source(config(stall_timeout_s=0.2), backend=FakeBackend(cap))
     src.open()
     src.read()
+    reads = 0
     with pytest.raises(SourceError, match="no frame for 0.2 s"):
-        src.read()
+        while True:  # each read comes back (None: no frame yet) after at most READ_WAIT_S, so the node can stop
+            t0 = time.monotonic()
+            assert src.read() is None and time.monotonic() - t0 < 0.5
+            reads += 1
+    assert reads >= 1
     src.close()
     assert not cap.released  # never released under a read that is stuck
     cap.hang.set()
