@@ -88,7 +88,8 @@ class CaptureNode:
 
         A restarted node (the launcher restarts one that crashed) or a reused ``[record] dir`` finds the
         earlier segments there: the recorder numbers on after them and never overwrites one."""
-        from capture.recorder import Recorder, RecorderError
+        from capture.recorder import RateError, Recorder, RecorderError
+        from rig.config import ConfigError
 
         rec = self.config.record
         directory = Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
@@ -96,6 +97,8 @@ class CaptureNode:
             self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(first.pixels.shape),
                                      dtype=first.pixels.dtype, sample=first.pixels, epoch=getattr(self.runtime, "epoch", 0),
                                      polarity=self.config.tracker.polarity)
+        except RateError as exc:  # this machine cannot record what the config asks: no restart helps
+            raise ConfigError(f"recorder: {exc}") from None
         except RecorderError as exc:
             raise NodeFailure(f"recorder: {exc}") from None
         plan = self.recorder.plan
@@ -130,8 +133,6 @@ class CaptureNode:
             return
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
-        if captured is None:  # none within READ_WAIT_S: housekeeping, and a stop is seen
-            return
         if self._last_index is not None and captured.index > self._last_index + 1:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
@@ -179,9 +180,7 @@ class CaptureNode:
 
     def close(self) -> None:
         if self.recorder is not None:
-            # the queue holds what drains in 0.5 s; with finishing the files and the rest of the close, the
-            # node is out within ARCHITECTURE.md's 1.5 s of SIGTERM
-            st = self.recorder.close(timeout_s=0.9)
+            st = self.recorder.close(timeout_s=1.2)  # the whole node is out within 2 s of SIGTERM
             self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
                                   st["dropped_frames"][:10] if st["dropped"] else "")
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})

@@ -16,7 +16,7 @@ The files' layout is :mod:`rig.recording`; every reader reads them through :mod:
 from __future__ import annotations
 
 from capture.recorder import estimate
-from capture.recorder.estimate import Plan, RecorderError, estimate_gb_per_hour
+from capture.recorder.estimate import Plan, RateError, RecorderError, estimate_gb_per_hour
 from capture.recorder.writer import Recorder, _disk_free_mb
 from rig.recording import (
     CSV_COLUMNS,
@@ -51,6 +51,7 @@ __all__ = [
     "CSV_COLUMNS",
     "CSV_HEADER",
     "Plan",
+    "RateError",
     "Recorder",
     "RecorderError",
     "RecordingError",

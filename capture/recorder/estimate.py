@@ -41,6 +41,10 @@ class RecorderError(VfishError):
     """The recorder cannot start (folder, disk space, codec, a rate it cannot hold)."""
 
 
+class RateError(RecorderError):
+    """This machine cannot record at the rate and size asked (:func:`plan` refuses): no restart helps."""
+
+
 @dataclass
 class Plan:
     """How a recording is written and what it is expected to cost.
@@ -219,7 +223,7 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
 
     Raises
     ------
-    RecorderError
+    RateError
         Neither codec holds ``fps`` and drops are not allowed: one line naming the rates measured.
     """
     from capture.recorder.roi import CropFinder
@@ -283,7 +287,7 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
             options.append('use [record] mode = "roi"')
         if config.codec != "auto":
             options.append('use [record] codec = "auto"')
-        raise RecorderError(
+        raise RateError(
             f"recording {w}x{h} at {fps:g} fps cannot keep up on this machine: {', '.join(said)} (needs {MARGIN:g}x "
             f"the camera's rate); {', '.join(options)}, or set [record] allow_drops = true to record what it can")
     codec, mode, crop, sustained, gb = chosen

@@ -764,3 +764,31 @@ def test_bench_record_reports_a_refusal_at_start(tmp_path, monkeypatch):
     monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 1.0)
     c = bench(320, 256, 50.0, 1.0, mode="full", directory=tmp_path / "rec").to_dict()["counts"]
     assert c["refused"].startswith("recording 320x256 at 50 fps cannot keep up") and c["frames_in"] == 0
+
+
+def test_a_capture_node_whose_recording_cannot_keep_up_stops_as_a_config_error(tmp_path, monkeypatch):
+    """A refusal at the start is not worth a restart (the launcher and systemd do not restart exit 78)."""
+    from capture.node import CaptureNode
+    from capture.source import FrameSource
+    from rig.config import ConfigError, load_config
+
+    class Camera(FrameSource):
+        name, shape, fps = "pattern", (64, 80), 200.0
+
+        def open(self):
+            pass
+
+        def read(self):
+            return frames_for(1, shape=(64, 80))[0]
+
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (100.0, 1000.0))
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 0.1)
+    config = load_config(None, {"rig": {"runtime_dir": str(tmp_path / "run")},
+                                "record": {"enabled": True, "dir": str(tmp_path / "rec"), "min_free_mb": 0, "mode": "full"}})
+    node = CaptureNode(config, install_signals=False, source=Camera())
+    try:
+        node.open()
+        with pytest.raises(ConfigError, match=r"^recorder: recording 80x64 at 200 fps cannot keep up .* FFV1 \(full\) holds 10 fps"):
+            node.step()
+    finally:
+        node.close()
