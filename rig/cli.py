@@ -18,7 +18,7 @@ COMMANDS = {
     "run": ("rig.launch_cli:run_main", "run the whole loop on the configured hardware"),
     "node": ("rig.nodes:node_main", "run one node (what a systemd unit runs)"),
     "synth": ("sim.synth:main", "write a synthetic fish video and its ground truth"),
-    "track": ("tracker.cli:track_main", "track a fish in a video file offline"),
+    "track": ("tracker.cli:track_main", "track a fish offline: videos, recordings, an archive (-j, --cluster)"),
     "eval": ("tracker.evaluate:main", "tracking accuracy of a Poses CSV against ground truth"),
     "learn": ("animator.cli:learn_main", "fit the swimming motion model from a Poses CSV"),
     "animate": ("animator.cli:animate_main", "the virtual fish of a motion file as a Poses CSV"),

@@ -359,7 +359,7 @@ class Recorder:
                         self._count_dropped(item.index, stopped=True)
                         continue
                 self._write(item)
-                if item.pooled and len(self._pool) < 4:
+                if item.pooled and len(self._pool) < self._queue.maxsize:  # never more than the queue held at once
                     self._pool.append(item.pixels)
                 if self.error and self._queue.empty():
                     self._close_segment()  # stopped (the queue overflowed): what was queued is written, the files finished
