@@ -93,6 +93,7 @@ class ConsoleNode:
         self.state = state.ConsoleState(rig_nodes(config), displays_of(config), config.rig.stats_interval_s)
         self._lock = threading.Lock()
         self._image: tuple = (0, None, None)
+        self._sent = 0  # the newest image a page took
         self._ring = None  # the frame ring's reader, made at the first frame that is in it
         self._fractions = config.fish.fractions
         self._command_lock = threading.Lock()
@@ -131,6 +132,10 @@ class ConsoleNode:
     def latest_image(self):
         """``(seq, jpeg, overlay)`` of the newest camera image (``jpeg`` None before the first)."""
         return self._image
+
+    def image_sent(self, seq: int) -> None:
+        """A page took image ``seq``: the next one may be made (no image is made that no page takes)."""
+        self._sent = max(self._sent, seq)
 
     def command(self, body) -> dict:
         """Check and send one command from the page; the answer for the page (and the state's list)."""
@@ -174,7 +179,8 @@ class ConsoleNode:
                 # drained every pass while a page is open, so the newest frame is at most a pass old; with
                 # no page the frames wait at the high-water mark, where the publisher drops them for us
                 frame = self.frames.receive_newest(0)
-                if frame is not None and pending is None and now >= next_image:
+                wanted = self._sent >= self._image[0] or now >= next_image + 1.0  # taken, or lost to a page that closed
+                if frame is not None and pending is None and now >= next_image and wanted:
                     pixels = self._pixels(frame)
                     if pixels is not None:
                         next_image = max(next_image + period, now - period)  # on the rate's own grid

@@ -4,7 +4,8 @@ Routes, every one behind the token (:mod:`console.token`; 401 without it):
 
 - ``GET /`` the page; ``GET /static/NAME`` its CSS and JavaScript (from ``console/static``);
 - ``GET /ws`` a WebSocket on which the server pushes the newest camera image (a binary message: the
-  JPEG and what is drawn over it) at up to ``[console] fps`` and the state (a text message, JSON: :meth:`console.state.ConsoleState.snapshot`)
+  JPEG and what is drawn over it) at up to ``[console] fps``, each once the page has drawn the last
+  (it sends ``next``) and the state (a text message, JSON: :meth:`console.state.ConsoleState.snapshot`)
   four times a second; a slow page gets fewer images, never a queue;
 - ``GET /frame.jpg`` the newest camera image (grey, nothing drawn on it); ``GET /api/state`` the state as JSON;
 - ``POST /api/control`` ``{"command", "args"}``: one of the known commands (:mod:`console.commands`),
@@ -18,8 +19,9 @@ An image on the WebSocket is one binary message: a 4-byte little-endian length, 
 JSON (``seq``, ``overlay``: :func:`console.draw.overlay`), then the JPEG.
 
 The server gets its data from a *hub* (:class:`console.node.ConsoleNode`), with ``snapshot()``,
-``latest_image()`` → ``(seq, jpeg or None, overlay)``, ``viewers`` (pages open; the hub makes images
-only while one is), ``fps`` and ``command(body)`` → answer dict (blocking: run in a worker thread).
+``latest_image()`` → ``(seq, jpeg or None, overlay)``, ``image_sent(seq)`` (a page took that image: the
+hub makes the next one), ``viewers`` (pages open; the hub makes images only while one is), ``fps`` and
+``command(body)`` → answer dict (blocking: run in a worker thread).
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ async def frame_jpeg(request):
         hub.viewers -= 1
     if jpeg is None:
         return web.Response(status=503, text="503: no camera image yet\n")
+    hub.image_sent(seq)
     return web.Response(body=jpeg, content_type="image/jpeg", headers={"Cache-Control": "no-store", "X-Image-Seq": str(seq)})
 
 
@@ -124,10 +127,14 @@ async def websocket(request):
     await ws.prepare(request)
     request.app[PAGES].add(ws)
     hub.viewers += 1
-    sender = asyncio.create_task(_push(ws, hub))
+    drawn = asyncio.Event()  # the page has drawn the last image sent (it says "next")
+    drawn.set()
+    sender = asyncio.create_task(_push(ws, hub, drawn))
     try:
-        async for msg in ws:  # the page sends nothing the server needs; reading notices it closing
-            if msg.type == WSMsgType.ERROR:
+        async for msg in ws:
+            if msg.type == WSMsgType.TEXT and msg.data == "next":
+                drawn.set()
+            elif msg.type == WSMsgType.ERROR:
                 break
     finally:
         hub.viewers -= 1
@@ -151,17 +158,21 @@ async def _close_pages(app) -> None:
         await ws.close(code=WSCloseCode.GOING_AWAY, message=b"the console stopped")
 
 
-async def _push(ws, hub) -> None:
-    """Send the newest image at up to ``hub.fps`` and the state every :data:`STATE_INTERVAL_S`."""
+async def _push(ws, hub, drawn: asyncio.Event) -> None:
+    """Send the newest image at up to ``hub.fps``, each once the page has drawn the one before
+    (``drawn``), and the state every :data:`STATE_INTERVAL_S`. A page that draws slowly gets fewer
+    images, and the hub makes no more than the pages take (:meth:`hub.image_sent`)."""
     loop = asyncio.get_running_loop()
     period = 1.0 / hub.fps
     last_seq, last_state = -1, 0.0
     next_at = loop.time()
     while not ws.closed:
         seq, jpeg, shapes = hub.latest_image()
-        if jpeg is not None and seq != last_seq:
+        if jpeg is not None and seq != last_seq and drawn.is_set():
             last_seq = seq
+            drawn.clear()
             await ws.send_bytes(image_message(seq, jpeg, shapes))
+            hub.image_sent(seq)
         now = loop.time()
         if now - last_state >= STATE_INTERVAL_S:
             last_state = now

@@ -5,7 +5,7 @@ const BEHAVIOURS = ["cruise", "approach", "follow", "court", "avoid", "static", 
 const $ = (id) => document.getElementById(id);
 // what is drawn over the camera image (console/draw.py's overlay), as the legend shows it
 const COLOURS = { contour: "rgb(80,220,80)", midline: "rgb(255,230,0)", bones: "rgb(230,60,255)", head: "rgb(255,40,40)", zone: "rgb(0,200,255)" };
-let images = 0, lastState = null, drawing = false;
+let images = 0, lastState = null;
 
 function connect() {
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws" + location.search);
@@ -14,13 +14,12 @@ function connect() {
   ws.onclose = () => { $("link").textContent = "disconnected"; $("link").className = "badge down"; setTimeout(connect, 1000); };
   ws.onmessage = (ev) => {
     if (typeof ev.data === "string") { lastState = JSON.parse(ev.data); render(lastState); return; }
-    if (!drawing) showImage(ev.data);  // still drawing the last one: this one is skipped
+    showImage(ev.data).finally(() => { if (ws.readyState === WebSocket.OPEN) ws.send("next"); });  // ready for the next
   };
 }
 
 // an image message: 4-byte little-endian header length, the JSON header {seq, overlay}, the JPEG
 async function showImage(blob) {
-  drawing = true;
   try {
     const n = new DataView(await blob.slice(0, 4).arrayBuffer()).getUint32(0, true);
     const header = JSON.parse(await blob.slice(4, 4 + n).text());
@@ -34,7 +33,7 @@ async function showImage(blob) {
     images += 1;
     canvas.dataset.images = String(images);
     canvas.dataset.seq = String(header.seq);
-  } finally { drawing = false; }
+  } catch (err) { console.error("camera image:", err); }
 }
 
 function polyline(g, points, closed, colour) {

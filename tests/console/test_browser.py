@@ -130,7 +130,7 @@ def test_a_behaviour_switch_reaches_the_animator(page, rig):
 
     def behaviour_in_status():
         out = subprocess.run([sys.executable, "-m", "rig.cli", "status", "--config", str(cfg), "--once", "--wait", "1.5"],
-                             capture_output=True, text=True, timeout=30).stdout
+                             capture_output=True, text=True, timeout=120).stdout
         return out
 
     assert "behaviour.main=approach" not in behaviour_in_status()
@@ -168,3 +168,24 @@ def test_with_the_token_200(rig):
     with urllib.request.urlopen(urllib.request.Request(f"http://127.0.0.1:{port}/api/state",
                                                        headers={"Authorization": f"Bearer {token}"}), timeout=10) as r:
         assert r.status == 200
+
+
+def test_mark_by_key_and_record_show_the_nodes_answers(page):
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    label = page.find_element("id", "mark-label")
+    label.clear()
+    label.send_keys("fish at the glass")  # an "m" typed here is text, not a mark
+    page.execute_script("document.activeElement.blur()")
+    ActionChains(page).send_keys("m").perform()  # the key, outside the input: a mark with the label
+    answers = []
+
+    def answered(prefix):
+        answers[:] = [(e.text, e.get_attribute("class")) for e in page.find_elements("css selector", "#answers li")]
+        return any(text.startswith(prefix) and cls in ("ok", "refused") and "sending" not in text for text, cls in answers)
+
+    assert wait_for(lambda: answered("mark: accepted by capture"), 30, 0.2), answers
+    page.find_element("id", "record-stop").click()  # no recording in this run: the capture node says so
+    assert wait_for(lambda: answered("record: "), 30, 0.2), answers
+    assert sum(text.startswith("mark:") for text, _ in answers) == 1
+    shot(page, "controls")

@@ -22,12 +22,16 @@ class Hub:
         self.viewers = 0
         self.image = (1, b"\xff\xd8jpeg-1", {"head": [1.0, 2.0]})
         self.commands = []
+        self.sent = []
 
     def snapshot(self):
         return {"nodes": [{"name": "capture", "state": "up"}], "viewers": self.viewers}
 
     def latest_image(self):
         return self.image
+
+    def image_sent(self, seq):
+        self.sent.append(seq)
 
     def command(self, body):
         self.commands.append(body)
@@ -118,11 +122,21 @@ def test_websocket_pushes_new_images_and_the_state():
         n = struct.unpack("<I", got_image[:4])[0]
         assert json.loads(got_image[4:4 + n]) == {"seq": 1, "overlay": {"head": [1.0, 2.0]}}
         assert got_image[4 + n:] == b"\xff\xd8jpeg-1"
-        while True:  # the next image is the new one, sent once
+        # the new image waits until the page has drawn the last one and says so
+        deadline = asyncio.get_running_loop().time() + 0.5
+        while asyncio.get_running_loop().time() < deadline:
+            try:
+                msg = await asyncio.wait_for(ws.receive(), 0.1)
+            except asyncio.TimeoutError:
+                continue
+            assert msg.type == WSMsgType.TEXT  # states only
+        await ws.send_str("next")
+        while True:  # then the next image is the new one, sent once
             msg = await asyncio.wait_for(ws.receive(), 5.0)
             if msg.type == WSMsgType.BINARY:
                 assert msg.data.endswith(b"}\xff\xd8jpeg-2")
                 break
+        assert hub.sent == [1, 2]
         await ws.close()
         for _ in range(50):
             if hub.viewers == 0:
