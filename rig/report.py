@@ -6,8 +6,8 @@
 - ``frames.png``: frames processed and skipped per node, per second (from the nodes' stats) and in total;
 - ``path.png``: the fish's head over the camera's view (image pixels, y down, as the camera sees the tank),
   coloured by time; frames without a pose are counted by reason;
-- for a trial, the trials package's own picture of it (``trial.png``: the path over the tank in mm with
-  its zones, a heat map, per phase), where it is in the folder.
+- for a trial (the folder has its ``protocol.toml``), the trials package's own picture of it
+  (``trial.png``: the path over the tank in mm with its zones, a heat map, per phase), shown once it is there.
 
 Every figure says the span it covers in its title. A run without frames gets a page with its status only.
 """
@@ -40,7 +40,8 @@ def binned(times_s: np.ndarray, values: np.ndarray, width: float = BIN_S):
     Returns
     -------
     centres, p50, p99 : ndarray
-        One entry per non-empty bin, in time order.
+        One entry per bin from the first sample's to the last's, in time order; NaN in a bin without
+        samples (so that a plot shows the gap instead of a line across it).
     """
     times_s = np.asarray(times_s, dtype=float)
     values = np.asarray(values, dtype=float)
@@ -51,9 +52,12 @@ def binned(times_s: np.ndarray, values: np.ndarray, width: float = BIN_S):
     index, values = index[order], values[order]
     bins, starts = np.unique(index, return_index=True)
     groups = np.split(values, starts[1:])
-    p50 = np.array([np.percentile(g, 50) for g in groups])
-    p99 = np.array([np.percentile(g, 99) for g in groups])
-    return (bins + 0.5) * width, p50, p99
+    every = np.arange(bins[0], bins[-1] + 1)
+    p50 = np.full(every.size, np.nan)
+    p99 = np.full(every.size, np.nan)
+    p50[bins - bins[0]] = [np.percentile(g, 50) for g in groups]
+    p99[bins - bins[0]] = [np.percentile(g, 99) for g in groups]
+    return (every + 0.5) * width, p50, p99
 
 
 def stats_rates(stats_path: Path) -> dict:
@@ -95,15 +99,18 @@ def _plot_latency_time(plt, series: dict, t0_ns: int, path: Path) -> bool:
     for ax, stage in zip(axes[:, 0], present):
         data = np.asarray(series[stage], dtype=float)
         centres, p50, p99 = binned((data[:, 0] - t0_ns) / 1e9, data[:, 1])
-        ax.plot(centres, p99, color="tab:red", lw=1, label="p99")
-        ax.plot(centres, p50, color="tab:blue", lw=1.2, label="median")
+        ax.plot(centres, p99, color="tab:red", lw=1, marker=".", ms=3, label="p99")
+        ax.plot(centres, p50, color="tab:blue", lw=1.2, marker=".", ms=3, label="median")
         ax.set_ylabel(f"{stage.replace('_', ' ')}\n(ms)")
         # a start-up second (the background being learned) would flatten the rest: cut the scale there, say so
-        top = float(np.max(p99))
-        usual = 3.0 * float(np.median(p99))
+        known = np.sort(p99[np.isfinite(p99)])
+        top = float(known[-1])
+        usual = max(3.0 * float(np.median(known)), 1.2 * float(known[-2]) if known.size > 1 else 0.0)
         if top > usual > 0:
             ax.set_ylim(0, usual)
-            worst = int(np.argmax(p99))
+            over = p99 > usual
+            ax.plot(centres[over], np.full(int(over.sum()), 0.95 * usual), ls="", marker="^", color="tab:red", ms=5)
+            worst = int(np.nanargmax(p99))
             ax.annotate(f"off scale: p99 {top:.0f} ms at {centres[worst]:.0f} s", xy=(centres[worst], usual), xytext=(4, -12),
                         textcoords="offset points", fontsize=8, color="tab:red")
         else:
@@ -259,8 +266,10 @@ def write_report(session_dir: Path, summary: dict, series: dict, t0_ns: int | No
             if plot(session_dir / name):
                 written.append(session_dir / name)
                 figures.append(f'<h2>{html.escape(title)}</h2><img src="{name}" alt="{html.escape(title)}">')
-    if (session_dir / "trial.png").exists():  # drawn by the trials package: the path in tank mm, the zones
-        figures.append('<h2>The trial: path over the tank and its zones</h2><img src="trial.png" alt="the trial">')
+    if (session_dir / "trial.png").exists() or (session_dir / "protocol.toml").exists():
+        # a trial: the trials package draws its picture (the path in tank mm, the zones), maybe after this page
+        figures.append('<div><h2>The trial: path over the tank and its zones</h2><img src="trial.png" alt="the trial" '
+                       'onerror="this.parentNode.style.display=\'none\'"></div>')
     stage_rows = []
     for name, st in summary.get("stages", {}).items():
         c = st.get("counts", {})

@@ -32,13 +32,13 @@ def stats(name, pid, processed, skipped=0):
     return msg("stats", dict(seq=0, frame=-1, t={}, name=name, pid=pid, counts=dict(processed=processed, skipped=skipped), figures={}))
 
 
-def test_binned_gives_median_and_p99_per_second_in_time_order():
+def test_binned_gives_median_and_p99_per_second_in_time_order_with_gaps():
     times = np.array([2.5, 0.1, 0.2, 0.3, 2.1])
     values = np.array([8.0, 1.0, 2.0, 3.0, 6.0])
     centres, p50, p99 = binned(times, values)
-    assert centres.tolist() == [0.5, 2.5]
-    assert p50.tolist() == [2.0, 7.0]
-    assert p99 == pytest.approx([2.98, 7.98])
+    assert centres.tolist() == [0.5, 1.5, 2.5]  # the empty second is there, as a gap
+    assert p50.tolist()[::2] == [2.0, 7.0] and np.isnan(p50[1]) and np.isnan(p99[1])
+    assert p99[::2] == pytest.approx([2.98, 7.98])
     assert [a.size for a in binned(np.empty(0), np.empty(0))] == [0, 0, 0]
 
 
