@@ -1,8 +1,8 @@
 """``vfish node session``: the session recorder of a rig that systemd runs (unit ``vfish-node@session``).
 
 Under ``vfish sim``/``vfish run`` the launcher records the session; under systemd each node is its own
-unit and no launcher is there, so this node does what the launcher's collector does, with the launcher's
-own code: it subscribes to every node's ``stats`` and to ``pose``, ``stimulus``, ``shown`` and
+unit and no launcher is there, so this node does what the launcher's collector does, as a launcher that
+starts no process: it subscribes to every node's ``stats`` and to ``pose``, ``stimulus``, ``shown`` and
 ``control``, and writes the same session folder (:class:`rig.session.SessionRecord`) — one per start of
 ``vfish.target``, ``sessions/<date-time>/`` under its working directory (the rig's data folder) — with
 ``summary.json`` and ``report.html`` when it is stopped (``systemctl stop vfish.target``).
@@ -28,15 +28,14 @@ from rig import run_summary, wire
 from rig.cli import examples
 from rig.config import load_config
 from rig.errors import CommandError
-from rig.latency import ChainLatency, end_stage_for
-from rig.calibration import for_run as calibration_for_run
 from rig.launcher import MONITOR_TOPICS, Launcher
-from rig.node import control_endpoints, nodes_in_run, sd_notify, setup_logging
-from rig.session import SessionRecord, new_session_dir
+from rig.node import control_endpoints, sd_notify
+from rig.session import new_session_dir
 
 
-class SessionNode:
-    """Records one session of a rig whose nodes run without a launcher.
+class SessionNode(Launcher):
+    """Records one session of a rig whose nodes run without a launcher: a :class:`rig.launcher.Launcher`
+    that starts no process, so that what it collects and how it sums a run up stay the launcher's.
 
     Parameters
     ----------
@@ -47,42 +46,19 @@ class SessionNode:
         Set to stop recording; SIGTERM and SIGINT set it when ``install_signals``.
     """
 
-    # the launcher's collector, as it is: every message into the session record, latency, counts per
-    # process, the exposures' span, and the frames a restarted node's stream is missing
-    _collect = Launcher._collect
-    _account_gap = Launcher._account_gap
-    event = Launcher.event
-
     def __init__(self, config, sessions="sessions", stop: threading.Event | None = None, install_signals: bool = True):
-        self.config = config
-        self.log = setup_logging("session", config.rig.log_level) if install_signals else None
-        self.stop_event = stop or threading.Event()
+        self._rig_lock = None  # the nodes are systemd's: no rig.lock to hold, no process to start
+        self._setup(config, new_session_dir(sessions), 0.0, None, live=False, out=sys.stderr)
+        if stop is not None:
+            self._stop = stop
         if install_signals and threading.current_thread() is threading.main_thread():
             for s in (signal.SIGTERM, signal.SIGINT):
-                signal.signal(s, lambda *_: self.stop_event.set())
-        self.nodes = nodes_in_run(config)  # the console publishes nothing to record
-        self.session_dir = new_session_dir(sessions)
-        self.session = SessionRecord(self.session_dir, config)
-        calibration = calibration_for_run(config, self.nodes)
-        if calibration is not None:
-            self.session.write_calibration(calibration.to_toml())
-        self.latency = ChainLatency(end_stage_for(self.nodes))
-        self.stats, self.counts_by_pid, self.events = {}, {}, []
-        self.exposure_span = self.camera_started = None
-        self._gaps, self._last_frame = {}, {}
-        # what the launcher knows of its processes and a recorder does not: left empty in the summary
-        self.procs, self.exit_codes, self.stop_failures, self.lines_lost = {}, {}, {}, {}
-        self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
-        self.failed_node = self.ended_node = self.error = None
-        rig = config.rig
-        self.collector = wire.Collector([rig.endpoint(n) for n in self.nodes], ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
-        self.control = wire.Collector(control_endpoints(config), ["control."], allow_remote=rig.allow_remote)
-
-    def say(self, text: str) -> None:
-        """A line for the journal and the session's ``logs/session.log``."""
-        self.session.log_line("session", text)
-        if self.log is not None:
-            self.log.info("%s", text)
+                signal.signal(s, self.request_stop)
+        self.error = None
+        rig = self.config.rig
+        endpoints = [rig.endpoint(n) for n in self.nodes if n != "console"]  # the console publishes nothing
+        self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
+        self.control = wire.Collector(control_endpoints(self.config), ["control."], allow_remote=rig.allow_remote)
 
     def run(self) -> None:
         """Record until stopped, feeding the systemd watchdog."""
@@ -90,7 +66,7 @@ class SessionNode:
         sd_notify(f"READY=1\nMAINPID={os.getpid()}\nSTATUS=recording {self.session_dir}")
         self.say(f"recording the session into {self.session_dir.resolve()}")
         fed = 0.0
-        while not self.stop_event.is_set():
+        while not self._stop.is_set():
             self._collect(100)
             if self.camera_started is None and self.exposure_span is not None:
                 self.camera_started = time.monotonic()
@@ -101,19 +77,14 @@ class SessionNode:
         sd_notify("STOPPING=1")
 
     def finish(self) -> dict:
-        """Take what the nodes sent while they stop, then write summary.json, latency.json and the report."""
+        """Take what the nodes send while they stop, then write summary.json, latency.json and the report."""
         deadline = time.monotonic() + 1.0  # the nodes' last stats, sent as they stop with the target
         while time.monotonic() < deadline:
             self._collect(50)
-        silent = [n for n in self.nodes if n not in self.stats]
+        silent = [n for n in self.nodes if n not in self.stats and n != "console"]
         if silent:
             self.error = CommandError(f"no stats from {', '.join(silent)} during the session (did the unit start?)")
         return run_summary.finish(self, {})
-
-    def close(self) -> None:
-        for sock in (self.collector, self.control):
-            sock.close()
-        self.session.close()
 
 
 def main(argv=None) -> int:

@@ -428,7 +428,9 @@ def display_sandbox(hardening: str, runtime: Path, user: bool) -> str:
             continue
         lines.append(line)
     lines += ["ProtectHome=read-only", "DevicePolicy=closed", "DeviceAllow=char-drm rw"]
-    if not user:
+    if user:  # the rig's runtime directory, $XDG_RUNTIME_DIR/vfish, as the other user units have it
+        lines += ["RuntimeDirectory=vfish", "RuntimeDirectoryPreserve=yes"]
+    else:  # a system rig's /run/vfish, reached through group vfish
         lines.append(f"ReadWritePaths={runtime}")
     return "\n".join(lines) + "\n"
 

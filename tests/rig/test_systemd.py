@@ -181,6 +181,11 @@ def test_user_units_use_the_user_runtime_directory(tmp_path, monkeypatch):
     (unit,) = (tmp_path / "u").glob("vfish-node@display*.service")
     display = unit_settings(unit.read_text())
     assert display["PartOf"] == ["graphical-session.target vfish.target"] and display["WantedBy"] == ["graphical-session.target"]
+    assert display["RuntimeDirectory"] == ["vfish"]  # writable under ProtectSystem=strict: it binds its socket there
+    names = [p.name for p in (tmp_path / "u").iterdir() if p.name.endswith((".service", ".target"))]
+    if ANALYZE:
+        proc = _analyze("verify", "--man=no", *names, path=tmp_path / "u")
+        assert proc.returncode == 0 and proc.stderr.strip() == "", proc.stderr
 
 
 def _as_user(uid: int, gid: int, groups: list[int], umask: int, fn) -> int:
@@ -342,7 +347,7 @@ def test_nodes_started_as_the_units_start_them_are_all_up_and_record_a_session(t
             rows = {line.split()[0]: line.split()[1] for line in proc.stdout.splitlines()[1:] if line.strip()}
             if proc.returncode == 0 and len(rows) == 4 and set(rows.values()) == {"up"}:
                 break
-            dead = {n: p.poll() for n, p in procs.items() if p.poll() is not None}
+            dead = {n: (p.poll(), p.stderr.read()[-3000:]) for n, p in procs.items() if p.poll() is not None}
             assert not dead and time.monotonic() < deadline, (proc.stdout, proc.stderr, dead)
         assert sorted(rows) == sorted(nodes) and sorted(n.partition(".")[0] for n in rows) == ["animator", "capture", "display", "tracker"]
     finally:
