@@ -48,6 +48,7 @@ from rig.errors import CommandError
 from rig.latency import ChainLatency, end_stage_for
 from rig.node import EXIT_CONFIG, PUBLISHES, control_endpoints, node_kind, nodes_in_run
 from rig.nodes import console_url, node_available
+from rig.overload import OverloadWatch, stage_input
 from rig.process import NodeProcess, print_stderr
 from rig.procstat import cpu_seconds, rss_mb
 from rig.riglock import claim_rig
@@ -143,6 +144,9 @@ class Launcher:
         self.cpu_start, self.cpu_end, self.rss_end = {}, {}, {}
         self._last_frame: dict = {}
         self._gaps: dict = {}
+        self.overload = OverloadWatch()  # which stage skips more than 1 % of its input over 5 s
+        self.overloaded: dict = {}  # stage -> the Overload said on the live line and in the log
+        self._overload_checked = 0.0
         self.status = 1
         self.summary: dict = {}
 
@@ -266,6 +270,7 @@ class Launcher:
                 self.stats[name] = msg.header
                 # counts are per process: each incarnation of a restarted node starts from zero
                 self.counts_by_pid.setdefault(name, {})[msg.header["pid"]] = msg.header["counts"]
+                self.overload.update(name, time.monotonic(), *stage_input(name, msg.header["counts"], msg.header["figures"]))
             else:
                 self.latency.add(msg.t, msg.frame, msg.epoch)
                 self._account_gap(msg.kind, msg.frame, msg.epoch)
@@ -356,6 +361,9 @@ class Launcher:
             if on_tick is not None:
                 on_tick(self)
             now = time.monotonic()
+            if now - self._overload_checked >= 1.0:
+                self._overload_checked = now
+                self._say_overload()
             if self.live and now - last_print >= (1.0 if interactive else 5.0):
                 last_print = now
                 line = self.summary_line()
@@ -366,6 +374,20 @@ class Launcher:
             if self.seconds and self.camera_started and now - self.camera_started >= self.seconds:
                 break
         return 1 if self.failed_node else 0
+
+    def _say_overload(self) -> None:
+        """Log (and print) a stage that starts or stops skipping more than 1 % of its input; the live line
+        names the stages that do (:mod:`rig.overload`)."""
+        now = {o.stage: o for o in self.overload.overloaded()}
+        for stage, o in now.items():
+            if stage not in self.overloaded:
+                self.say(f"OVERLOAD: {o}")
+                self.event("overload", stage, percent=round(o.percent, 2), hint=o.hint)
+        for stage in self.overloaded:
+            if stage not in now:
+                self.say(f"{stage} keeps up again (skips at most 1 % of its input over 5 s)")
+                self.event("overload_ended", stage)
+        self.overloaded = now
 
     def request_stop(self, *args) -> None:
         self._stop.set()

@@ -35,6 +35,9 @@ def summary_line(launcher) -> str:
         if lat.get("n"):
             text += f" {lat['p50']:.1f}ms"
         parts.append(text)
+    over = getattr(launcher, "overloaded", {})
+    if over:  # first, so a narrow terminal still shows it
+        parts.insert(0, "OVERLOAD " + "; ".join(f"{o.stage} skips {o.percent:.1f} %: {o.hint.split(' (')[0]}" for o in over.values()))
     e2e = launcher.latency.array("end_to_end")[-400:]
     if e2e.size:
         parts.append(f"end-to-end p50 {np.percentile(e2e, 50):.1f} ms p99 {np.percentile(e2e, 99):.1f} ms")
