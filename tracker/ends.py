@@ -16,6 +16,8 @@ import math
 import cv2
 import numpy as np
 
+from tracker import geometry
+
 
 def extreme_point(points, index, direction, window, tol=0.5):
     """The contour's extreme point along ``direction`` near a vertex: a snout tip, sub-pixel.
@@ -40,18 +42,12 @@ def extreme_point(points, index, direction, window, tol=0.5):
     -------
     ndarray (2,)
     """
-    pts = np.asarray(points, dtype=float)
+    pts = np.ascontiguousarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 3:
         raise ValueError(f"points must have shape (P >= 3, 2), got {pts.shape}")
     if int(window) < 0:
         raise ValueError(f"window must be >= 0, got {window}")
-    p = pts.shape[0]
-    w = min(int(window), (p - 1) // 2)
-    i0, i1 = int(index) - w, int(index) + w + 1
-    near = pts[i0:i1] if i0 >= 0 and i1 <= p else pts.take(np.arange(i0, i1), axis=0, mode="wrap")
-    proj = near @ np.asarray(direction, dtype=float)
-    top = near[proj >= proj.max() - float(tol)]
-    return top.sum(axis=0) / top.shape[0]
+    return np.array(geometry.extreme_point(pts, int(index), float(direction[0]), float(direction[1]), int(window), float(tol)))
 
 
 @functools.lru_cache(maxsize=64)
@@ -135,6 +131,7 @@ def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0):
         The curve with its ends placed (a copy).
     """
     poly = np.array(poly, dtype=float)
+    full = np.ascontiguousarray(contour, dtype=float)
     m = poly.shape[0]
     if m < 4:  # each end's run (the curve without that end) needs 3 points
         return poly
@@ -160,7 +157,7 @@ def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0):
         ex, ey = poly[end].tolist()
         px, py = ex, ey
         if end == 0:
-            px, py = extreme_point(contour, head_index, (dx, dy), max(3, int(0.06 * contour.shape[0]))).tolist()
+            px, py = geometry.extreme_point(full, int(head_index), dx, dy, max(3, int(0.06 * full.shape[0])), 0.5)
         if diff is not None:
             edge = half_level_crossing(diff, (px - ox, py - oy), (dx, dy), level)
             if edge is not None and math.hypot(edge[0] + ox - px, edge[1] + oy - py) < 3.0:

@@ -271,3 +271,128 @@ def widest(u, widths):
         if s > best:
             best, at = s, u[i]
     return at
+
+
+@_jit
+def _tangent(p, i):
+    """Tangent (not normalised) of an open polyline at point i: central difference over +-2 points,
+    one-sided within 2 points of the ends."""
+    n = p.shape[0]
+    if n >= 5:
+        if i < 2:
+            lo, hi = 0, i + 2
+        elif i >= n - 2:
+            lo, hi = i - 2, n - 1
+        else:
+            lo, hi = i - 2, i + 2
+    else:
+        lo, hi = max(i - 2, 0), min(i + 2, n - 1)
+    return p[hi, 0] - p[lo, 0], p[hi, 1] - p[lo, 1]
+
+
+@_jit
+def middle_points(a, b, nearest_in_b, nearest_in_a, caps, max_cos, pos_a, pos_b, smooth):
+    """The paper's middle curve from the fin-filtered nearest pairs of two sides (see :mod:`tracker.midcurve`).
+
+    The pairs are (i, nearest_in_b[i]) for every A point that is some B point's nearest, then
+    (nearest_in_a[j], j) for every B point that is some A point's nearest; kept when both partners lie
+    outside the vertex caps and the pair runs across the body (within acos(max_cos) of perpendicular to
+    both sides' tangents). Their midpoints, ordered by their place along the body (stable), are
+    smoothed by a centred moving average whose window shrinks at the ends, and the curve runs from
+    a[0] to a[-1].
+
+    Returns
+    -------
+    points : ndarray (M + 2, 2)
+        The curve, vertices included (M the kept pairs; M < 2: no curve).
+    u : ndarray (M,)
+        Each pair's place along the body (0-1), sorted.
+    widths : ndarray (M,)
+        Each pair's length (px).
+    """
+    na, nb = a.shape[0], b.shape[0]
+    hit_a = np.zeros(na, np.bool_)
+    hit_b = np.zeros(nb, np.bool_)
+    for j in range(nb):
+        hit_a[nearest_in_a[j]] = True
+    for i in range(na):
+        hit_b[nearest_in_b[i]] = True
+    ia = np.empty(na + nb, np.int64)
+    ib = np.empty(na + nb, np.int64)
+    m = 0
+    for i in range(na):
+        if hit_a[i]:
+            ia[m], ib[m] = i, nearest_in_b[i]
+            m += 1
+    for j in range(nb):
+        if hit_b[j]:
+            ia[m], ib[m] = nearest_in_a[j], j
+            m += 1
+    ca0, cb0, ca1, cb1 = caps[0], caps[1], caps[2], caps[3]
+    keep = np.empty(m, np.int64)
+    k = 0
+    for q in range(m):
+        i, j = ia[q], ib[q]
+        if i < ca0 or j < cb0 or i > na - 1 - ca1 or j > nb - 1 - cb1:
+            continue
+        vx, vy = a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]
+        nv = np.sqrt(vx * vx + vy * vy)
+        tx, ty = _tangent(a, i)
+        if abs(vx * tx + vy * ty) > max_cos * nv * np.sqrt(tx * tx + ty * ty):
+            continue
+        tx, ty = _tangent(b, j)
+        if abs(vx * tx + vy * ty) > max_cos * nv * np.sqrt(tx * tx + ty * ty):
+            continue
+        keep[k] = q
+        k += 1
+    u = np.empty(k)
+    for q in range(k):
+        u[q] = 0.5 * (pos_a[ia[keep[q]]] + pos_b[ib[keep[q]]])
+    order = np.argsort(u, kind="mergesort")
+    us = np.empty(k)
+    widths = np.empty(k)
+    mids = np.empty((k, 2))
+    for r in range(k):
+        q = keep[order[r]]
+        i, j = ia[q], ib[q]
+        us[r] = u[order[r]]
+        mids[r, 0] = 0.5 * (a[i, 0] + b[j, 0])
+        mids[r, 1] = 0.5 * (a[i, 1] + b[j, 1])
+        dx, dy = a[i, 0] - b[j, 0], a[i, 1] - b[j, 1]
+        widths[r] = np.sqrt(dx * dx + dy * dy)
+    points = np.empty((k + 2, 2))
+    points[0, 0], points[0, 1] = a[0, 0], a[0, 1]
+    points[k + 1, 0], points[k + 1, 1] = a[na - 1, 0], a[na - 1, 1]
+    half = min(smooth // 2, (k - 1) // 2) if k > 0 else 0
+    for r in range(k):
+        rad = min(r, k - 1 - r, half)
+        sx = sy = 0.0
+        for t in range(r - rad, r + rad + 1):
+            sx += mids[t, 0]
+            sy += mids[t, 1]
+        points[r + 1, 0] = sx / (2 * rad + 1)
+        points[r + 1, 1] = sy / (2 * rad + 1)
+    return points, us, widths
+
+
+@_jit
+def extreme_point(points, index, dx, dy, window, tol):
+    """Mean of the contour points within ``window`` indices of ``index`` (modulo P) whose projection on
+    (dx, dy) is within ``tol`` of the largest: the contour's extreme point along a direction, sub-pixel."""
+    p = points.shape[0]
+    w = min(window, (p - 1) // 2)
+    top = -np.inf
+    for t in range(index - w, index + w + 1):
+        q = t % p
+        v = points[q, 0] * dx + points[q, 1] * dy
+        if v > top:
+            top = v
+    sx = sy = 0.0
+    n = 0
+    for t in range(index - w, index + w + 1):
+        q = t % p
+        if points[q, 0] * dx + points[q, 1] * dy >= top - tol:
+            sx += points[q, 0]
+            sy += points[q, 1]
+            n += 1
+    return sx / n, sy / n

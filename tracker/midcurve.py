@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tracker import geometry
+
 
 def moving_average(points, window):
     """Moving average along a polyline with a window that shrinks at the ends (ends kept in place).
@@ -114,56 +116,15 @@ def middle_curve(a, b, fins, caps=(0, 0, 0, 0), smooth=7, max_cos=0.5, positions
     -------
     MiddleCurve
     """
-    # points as complex numbers x + iy (a free view of contiguous (N, 2) floats): one ufunc call per
-    # vector operation instead of one per coordinate
-    za = np.ascontiguousarray(a, dtype=float).view(np.complex128).reshape(-1)
-    zb = np.ascontiguousarray(b, dtype=float).view(np.complex128).reshape(-1)
-    na, nb = za.shape[0], zb.shape[0]
-    ia = np.concatenate((fins.keep_a, fins.nearest_in_a[fins.keep_b]))
-    ib = np.concatenate((fins.nearest_in_b[fins.keep_a], fins.keep_b))
-    ca0, cb0, ca1, cb1 = (int(c) for c in caps)
-    inside = (ia >= ca0) & (ib >= cb0) & (ia <= na - 1 - ca1) & (ib <= nb - 1 - cb1)
-    ia, ib = ia[inside], ib[inside]
-    pa, pb = za[ia], zb[ib]
-    v = pa - pb
-    # |cos| between the pair and each side's tangent (central difference over +-2 points, one-sided at
-    # the ends): with q = v conj(t), Re q = v.t and |q| = |v| |t|, so nothing is normalised
-    c = float(max_cos)
-    q = v * _side_tangents(za)[ia].conj()
-    across = np.abs(q.real) <= c * np.abs(q)
-    q = v * _side_tangents(zb)[ib].conj()
-    across &= np.abs(q.real) <= c * np.abs(q)
-    if np.count_nonzero(across) < 2:
-        return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
-    ia, ib, pa, pb, v = ia[across], ib[across], pa[across], pb[across], v[across]
-    # mutual nearest pairs come twice (from A and from B): they count double in the smoothing, which
-    # suits them, being the most reliable
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    na, nb = a.shape[0], b.shape[0]
     if positions is None:
-        u = 0.5 * (ia / (na - 1) + ib / (nb - 1))
-    else:
-        u = 0.5 * (positions[0][ia] + positions[1][ib])
-    order = u.argsort(kind="stable")
-    u = u[order]
-    mids = (pa[order] + pb[order]) * 0.5
-    widths = np.abs(v[order])
-    inner = _moving_average(mids, smooth)
-    z = np.empty(inner.size + 2, np.complex128)
-    z[0], z[-1] = za[0], za[-1]
-    z[1:-1] = inner
-    pts = z.view(float).reshape(-1, 2)
-    return MiddleCurve(True, points=pts, u=u, widths=widths, pairs=int(ia.size))
-
-
-def _side_tangents(z):
-    """Tangents (not normalised) of a complex polyline by central differences over +-2 points, one-sided
-    within 2 points of the ends, shape (N,)."""
-    n = z.shape[0]
-    t = np.empty_like(z)
-    if n >= 5:
-        t[2:-2] = z[4:] - z[:-4]
-        t[:2] = z[2:4] - z[0]
-        t[-2:] = z[-1] - z[-4:-2]
-    else:
-        i = np.arange(n)
-        t[:] = z[np.minimum(i + 2, n - 1)] - z[np.maximum(i - 2, 0)]
-    return t
+        positions = (np.arange(na) / max(na - 1, 1), np.arange(nb) / max(nb - 1, 1))
+    caps = np.array([int(c) for c in caps], np.int64)
+    points, u, widths = geometry.middle_points(a, b, np.asarray(fins.nearest_in_b, np.int64), np.asarray(fins.nearest_in_a, np.int64),
+                                               caps, float(max_cos), np.asarray(positions[0], float), np.asarray(positions[1], float),
+                                               int(smooth))
+    if u.size < 2:
+        return MiddleCurve(False, reason="sides do not match (fewer than 2 pairs between the vertex caps)")
+    return MiddleCurve(True, points=points, u=u, widths=widths, pairs=int(u.size))
