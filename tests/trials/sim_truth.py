@@ -48,7 +48,7 @@ def compare(session) -> list[dict]:
         t = truth[(r["phase"], r["zone"])]
         live, true = float(r["time_in_zone_s"]), t["time_in_zone_s"]
         seconds = saved[r["phase"]]["t1_s"] - saved[r["phase"]]["t0_s"]
-        out.append({"phase": r["phase"], "zone": r["zone"], "live_s": live, "truth_s": true,
+        out.append({"phase": r["phase"], "zone": r["zone"], "live_s": live, "truth_s": true, "phase_s": seconds,
                     "of_truth": (live - true) / true if true else (0.0 if live == 0 else math.inf),
                     "of_phase": (live - true) / seconds, "untracked_s": float(r["untracked_s"]),
                     "live_index": r["preference_index"], "truth_index": t["preference_index"]})

@@ -49,9 +49,11 @@ def test_every_switch_reached_its_display(session):
 
 
 def test_times_match_the_truth_and_the_preference_holds_on_both_sides(session):
+    # 1 % of the phase, or three camera frames (0.1 s at 30 fps) for the short phases of this 20 s trial;
+    # the 60 s trial of the issue keeps to 1 % (its phases are 24 s)
     rows = compare(session)
     for r in rows:
-        assert abs(r["of_phase"]) < 0.01, r
+        assert abs(r["live_s"] - r["truth_s"]) <= max(0.01 * r["phase_s"], 3 / 30.0) + 1e-6, r
     indices = {r["phase"]: float(r["live_index"]) for r in rows if r["live_index"] not in ("", None)}
     assert set(indices) == {"choice 1", "choice 2"} and all(v > 0 for v in indices.values()), indices
 
