@@ -186,6 +186,9 @@ WantedBy={wanted_by}
 """
 
 NICE = {"capture": -5, "tracker": -5, "animator": -5, "display": -10}
+#: nodes that compile code as they run, and so write memory they then execute: the tracker's numba
+#: (its cache in CacheDirectory=vfish), a display's Mesa llvmpipe
+JIT = ("tracker", "display")
 #: the device classes (/proc/devices) a node opens, beyond /dev/null and the like
 DEVICES = {"display": ["char-drm rw"]}
 
@@ -234,7 +237,9 @@ def node_dropin(name: str, nodes: list[str], cores: int, config=None, session: b
         lines += ["# Real-time scheduling for the display (needs root or LimitRTPRIO):",
                   "# CPUSchedulingPolicy=fifo", "# CPUSchedulingPriority=50"]
     else:
-        lines += ["RestrictRealtime=yes", "MemoryDenyWriteExecute=yes"]
+        lines.append("RestrictRealtime=yes")
+    if kind not in JIT:
+        lines.append("MemoryDenyWriteExecute=yes")
     if kind == "capture":
         lines += ["IOSchedulingClass=best-effort", "IOSchedulingPriority=0"]
     if kind == "console":

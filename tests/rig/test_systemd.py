@@ -374,3 +374,14 @@ def test_a_relative_path_the_units_would_not_find_is_refused_at_install(tmp_path
     assert vfish(["systemd", "install", "--config", str(config), "--dir", str(tmp_path / "u"), "--data", str(tmp_path / "data")]) == 2
     err = capsys.readouterr().err
     assert f"run by the units in {tmp_path / 'data'}" in err and "motion" in err and err.count("\n") == 1
+
+
+def test_only_nodes_that_compile_no_code_deny_writable_executable_memory(tmp_path):
+    """numba in the tracker maps the code it compiled executable: MemoryDenyWriteExecute would stop it."""
+    config = tmp_path / "rig.toml"
+    config.write_text("")
+    install(str(config), tmp_path / "u", data=tmp_path / "data")
+    for node, denied in (("capture", True), ("tracker", False), ("animator", True), ("session", True)):
+        text = (tmp_path / "u" / f"vfish-node@{node}.service.d" / "vfish.conf").read_text()
+        assert ("MemoryDenyWriteExecute=yes" in text) is denied, node
+    assert "CacheDirectory=vfish" in (tmp_path / "u" / "vfish-node@.service").read_text()
