@@ -1,4 +1,5 @@
-"""The node runtime: what every node process shares.
+"""The node runtime: what every node process shares (one module, so that every node runs the same way;
+hence its length).
 
 A node is one class per process (``capture``, ``tracker``, ``animator``, ``display``) whose ``__init__``
 only wires a :class:`NodeRuntime` and whose work is in named methods. The runtime gives it:

@@ -1,5 +1,8 @@
 """The Poses CSV: one row per frame, the output of ``vfish track`` and the truth of ``vfish synth``.
 
+Its one reader and writer, with what survives a failure and a live session's rows (:class:`LiveRows`),
+which is why the module is longer than most.
+
 Columns (ARCHITECTURE.md): ``frame, t_s, found, confidence, head_x, head_y, tail_x, tail_y, heading_rad,
 length_px, area_px, mid_x_00 .. mid_x_20, mid_y_00 .. mid_y_20, bone_rad_00 .. bone_rad_{N-1}``;
 values empty where the fish was not found. Points are in image coordinates (pixels, x right, y down,

@@ -1,5 +1,7 @@
 """The wire: message format and every ZeroMQ socket of the rig. No other module imports zmq.
 
+Long because it is the one place for both: the format's checks, and every socket by its role.
+
 Message format
 --------------
 Every message is a ZeroMQ multipart ``[topic][header][buffer ...]``:

@@ -44,6 +44,7 @@ class TrackerNode:
         self.tracker = Tracker(config.tracker, config.fish)
         self.lost = 0
         self.dropped_frames: list[int] = []  # frames of this epoch dropped since the last pose (at most 64)
+        self._dropped_epoch = None
 
     def step(self) -> None:
         msg = self.runtime.receive(timeout_ms=50)
@@ -51,6 +52,9 @@ class TrackerNode:
             return
         pixels = self.runtime.pixels(msg)
         if pixels is None:
+            if self._dropped_epoch != msg.epoch:
+                self.dropped_frames = []  # the camera restarted
+            self._dropped_epoch = msg.epoch
             if len(self.dropped_frames) < 64:
                 self.dropped_frames.append(msg.frame)
             return
@@ -61,7 +65,8 @@ class TrackerNode:
         t = {**msg.t, "tracked": now_ns()}
         fields = pose.to_fields()
         if self.dropped_frames:
-            fields["dropped_frames"] = self.dropped_frames
+            if self._dropped_epoch == msg.epoch:  # a pose names frames of its own epoch
+                fields["dropped_frames"] = self.dropped_frames
             self.dropped_frames = []
         self.runtime.publish("pose", fields, frame=msg.frame, t=t, epoch=msg.epoch)
         self.runtime.counts["processed"] += 1

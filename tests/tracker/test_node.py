@@ -58,6 +58,40 @@ def test_frames_that_wait_together_the_node_takes_the_newest_and_counts_the_rest
         frames.close()
 
 
+def test_a_frame_whose_ring_slot_was_rewritten_is_dropped_never_tracked_and_the_next_pose_names_it(tmp_path):
+    from rig import ring
+
+    config = _config(tmp_path)
+    frames = wire.Publisher(config.rig.endpoint("capture"), hwm=100)
+    slots = ring.FrameRing(ring.ring_name(tmp_path), 2, (48, 64), np.uint8, epoch=7)
+    stop = threading.Event()
+    node = TrackerNode(config, stop=stop, install_signals=False)
+    poses = wire.Collector([config.rig.endpoint("tracker")], ["pose"])
+    thread = threading.Thread(target=node.run, daemon=True)
+    try:
+        assert frames.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert node.runtime.publisher.wait_for_subscribers("pose", 1, timeout_s=10)
+        thread.start()
+        fields = {"shape": [48, 64], "dtype": "uint8", "trigger": -1, "source": "test"}
+        written = [slots.write(np.full((48, 64), 200, np.uint8)) for _ in range(3)]  # frame 2 took frame 0's slot
+        for frame in (0, 2):
+            slot, gen = written[frame]
+            frames.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=frame, t={"captured": wire.now_ns()}, epoch=7)
+            assert wait_for(lambda: node.runtime.counts.get("dropped", 0) + node.runtime.counts["processed"] > frame // 2, 20)
+        got = []
+        assert wait_for(lambda: got.extend(poses.receive_waiting(20)) or got, 20)
+        assert [(m.frame, m.header.get("dropped_frames")) for m in got] == [(2, [0])]
+        assert (node.runtime.counts["dropped"], node.runtime.counts["processed"]) == (1, 1)
+    finally:
+        stop.set()
+        if thread.is_alive():
+            thread.join(5)
+        node.close()
+        poses.close()
+        frames.close()
+        slots.close()
+
+
 def test_catch_up_frames_is_a_config_error_that_says_what_replaced_it(tmp_path):
     with pytest.raises(ConfigError, match=r"\[rig\] catch_up_frames: removed: the tracker always takes the newest frame"):
         _config(tmp_path, catch_up_frames=16)
