@@ -17,6 +17,9 @@ image's axes and handedness (x right, y toward the image bottom), origin at a ta
 glass runs along its wall; its +x is to the right as the live fish in the tank sees the screen, so for
 the top wall the display's +x is tank +x, for the bottom wall tank -x, for the left wall tank -y and
 for the right wall tank +y (:meth:`Calibration.glass`).
+
+One module, a little over 400 lines: the file's keys, their checks and the maps through them are one
+contract, which every node that works in millimetres reads.
 """
 
 from __future__ import annotations
