@@ -18,6 +18,9 @@ The image model, per pixel: ``grey = light * (1 - density) + noise``, light the 
 
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel. Angles in
 radians, ``atan2(dy, dx)`` in image coordinates. Times in seconds.
+
+Over 400 lines because the camera is one class whose drawing steps share the frame's cached state; what
+else it films (moving water, a splash, overlays) is in :mod:`sim.scene`.
 """
 
 from __future__ import annotations

@@ -8,6 +8,9 @@ state: the live camera skips frames, ``vfish synth`` does not, and both see the 
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel. Angles in
 radians, ``atan2(dy, dx)`` in image coordinates (clockwise as seen from above the tank). Times in
 seconds, speeds in px/s, body-wave parameters in body lengths and Hz (never in frames).
+
+Over 400 lines because the swim path's bout logic (runs, turns, pauses, the rest, the walls) is one state
+machine that reads best in one place.
 """
 
 from __future__ import annotations

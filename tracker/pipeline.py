@@ -2,7 +2,7 @@
 
 :meth:`Tracker.track` calls each step once per frame, in the paper's order:
 
-1. fish area: background difference, threshold, the fish's blob (:class:`tracker.segment.FishArea`)
+1. fish area: background difference, threshold, the fish's blob (:class:`tracker.area.FishArea`)
 2. contour: the blob's outline, thinned and smoothed (:func:`tracker.contour.prepare_contour`)
 3. vertex estimate: snout and tail tip on the contour (:func:`tracker.vertices.estimate_vertices`)
 4. vertex refinement and the two sides (:func:`tracker.refine.refine_vertices`)
@@ -31,6 +31,7 @@ import numpy as np
 
 from rig.config import FishConfig
 from rig.poses import Pose
+from tracker.area import FishArea
 from tracker.background import Mog2Background, RunningBackground, learn_background
 from tracker.bones import fit_chain
 from tracker.confidence import RunningMedian, jump_factor, pose_confidence
@@ -41,7 +42,6 @@ from tracker.fins import filter_fins
 from tracker.headtail import HeadTail, darkness_profile
 from tracker.midcurve import middle_curve
 from tracker.refine import refine_vertices
-from tracker.segment import FishArea
 from tracker.vertices import estimate_vertices
 
 #: step names of :attr:`Tracker.last_timings`, in order

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from rig import body
+from tracker import area
 from tracker import confidence as conf
 from tracker import fins as fn
 from tracker import geometry as geo
@@ -202,7 +203,7 @@ def test_blur_by_the_transpose_gives_opencvs_gaussian_pixels(shape, size):
     rng = np.random.default_rng(size * 1000 + shape[0])
     img = rng.integers(0, 256, shape, dtype=np.uint8)
     img[: shape[0] // 2] //= 8  # a step as well as noise
-    assert np.array_equal(seg.blur(img, size), cv2.GaussianBlur(img, (size, size), 0))
+    assert np.array_equal(area.blur(img, size), cv2.GaussianBlur(img, (size, size), 0))
 
 
 @pytest.mark.parametrize("polarity", ["dark", "bright"])

@@ -1,0 +1,201 @@
+"""Step 1 of the Virtual fish pipeline as the tracker runs it: the fish's blob in each frame.
+
+:class:`FishArea` searches a region of interest around the fish's predicted box while it is tracked, and
+the whole frame when it is lost or leaves the region; the pieces (threshold, mask, contours, the blob's
+choice) are :mod:`tracker.segment`'s.
+
+Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left
+pixel. Boxes are (x0, y0, x1, y1) with x1/y1 exclusive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from tracker.segment import (auto_threshold, border_samples, expand_box, find_contours, fish_mask, robust_level, robust_level_u8,
+                             select_blob)
+
+#: margin of the tracking region of interest (px): TRACK_K * body length + TRACK_C + TRACK_V * speed
+#: (px per frame) around the previous box stretched by the velocity; a blob that touches it is searched again
+#: on the whole frame
+TRACK_K, TRACK_C, TRACK_V = 0.05, 6.0, 2.0
+
+
+def blur(image, size):
+    """``cv2.GaussianBlur(image, (size, size), 0)`` of a 2-D uint8 image, done on its transpose when it is
+    taller than wide (OpenCV's 8-bit Gaussian is bit-exact along both axes, and a wide image is faster).
+
+    Parameters
+    ----------
+    image : ndarray (h, w) uint8
+    size : int
+        Odd kernel size (px).
+
+    Returns
+    -------
+    ndarray (h, w) uint8
+    """
+    if image.shape[0] > image.shape[1]:
+        return cv2.transpose(cv2.GaussianBlur(cv2.transpose(image), (size, size), 0))
+    return cv2.GaussianBlur(image, (size, size), 0)
+
+
+class FishArea:
+    """Step 1 of the Virtual fish pipeline as the tracker runs it: the fish's blob in each frame.
+
+    While the fish is tracked, only a region of interest around its predicted box is searched (blurred
+    background difference, a threshold from the region's border, outer contours, :func:`select_blob`);
+    when the fish is lost or its blob reaches the region's edge, the whole frame is searched (the floor
+    pipeline: difference, threshold, contours), then its box again at full precision. State that persists
+    (the previous blob, its velocity, the region's threshold) lives here; ``reset()`` forgets it.
+
+    Parameters
+    ----------
+    config : tracker.config.TrackerConfig
+    background : tracker.background.RunningBackground or Mog2Background
+    """
+
+    def __init__(self, config, background):
+        self.config = config
+        self.background = background
+        self.fallbacks = 0
+        self.reset()
+
+    def reset(self):
+        self.prev = None
+        self.velocity = (0.0, 0.0)
+        self.missing = 0
+        self.last_fallback = False
+        self._threshold = None
+        self._level = 0.0
+        self._frames = 0
+
+    def _fixed_threshold(self):
+        return 127.0 if self.config.background == "mog2" else float(self.config.threshold)
+
+    def _area_range(self, area):
+        c = self.config
+        lo, hi = c.min_area_px, c.max_area_px
+        if area is not None and self.prev is not None:
+            lo, hi = max(lo, area / c.area_tolerance), min(hi, area * c.area_tolerance)
+        return lo, hi
+
+    def _in_region(self, frame, roi, near, area):
+        """The blob in a region of interest (blurred difference, threshold from the region's border)."""
+        c = self.config
+        diff = self.background.difference(frame, roi)
+        if c.blur_px > 1:
+            diff = blur(diff, c.blur_px | 1)
+        if c.threshold > 0 or c.background == "mog2":
+            thr = self._fixed_threshold()
+        elif self._threshold is not None and self._frames % 4:
+            thr = self._threshold
+        else:
+            border = border_samples(diff)
+            med, sigma = robust_level_u8(border) if border.dtype == np.uint8 else robust_level(border)
+            thr = max(c.min_threshold, med + c.noise_k * sigma)
+            if self._threshold is not None:
+                thr = 0.7 * self._threshold + 0.3 * thr
+                med = 0.7 * self._level + 0.3 * med
+            self._threshold, self._level = thr, med
+        if c.open_px > 1:
+            mask, _ = fish_mask(diff, thr, 0, c.open_px)
+        else:
+            mask = cv2.threshold(diff, float(thr), 255, cv2.THRESH_BINARY)[1]
+        lo, hi = self._area_range(area)
+        blob = select_blob(find_contours(mask, (roi[0], roi[1])), lo, hi, frame.shape, roi, near=near)
+        blob.diff, blob.origin, blob.level = diff, (roi[0], roi[1]), float(self._level)
+        return blob
+
+    def _whole_frame(self, frame, area, length):
+        """Full-frame search (fallback): the floor pipeline."""
+        c = self.config
+        h, w = frame.shape
+        diff = self.background.difference(frame, (0, 0, w, h))
+        samples = diff[::8, ::8]
+        if c.threshold > 0 or c.background == "mog2":
+            thr = self._fixed_threshold()
+        else:
+            # only the fish's core has to be found: at least half the strongest difference, so that
+            # compression noise or uneven light cannot join half the tank into one blob
+            thr = max(auto_threshold(samples, c.noise_k, c.min_threshold), 0.5 * float(samples.max()))
+        _, mask = cv2.threshold(diff, thr, 255, cv2.THRESH_BINARY)
+        near = None
+        if self.prev is not None and self.missing < c.lost_frames:
+            near = self.prev.centroid
+        return select_blob(find_contours(mask), c.min_area_px * 0.5, c.max_area_px, frame.shape, None, near=near, prefer_area=area,
+                           diff=diff, length=length)
+
+    def _margin(self, length):
+        if self.config.roi_margin_px > 0:
+            return self.config.roi_margin_px
+        return 24.0 if length is None else 0.25 * length + 12.0
+
+    def _track_margin(self, length):
+        if self.config.roi_margin_px > 0:
+            return self.config.roi_margin_px
+        if length is None:
+            return 24.0
+        return TRACK_K * length + TRACK_C + TRACK_V * math.hypot(*self.velocity)
+
+    def find(self, frame, length=None, area=None):
+        """The fish's blob in a frame: in the region around its prediction, else by a full-frame search.
+
+        Parameters
+        ----------
+        frame : ndarray (h, w) uint8
+        length, area : float, optional
+            The fish's running median length (px) and area (px^2), when known.
+
+        Returns
+        -------
+        Blob
+            Falsy with a reason when there is no fish.
+        """
+        self._frames += 1
+        blob = self._search(frame, length, area)
+        if blob:
+            if self.prev is not None and self.missing == 0:
+                (vx, vy), (cx, cy), (px, py) = self.velocity, blob.centroid.tolist(), self.prev.centroid.tolist()
+                self.velocity = (0.5 * vx + 0.5 * (cx - px), 0.5 * vy + 0.5 * (cy - py))
+            self.prev, self.missing = blob, 0
+        else:
+            self.lost()
+        return blob
+
+    def lost(self):
+        """Count a frame without a pose (also one whose blob gave no pose)."""
+        self.missing += 1
+        if self.missing >= self.config.lost_frames:
+            self.velocity = (0.0, 0.0)
+
+    def _search(self, frame, length, area):
+        self.last_fallback = False
+        if self.prev is not None and self.missing < self.config.lost_frames:
+            dx, dy = self.velocity
+            x0, y0, x1, y1 = self.prev.box
+            box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
+            roi = expand_box(box, self._track_margin(length), frame.shape)
+            near = self.prev.centroid + np.array(self.velocity)
+            blob = self._in_region(frame, roi, near, area)
+            if blob and not blob.touches_roi:
+                return blob
+        self.last_fallback = True
+        self.fallbacks += 1
+        found = self._whole_frame(frame, area, length)
+        if not found:
+            return found
+        x0, y0, x1, y1 = found.box
+        roi = expand_box(found.box, max(self._margin(length), 0.5 * max(x1 - x0, y1 - y0)), frame.shape)
+        blob = self._in_region(frame, roi, found.centroid, area)
+        if blob and blob.touches_roi:
+            roi = expand_box(blob.box, 3 * self._margin(length), frame.shape)
+            blob = self._in_region(frame, roi, found.centroid, area)
+        return blob
+
+    def keep_box(self, blob, length, frame_shape):
+        """The box around a blob that the background must not learn (the fish and a margin)."""
+        return expand_box(blob.box, self._margin(length), frame_shape)
