@@ -20,6 +20,24 @@ from rig.wire import now_ns
 from tracker.pipeline import Tracker
 
 
+def warm_up(config) -> None:
+    """Track a drawn fish a few times with a tracker of its own, and forget it: numba compiles the
+    tracker's geometry at its first call (25 s on the loaded 2-core VM with an empty cache; from its disk
+    cache, much less). Done before the node subscribes, so the camera starts only after it, and the run's
+    first frames are not skipped while the tracker compiles."""
+    import numpy as np
+
+    tracker = Tracker(config.tracker, config.fish)
+    dark = config.tracker.polarity == "dark"
+    tank, fish = (200, 40) if dark else (40, 200)
+    for i in range(9):
+        frame = np.full((256, 320), tank, np.uint8)
+        if i >= 3:  # three empty frames for the background, then the fish
+            cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, fish, -1)
+            cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, fish, -1)
+        tracker.track(frame)
+
+
 def check(config) -> None:
     """Raise ConfigError where the tracker node cannot work with ``config``: MOG2, the offline option.
 
@@ -39,6 +57,7 @@ class TrackerNode:
     def __init__(self, config, stop=None, install_signals=True):
         check(config)  # before any socket is opened
         cv2.setNumThreads(1)
+        warm_up(config)  # before the node subscribes: the camera waits for it
         self.config = config
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.tracker = Tracker(config.tracker, config.fish)
