@@ -2,7 +2,7 @@
 node), tracked in memory against its truth (:mod:`tests.tracker.battery`).
 
 Short clips keep it fast enough for CI: 150 frames 2 apart (1.5 s of swimming; the resting preset 14 apart,
-through its 6 s rest and the swim after it). The 2000-frame table is the report's. Issue 19's targets:
+through its 6 s rest and the swim after it). The slow test is the report's table: 2000 frames of each. Issue 19's targets:
 detection >= 99.5 %, no head/tail flip from the first frame on, midline mean <= 1.0 px at 1280x1024 (fish
 220 px) and <= 0.5 px at 640x480 (fish 70 px), head p95 <= 2 px and <= 1 px. A target not met yet is an
 listed in NOT_MET with what was measured; the slow test fails on a miss not listed, and on a listed one that is
@@ -15,15 +15,17 @@ from sim import presets
 from tests.tracker import battery
 
 FRAMES, STEP = 150, 2
+FULL = 2000
 STEPS = {"resting": 14}
 TARGETS = {"1280x1024": (1.0, 2.0), "640x480": (0.5, 1.0)}
 
 #: (size, preset, tracker) -> what the 2000-frame clips measured where a target is not met
 NOT_MET = {
-    ("640x480", "larva", "live"): "midline about 1.5 px: the near-clear caudal fin drops out of the live threshold",
+    ("1280x1024", "larva", "offline"): "midline 3.14 px: the clear caudal fin (opacity 0.15) stays below the threshold",
+    ("1280x1024", "larva", "live"): "midline 3.14 px: as offline",
 }
-#: at 640x480 every preset: head p95 1.2-1.5 px and midline 0.46-0.7 px with a 70 px fish (sub-pixel precision
-#: of the small fish not reached)
+#: at 640x480 every preset: head p95 1.11-1.41 px with a 70 px fish (and the larva's midline 0.63 / 0.75 px): the
+#: sub-pixel precision of the small fish is not reached
 SMALL_FISH_MISSES = "640x480"
 
 
@@ -48,7 +50,7 @@ def test_the_issue_targets(size):
     failures = []
     for preset in presets.names():
         for tracker in ("offline", "live"):
-            r = _report(preset, size, tracker)
+            r = battery.run(preset, size, FULL, offline=tracker == "offline")
             mid, head = TARGETS[size]
             ok = r["detection_rate"] >= 0.995 and r["flip_frames"] == 0 and r["midline_px"]["mean"] <= mid and r["head_px"]["p95"] <= head
             known = (size, preset, tracker) in NOT_MET or size == SMALL_FISH_MISSES
