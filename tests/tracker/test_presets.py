@@ -21,7 +21,9 @@ TARGETS = {"1280x1024": (1.0, 2.0), "640x480": (0.5, 1.0)}
 
 #: (size, preset, tracker) -> what the 2000-frame clips measured where a target is not met
 NOT_MET = {
-    ("1280x1024", "larva", "offline"): "midline 3.14 px: the clear caudal fin (opacity 0.15) stays below the threshold",
+    # in 58 of 400 frames (5 apart) the drifting debris touches the slender tail and joins its blob: the
+    # midline runs on into the debris (tail error up to 24 px; the pose's confidence says why)
+    ("1280x1024", "larva", "offline"): "midline 3.14 px: debris that touches the slender tail joins its blob",
     ("1280x1024", "larva", "live"): "midline 3.14 px: as offline",
 }
 #: at 640x480 every preset: head p95 1.11-1.41 px with a 70 px fish (and the larva's midline 0.63 / 0.75 px): the
