@@ -182,6 +182,18 @@ class _Counter:
             self.bar.update(n)
 
 
+_progress = None  # a worker's queue of frame counts for the bar (set by _init_worker)
+
+
+def _init_worker(progress) -> None:
+    global _progress
+    _progress = progress
+
+
+def _run_in_worker(job: dict) -> dict:
+    return run_job(job, _progress)
+
+
 def _run_local(jobs, n_jobs: int, bar) -> list[dict]:
     if n_jobs <= 1 or len(jobs) == 1:
         return [run_job(j, _Counter(bar)) for j in jobs]
@@ -190,28 +202,27 @@ def _run_local(jobs, n_jobs: int, bar) -> list[dict]:
     from concurrent.futures import ProcessPoolExecutor, wait
 
     ctx = mp.get_context("spawn")  # no threads or open decoders inherited by the workers
-    with ctx.Manager() as manager:
-        progress = manager.Queue()
-        with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=ctx) as pool:
-            futures = [pool.submit(run_job, j, progress) for j in jobs]
-            pending = set(futures)
-            while pending:
-                _, pending = wait(pending, timeout=0.2)
-                while True:
-                    try:
-                        n = progress.get_nowait()
-                    except queue_mod.Empty:
-                        break
-                    if bar is not None:
-                        bar.update(n)
-            while True:
-                try:
-                    n = progress.get_nowait()
-                except queue_mod.Empty:
-                    break
-                if bar is not None:
-                    bar.update(n)
-            return [f.result() for f in futures]
+    progress = ctx.Queue()
+
+    def drain():
+        while True:
+            try:
+                n = progress.get_nowait()
+            except queue_mod.Empty:
+                return
+            if bar is not None:
+                bar.update(n)
+
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(progress,)) as pool:
+        futures = [pool.submit(_run_in_worker, j) for j in jobs]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=0.2)
+            drain()
+    drain()
+    progress.close()
+    return [f.result() for f in futures]
 
 
 def _run_cluster(jobs, address: str, bar) -> list[dict]:

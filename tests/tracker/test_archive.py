@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from rig.errors import CommandError
 from rig.poses import read_poses
 from tests.tracker import shapes
 from tracker import archive, cli
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def fish_frame(i, h=128, w=160):
@@ -94,17 +97,30 @@ def test_many_inputs_resume_skipping_finished_and_redoing_half_written(tmp_path,
     assert half.read_bytes() == first["b__recording.csv"]
 
 
+CLUSTER = """
+import subprocess, sys
+from distributed import LocalCluster
+
+if __name__ == "__main__":
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        cmd = [sys.executable, "-m", "rig.cli", "track", *sys.argv[2:], "-o", sys.argv[1], "--cluster",
+               cluster.scheduler_address, "--no-progress"]
+        sys.exit(subprocess.run(cmd, check=False, timeout=300).returncode)
+"""
+
+
 def test_jobs_and_a_local_cluster_write_the_same_csvs_byte_for_byte(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    """A real 2-worker LocalCluster, in a process of its own (its threads stay out of this one)."""
+    pytest.importorskip("distributed")
     inputs = [str(record(tmp_path / "s" / k / "recording", n=15, skip=(3,))) for k in ("a", "b", "c")]
     assert cli.track_main([*inputs, "-o", str(tmp_path / "j1"), "-j", "1", "--no-progress"]) == 0
     assert cli.track_main([*inputs, "-o", str(tmp_path / "j2"), "-j", "2", "--no-progress"]) == 0
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        run = subprocess.run([sys.executable, "-m", "rig.cli", "track", *inputs, "-o", str(tmp_path / "dask"), "--cluster",
-                              cluster.scheduler_address, "--no-progress"], check=False, capture_output=True, text=True, timeout=300)
-        assert run.returncode == 0, run.stderr
-    names = ["a__recording.csv", "b__recording.csv", "c__recording.csv"]
-    for name in names:
+    script = tmp_path / "cluster.py"
+    script.write_text(CLUSTER)
+    run = subprocess.run([sys.executable, str(script), str(tmp_path / "dask"), *inputs], check=False, capture_output=True,
+                         text=True, timeout=400, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert run.returncode == 0, run.stderr
+    for name in ["a__recording.csv", "b__recording.csv", "c__recording.csv"]:
         want = (tmp_path / "j1" / name).read_bytes()
         assert (tmp_path / "j2" / name).read_bytes() == want
         assert (tmp_path / "dask" / name).read_bytes() == want
