@@ -19,7 +19,8 @@ muxer wrote them) ends that segment at its last whole frame, with one warning.
 
 FFmpeg's own messages stay quiet unless ``OPENCV_FFMPEG_LOGLEVEL`` (the variable vfish sets for OpenCV's
 FFmpeg) is 24 (warnings) or more. Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0)
-the centre of the top-left pixel.
+the centre of the top-left pixel. The backends: :mod:`rig.video_av` (PyAV), :mod:`rig.video_cv` (OpenCV);
+raw segments here.
 """
 
 from __future__ import annotations
@@ -281,7 +282,7 @@ class VideoReader:
 
     def __iter__(self):
         gen = self._frames()
-        self._gens.append(gen)
+        self._gens = [g for g in self._gens if g.gi_frame is not None] + [gen]  # the open ones, to close
         return gen
 
     def _frames(self):
