@@ -133,6 +133,8 @@ class CaptureNode:
             return
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
+        if captured is None:  # none within READ_WAIT_S: housekeeping, and a stop is seen
+            return
         if self._last_index is not None and captured.index > self._last_index + 1:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
@@ -180,7 +182,9 @@ class CaptureNode:
 
     def close(self) -> None:
         if self.recorder is not None:
-            st = self.recorder.close(timeout_s=1.2)  # the whole node is out within 2 s of SIGTERM
+            # the queue holds what drains in 0.5 s; with finishing the files and the rest of the close, the
+            # node is out within ARCHITECTURE.md's 1.5 s of SIGTERM
+            st = self.recorder.close(timeout_s=0.9)
             self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
                                   st["dropped_frames"][:10] if st["dropped"] else "")
             self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
