@@ -95,6 +95,10 @@ return [c.width, c.height, s, c.dataset.images, red];
 """
 
 
+# the answers the page lists, read at once (the page redraws the list with every state)
+ANSWERS = "return [...document.querySelectorAll('#answers li')].map((li) => [li.textContent, li.className]);"
+
+
 def test_the_camera_image_changes(page):
     first = []
     assert wait_for(lambda: first.append(page.execute_script(IMAGE_SUM)) or first[-1] is not None, 30, 0.2)
@@ -138,7 +142,7 @@ def test_a_behaviour_switch_reaches_the_animator(page, rig):
     assert wait_for(lambda: button.extend(page.find_elements("id", "behaviour-main-approach")) or button, 20, 0.2)
     button[0].click()
     answers = []
-    assert wait_for(lambda: answers.extend(e.text for e in page.find_elements("css selector", "#answers li.ok")) or
+    assert wait_for(lambda: answers.extend(text for text, cls in page.execute_script(ANSWERS) if cls == "ok") or
                     any(a.startswith("behaviour:") for a in answers), 20, 0.2), answers
     status = []
     assert wait_for(lambda: status.append(behaviour_in_status()) or "behaviour.main=approach" in status[-1], 40, 0.2), status[-1]
@@ -181,7 +185,7 @@ def test_mark_by_key_and_record_show_the_nodes_answers(page):
     answers = []
 
     def answered(prefix):
-        answers[:] = [(e.text, e.get_attribute("class")) for e in page.find_elements("css selector", "#answers li")]
+        answers[:] = page.execute_script(ANSWERS)
         return any(text.startswith(prefix) and cls in ("ok", "refused") and "sending" not in text for text, cls in answers)
 
     assert wait_for(lambda: answered("mark: accepted by capture"), 30, 0.2), answers
