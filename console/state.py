@@ -32,17 +32,31 @@ def _percentiles(values) -> dict:
 
 
 class SecondSeries:
-    """Samples binned by whole second, the last :data:`HISTORY_S` seconds, as p50/p99 per second."""
+    """Samples binned by whole second, the last :data:`HISTORY_S` seconds, as p50/p99 per second.
+
+    A second's percentiles are computed once it is over, and kept: the page asks for the whole minute
+    of every panel four times a second.
+    """
 
     def __init__(self, seconds: int = HISTORY_S):
         self.seconds = int(seconds)
         self._bins: collections.OrderedDict[int, list] = collections.OrderedDict()
+        self._done: dict[int, dict] = {}  # second -> its percentiles, for seconds that are over
 
     def add(self, now: float, value: float) -> None:
         second = int(math.floor(now))
         self._bins.setdefault(second, []).append(float(value))
         while self._bins and next(iter(self._bins)) <= second - self.seconds:
-            self._bins.popitem(last=False)
+            old, _ = self._bins.popitem(last=False)
+            self._done.pop(old, None)
+
+    def _stats(self, second: int, values: list, now: float) -> dict:
+        p = self._done.get(second)
+        if p is None:
+            p = {"n": 1, "p50": round(values[0], 3), "p99": round(values[0], 3)} if len(values) == 1 else _percentiles(values)
+            if second < math.floor(now):
+                self._done[second] = p
+        return p
 
     def points(self, now: float) -> list:
         """``[[age_s, p50, p99], ...]`` oldest first, ``age_s`` ≤ 0 (seconds before ``now``)."""
@@ -51,7 +65,7 @@ class SecondSeries:
         for second, values in self._bins.items():
             if second <= cutoff:
                 continue
-            p = _percentiles(values)
+            p = self._stats(second, values, now)
             out.append([round(second - now, 3), p["p50"], p["p99"]])
         return out
 
