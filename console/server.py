@@ -123,7 +123,7 @@ async def control(request):
 
 async def websocket(request):
     hub = request.app[HUB]
-    ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=64 * 1024)
+    ws = web.WebSocketResponse(heartbeat=30.0, max_msg_size=64 * 1024)  # a starved browser may pong late
     await ws.prepare(request)
     request.app[PAGES].add(ws)
     hub.viewers += 1
