@@ -9,8 +9,10 @@ length in pixels over ``[fish] length_mm``. That mirror turns the display's bend
 handedness the motion was learned in, so the virtual fish's poses and its source's read alike.
 
 The virtual fish swims at the speed its tail beat gives it (``speed = stride * f``, the stride learned
-with the motion), so at the motion's own speed it beats at the motion's frequency. ``seed`` sets where it
-starts along the glass, which way it faces and the phase of its first beat.
+with the motion, taken at the model's tail amplitude where the motion learned how the stride follows
+it: :meth:`animator.generator.Generator.speed_bl_s`), so at the motion's own speed it beats at the
+motion's frequency. ``seed`` sets where it starts along the glass, which way it faces and the phase of
+its first beat.
 
 Points are image pixels, x right, y down, (0, 0) the centre of the top-left pixel.
 """
@@ -43,7 +45,7 @@ def source_scale(motion, length_mm):
 
 def motion_speed_bl_s(motion, generator):
     """The speed (body lengths/s) at which the generator beats at the motion's own frequency."""
-    return float(motion.freq_hz) * float(generator.stride_bl)
+    return generator.speed_bl_s(motion.freq_hz, 1.0)
 
 
 def animate(motion, animator_cfg, fish, seconds, fps, behaviour="cruise", seed=1):

@@ -66,6 +66,13 @@ def learn_main(argv=None) -> int:
     env = ", ".join(f"{v:.3f}" for v in sc["envelope_bl"].values())
     print(f"  the fish: envelope at x = {', '.join(sc['envelope_bl'])} BL: {env} BL; phase lag 0.4 BL to the tail "
           f"{sc['phase_lag_rad']:.2f} rad; stride {sc['stride_bl']:.2f} BL per beat at {sc['speed_bl_s']:.2f} BL/s")
+    sa = res.motion["parameters"]["stride_amplitude"]
+    if sa["sloped"]:
+        print(f"  stride = {sa['s0_bl']:.3f} + {sa['s1_bl_per_bl']:.3f} x (A - {sa['amplitude_ref_bl']:.3f}) BL per beat, "
+              f"A the tail amplitude {sa['amplitude_range_bl'][0]:.3f}-{sa['amplitude_range_bl'][1]:.3f} BL "
+              f"({sa['beats']} beats, slope {sa['t_value'] or float('inf'):.1f} standard errors from 0)")
+    else:
+        print(f"  stride {sa['s0_bl']:.3f} BL per beat whatever the tail amplitude ({sa['why']})")
     if args.plots:
         from animator.plots import write_all
 

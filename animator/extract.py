@@ -8,7 +8,7 @@ tail-beat frequency and the stride (steps 1-3 of learning the motion).
    least ``min_beats`` beats; turns are part of them. In each, the beat phase from the tail's zero
    crossings and extremes (:mod:`animator.phases`); the frequency from a sine fit with one frequency
    shared by all stretches; per beat, the distance the body swam, for the stride (body lengths per
-   beat).
+   beat), and the tail amplitude, for how the stride follows it (:mod:`animator.stride`).
 
 Points are image pixels (x right, y down); lateral displacements and distances in body lengths.
 """
@@ -30,6 +30,7 @@ from animator.bodyframe import (
 )
 from animator.models import fill_periodic, phase_means, predict
 from animator.phases import beat_phase, pooled_frequency, sine_fit_frequency
+from animator.stride import stride_fit
 
 #: hysteresis of the tail's zero crossings, a fraction of the beat amplitude of all stretches together
 HYSTERESIS = 0.25
@@ -120,6 +121,11 @@ class LearnData:
         """Distance swum per tail beat (body lengths): the least-squares U = stride * f over the beats."""
         f, u = self.beat_freq_hz, self.beat_speed_bl_s
         return float(f @ u / (f @ f)) if f.size and f @ f > 0 else 0.0
+
+    @property
+    def stride_fit(self):
+        """How the stride depends on the tail-beat amplitude over the beats (:func:`animator.stride.stride_fit`)."""
+        return stride_fit(self.beat_freq_hz, self.beat_speed_bl_s, self.beat_amplitude_bl)
 
 
 def rough_frequency(t, bones, valid, f_min=0.5):

@@ -204,6 +204,9 @@ def learn(table, cfg, source=None) -> LearnResult:
             "speed_bl_s": float(data.speed_bl_s),
             "stride_bl": float(stride),
             "stride": "least squares of speed = stride_bl * f over the whole beats of every swimming stretch",
+            # stride = s0 + s1 (A - A_ref), A the tail amplitude; s1 = 0 unless the beats support it
+            "stride_amplitude": dict(data.stride_fit, form="speed = f * (s0_bl + s1_bl_per_bl * (A - amplitude_ref_bl)), "
+                                     "A the beat's tail amplitude (half peak-to-peak, BL), within amplitude_range_bl"),
             "strouhal": float(tail_pp / stride) if stride > 0.05 else None,
             "envelope": np.round(chosen_env, 6).tolist(),
         },

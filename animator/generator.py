@@ -7,13 +7,17 @@ zebrafish and larvae), so the tail-beat frequency grows in proportion to speed, 
 quickly saturates near 0.2 body lengths peak to peak (Bainbridge 1958; Videler 1993). The Strouhal
 number St = f * A_pp / U = A_pp / stride then stays in the efficient band 0.2-0.4. The generator uses
 
-    f(U) = clip(U / (stride * L), min_freq_hz, max_freq_hz)        U > 0
     a(U) = clip(U / U_full, idle_amplitude, 1)                      amplitude, a fraction of the model's
+    f(U) = clip(U / stride(a), min_freq_hz, max_freq_hz)            U > 0
 
 with U in body lengths/s, the stride learned from the poses (speed = stride * f over the whole beats of every swimming
-stretch, stored in the motion file), or ``stride_bl`` from the config, or 0.7 where neither is known; U_full is
-the model's own speed (f_model * stride) unless ``full_amplitude_bl_s`` is set. Below a hover speed the
-target is the slow idle motion (``idle_freq_hz``, ``idle_amplitude``). Frequency and amplitude follow
+stretch, stored in the motion file), or ``stride_bl`` from the config, or 0.7 where neither is known. Where the
+motion file also learned how the stride follows the tail amplitude (``parameters.stride_amplitude``, kept
+only when the beats support it: :func:`animator.extract.stride_fit`) and the config does not fix the stride,
+stride(a) = s0 + s1 * (a * A_model - A_ref), A_model the table's tail amplitude, held within the learned beats'
+amplitudes; otherwise it is constant. :meth:`Generator.speed_bl_s` is the one place speed comes from the
+beat (f * stride(a)). U_full is the model's own speed (f_model * stride(1)) unless ``full_amplitude_bl_s`` is
+set. Below a hover speed the target is the slow idle motion (``idle_freq_hz``, ``idle_amplitude``). Frequency and amplitude follow
 their targets with a first-order lag (``smooth_s``), solved exactly for each time step, and the beat
 phase is the time integral of the frequency, so the bends are continuous at any display rate and for
 any change of speed.
@@ -86,15 +90,44 @@ class Generator:
         self.cfg = config
         params = motion.raw.get("parameters", {}) or {}
         learned = params.get("stride_bl")
+        # the model's tail amplitude (half peak-to-peak, BL): amplitude fraction 1
+        self.tail_amplitude_bl = 0.5 * float(np.ptp(motion.lateral_at_phase(np.arange(256) / 256)[:, -1]))
+        self.stride_slope, self.amplitude_ref_bl, self.amplitude_range_bl = 0.0, 0.0, None
         if config.stride_bl > 0:
-            self.stride_bl = float(config.stride_bl)
+            self._stride0 = float(config.stride_bl)
         elif isinstance(learned, (int, float)) and learned >= 0.05:
-            self.stride_bl = float(learned)
+            self._stride0 = float(learned)
+            self._learned_slope(params.get("stride_amplitude"))
         else:
-            self.stride_bl = DEFAULT_STRIDE_BL
-        self.full_speed_bl_s = float(config.full_amplitude_bl_s) or motion.freq_hz * self.stride_bl
+            self._stride0 = DEFAULT_STRIDE_BL
+        self.stride_bl = self.stride_at(1.0)
+        self.full_speed_bl_s = float(config.full_amplitude_bl_s) or self.speed_bl_s(motion.freq_hz)
         self._weights = joint_weights(self.fractions)
         self.reset()
+
+    def _learned_slope(self, fit):
+        """Take the stride's slope in tail amplitude from the motion file's ``stride_amplitude`` (absent
+        in older files, or not ``sloped``: the stride stays constant)."""
+        if not isinstance(fit, dict) or fit.get("sloped") is not True:
+            return
+        s1, ref, rng = fit.get("s1_bl_per_bl"), fit.get("amplitude_ref_bl"), fit.get("amplitude_range_bl")
+        nums = [s1, ref] + (list(rng) if isinstance(rng, (list, tuple)) and len(rng) == 2 else [None])
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in nums):
+            self.stride_slope, self.amplitude_ref_bl = float(s1), float(ref)
+            self.amplitude_range_bl = (float(min(rng)), float(max(rng)))
+
+    def stride_at(self, amplitude=1.0):
+        """Stride (body lengths per beat) at an amplitude (fraction of the model's): the learned line in
+        the tail amplitude, held at the ends of the learned beats' range, at least 0.05."""
+        if not self.stride_slope:
+            return self._stride0
+        a = float(_clamp(float(amplitude) * self.tail_amplitude_bl, *self.amplitude_range_bl))
+        return max(0.05, self._stride0 + self.stride_slope * (a - self.amplitude_ref_bl))
+
+    def speed_bl_s(self, freq_hz, amplitude=1.0):
+        """Forward speed (body lengths/s) of a beat at ``freq_hz`` and ``amplitude`` (fraction of the
+        model's): frequency times the stride at that amplitude."""
+        return float(freq_hz) * self.stride_at(amplitude)
 
     def reset(self, t_s=None, phase=0.0):
         """Forget the state: the next call starts at beat phase ``phase`` (cycles) with the targets of
@@ -110,9 +143,9 @@ class Generator:
         u = abs(float(speed_bl_s))
         if u < HOVER_SPEED_BL_S:
             return float(self.cfg.idle_freq_hz), float(self.cfg.idle_amplitude)
-        f = float(_clamp(u / self.stride_bl, self.cfg.min_freq_hz, self.cfg.max_freq_hz))
-        f = max(f, float(self.cfg.idle_freq_hz))
         a = float(_clamp(u / self.full_speed_bl_s, self.cfg.idle_amplitude, 1.0))
+        f = float(_clamp(u / self.stride_at(a), self.cfg.min_freq_hz, self.cfg.max_freq_hz))
+        f = max(f, float(self.cfg.idle_freq_hz))
         return f, a
 
     def _advance(self, t_s, speed_bl_s, turn_rate, gain):

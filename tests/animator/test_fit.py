@@ -49,6 +49,10 @@ def test_learns_frequency_envelope_and_travelling_index(name, fps, noise):
     assert f["r2_travelling"] > 0.95
     # the stride: 1.2 body lengths/s swum at f beats/s
     assert m["parameters"]["stride_bl"] == pytest.approx(1.2 / wave.freq_hz, rel=0.03)
+    # one amplitude, one speed: no slope in amplitude, the constant stride
+    sa = m["parameters"]["stride_amplitude"]
+    assert sa["s0_bl"] == pytest.approx(m["parameters"]["stride_bl"], rel=1e-9) and sa["beats"] == res.data.beat_freq_hz.size
+    assert not sa["sloped"] and sa["s1_bl_per_bl"] == 0.0 and sa["why"]
 
 
 def test_every_stretch_is_used_gaps_split_it_turns_do_not():
