@@ -112,3 +112,24 @@ def test_an_old_motion_file_without_the_slope_loads_and_plays(tmp_path):
                 {"sloped": True, "s1_bl_per_bl": "x"}, "nonsense"):
         m.raw["parameters"]["stride_amplitude"] = bad
         assert Generator(type(m)(m.raw), FR, AnimatorConfig()).stride_slope == 0.0
+
+
+def test_learn_finds_the_slope_of_stretches_swum_at_different_amplitudes():
+    from animator import fit
+    from tests.animator.helpers import table_from_poses, wave_poses
+
+    rows, t0, start = [], 0.0, (100.0, 300.0)
+    # four straight stretches at 3 Hz, tail amplitude 0.1 k BL, stride 0.4 + 2 (A - 0.1) BL per beat
+    for k in (0.7, 1.0, 1.3, 0.85):
+        wave = body.TravellingWave(amp_coeffs=tuple(k * c for c in (0.02, -0.08, 0.16)), freq_hz=3.0)
+        speed = 3.0 * (0.4 + 2.0 * (0.1 * k - 0.1))
+        seg = wave_poses(wave, seconds=2.0, fps=100, facing=0.0, start=start, speed_bl_s=speed)
+        rows += [(len(rows) + f, t0 + t, p) for f, t, p in seg]
+        t0, start = t0 + 2.0, tuple(seg[-1][2].head + [speed, 0.0])
+    res = fit.learn(table_from_poses(rows), AnimatorConfig())
+    assert res, res.reason
+    sa = res.motion["parameters"]["stride_amplitude"]
+    assert sa["sloped"] and sa["s1_bl_per_bl"] == pytest.approx(2.0, rel=0.05)
+    assert sa["s0_bl"] == pytest.approx(0.4 + 2.0 * (sa["amplitude_ref_bl"] - 0.1), rel=0.02)
+    assert sa["amplitude_range_bl"][0] == pytest.approx(0.07, abs=0.003)
+    assert sa["amplitude_range_bl"][1] == pytest.approx(0.13, abs=0.003)
