@@ -74,4 +74,7 @@ def node_main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from rig.process import die_with_parent
+
+    die_with_parent()  # started by a launcher: die with it
     sys.exit(node_main())

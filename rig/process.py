@@ -15,31 +15,30 @@ import time
 from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1
+#: the environment variable that tells a node the pid of the launcher that started it
+LAUNCHER_PID_ENV = "VFISH_LAUNCHER_PID"
 
 
-def _die_with_parent():
-    """A ``preexec_fn`` that makes the child get SIGTERM when this process dies (Linux), or None.
+def die_with_parent() -> None:
+    """In a node the launcher started: get SIGTERM when the launcher dies (Linux's parent-death signal).
 
-    ``prctl`` is looked up here, in the parent: the child only calls it. The parent may have died
-    between the fork and the ``prctl`` (the signal would then never come): the child checks that its
-    parent is still the one that forked it, and exits at once if not.
+    Called by the node itself as it starts (``python -m rig.nodes``), not between fork and exec: Python
+    code run in a forked child of a process with threads can deadlock on a lock another thread held (a
+    video codec's thread pool freed in the child did). The launcher may have died before this call, when
+    the signal would never come: the node then exits at once. Does nothing outside a launcher.
     """
-    if not sys.platform.startswith("linux"):
-        return None
+    parent = os.environ.pop(LAUNCHER_PID_ENV, None)
+    if parent is None or not sys.platform.startswith("linux"):
+        return
     try:
         prctl = ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
-        return None
+        return
     prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
     prctl.restype = ctypes.c_int
-    parent, signum = os.getpid(), int(signal.SIGTERM)
-
-    def preexec():
-        prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(1)
-
-    return preexec
+    prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if str(os.getppid()) != parent:
+        os._exit(1)
 
 
 class _Spawner:
@@ -47,7 +46,8 @@ class _Spawner:
 
     Linux sends the parent-death signal when the *thread* that forked the child ends, not the process
     (prctl(2), PR_SET_PDEATHSIG): a node started from a short-lived thread (a supervisor running in a
-    thread, a test) would get SIGTERM as soon as that thread returned. Every node is forked here instead.
+    thread, a test) would get SIGTERM as soon as that thread returned. Every node is forked here instead,
+    with :data:`LAUNCHER_PID_ENV` set for its :func:`die_with_parent`.
     """
 
     def __init__(self):
@@ -72,7 +72,9 @@ class _Spawner:
         while True:
             args, kwargs, result, done = self._requests.get()
             try:
-                result["proc"] = subprocess.Popen(args, preexec_fn=_die_with_parent(), **kwargs)
+                env = dict(kwargs.pop("env", None) or os.environ)
+                env[LAUNCHER_PID_ENV] = str(os.getpid())
+                result["proc"] = subprocess.Popen(args, env=env, **kwargs)
             except BaseException as exc:  # handed to the caller
                 result["error"] = exc
             finally:

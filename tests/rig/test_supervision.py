@@ -326,6 +326,8 @@ def test_a_node_dies_with_the_launcher_even_when_a_thread_that_ended_started_it(
     that has since returned must still be running."""
     script = """
         import ctypes
+        from rig.process import die_with_parent
+        die_with_parent()  # as rig.nodes does when it starts
         got = ctypes.c_int(0)
         ctypes.CDLL(None).prctl(2, ctypes.byref(got), 0, 0, 0)  # PR_GET_PDEATHSIG
         print("pdeathsig %d" % got.value, flush=True)
