@@ -14,6 +14,9 @@ Texture coordinates are a planar side projection: ``u = x / L`` (0 at the snout,
 ``v`` from the lowest to the highest point of the fish's side outline, fins included
 (:meth:`FishShape.texture_box`). A texture is a side-view image of the fish cropped to that box, snout
 at the left edge; the far side of the fish shows its mirror image, as a real fish does.
+
+Over 400 lines because the shape, the body rings and the fins are one mesh builder: each step reads the
+profiles and stations the previous one made.
 """
 
 from __future__ import annotations

@@ -16,6 +16,8 @@ Conventions (ARCHITECTURE.md):
 
 Body-wave models work in the fish's own frame, in body lengths: x along the body from snout (0) to
 tail (1), y the lateral displacement. Frequencies are in Hz, never per frame.
+
+A little over 400 lines: it is the one place for the body's conventions and the functions that keep them.
 """
 
 from __future__ import annotations

@@ -20,6 +20,8 @@ for the right wall tank +y (:meth:`Calibration.glass`).
 
 One module, a little over 400 lines: the file's keys, their checks and the maps through them are one
 contract, which every node that works in millimetres reads.
+
+A little over 400 lines: the file's format, its checks and the mappings it holds are one contract.
 """
 
 from __future__ import annotations

@@ -12,6 +12,9 @@ A section dataclass declares, for each field, a default and optionally in ``fiel
 
 Every key has a default, so an empty file (or none) is a valid config. Unknown sections or keys, wrong
 types and out-of-range values raise :class:`ConfigError` naming the file, the key and what was expected.
+
+Over 400 lines because loading, the type and range checks and the TOML writer all work from the same
+field metadata; split, each would reach into the others.
 """
 
 from __future__ import annotations

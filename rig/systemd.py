@@ -39,6 +39,10 @@ display gets the last core to itself and the tracker the one before it), ``CPUSc
 ``IOSchedulingClass=`` for the capture node when it records.
 
 (Longer than most modules: the unit files are written out here in full, as the lab reads them.)
+
+Longer than most modules: the unit texts, each node's sandbox and devices, and the installer that
+writes and checks them are one job (what the rig's units say); split, each part would need the others'
+tables.
 """
 
 from __future__ import annotations

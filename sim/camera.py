@@ -21,6 +21,9 @@ radians, ``atan2(dy, dx)`` in image coordinates. Times in seconds.
 
 Over 400 lines because the camera is one class whose drawing steps share the frame's cached state; what
 else it films (moving water, a splash, overlays) is in :mod:`sim.scene`.
+
+Over 400 lines because a frame is one cached pipeline (background, noise bank, the fish rendered in its
+window, the scene's extras) whose steps share the camera's caches.
 """
 
 from __future__ import annotations
