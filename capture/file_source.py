@@ -21,7 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.source import READ_WAIT_S, CapturedFrame, EndOfStream, FrameSource, SourceError
+from capture.source import (
+    READ_WAIT_S,
+    CapturedFrame,
+    EndOfStream,
+    FrameSource,
+    SourceError,
+)
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.recording import read_csv
@@ -215,7 +221,7 @@ class FileSource(FrameSource):
             due = self._last_due + period_ns if self._last_due is not None else self._t0
         else:  # its position in the input: frames that failed leave gaps
             index, trigger = self._position - 1, -1
-            due = self._t0 + int(round(index * 1e9 / self.fps))
+            due = self._t0 + round(index * 1e9 / self.fps)
         self._last_index = index
         self._last_due = due
         return self._serve(f, index, trigger, due)
