@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up everything Virtual fish needs on a fresh Debian machine, as root: the Mesa/EGL packages for
-# headless OpenGL, a virtual environment in .venv, and the package with its test extras.
+# headless OpenGL, a virtual environment in .venv, and the package with its test and cluster extras.
 # Safe to run again: it installs only what is missing or changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,10 +20,11 @@ fi
 
 python3 -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "bootstrap: Python >= 3.11 is needed, found " + sys.version.split()[0])'
 [ -x .venv/bin/python ] || python3 -m venv .venv
-stamp=$(cat pyproject.toml | sha256sum | cut -d' ' -f1)
+extras=test,cluster  # the tests run a real Dask LocalCluster
+stamp=$( (cat pyproject.toml; echo "$extras") | sha256sum | cut -d' ' -f1)
 if [ "$(cat .venv/.vfish-installed 2>/dev/null)" != "$stamp" ] || ! .venv/bin/python -c "import rig" 2>/dev/null; then
-  echo "bootstrap: installing the vfish package and its test extras into .venv"
+  echo "bootstrap: installing the vfish package and its $extras extras into .venv"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e '.[test]'
+  .venv/bin/python -m pip install -q -e ".[$extras]"
   echo "$stamp" > .venv/.vfish-installed
 fi

@@ -71,7 +71,7 @@ def test_frame_size_argument_type(text, ok):
     (["bench", "render", "--frames", "0"], "--frames"),
     (["bench", "render", "--warmup", "-1"], "--warmup"),
     (["bench", "record", "--seconds", "-1"], "--seconds"),
-    (["bench", "record", "--queue", "0"], "--queue"),
+    (["bench", "record", "--minutes", "0"], "--minutes"),
     (["bench", "record", "--size", "0x0"], "--size"),
     (["bench", "wire", "--size", "big"], "--size"),
     (["bench", "track", "--length", "0"], "--length"),
