@@ -27,13 +27,13 @@ A little over 400 lines: the file's format, its checks and the mappings it holds
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from rig.errors import VfishError
+from rig.tomlfile import read_toml
 
 WALLS = ("top", "bottom", "left", "right")
 #: what to run when there is no calibration
@@ -284,18 +284,7 @@ def load_calibration(path) -> Calibration:
     CalibrationError
         No such file (the message names ``vfish calibrate``), not TOML, or a key missing or wrong.
     """
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise CalibrationError(f"{source}: no calibration: {HOW_TO}") from None
-    except OSError as exc:
-        raise CalibrationError(f"{source}: cannot read ({exc.strerror or exc})") from None
-    try:
-        tables = tomllib.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{source}: not valid TOML ({exc})") from None
-    return parse_calibration(tables, source)
+    return parse_calibration(read_toml(path, CalibrationError, f"no calibration: {HOW_TO}"), str(path))
 
 
 def save_calibration(cal: Calibration, path) -> None:

@@ -23,7 +23,6 @@ import dataclasses
 import importlib
 import os
 import re
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ import numpy as np
 
 from rig import body
 from rig.errors import VfishError
+from rig.tomlfile import read_toml
 
 #: section name -> "module:DataclassName"
 SECTIONS = {
@@ -376,19 +376,7 @@ def load_config(path=None, overrides: dict | None = None) -> Config:
     source = "<defaults>"
     if path is not None:
         source = str(path)
-        p = Path(path)
-        try:
-            raw = p.read_bytes()
-        except FileNotFoundError:
-            raise ConfigError(f"{source}: no such config file") from None
-        except OSError as exc:
-            raise ConfigError(f"{source}: cannot read ({exc.strerror})") from None
-        try:
-            tables = tomllib.loads(raw.decode("utf-8"))
-        except UnicodeDecodeError:
-            raise ConfigError(f"{source}: not UTF-8 text") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML ({exc})") from None
+        tables = read_toml(path, ConfigError, "no such config file")
     for name, table in (overrides or {}).items():
         tables.setdefault(name, {})
         if not isinstance(tables[name], dict):

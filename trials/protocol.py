@@ -29,13 +29,13 @@ neutral zone for the rest of the tank (:func:`trials.zones.default_zones`).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from rig.errors import VfishError
+from rig.tomlfile import read_toml
 
 KINDS = ("behaviour", "playback", "static", "blank")
 #: the animator's behaviours (kept in step with animator.config.BEHAVIOURS by a test)
@@ -262,18 +262,7 @@ def parse_protocol(tables: dict, source: str = "protocol.toml") -> Protocol:
 
 
 def load_protocol(path) -> Protocol:
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise ProtocolError(f"{source}: no such protocol file") from None
-    except OSError as exc:
-        raise ProtocolError(f"{source}: cannot read ({exc.strerror or exc})") from None
-    try:
-        tables = tomllib.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ProtocolError(f"{source}: not valid TOML ({exc})") from None
-    return parse_protocol(tables, source)
+    return parse_protocol(read_toml(path, ProtocolError, "no such protocol file"), str(path))
 
 
 # -- the schedule ----------------------------------------------------------------------------
