@@ -16,6 +16,9 @@ cv2 is reached only through a *backend* (:class:`Cv2Backend`): ``backend.open(de
 with ``isOpened()``, ``set(prop, value) -> bool``, ``get(prop) -> float``, ``read() -> (ok, image)`` and
 ``release()`` — what ``cv2.VideoCapture`` has — so tests use a fake. :func:`list_devices` (for
 ``vfish capture list``) asks the kernel directly with ioctls.
+
+Over 400 lines because the device's settings, their read-back and the reader thread are one camera: each
+part works on what the others negotiated with the driver.
 """
 
 from __future__ import annotations

@@ -373,11 +373,8 @@ def _decode_received(parts) -> Message:
 
 
 def dtype_name(dtype) -> str:
-    """The wire's name of a pixel dtype (``uint8``, ``uint16``; anything else as numpy writes it).
-
-    A dictionary lookup: ``str(dtype)`` runs numpy's Python-level formatting, tens of microseconds
-    on the cold caches of a node that has just received a frame.
-    """
+    """The wire's name of a pixel dtype (``uint8``, ``uint16``; anything else as numpy writes it),
+    looked up rather than formatted by numpy on every message."""
     name = _DTYPE_NAMES.get(dtype)
     return name if name is not None else str(dtype)
 
@@ -545,8 +542,8 @@ class Publisher:
         except (TypeError, ValueError, OverflowError):
             self.send_parts(encode(topic, header, pixels, check=False))  # numpy scalars in the fields
             return header
-        # the three parts sent one by one: send_multipart's per-part type checks cost more than the
-        # sends on cold caches; PUB never blocks (it drops at the high-water mark)
+        # the three parts sent one by one, without send_multipart's per-part checks; PUB never blocks
+        # (it drops at the high-water mark)
         sock = self._sock
         try:
             sock.send(b"frame", zmq.SNDMORE | zmq.NOBLOCK)
@@ -680,8 +677,7 @@ class NewestSubscriber(_Subscriber):
         sock = self._sock
         timeout_ms = int(timeout_ms)
         if timeout_ms != self._timeout_ms:
-            # the first receive waits through RCVTIMEO: a zmq.Poller per call costs more than the
-            # receive itself on the cold caches of a node between frames
+            # the first receive waits through RCVTIMEO, set only when the timeout changes (no poller per call)
             sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
             self._timeout_ms = timeout_ms
         limit = max(1, int(limit))
