@@ -2,12 +2,15 @@
 node), tracked in memory against its truth (:mod:`tests.tracker.battery`).
 
 Short clips keep it fast enough for CI: 150 frames 2 apart (1.5 s of swimming; the resting preset 14 apart,
-through its 6 s rest and the swim after it). The slow test is the report's table: 2000 frames of each. Issue 19's targets:
+through its 6 s rest and the swim after it). The slow test is the report's table: 2000 frames of each
+(about 40 minutes, so it runs only with ``VFISH_BATTERY=1``, not in CI). Issue 19's targets:
 detection >= 99.5 %, no head/tail flip from the first frame on, midline mean <= 1.0 px at 1280x1024 (fish
 220 px) and <= 0.5 px at 640x480 (fish 70 px), head p95 <= 2 px and <= 1 px. A target not met yet is an
 listed in NOT_MET with what was measured; the slow test fails on a miss not listed, and on a listed one that is
 met now (so the list comes off).
 """
+
+import os
 
 import pytest
 
@@ -47,6 +50,8 @@ def test_every_preset_is_found_without_flips_at_640x480(preset, tracker):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("VFISH_BATTERY"), reason="the 2000-frame battery takes about 40 minutes: "
+                    "VFISH_BATTERY=1 runs it")
 @pytest.mark.parametrize("size", list(TARGETS))
 def test_the_issue_targets(size):
     failures = []
