@@ -167,10 +167,7 @@ class LatchTimer:
 
     Notes
     -----
-    ``lead = p99(render) + margin``, at most three quarters of a period: the quarter left is the
-    animator's time to answer the display's announcement of ``t_latch`` (a lead of a whole period puts
-    the latch right after the previous refresh, before the announcement reaches the animator, and every
-    stimulus then waits for the refresh after). A missed refresh (the picture was ready after
+    ``lead = p99(render) + margin``, at most one period. A missed refresh (the picture was ready after
     its refresh) adds what it was late by to the margin, at most a quarter period (a stall of the whole
     machine is not what a margin can absorb); ``settle`` good refreshes in a row take back a quarter of
     the margin above its floor.
@@ -202,8 +199,8 @@ class LatchTimer:
         return self._p99
 
     def lead_ns(self, period_ns: int) -> int:
-        """How long before a refresh to latch: render p99 plus the margin, at most 3/4 of ``period_ns``."""
-        return min(int(period_ns) * 3 // 4, self.p99_ns + self.margin_ns)
+        """How long before a refresh to latch: render p99 plus the margin, at most ``period_ns``."""
+        return min(int(period_ns), self.p99_ns + self.margin_ns)
 
     def on_refresh(self, late_ns: int, period_ns: int) -> None:
         """Learn from one refresh: ``late_ns`` > 0 when the picture was ready that long after its refresh."""

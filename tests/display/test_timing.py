@@ -91,7 +91,7 @@ def test_latch_lead_is_the_render_p99_plus_the_margin():
         lt.add(2 * MS)
     lt.add(9 * MS)  # two slower renders in 204 do not move the p99
     assert lt.p99_ns == 2 * MS
-    assert lt.lead_ns(2 * MS) == 1.5 * MS  # never more than 3/4 of a period: the animator's time to answer
+    assert lt.lead_ns(2 * MS) == 2 * MS  # never more than a period
 
 
 def test_latch_margin_grows_after_a_miss_and_settles_back():
