@@ -69,6 +69,9 @@ class AvVideo:
         c = av.open(self.path)
         streams = list(c.streams.video)
         for s in streams:
+            if s.codec_context is None:  # a damaged header names a codec FFmpeg cannot open
+                c.close()
+                raise VideoError(f"{self.path}: a video stream with no decoder (damaged header?)")
             s.thread_type = "SLICE" if self.rows is not None else "AUTO"
             s.codec_context.thread_count = int(threads)
         return c, streams
