@@ -87,6 +87,9 @@ def test_a_bad_stimulus_is_counted_and_the_refresh_goes_on(running):
 def test_a_named_display_takes_its_own_stream_and_config(running):
     node, animator, sub = running("right", displays=["left", "right"])
     assert node.name == "display.right"
+    assert animator.wait_for_subscribers("stimulus.right")  # no stimulus lost to a slow joiner
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.topic == "shown.right" for m in got))
     animator.publish("stimulus.left", STIM, frame=3, t={})
     mine = animator.publish("stimulus.right", STIM, frame=4, t={})
     got = []
