@@ -5,19 +5,34 @@ the ones it skipped are counted from ``seq`` gaps (a fresh pose matters more tha
 ``vfish track`` on the recording gives every frame). The pixels come out of the frame ring (a copy
 checked against the slot's generation); a frame whose slot was rewritten before it was read is
 *dropped*, counted and never tracked, and the next pose lists it in ``dropped_frames``.
-Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, with the
-frame's ``t`` chain plus ``t.tracked``) and ``stats.tracker``.
+Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, and the fish's
+``contour`` for views: at most :data:`CONTOUR_POINTS` of its boundary pixels; with the frame's ``t``
+chain plus ``t.tracked``) and ``stats.tracker``.
 Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
 """
 
 from __future__ import annotations
 
 import cv2
+import numpy as np
 
 from rig.config import ConfigError
 from rig.node import NodeRuntime, run_node
 from rig.wire import now_ns
 from tracker.pipeline import Tracker
+
+#: most points of the ``contour`` a pose carries (for the console's view; ``vfish track`` keeps none)
+CONTOUR_POINTS = 64
+
+
+def outline(contour, max_points: int = CONTOUR_POINTS) -> list:
+    """The fish's outline for a pose: at most ``max_points`` of the blob's contour points (x, y frame
+    pixels, Suzuki-Abe order), evenly spread along it by index, as [x, y] int lists."""
+    points = np.asarray(contour).reshape(-1, 2)
+    n = points.shape[0]
+    if n > max_points:
+        points = points[(np.arange(max_points) * n) // max_points]
+    return points.astype(int).tolist()
 
 
 def warm_up(config) -> None:
@@ -25,8 +40,6 @@ def warm_up(config) -> None:
     tracker's geometry at its first call (25 s on the loaded 2-core VM with an empty cache; from its disk
     cache, much less). Done before the node subscribes, so the camera starts only after it, and the run's
     first frames are not skipped while the tracker compiles."""
-    import numpy as np
-
     tracker = Tracker(config.tracker, config.fish)
     dark = config.tracker.polarity == "dark"
     tank, fish = (200, 40) if dark else (40, 200)
@@ -83,6 +96,8 @@ class TrackerNode:
         pose = self.tracker.track(pixels, msg.header.get("bits"))  # uint16: scaled by the camera's declared bits
         t = {**msg.t, "tracked": now_ns()}
         fields = pose.to_fields()
+        blob = self.tracker.last_blob
+        fields["contour"] = outline(blob.contour) if pose.found and blob else None
         if self.dropped_frames:
             if self._dropped_epoch == msg.epoch:  # a pose names frames of its own epoch
                 fields["dropped_frames"] = self.dropped_frames

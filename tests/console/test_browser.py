@@ -81,17 +81,18 @@ def shot(driver, name):
 
 
 # the camera image as the page shows it (its canvas): size, a sum over its pixels, the images drawn so
-# far, and how many pixels have the head ring's red
+# far, and how many pixels have the head ring's red and the contour's green
 IMAGE_SUM = """
 const c = document.getElementById('camera');
 if (!c.dataset.images) return null;
 const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-let s = 0, red = 0;
+let s = 0, red = 0, green = 0;
 for (let i = 0; i < d.length; i += 4) {
   s += d[i] * 3 + d[i + 1] * 5 + d[i + 2] * 7;
   if (d[i] > 200 && d[i + 1] < 100 && d[i + 2] < 100) red += 1;
+  if (d[i + 1] > 160 && d[i] < 120 && d[i + 2] < 120) green += 1;
 }
-return [c.width, c.height, s, c.dataset.images, red];
+return [c.width, c.height, s, c.dataset.images, red, green];
 """
 
 
@@ -102,13 +103,50 @@ ANSWERS = "return [...document.querySelectorAll('#answers li')].map((li) => [li.
 def test_the_camera_image_changes(page):
     first = []
     assert wait_for(lambda: first.append(page.execute_script(IMAGE_SUM)) or first[-1] is not None, 30, 0.2)
-    width, height, total, count, _ = first[-1]
+    width, height, total, count, _, _ = first[-1]
     assert (width, height) == (640, 512)  # the frame at [console] width_px (640): not scaled
     later = []
     assert wait_for(lambda: later.append(page.execute_script(IMAGE_SUM)) or (later[-1][2] != total and later[-1][3] != count), 10, 0.2), later[-1]
-    # the tracked fish is drawn over it: the head ring (the sim fish is found in nearly every frame)
-    assert wait_for(lambda: later.append(page.execute_script(IMAGE_SUM)) or later[-1][4] > 20, 10, 0.2), later[-1]
+    # the tracked fish is drawn over it: the head ring and the pose's contour (the sim fish is found in
+    # nearly every frame)
+    assert wait_for(lambda: later.append(page.execute_script(IMAGE_SUM)) or (later[-1][4] > 20 and later[-1][5] > 40), 10, 0.2), later[-1]
     shot(page, "camera")
+
+
+# the page's own drawOverlay on a black canvas of its own: the brightest pixel near each probe point
+DRAW_HAND_BUILT = """
+const [shapes, probes] = arguments;
+const c = document.createElement('canvas'); c.width = 200; c.height = 120;
+const g = c.getContext('2d'); g.fillStyle = 'black'; g.fillRect(0, 0, 200, 120);
+drawOverlay(g, shapes);
+return probes.map(([x, y]) => {
+  let best = [0, 0, 0];
+  const d = g.getImageData(x - 1, y - 1, 3, 3).data;
+  for (let i = 0; i < d.length; i += 4) if (d[i] + d[i + 1] + d[i + 2] > best[0] + best[1] + best[2]) best = [d[i], d[i + 1], d[i + 2]];
+  return best;
+});
+"""
+
+# the legend's colours (console.js COLOURS), as directions: antialiasing over black scales them
+LEGEND = {"contour": (80, 220, 80), "midline": (255, 230, 0), "bones": (230, 60, 255), "head": (255, 40, 40), "zone": (0, 200, 255)}
+
+
+def test_the_page_draws_a_hand_built_pose_contour_midline_bones_head_and_zones(page):
+    """The overlay of a hand-built pose (console/draw.py's shapes) drawn by the page itself: each shape
+    in its legend colour where it lies, and nothing elsewhere."""
+    shapes = {"contour": [[20, 20], [180, 20], [180, 100], [20, 100]], "midline": [[40, 50], [160, 50]],
+              "joints": [[40, 80], [100, 80], [160, 80]], "head": [30, 35],
+              "zones": [{"name": "left", "points": [[5, 5], [60, 5], [60, 15], [5, 15]]}]}
+    probes = {"contour": (100, 20), "midline": (100, 50), "bones": (70, 80), "head": (35, 35), "zone": (45, 15), "nothing": (100, 110)}
+    got = dict(zip(probes, page.execute_script(DRAW_HAND_BUILT, shapes, list(probes.values()))))
+    assert got.pop("nothing") == [0, 0, 0]
+
+    def nearest(rgb):
+        top = max(rgb)
+        assert top >= 100, rgb  # drawn there (antialiased at worst to about half)
+        return min(LEGEND, key=lambda k: sum((a / top - b / max(LEGEND[k])) ** 2 for a, b in zip(rgb, LEGEND[k])))
+
+    assert {name: nearest(rgb) for name, rgb in got.items()} == {name: name for name in got}
 
 
 def test_node_panels_show_rates_near_the_configured_ones(page):

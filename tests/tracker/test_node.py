@@ -107,3 +107,56 @@ def test_the_node_refuses_the_offline_mog2_option_as_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match='"mog2" is for vfish track only'):
         check_nodes(mog2)
     TrackerNode(_config(tmp_path), stop=threading.Event(), install_signals=False).close()
+
+
+def test_outline_keeps_at_most_64_contour_points_evenly_spread_in_order():
+    from tracker.node import outline
+
+    contour = np.stack([np.arange(200), 1000 + np.arange(200)], axis=1).reshape(-1, 1, 2).astype(np.int32)  # OpenCV's shape
+    got = outline(contour)
+    assert len(got) == 64
+    assert got[:3] == [[0, 1000], [3, 1003], [6, 1006]] and got[-1] == [196, 1196]  # index i * 200 // 64
+    assert outline(contour[:40]) == [[i, 1000 + i] for i in range(40)]  # a short one whole
+
+
+def test_the_pose_carries_the_fish_outline_in_frame_pixels_at_most_64_points(tmp_path):
+    """Three empty frames for the background, then a drawn fish: the found pose's contour has at most 64
+    points, every one on the drawn fish's outline (within 2.5 px), going round it; a frame without the fish gives a pose whose contour is null."""
+    import cv2
+
+    config = _config(tmp_path)
+    frames = wire.Publisher(config.rig.endpoint("capture"), hwm=100)
+    stop = threading.Event()
+    node = TrackerNode(config, stop=stop, install_signals=False)
+    poses = wire.Collector([config.rig.endpoint("tracker")], ["pose"])
+    thread = threading.Thread(target=node.run, daemon=True)
+    try:
+        assert frames.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert node.runtime.publisher.wait_for_subscribers("pose", 1, timeout_s=10)
+        thread.start()
+        fields = {"shape": [256, 320], "dtype": "uint8", "trigger": -1, "source": "test"}
+        fish = np.zeros((256, 320), np.uint8)
+        cv2.ellipse(fish, (170, 128), (60, 9), 10, 0, 360, 255, -1)
+        cv2.ellipse(fish, (112, 118), (14, 5), 10, 0, 360, 255, -1)
+        outline_px, _ = cv2.findContours(fish, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        got = []
+        for i in range(8):
+            pixels = np.where(fish > 0, 40, 200).astype(np.uint8) if i >= 3 else np.full((256, 320), 200, np.uint8)
+            frames.publish("frame", fields, frame=i, t={"captured": wire.now_ns()}, pixels=pixels, epoch=1)
+            assert wait_for(lambda: got.extend(poses.receive_waiting(20)) or len(got) == i + 1, 20)
+        assert [m.header["found"] for m in got] == [False] * 3 + [True] * 5
+        assert all(m.header["contour"] is None for m in got[:3])
+        contour = np.asarray(got[-1].header["contour"], float)
+        assert 32 <= len(contour) <= 64 and contour.shape[1] == 2
+        # signed distance to the drawn outline, negative outside: the blurred difference's threshold puts
+        # the boundary pixels 1-2 px outside the drawn fish, none inside it
+        distance = np.array([cv2.pointPolygonTest(outline_px[0], (float(x), float(y)), True) for x, y in contour])
+        assert distance.min() >= -2.5 and distance.max() <= 0.5
+        # it goes round the fish: from the snout's end to the tail's and back
+        assert contour[:, 0].min() <= 112 - 12 and contour[:, 0].max() >= 170 + 57
+    finally:
+        stop.set()
+        thread.join(5)
+        node.close()
+        poses.close()
+        frames.close()
