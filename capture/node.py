@@ -1,6 +1,6 @@
 """The capture node: reads the camera and publishes ``frame``.
 
-Subscribes: ``control.*`` (from ``vfish control``).
+Subscribes: ``control.*`` (from ``vfish control``: ``record start [DIR] | stop``, ``mark LABEL``).
 Publishes: ``frame`` (grey pixels, with ``t.exposure`` and ``t.captured``) and ``stats.capture``. The
 pixels go into the frame ring (:mod:`rig.ring`, one copy) and the message carries ``slot`` and ``gen``;
 on a ``tcp://`` endpoint they travel inline instead, zero-copy.
@@ -8,19 +8,24 @@ Config: ``[capture]`` (source, size, rate, trigger box), ``[record]`` (the recor
 and ``[sim]`` for the sim camera.
 
 Whatever must be lossless is done here, before publishing: the recorder is fed every frame first.
+The recorder starts at the first frame (``[record] enabled``) or on ``vfish control record start [DIR]``
+and stops on ``record stop``; a commanded start measures the machine and a stop finishes the files in
+a thread of their own (:class:`RecordJob`), so the camera loop never waits, and the answer goes out
+when that is done.
 The ring is made at the first frame of each start (unlinking one a killed capture left) and unlinked
 when the node closes.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
 from capture.photodiode import PhotodiodeLink
 from capture.source import EndOfStream, SourceError, source_class
 from rig import ring
-from rig.node import NodeFailure, NodeRuntime, run_node
+from rig.node import LATER, NodeFailure, NodeRuntime, run_node
 from rig.wire import dtype_name, pixels_inline
 
 
@@ -53,6 +58,35 @@ def check(config) -> None:
     source_class(config.capture.source).check_config(config)
 
 
+#: how long a ``record stop`` (and the node's close) lets the recorder drain and finish its files (s):
+#: within ARCHITECTURE.md's 1.5 s
+RECORD_CLOSE_S = 0.9
+
+
+class RecordJob:
+    """A ``record start`` or ``record stop`` carried out in a thread, with the request it answers.
+
+    ``work()`` returns the answer's text (start: a :class:`capture.recorder.Recorder`, kept in
+    :attr:`result`); an error of the recorder is the refusal."""
+
+    def __init__(self, what: str, request: dict, work):
+        self.what, self.request, self.result, self.error = what, request, None, None
+        self._work = work
+        self.thread = threading.Thread(target=self._run, name=f"record-{what}", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        from capture.recorder import RecorderError
+
+        try:
+            self.result = self._work()
+        except (RecorderError, OSError, ValueError) as exc:
+            self.error = str(exc)
+
+    def done(self) -> bool:
+        return not self.thread.is_alive()
+
+
 class CaptureNode:
     """Capture node: camera frames to ``frame`` messages."""
 
@@ -66,6 +100,9 @@ class CaptureNode:
         self.max_frames = int(max_frames)
         self.recorder = None
         self._record_closed = False
+        self._record_job = None  # a record start or stop under way (RecordJob)
+        self._newest = None  # the newest frame (a sample for a commanded start's measurement)
+        self.runtime.control_handlers["record"] = self.record_command
         self._last_index = None
         self.dropped = 0
         self.inline = pixels_inline(config.rig.endpoint(self.name))
@@ -88,28 +125,94 @@ class CaptureNode:
 
         A restarted node (the launcher restarts one that crashed) or a reused ``[record] dir`` finds the
         earlier segments there: the recorder numbers on after them and never overwrites one."""
-        from capture.recorder import RateError, Recorder, RecorderError
+        from capture.recorder import RateError, RecorderError
         from rig.config import ConfigError
 
-        rec = self.config.record
-        directory = Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
         try:
-            self.recorder = Recorder(directory, rec, fps=self.source.fps or self.config.capture.fps, shape=tuple(first.pixels.shape),
-                                     dtype=first.pixels.dtype, sample=first.pixels, epoch=getattr(self.runtime, "epoch", 0),
-                                     polarity=self.config.tracker.polarity)
+            recorder = self.make_recorder(self.record_dir(), first.pixels)
         except RateError as exc:  # this machine cannot record what the config asks: no restart helps
             raise ConfigError(f"recorder: {exc}") from None
         except RecorderError as exc:
             raise NodeFailure(f"recorder: {exc}") from None
-        plan = self.recorder.plan
-        self.runtime.log.info("recording to %s (%s, %s; holds about %.0f fps here), about %.1f GB per hour", directory,
-                              plan.codec, plan.mode, plan.sustained_fps, self.recorder.estimate_gb_per_hour)
-        self.runtime.figures["record_plan"] = {"codec": plan.codec, "mode": plan.mode, **plan.measured}
-        if self.recorder.first_segment:
+        self.use_recorder(recorder)
+        if recorder.first_segment:
             self.runtime.log.warning("%s already holds segments (a restarted node or a reused folder): they are kept, "
-                                     "this recording starts at segment %04d", directory, self.recorder.first_segment)
-        self.runtime.figures["record_first_segment"] = self.recorder.first_segment
+                                     "this recording starts at segment %04d", recorder.directory, recorder.first_segment)
+
+    def record_dir(self) -> Path:
+        """Where a recording goes without a folder named: ``[record] dir`` (the session's ``recording/``
+        under the launcher), else ``recordings/<date-time>/``."""
+        rec = self.config.record
+        return Path(rec.dir) if rec.dir else Path("recordings") / time.strftime("%Y-%m-%d_%H-%M-%S")
+
+    def make_recorder(self, directory, sample):
+        """A :class:`capture.recorder.Recorder` into ``directory`` for frames like ``sample``: the checks of
+        every start (the disk's free space, what this machine holds at the camera's rate) raise a
+        one-line RecorderError (RateError for the rate)."""
+        from capture.recorder import Recorder
+
+        return Recorder(directory, self.config.record, fps=self.source.fps or self.config.capture.fps, shape=tuple(sample.shape),
+                        dtype=sample.dtype, sample=sample, epoch=getattr(self.runtime, "epoch", 0),
+                        polarity=self.config.tracker.polarity)
+
+    def use_recorder(self, recorder) -> str:
+        """Feed ``recorder`` every frame from the next one on; says what it records, for the log and an answer."""
+        self.recorder = recorder
+        plan = recorder.plan
+        said = (f"recording to {Path(recorder.directory).resolve()} ({plan.codec}, {plan.mode}; holds about {plan.sustained_fps:.0f} fps here), "
+                f"about {recorder.estimate_gb_per_hour:.1f} GB per hour")
+        self.runtime.log.info("%s", said)
+        self.runtime.figures["record_plan"] = {"codec": plan.codec, "mode": plan.mode, **plan.measured}
+        self.runtime.figures["record_first_segment"] = recorder.first_segment
+        self.runtime.figures["record_dir"] = str(recorder.directory)
         self._record_error_logged = False
+        return said
+
+    def record_command(self, action: str, dir: str = ""):
+        """``vfish control record start [DIR] | stop``: the recorder's measurement and its closing run in a
+        :class:`RecordJob`; :meth:`poll_record_job` answers when it is done (refused: why, in one line)."""
+        if self._record_job is not None:
+            raise ValueError(f"the recorder is still {self._record_job.what} (answer pending): try again in a moment")
+        if action == "stop":
+            if self.recorder is None:
+                raise ValueError("not recording")
+            recorder, self.recorder, self._record_closed = self.recorder, None, True  # no frame goes to it from now on
+            self._record_job = RecordJob("stopping", self.runtime.request, lambda: self.close_recorder(recorder))
+            return LATER
+        if action != "start":
+            raise ValueError(f"action: expected start or stop, got {action!r}")
+        if self.recorder is not None:
+            raise ValueError(f"already recording to {self.recorder.directory} (record stop first)")
+        if self._newest is None:
+            raise ValueError("no camera frame yet: start the recording once the camera runs")
+        directory, sample = Path(dir) if dir else self.record_dir(), self._newest.pixels.copy()
+        self._record_job = RecordJob("starting", self.runtime.request, lambda: self.make_recorder(directory, sample))
+        return LATER
+
+    def poll_record_job(self) -> None:
+        """Answer a finished :class:`RecordJob`: a started recorder is fed from the next frame on."""
+        job = self._record_job
+        if job is None or not job.done():
+            return
+        self._record_job = None
+        if job.error is not None:
+            self.runtime.counts["errors"] += 1
+            self.runtime.log.warning("control record %s refused: %s", job.what.replace("ing", ""), job.error)
+            self.runtime.answer(job.request, False, job.error)
+        elif job.what == "starting":
+            self.runtime.answer(job.request, True, self.use_recorder(job.result))
+        else:
+            self.runtime.answer(job.request, True, job.result)
+
+    def close_recorder(self, recorder, timeout_s: float = RECORD_CLOSE_S) -> str:
+        """Drain and close ``recorder`` (its files finished); its counts into the figures; what it did."""
+        st = recorder.close(timeout_s=timeout_s)
+        self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
+                              st["dropped_frames"][:10] if st["dropped"] else "")
+        self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
+        if st["error"]:  # the session summary says when and why the recording stopped
+            self.runtime.figures.update({"record_error": st["error"], "record_stopped_at": st["stopped_at"]})
+        return f"recording closed: {st['written']} frames written, {st['dropped']} dropped, in {Path(recorder.directory).resolve()}"
 
     def record(self, captured) -> None:
         self.recorder.submit(captured)
@@ -133,8 +236,11 @@ class CaptureNode:
             return
         except SourceError as exc:
             raise NodeFailure(f"camera: {exc}") from None
+        if self._record_job is not None:
+            self.poll_record_job()
         if captured is None:  # none within READ_WAIT_S: housekeeping, and a stop is seen
             return
+        self._newest = captured
         if self._last_index is not None and captured.index > self._last_index + 1:
             self.dropped += captured.index - self._last_index - 1
         self._last_index = captured.index
@@ -181,15 +287,15 @@ class CaptureNode:
         self.runtime.run(self.step)
 
     def close(self) -> None:
+        job, self._record_job = self._record_job, None
+        if job is not None:  # a start measuring or a stop closing: let it end, then close what it opened
+            job.thread.join(RECORD_CLOSE_S)
+            if job.what == "starting" and job.result is not None:
+                self.recorder = job.result
         if self.recorder is not None:
             # the queue holds what drains in 0.5 s; with finishing the files and the rest of the close, the
             # node is out within ARCHITECTURE.md's 1.5 s of SIGTERM
-            st = self.recorder.close(timeout_s=0.9)
-            self.runtime.log.info("recording closed: %d frames written, %d dropped %s", st["written"], st["dropped"],
-                                  st["dropped_frames"][:10] if st["dropped"] else "")
-            self.runtime.figures.update({"record_written": st["written"], "record_dropped": st["dropped"]})
-            if st["error"]:  # the session summary says when and why the recording stopped
-                self.runtime.figures.update({"record_error": st["error"], "record_stopped_at": st["stopped_at"]})
+            self.close_recorder(self.recorder)
             self.recorder = None
             self._record_closed = True
         self.source.close()

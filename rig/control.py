@@ -10,7 +10,9 @@ and gets an answer, accepted or refused with a reason, which the sender shows.
   stay silent (:meth:`rig.node.NodeRuntime.handle_control`).
 
 Commands (:data:`TARGETS`): ``behaviour B [--display NAME]`` (the animator: the virtual fish of every
-display, or of one), ``record start|stop`` (capture), ``mark LABEL`` (capture: logged with its newest
+display, or of one), ``record start [DIR] | stop`` (capture: into DIR, else ``[record] dir``, under the
+launcher the session's ``recording/``; refused in one line where the disk or this machine cannot hold the
+recording, as at a start with ``[record] enabled``), ``mark LABEL`` (capture: logged with its newest
 camera frame, and in the session's control.csv), ``trial start PROTOCOL | stop`` (the trials node).
 Each is checked here before it is sent (:func:`check_command`). Exit status 0 accepted, 2 refused (or
 refused here), 1 no answer within ``--wait`` seconds.
@@ -74,8 +76,16 @@ def check_command(config, command: str, args: dict) -> str:
         if display is not None and display not in config.rig.displays:
             raise Refused(f"--display {display!r}: not one of [rig] displays ({', '.join(config.rig.displays)})")
     elif command == "record":
-        if args.get("action") not in ("start", "stop"):
-            raise Refused(f"record {args.get('action')!r}: expected start or stop")
+        action, folder = args.get("action"), args.get("dir")
+        if action not in ("start", "stop"):
+            raise Refused(f"record {action!r}: expected start [DIR] or stop")
+        if folder is not None:
+            if action != "start" or not isinstance(folder, str) or not folder.strip():
+                raise Refused("record: a folder goes with record start only")
+            path = Path(folder).expanduser().resolve()
+            if path.exists() and not path.is_dir():
+                raise Refused(f"record start: {folder}: not a folder")
+            args["dir"] = str(path)  # the capture node runs elsewhere: its working folder is not ours
     elif command == "mark":
         label = args.get("label", "")
         if not isinstance(label, str) or not label.strip() or "\n" in label or len(label) > MARK_MAX:
@@ -139,15 +149,18 @@ def main(argv=None) -> int:
     b = sub.add_parser("behaviour", parents=[common], help="switch the virtual fish's behaviour (cruise, approach, follow, court, avoid, playback, static, hover, auto)")
     b.add_argument("name", help="behaviour name")
     b.add_argument("--display", help="only the virtual fish of this display ([rig] displays; default: every display)")
-    r = sub.add_parser("record", parents=[common], help="start or stop the recording")
+    r = sub.add_parser("record", parents=[common], help="start the recording of the camera (into DIR; default [record] dir, "
+                       "under vfish sim/run the session's recording/) or stop it")
     r.add_argument("action", choices=["start", "stop"])
+    r.add_argument("dir", nargs="?", help="record start: the folder the recording goes into")
     m = sub.add_parser("mark", parents=[common], help="mark this moment in the session (control.csv, the capture log)")
     m.add_argument("label", help="what happened (one line)")
     t = sub.add_parser("trial", parents=[common], help="start a trial of a protocol on the trials node, or stop it")
     t.add_argument("action", choices=["start", "stop"])
     t.add_argument("protocol", nargs="?", help="trial start: the protocol file")
     examples(parser, "vfish control behaviour court --config /etc/vfish/rig.toml",
-             "vfish control behaviour static --display left", "vfish control mark 'fish startled'",
+             "vfish control behaviour static --display left", "vfish control record start",
+             "vfish control record start /data/fish07/recording", "vfish control record stop", "vfish control mark 'fish startled'",
              "vfish control trial start protocol.toml", "vfish control trial stop")
     args = parser.parse_args(argv)
     config = load_config(args.config)
@@ -155,7 +168,9 @@ def main(argv=None) -> int:
         payload = {"name": args.name, **({"display": args.display} if args.display else {})}
         what = f"behaviour {args.name}" + (f" on display {args.display}" if args.display else "")
     elif args.command == "record":
-        payload, what = {"action": args.action}, f"record {args.action}"
+        if args.dir and args.action == "stop":
+            raise Refused("record stop: takes no folder")
+        payload, what = {"action": args.action, **({"dir": args.dir} if args.dir else {})}, f"record {args.action}"
     elif args.command == "mark":
         payload, what = {"label": args.label}, f"mark {args.label!r}"
     else:

@@ -114,7 +114,7 @@ class Launcher:
         self.skipped_nodes = missing
         if "capture" not in self.nodes:
             raise CommandError("the capture node is not available: nothing would produce frames")
-        if config.record.enabled and not config.record.dir:  # the recording goes into the session folder
+        if not config.record.dir:  # a recording (from the start, or vfish control record start) goes into the session folder
             config = self.config = config.replace("record", dir=str(Path(session_dir) / "recording"))
         # the session's own copy of the calibration, which its nodes read
         calibration = calibration_for_run(config, self.nodes)

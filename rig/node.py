@@ -50,6 +50,9 @@ CLOSE_LINGER_MS = 200
 
 #: exit status of a node whose config is wrong (sysexits.h's EX_CONFIG): not restarted
 EXIT_CONFIG = 78
+#: what a control handler returns when it answers later itself, with :meth:`NodeRuntime.answer` on the
+#: request it kept from :attr:`NodeRuntime.request` (work that must not hold up the node's loop)
+LATER = object()
 
 
 class NodeFailure(VfishError):
@@ -194,6 +197,7 @@ class NodeRuntime:
             raise
         #: command -> handler(**args); what a handler returns (a line of text) goes into its answer
         self.control_handlers = {"mark": self.mark}
+        self.request = None  # the header of the command being carried out (while its handler runs)
         self.last_frame = -1  # the camera frame of the newest message published (a mark's)
         self._ring = None  # the frame ring's reader, made at the first frame that is in it
         self._ring_logged = 0.0
@@ -305,7 +309,8 @@ class NodeRuntime:
 
     def handle_control(self, msg) -> None:
         """Carry out a command (:mod:`rig.control`) whose ``target`` is this node, and answer it on
-        ``answer.<command>``: accepted with what the handler returned, or refused with the reason. A
+        ``answer.<command>``: accepted with what the handler returned, or refused with the reason (a
+        handler that returns :data:`LATER` answers itself once its work is done). A
         command for another node is left alone; one without a target (an older sender) is carried out
         by every node that has a handler for it."""
         h = msg.header
@@ -317,6 +322,7 @@ class NodeRuntime:
             if target is not None:
                 self.answer(h, False, f"{self.name} has no command {command!r} (it has: {', '.join(self.control_handlers)})")
             return
+        self.request = h  # for a handler that answers later (LATER)
         try:
             done = handler(**args)
         except (TypeError, ValueError, VfishError) as exc:
@@ -324,8 +330,11 @@ class NodeRuntime:
             self.log.warning("control %s refused: %s", command, exc)
             self.answer(h, False, str(exc))
             return
+        finally:
+            self.request = None
         self.log.info("control: %s %s", command, args)
-        self.answer(h, True, done if isinstance(done, str) else "")
+        if done is not LATER:
+            self.answer(h, True, done if isinstance(done, str) else "")
 
     def answer(self, request: dict, accepted: bool, reason: str) -> None:
         """Publish the answer to a command (``answer.<command>``, on this node's endpoint)."""

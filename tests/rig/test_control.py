@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -58,8 +59,15 @@ def test_commands_are_checked_before_they_are_sent(tmp_path):
         check_command(config, "trial", {"action": "stop"})
     with pytest.raises(Refused, match=r"mark: expected a label of one line"):
         check_command(config, "mark", {"label": "two\nlines"})
-    with pytest.raises(Refused, match=r"record 'pause': expected start or stop"):
+    with pytest.raises(Refused, match=r"record 'pause': expected start \[DIR\] or stop"):
         check_command(config, "record", {"action": "pause"})
+    with pytest.raises(Refused, match=r"record: a folder goes with record start only"):
+        check_command(config, "record", {"action": "stop", "dir": "rec"})
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(Refused, match=r"record start: .*a_file: not a folder"):
+        check_command(config, "record", {"action": "start", "dir": str(tmp_path / "a_file")})
+    args = {"action": "start", "dir": "rec"}  # the capture node's working folder is not the sender's
+    assert check_command(config, "record", args) == "capture" and args["dir"] == str(Path("rec").resolve())
     with pytest.raises(Refused, match=r"unknown command 'fly'"):
         check_command(config, "fly", {})
 
