@@ -136,4 +136,5 @@ BENCHES = {
     "soak": "rig.bench_soak:main",
     "sim": "sim.bench:main",
     "record": "capture.recorder:bench_main",
+    "archive": "rig.bench_archive:main",
 }
