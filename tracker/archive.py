@@ -145,13 +145,17 @@ def track_many(paths, output, args, config, fish) -> int:
         bar = tqdm(total=total or None, unit="frame", desc=f"tracking {len(jobs)} inputs", file=sys.stderr, dynamic_ncols=True)
     if skipped:
         print(f"{len(skipped)} of {len(inputs)} inputs already tracked into {out_dir}: skipped", file=sys.stderr)
+    # the longest first, so no job is left running alone at the end while the other cores wait
+    order = sorted(jobs, key=lambda j: -(totals[j["input"]] or 0))
     try:
         if not jobs:
             results = []
         elif args.cluster:
-            results = _run_cluster(jobs, args.cluster, bar)
+            results = _run_cluster(order, args.cluster, bar)
         else:
-            results = _run_local(jobs, args.jobs or os.cpu_count() or 1, bar)
+            results = _run_local(order, args.jobs or os.cpu_count() or 1, bar)
+        by_input = {r["input"]: r for r in results}
+        results = [by_input[j["input"]] for j in jobs]
     finally:
         if bar is not None:
             bar.close()

@@ -28,7 +28,6 @@ from rig.errors import CommandError
 from rig.poses import Pose, PosesWriter
 from tracker import video
 from tracker.bones import fit_bones
-from tracker.pipeline import Tracker
 from tracker.revise import RevisedWriter
 
 
@@ -90,6 +89,9 @@ def track_file(source, output, config, fish, fps=None, preview=None, max_frames=
     dict
         ``input``, ``output``, ``frames``, ``found``, ``failed`` ({frame: why}).
     """
+    # imported here: the parent of `-j N` tracks nothing itself and need not load numba
+    from tracker.pipeline import Tracker
+
     tcfg = config.tracker
     reader = video.VideoReader(source, threads=threads)
     fps_used = fps if fps else (reader.fps or 1.0)

@@ -138,3 +138,17 @@ def test_a_bad_input_among_many_is_refused_before_anything_is_tracked(tmp_path):
 def test_preview_takes_one_input(tmp_path):
     with pytest.raises(CommandError, match="--preview: only with one input"):
         cli.track_main(["a.mkv", "b.mkv", "-o", str(tmp_path), "--preview", "x.mp4"])
+
+
+def test_the_longest_inputs_are_tracked_first_and_reported_in_the_order_given(tmp_path, monkeypatch, capsys):
+    """No long input is left running alone at the end: jobs go out longest first."""
+    inputs = [str(record(tmp_path / "s" / k / "recording", n=n)) for k, n in (("a", 5), ("b", 20), ("c", 10))]
+    started = []
+    run_job = archive.run_job
+    monkeypatch.setattr(archive, "run_job", lambda job, progress=None: started.append(Path(job["input"]).parent.name)
+                        or run_job(job, progress))
+    assert cli.track_main([*inputs, "-o", str(tmp_path / "poses"), "-j", "1", "--no-progress"]) == 0
+    assert started == ["b", "c", "a"]
+    lines = capsys.readouterr().out.splitlines()
+    assert [Path(line.split(":")[0]).name for line in lines] == ["a__recording.csv", "b__recording.csv", "c__recording.csv"]
+    assert [int(line.split(": ")[1].split()[0]) for line in lines] == [5, 20, 10]
