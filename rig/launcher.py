@@ -228,6 +228,7 @@ class Launcher:
             "NOTIFY_SOCKET": notify_path,
             "PYTHONUNBUFFERED": "1",
             "VFISH_MONITOR_TOPICS": ",".join(MONITOR_TOPICS),
+            "VFISH_RUN_NODES": ",".join(self.nodes),  # the readers a publisher waits for (rig.node.side_readers)
             "LP_NUM_THREADS": env.get("LP_NUM_THREADS", "1"),
             "OMP_NUM_THREADS": "1",
         })

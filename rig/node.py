@@ -155,6 +155,19 @@ def downstream_of(name: str, config) -> str | None:
     return kinds[i + 1] if i + 1 < len(kinds) else None
 
 
+#: the streams that nodes beside the pipeline read. Under the launcher (which names the nodes of its run
+#: in ``$VFISH_RUN_NODES`` and starts the downstream ones first) a publisher counts them among the
+#: subscribers it waits for: else theirs could stand in for the launcher's, and what was published
+#: before the launcher joined would be missing from the session's files
+SIDE_READERS = {"console": ("frame", "pose", "stimulus", "shown"), "trials": ("pose", "stimulus")}
+
+
+def side_readers(topic: str) -> int:
+    """How many nodes of the launcher's run beside the pipeline read ``topic`` (:data:`SIDE_READERS`)."""
+    run = os.environ.get("VFISH_RUN_NODES", "").split(",")
+    return sum(1 for node, kinds in SIDE_READERS.items() if node in run and topic.partition(".")[0] in kinds)
+
+
 class NodeRuntime:
     """Sockets, stats, readiness, control and shutdown for one node.
 
@@ -224,7 +237,8 @@ class NodeRuntime:
         """Wait (up to ``[rig] ready_timeout_s``) until the next node of the run subscribes to our topic.
 
         A supervisor that records the stream (the launcher) names its topics in
-        ``$VFISH_MONITOR_TOPICS``; it is waited for too. Returns True when all have subscribed; False
+        ``$VFISH_MONITOR_TOPICS``; it is waited for too, and with it the launcher's other readers of the
+        topic (:func:`side_readers`). Returns True when all have subscribed; False
         (with a warning naming who is missing) when they did not in time — the node then starts anyway,
         and the missing start shows in the downstream node's ``first_seq``.
         """
@@ -232,7 +246,7 @@ class NodeRuntime:
         ok = True
         for topic in self.topics:  # the animator: each display's stimulus.NAME, by that display
             monitored = topic.partition(".")[0] in os.environ.get("VFISH_MONITOR_TOPICS", "").split(",")
-            needed = (1 if nxt else 0) + (1 if monitored else 0)
+            needed = (1 if nxt else 0) + (1 + side_readers(topic) if monitored else 0)
             if needed == 0:
                 continue
             if not self.publisher.wait_for_subscribers(topic, needed, self.config.rig.ready_timeout_s, stop=self.stop):
