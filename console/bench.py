@@ -1,4 +1,5 @@
-"""``vfish bench latency --console``: what the open page costs the loop.
+"""``vfish bench latency --console``: what the open page costs the loop; and the page kept open through
+``vfish bench soak --console`` (:class:`PageShots`, screenshots every few minutes).
 
 :class:`PageBlocks` is a thread beside the bench's rig (which runs with the console): once the page
 answers, it opens it in a headless chromium (:mod:`console.browser`) and alternates blocks of
@@ -23,6 +24,7 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 
@@ -177,3 +179,90 @@ class PageBlocks(threading.Thread):
         report.counts["console_images"] = self.images
         open_s = sum((b["t1_ns"] - b["t0_ns"]) / 1e9 for b in self.blocks if b["open"])
         report.counts["console_images_per_s"] = round(self.images / open_s, 2) if open_s else None
+
+
+class PageShots(threading.Thread):
+    """Keeps the console page open in a headless chromium through a long run (``vfish bench soak
+    --console``) and saves a screenshot of it every ``every_s`` seconds, and once more when asked
+    (:meth:`last_shot`). Start it before the rig; feed it the launcher's ticks (:meth:`on_tick`, which
+    learns the console's pid).
+
+    Each shot is ``console_MMmSSs.png`` (minutes and seconds since the page opened) in ``folder``
+    (None: no files, the page is only kept open); :attr:`shots` lists them with the images the page had
+    drawn by then and its link badge ("live" while its WebSocket is up).
+    """
+
+    def __init__(self, config, folder=None, every_s: float = 300.0, first_s: float = 20.0):
+        super().__init__(name="bench-console-shots", daemon=True)
+        self.config = config
+        self.folder = None if folder is None else Path(folder)
+        self.every_s = float(every_s)
+        self.first_s = float(first_s)
+        self.url = tokens.url_for(config)
+        self.console_pid = None
+        self.shots: list[dict] = []
+        self.images = 0
+        self.error = None
+        self.opened_s = None  # monotonic time the page was opened
+        self._halt = threading.Event()
+        self._last = threading.Event()
+
+    on_tick = PageBlocks.on_tick
+    _answers = PageBlocks._answers
+
+    def run(self) -> None:
+        from console.browser import Browser
+
+        browser = None
+        try:
+            while not self._halt.is_set() and not (self._answers() and self.console_pid):
+                self._halt.wait(0.2)
+            if self._halt.is_set():
+                return
+            browser = Browser()
+            browser.driver.get(self.url)
+            self.opened_s = time.monotonic()
+            due = self.opened_s + self.first_s
+            while not self._halt.is_set():
+                if self._last.is_set():
+                    self._shot(browser.driver)
+                    break
+                if time.monotonic() >= due:
+                    self._shot(browser.driver)
+                    due += self.every_s
+                self._halt.wait(0.2)
+        except Exception as exc:  # a browser that cannot start: the report says so, the run goes on
+            if not self._halt.is_set():
+                self.error = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        finally:
+            if browser is not None:
+                browser.close()
+
+    def _shot(self, driver) -> None:
+        elapsed = time.monotonic() - self.opened_s
+        state = driver.execute_script("return [Number(document.getElementById('camera').dataset.images || 0), "
+                                      "document.getElementById('link').textContent]")
+        self.images = int(state[0] or 0)
+        shot = {"t_s": round(elapsed, 1), "images": self.images, "link": state[1]}
+        if self.folder is not None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            path = self.folder / f"console_{int(elapsed // 60):02d}m{int(elapsed % 60):02d}s.png"
+            driver.save_screenshot(str(path))
+            shot["file"] = str(path)
+        self.shots.append(shot)
+
+    def last_shot(self) -> None:
+        """Ask for the last screenshot (before the rig stops); it is taken within a fraction of a second
+        and the page closed. Returns at once: the launcher's loop that calls it must not wait."""
+        self._last.set()
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(15.0)
+
+    def summary(self) -> dict:
+        """What the report keeps: the shots, the images the page drew, and any error."""
+        live = [s for s in self.shots if s["link"] == "live"]
+        return {"shots": self.shots, "images": self.images, "shots_live": len(live),
+                "images_per_s": round(self.images / self.shots[-1]["t_s"], 2) if self.shots and self.shots[-1]["t_s"] > 0 else None,
+                **({"error": self.error} if self.error else {})}
