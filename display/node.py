@@ -1,12 +1,14 @@
 """The display node ``display.NAME``: one monitor; at every refresh the newest stimulus, latched late.
 
-Subscribes: ``stimulus.NAME`` (newest only; never queued).
+Subscribes: ``stimulus.NAME`` (newest only; never queued); ``control.look`` (the trials node: a
+stimulus's look, :meth:`DisplayNode.switch_look`).
 Publishes: ``shown.NAME`` once per refresh, when the picture reached the screen: ``stimulus_seq`` of the
 stimulus on it (-1 before the first), ``refresh`` (display frame counter), ``missed`` (refreshes missed
 so far), ``t_next`` and ``t_latch`` of the next refresh (when it reaches the screen; when the display
 takes the newest stimulus for it), ``marker`` (the photodiode marker's level, where ``[display] marker``
-is on), and the stimulus's ``frame`` and ``t`` chain plus ``t.shown``; and ``stats.display.NAME``
-(figures ``missed.NAME``, ``render_ms_p99``, ``lead_ms``, ``refresh_hz``).
+is on), ``look`` (the look drawn, ``""`` the display's own), and the stimulus's ``frame`` and ``t``
+chain plus ``t.shown``; ``answer.look``; and ``stats.display.NAME`` (figures ``missed.NAME``,
+``render_ms_p99``, ``lead_ms``, ``refresh_hz``, ``look``).
 Config: ``[display.NAME]`` over ``[display]`` (mode window|headless, monitor, size, refresh rate, latch
 margin, marker, look), ``[fish]``, ``[rig]``; the visible picture's mm from the calibration
 (``[rig] calibration``: ``[display.NAME] width_mm, height_mm``).
@@ -19,13 +21,14 @@ is counted in ``errors``, logged and not shown; the last good picture stays up.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 
 from display.context import DisplayError, create_surface
 from display.presenter import Presenter
 from rig import calibration as rig_calibration
 from rig.config import ConfigError
 from rig.errors import VfishError
-from rig.node import NodeFailure, NodeRuntime, run_node
+from rig.node import LATER, NodeFailure, NodeRuntime, run_node
 
 #: the display a plain ``vfish node display`` runs
 DEFAULT_DISPLAY = "main"
@@ -71,6 +74,11 @@ class DisplayNode:
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.presenter = None  # made by run(), in the thread that draws: a GL context is current in one thread
         self.current = None  # the stimulus message on the screen
+        self.runtime.control_handlers["look"] = self.switch_look
+        self._loader = None  # the thread that reads looks' images (made at the first look to load)
+        self._loading: dict = {}  # look name -> (its checked spec, the future of its PreparedLook)
+        self._look_requests: list = []  # control.look commands waiting for looks still loading
+        self._look_at = None  # (stimulus name, look): the look to draw with the first stimulus of that name
 
     def open(self) -> None:
         """Make the window (or the headless surface) and the presenter; NodeFailure without a display or GL."""
@@ -87,6 +95,98 @@ class DisplayNode:
         except DisplayError as exc:
             raise NodeFailure(f"{self.name}: {exc}") from None
 
+    def switch_look(self, look: str | None = None, looks: dict | None = None, phase: str = "", stimulus: str = ""):
+        """``control.look`` (the trials node): load the ``looks`` (name -> look, :func:`display.texture.check_look`)
+        not loaded yet, each once, and draw ``look`` (``""``: the display's own) from the next refresh on,
+        or, with ``stimulus``, from the first refresh that draws a stimulus of that name (the animator's
+        switch to it), so that the look and the fish's behaviour change at the same refresh.
+        A look is read and tinted in a thread of its own (:func:`display.scene.prepare_look`) and uploaded
+        between refreshes (:meth:`poll_looks`), so no refresh waits for an image file; a command that needs
+        a look still loading is answered once it is there. A newer switch cancels one still waiting."""
+        from display.scene import prepare_look
+        from display.texture import check_look
+
+        scene = self.presenter.scene
+        if not isinstance(looks or {}, dict):
+            raise ValueError(f"looks: expected a map of look names to looks, got {looks!r}")
+        waits = set()
+        for name, spec in (looks or {}).items():
+            try:
+                if not isinstance(name, str) or not name:
+                    raise ValueError("a look needs a name")
+                checked = check_look(spec)
+            except ValueError as exc:
+                raise ValueError(f"look {name!r}: {exc}") from None
+            loading = self._loading.get(name)
+            if loading is not None and loading[0] == checked:
+                waits.add(name)
+            elif not scene.has_look(name, checked):
+                if self._loader is None:
+                    self._loader = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"{self.name}-looks")
+                self._loading[name] = (checked, self._loader.submit(prepare_look, scene.config, scene.fish, name, checked))
+                waits.add(name)
+        if look is not None:
+            if not isinstance(look, str) or (look not in scene.looks and look not in self._loading):
+                raise ValueError(f"no look {look!r} (loaded: {', '.join(n for n in scene.looks if n) or 'none'})")
+            if look in self._loading:
+                waits.add(look)
+            self._look_at = None  # a look still waiting for its stimulus is superseded too
+            for pending in [q for q in self._look_requests if q["look"] is not None]:  # superseded
+                self._look_requests.remove(pending)
+                self.runtime.answer(pending["request"], False, f"look {pending['look'] or 'of the display'}: superseded by "
+                                    f"look {look or 'of the display'} before it had loaded")
+        request = {"request": self.runtime.request, "look": look, "waits": waits, "phase": phase, "loaded": sorted(waits),
+                   "stimulus": stimulus}
+        if not waits:
+            return self._do_look(request)
+        self._look_requests.append(request)
+        return LATER
+
+    def _do_look(self, request: dict) -> str:
+        """Switch to a request's look (its looks are loaded); the answer's text."""
+        look, loaded = request["look"], request["loaded"]
+        if look is None:
+            return f"looks loaded: {', '.join(loaded) or 'none new'}"
+        stimulus = request["stimulus"]
+        if stimulus and (self.current is None or self.current.header.get("stimulus") != stimulus):
+            self._look_at = (stimulus, look)  # set by step() with the first stimulus of that name
+            when = f"with the first stimulus {stimulus}"
+        else:
+            self.set_look(look)
+            when = "from the next refresh"
+        return (f"look {look or 'of the display'} {when}" + (f" (phase {request['phase']})" if request["phase"] else "")
+                + (f"; loaded now: {', '.join(loaded)}" if loaded else ""))
+
+    def set_look(self, look: str) -> None:
+        self.presenter.scene.set_look(look)
+        self.runtime.figures["look"] = look
+        self._look_at = None
+
+    def poll_looks(self) -> None:
+        """Upload the looks that finished loading (one per call: a texture's upload stays short) and
+        answer the commands that waited for them."""
+        done = next((n for n, (_, f) in self._loading.items() if f.done()), None)
+        if done is None:
+            return
+        _, future = self._loading.pop(done)
+        try:
+            self.presenter.scene.add_look(future.result())
+            failed = None
+        except (ValueError, VfishError, OSError) as exc:
+            failed = f"look {done!r}: {exc}"
+            self.runtime.counts["errors"] += 1
+            self.runtime.log.warning("%s", failed)
+        for request in list(self._look_requests):
+            if done not in request["waits"]:
+                continue
+            request["waits"].discard(done)
+            if failed is not None:
+                self._look_requests.remove(request)
+                self.runtime.answer(request["request"], False, failed)
+            elif not request["waits"]:
+                self._look_requests.remove(request)
+                self.runtime.answer(request["request"], True, self._do_look(request))
+
     def step(self) -> None:
         """One refresh: wait for the latch, take the newest stimulus, show it, publish ``shown.NAME``."""
         p = self.presenter
@@ -96,6 +196,8 @@ class DisplayNode:
         if msg is not None and msg.topic != self.stimulus_topic:  # a display whose name starts with ours
             msg = None
         stimulus = msg.header if msg is not None else None  # blank: the empty tank
+        if self._look_at is not None and stimulus is not None and stimulus.get("stimulus") == self._look_at[0]:
+            self.set_look(self._look_at[1])  # the look changes with the fish it belongs to
         try:
             shown = p.show(stimulus)
             if msg is not None:
@@ -110,7 +212,7 @@ class DisplayNode:
         stim = self.current
         nxt = p.plan()
         fields = {"stimulus_seq": stim.seq if stim is not None else -1, "refresh": shown.refresh, "missed": shown.missed_total,
-                  "t_next": nxt.t_next, "t_latch": nxt.t_latch}
+                  "t_next": nxt.t_next, "t_latch": nxt.t_latch, "look": p.scene.look}
         if shown.marker is not None:
             fields["marker"] = shown.marker
         t = {**(stim.t if stim is not None else {}), "shown": shown.t_shown_ns}
@@ -123,6 +225,8 @@ class DisplayNode:
         f["refresh_hz"] = round(1e9 / p.clock.period_ns, 3)
         f["render_ms_p99"] = round(p.timer.p99_ns / 1e6, 3)
         f["lead_ms"] = round((nxt.t_next - nxt.t_latch) / 1e6, 3)
+        if self._loading:
+            self.poll_looks()
 
     def run(self) -> None:
         """Open the display, warm up, serve until stopped; the GL is released here, by the thread that made it."""
@@ -135,6 +239,9 @@ class DisplayNode:
             self.presenter = None
 
     def close(self) -> None:
+        if self._loader is not None:
+            self._loader.shutdown(wait=False, cancel_futures=True)
+            self._loader = None
         if self.presenter is not None:
             self.presenter.close()
             self.presenter = None

@@ -2,8 +2,12 @@
 
 Small classes per GPU role, after moderngl's examples: :class:`BoneBlock` (the uniform block of bone
 matrices, explicit binding), :class:`FishMaterial` (program, texture, light), :class:`FishGeometry`
-(vertex and index buffers, explicit formats), :class:`Background` (a colour or an image) and
-:class:`FishScene`, which draws one stimulus. Frames and angles: :mod:`display.skinning`; the view:
+(vertex and index buffers, explicit formats), :class:`Background` (a colour or an image),
+:class:`FishLook` (one look: its texture and the body length it draws) and :class:`FishScene`, which
+draws one stimulus in its current look. Looks (:mod:`display.texture`) are loaded once each: read
+and tinted without GL (:func:`prepare_look`, which the display node runs off its refresh loop), then
+uploaded (:meth:`FishScene.add_look`); they are switched between refreshes (:meth:`FishScene.set_look`).
+The display's own look is ``""``. Frames and angles: :mod:`display.skinning`; the view:
 :mod:`display.camera`. GLSL lives in ``display/shaders/*.glsl``, loaded by package-relative path.
 """
 
@@ -15,7 +19,7 @@ import numpy as np
 
 from display import camera, skinning
 from display.mesh import FishMesh, build_mesh
-from display.texture import read_image, texture_for
+from display.texture import check_look, look_image, read_image, texture_for
 
 #: the uniform block binding of the bone matrices (``layout(std140, binding = 0) uniform Bones``)
 BONES_BINDING = 0
@@ -167,6 +171,45 @@ class Background:
                 obj.release()
 
 
+class PreparedLook:
+    """A look read and tinted, not on the GPU yet (:func:`prepare_look`): ``rgba`` (h, w, 4) uint8, row 0
+    at the top; ``scale`` the body length it draws over ``[fish] length_mm``."""
+
+    def __init__(self, name: str, spec: dict, rgba: np.ndarray, scale: float):
+        self.name, self.spec, self.rgba, self.scale = name, spec, rgba, float(scale)
+
+
+def prepare_look(config, fish, name: str, spec: dict) -> PreparedLook:
+    """The CPU half of loading look ``name`` (:func:`display.texture.check_look`) for a display with
+    ``config`` and the rig's ``fish``: no GL, so it can run in another thread.
+
+    Raises
+    ------
+    ValueError
+        A look's key is wrong, or no name.
+    display.texture.TextureError
+        Its image cannot be read (naming the file).
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a look needs a name, got {name!r}")
+    look = check_look(spec)
+    scale = look["length_mm"] / float(fish.length_mm) if look["length_mm"] else 1.0
+    return PreparedLook(name, look, look_image(config, look), scale)
+
+
+class FishLook:
+    """One look of the fish, on the GPU: its texture and ``scale``, the body length it draws over
+    ``[fish] length_mm`` (the mesh and the bone chain are scaled about the snout)."""
+
+    def __init__(self, name: str, spec, texture, size: tuple, scale: float = 1.0, owned: bool = True):
+        self.name, self.spec, self.texture, self.size, self.scale = name, spec, texture, tuple(size), float(scale)
+        self._owned = owned  # the display's own look's texture is the material's
+
+    def release(self) -> None:
+        if self._owned:
+            self.texture.release()
+
+
 class FishScene:
     """The virtual fish in its tank, drawn into a surface's framebuffer.
 
@@ -202,10 +245,46 @@ class FishScene:
         self.background = Background(self.ctx, config)
         self.texture_size = self.material.texture_size
         self.last_matrices = None
+        self.looks = {"": FishLook("", None, self.material.texture, self.texture_size, owned=False)}
+        self.look = ""  # the look drawn: "" the display's own
+
+    def has_look(self, name: str, spec: dict) -> bool:
+        """Whether look ``name`` is loaded as ``spec`` says (checked: :func:`display.texture.check_look`)."""
+        have = self.looks.get(name)
+        return have is not None and have.spec == check_look(spec)
+
+    def add_look(self, prepared: PreparedLook) -> None:
+        """Upload a :class:`PreparedLook` (its texture and mipmaps); it replaces a look of the same name."""
+        rgba = prepared.rgba
+        have = self.looks.get(prepared.name)
+        self.looks[prepared.name] = FishLook(prepared.name, prepared.spec, _texture(self.ctx, rgba), (rgba.shape[1], rgba.shape[0]),
+                                             prepared.scale)
+        if have is not None:  # the same name, another look (another protocol's)
+            have.release()
+
+    def load_look(self, name: str, spec: dict) -> bool:
+        """Load look ``name`` (:func:`prepare_look`, :meth:`add_look`) unless it is loaded as ``spec``
+        says: each look once. True when it was loaded now. Raises as :func:`prepare_look`."""
+        if self.has_look(name, spec):
+            return False
+        self.add_look(prepare_look(self.config, self.fish, name, spec))
+        return True
+
+    def set_look(self, name: str) -> None:
+        """Draw look ``name`` (loaded; ``""`` the display's own) from the next :meth:`draw` on."""
+        if name not in self.looks:
+            raise ValueError(f"no look {name!r} loaded (loaded: {', '.join(n for n in self.looks if n) or 'none'})")
+        self.look = name
 
     def bone_matrices(self, stimulus: dict) -> np.ndarray:
-        """World-from-rest bone matrices (N, 4, 4) for a stimulus (:func:`display.skinning.bone_matrices`)."""
-        return skinning.bone_matrices(stimulus, self.fish.length_mm, self.fractions)
+        """World-from-rest bone matrices (N, 4, 4) for a stimulus (:func:`display.skinning.bone_matrices`),
+        in the current look's body length."""
+        scale = self.looks[self.look].scale
+        if scale == 1.0:
+            return skinning.bone_matrices(stimulus, self.fish.length_mm, self.fractions)
+        # the chain at the look's length, applied to the rest mesh scaled to it about the snout
+        m = skinning.bone_matrices(stimulus, self.fish.length_mm * scale, self.fractions)
+        return m @ np.diag([scale, scale, scale, 1.0])
 
     def draw(self, stimulus: dict) -> None:
         """Render one stimulus into ``surface.fbo`` (no swap, no finish).
@@ -231,7 +310,7 @@ class FishScene:
         ctx.enable(ctx.DEPTH_TEST | ctx.BLEND)
         ctx.disable(ctx.CULL_FACE)
         ctx.blend_func = ctx.SRC_ALPHA, ctx.ONE_MINUS_SRC_ALPHA, ctx.ONE, ctx.ONE  # the picture stays opaque
-        self.material.use()
+        self.looks[self.look].texture.use(location=0)
         self.geometry.render()  # body first, fins after, pectorals last (mesh order): blending needs it
         ctx.disable(ctx.BLEND)
 
@@ -241,9 +320,9 @@ class FishScene:
             "vertices": self.mesh.n_vertices,
             "triangles": self.mesh.n_triangles,
             "bones": int(self.fractions.size),
-            "texture": f"{self.texture_size[0]}x{self.texture_size[1]}",
+            "texture": "{}x{}".format(*self.looks[self.look].size),
         }
 
     def release(self) -> None:
-        for obj in (self.geometry, self.material, self.bones, self.background):
+        for obj in (*self.looks.values(), self.geometry, self.material, self.bones, self.background):
             obj.release()

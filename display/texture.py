@@ -4,6 +4,9 @@ A texture is a side view of the fish cropped to its outline's box (:meth:`displa
 snout at the left edge, tail tip at the right, in image coordinates (row 0 at the top). Alpha, where
 the image has it, marks the fish (fins are cut where it is below 0.5).
 
+A look (:func:`check_look`, :func:`look_image`) is a named variant of what a display draws, given by a
+trial's protocol: another texture, a tint of the colours, another body length.
+
 ``python -m display.texture`` rewrites the shipped ``display/assets/molly.png`` from the default profile.
 """
 
@@ -228,6 +231,64 @@ def texture_for(config) -> np.ndarray:
     if default_shape_equal(config):
         return read_image(asset_path(DEFAULT_TEXTURE), "shipped texture")
     return make_molly_texture(FishShape.from_config(config))
+
+
+#: a look's keys and their defaults (trials.protocol.Look.spec writes them)
+LOOK_DEFAULTS = {"texture": "", "snout_side": "left", "tint": [1.0, 1.0, 1.0], "length_mm": 0.0}
+
+
+def check_look(spec) -> dict:
+    """A look as ``control.look`` carries it, checked: ``texture`` (image path; empty: the display's
+    own), ``snout_side`` (left or right), ``tint`` ([r, g, b], 0-4, times the texture's colours),
+    ``length_mm`` (body length drawn; 0: ``[fish] length_mm``). Missing keys take their defaults.
+
+    Raises
+    ------
+    ValueError
+        Naming the key that is wrong.
+    """
+    if not isinstance(spec, dict):
+        raise ValueError(f"expected a table of {', '.join(LOOK_DEFAULTS)}, got {spec!r}")
+    extra = sorted(set(spec) - set(LOOK_DEFAULTS))
+    if extra:
+        raise ValueError(f"{extra[0]}: unknown key (known: {', '.join(LOOK_DEFAULTS)})")
+    out = {**LOOK_DEFAULTS, **spec}
+    if not isinstance(out["texture"], str):
+        raise ValueError(f"texture: expected an image path, got {out['texture']!r}")
+    if out["snout_side"] not in ("left", "right"):
+        raise ValueError(f"snout_side: expected left or right, got {out['snout_side']!r}")
+    tint = out["tint"]
+    if not (isinstance(tint, (list, tuple)) and len(tint) == 3
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 4 for v in tint)):
+        raise ValueError(f"tint: expected [r, g, b], each 0 to 4, got {tint!r}")
+    length = out["length_mm"]
+    if not (isinstance(length, (int, float)) and not isinstance(length, bool) and (length == 0 or 1 <= length <= 1000)):
+        raise ValueError(f"length_mm: expected 1 to 1000 (mm), or 0 for [fish] length_mm, got {length!r}")
+    return {"texture": out["texture"], "snout_side": out["snout_side"], "tint": [float(v) for v in tint], "length_mm": float(length)}
+
+
+def look_image(config, spec) -> np.ndarray:
+    """The texture of a look (:func:`check_look`) on a display with ``config``: the look's image
+    (mirrored for ``snout_side = "right"``) or the display's own (:func:`texture_for`), its colours
+    times ``tint``; RGBA uint8, row 0 at the top, alpha as it was.
+
+    Raises
+    ------
+    TextureError
+        When the look's image cannot be read (naming the file).
+    """
+    look = check_look(spec)
+    if look["texture"]:
+        img = read_image(look["texture"], "look's texture")
+        img = np.ascontiguousarray(img[:, ::-1]) if look["snout_side"] == "right" else img
+    else:
+        img = texture_for(config)
+    tint = np.asarray(look["tint"], dtype=float)
+    if np.all(tint == 1.0):
+        return img
+    out = img.copy()
+    out[..., :3] = np.clip(np.round(img[..., :3] * tint), 0, 255).astype(np.uint8)
+    return out
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,9 @@ display, or of one), ``record start [DIR] | stop`` (capture: into DIR, else ``[r
 launcher the session's ``recording/``; refused in one line where the disk or this machine cannot hold the
 recording, as at a start with ``[record] enabled``), ``mark LABEL`` (capture: logged with its newest
 camera frame, and in the session's control.csv), ``trial start PROTOCOL | stop`` (the trials node).
-Each is checked here before it is sent (:func:`check_command`). Exit status 0 accepted, 2 refused (or
+Each is checked here before it is sent (:func:`check_command`). The trials node also sends ``show``
+(the animator: what a display shows, by stimulus) and ``look`` (target ``display.NAME``: the look it
+draws, :meth:`display.node.DisplayNode.switch_look`); these have no command line. Exit status 0 accepted, 2 refused (or
 refused here), 1 no answer within ``--wait`` seconds.
 """
 
@@ -118,8 +120,10 @@ def send_command(config, command: str, args: dict, wait_s: float = 3.0, target: 
     args = dict(args)
     target = target or check_command(config, command, args)
     rig = config.rig
-    answers = wire.Collector([rig.endpoint(n) for n in rig.nodes if not n.startswith("display")] or [rig.endpoint(target)],
-                             ["answer."], allow_remote=rig.allow_remote)
+    endpoints = [rig.endpoint(n) for n in rig.nodes if not n.startswith("display")]
+    if rig.endpoint(target) not in endpoints:  # a display (display.NAME) answers on its own endpoint
+        endpoints.append(rig.endpoint(target))
+    answers = wire.Collector(endpoints, ["answer."], allow_remote=rig.allow_remote)
     try:
         ident = uuid.uuid4().hex[:12]
         t0 = time.monotonic()

@@ -1,10 +1,12 @@
 """The trials node: carries out trials of a protocol and scores them live.
 
 Subscribes: ``pose`` (every one it can: the trial's clock and samples), ``stimulus.*`` (when a switch
-reached a display's stimulus stream), ``control.*`` (``vfish control trial start PROTOCOL | stop``).
-Publishes: ``control.show`` (target the animator: what display NAME shows now, by stimulus name) on
-``[rig] trials_endpoint``, which every node's control subscriber also reads; ``answer.trial``;
-``stats.trials``.
+reached a display's stimulus stream), ``shown.*`` and ``answer.look`` of each display (when a look took
+effect), ``control.*`` (``vfish control trial start PROTOCOL | stop``).
+Publishes: ``control.show`` (target the animator: what display NAME shows now, by stimulus name) and,
+where the protocol has looks, ``control.look`` (target ``display.NAME``: the stimulus's look; at the
+trial's start, every look of the protocol to load) on ``[rig] trials_endpoint``, which every node's
+control subscriber also reads; ``answer.trial``; ``stats.trials``.
 Config: ``[trials]`` (protocol, trial, seconds, start_after_s, out_dir), ``[rig] calibration``,
 ``[fish] length_mm`` (the default zones), ``[capture] fps`` (the camera period).
 
@@ -91,6 +93,10 @@ class TrialsNode:
         # every pose, in order (not the newest only, as the live path takes them): the trial scores each
         self.poses = wire.Collector([rig.endpoint("tracker")], ["pose"], allow_remote=rig.allow_remote)
         self.stimuli = wire.Collector([rig.endpoint("animator")], ["stimulus.", "answer.show"], allow_remote=rig.allow_remote)
+        # the displays' refreshes (the look each drew) and their answers to control.look
+        self.displays = wire.Collector([rig.endpoint(f"display.{d}") for d in rig.displays], ["shown.", "answer.look"],
+                                       allow_remote=rig.allow_remote)
+        self._looks_loaded = False  # the trial's looks were sent to the displays to load
         self._asked: dict = {}  # command id -> the switch it carries (for the animator's answer)
         self.runtime.control_handlers["trial"] = self.command
         self.last_frame = -1
@@ -119,18 +125,42 @@ class TrialsNode:
         shutil.copyfile(protocol, self.out_dir / "protocol.toml")
         self.trial, self._start_next = run, True
         self.runtime.figures.update(trial=run.trial, phase="")
+        self.load_looks()
         return f"trial {run.trial} of {run.protocol.name} starts at the next camera frame ({run.duration_s:g} s); files in {self.out_dir}"
 
     # -- the trial -------------------------------------------------------------------------------
+    def send(self, command: str, target: str, args: dict) -> str:
+        """Publish ``control.COMMAND`` for ``target``; its id (the answer names it)."""
+        ident = uuid.uuid4().hex[:12]
+        self.runtime.publisher.publish(f"control.{command}", {"command": command, "target": target, "id": ident, "args": args},
+                                       frame=self.last_frame, t={"sent": wire.now_ns()})
+        return ident
+
+    def load_looks(self) -> None:
+        """Have every display load the protocol's looks now, at the trial's start, so that no switch
+        later waits for an image to load (``control.look`` without a look to show)."""
+        self._looks_loaded = True
+        protocol = self.trial.protocol
+        if not protocol.looks:
+            return
+        for display in protocol.displays:
+            ident = self.send("look", f"display.{display}", {"looks": protocol.look_specs()})
+            self._asked[ident] = {"load": display}
+        self.runtime.log.info("looks %s sent to displays %s to load", ", ".join(protocol.looks), ", ".join(protocol.displays))
+
     def send_phase(self, phase, t_s: float) -> None:
-        """Tell the animator what each display shows in ``phase`` (``control.show``)."""
+        """Tell the animator what each display shows in ``phase`` (``control.show``), and each display
+        the look of its stimulus (``control.look``, where the protocol has looks)."""
+        protocol = self.trial.protocol
         for display, name in phase.show.items():
-            args = {"display": display, "phase": phase.name, **self.trial.protocol.stimulus(name).command()}
-            ident = uuid.uuid4().hex[:12]
-            self.runtime.publisher.publish("control.show", {"command": "show", "target": "animator", "id": ident, "args": args},
-                                           frame=self.last_frame, t={"sent": wire.now_ns()})
-            self._asked[ident] = self.trial.sent(phase, display, name, self.last_frame, t_s)
-            self.runtime.log.info("phase %s: display %s shows %s (camera frame %d)", phase.name, display, name, self.last_frame)
+            ident = self.send("show", "animator", {"display": display, "phase": phase.name, **protocol.stimulus(name).command()})
+            look = protocol.look_command(name)
+            record = self.trial.sent(phase, display, name, self.last_frame, t_s, None if look is None else look["look"])
+            self._asked[ident] = record
+            if look is not None:
+                self._asked[self.send("look", f"display.{display}", {**look, "phase": phase.name, "stimulus": name})] = record
+            self.runtime.log.info("phase %s: display %s shows %s%s (camera frame %d)", phase.name, display, name,
+                                  "" if look is None else f", look {look['look'] or 'its own'}", self.last_frame)
         self.runtime.figures["phase"] = phase.name
 
     def on_pose(self, msg) -> None:
@@ -138,6 +168,8 @@ class TrialsNode:
         exposure = msg.t.get("exposure", msg.t.get("captured"))
         if exposure is None or self.trial is None:
             return
+        if not self._looks_loaded:  # vfish trial: the rig is up, the displays listen
+            self.load_looks()
         if self._start_next:  # a commanded trial: its clock starts here
             self.trial.t0_ns, self.trial.epoch, self._start_next = int(exposure), msg.epoch, False
             self.trial.frame0_ns = int(exposure - round(msg.frame * self.trial.period_s * 1e9))
@@ -155,16 +187,41 @@ class TrialsNode:
         self.runtime.figures["t_s"] = round(t_s, 3)
 
     def on_answer(self, msg) -> None:
-        """The animator's answer to a switch: kept with it; a refusal is logged (the display did not switch)."""
+        """The animator's answer to a switch, or a display's to a look: kept with it; a refusal is logged
+        (the display did not switch)."""
         record = self._asked.pop(msg.header.get("id"), None)
         if record is None:
             return
         h = msg.header
-        record["answer"] = "accepted" if h["accepted"] else f"refused: {h['reason']}"
+        verdict = "accepted" if h["accepted"] else f"refused: {h['reason']}"
         if not h["accepted"]:
             self.runtime.counts["errors"] += 1
+        if "load" in record:  # the looks loaded at the trial's start
+            if not h["accepted"]:
+                self.runtime.log.warning("display %s did not load the protocol's looks: %s", record["load"], h["reason"])
+            return
+        if h.get("command") == "look":
+            record["look_answer"] = verdict
+            if not h["accepted"]:
+                self.runtime.log.warning("phase %s: display %s did not switch to look %s: %s", record["phase"], record["display"],
+                                         record["look"] or "its own", h["reason"])
+            return
+        record["answer"] = verdict
+        if not h["accepted"]:
             self.runtime.log.warning("phase %s: display %s did not switch to %s: %s", record["phase"], record["display"],
                                      record["stimulus"], h["reason"])
+
+    def on_display(self, msg) -> None:
+        """A display's refresh (``shown.NAME``: the look it drew) or its answer to a look."""
+        if msg.kind == "answer":
+            self.on_answer(msg)
+            return
+        look = msg.header.get("look")
+        if self.trial is None or look is None:
+            return
+        exposure = msg.t.get("exposure")
+        t_s = None if exposure is None or self.trial.t0_ns is None else (exposure - self.trial.t0_ns) / 1e9
+        self.trial.looked(msg.topic.partition(".")[2] or "main", look, msg.frame, t_s)
 
     def on_stimulus(self, msg) -> None:
         if msg.kind == "answer":
@@ -188,11 +245,13 @@ class TrialsNode:
             self.runtime.figures.update(live_figures(self.trial, self.runtime.figures.get("t_s", 0.0)))
         for msg in self.stimuli.receive_waiting(timeout_ms=0):
             self.on_stimulus(msg)
+        for msg in self.displays.receive_waiting(timeout_ms=0):
+            self.on_display(msg)
 
     def finish(self, early: bool = False) -> None:
         """Write the trial's files; after ``vfish trial``'s one trial, stop the node (its exit with
         status 0 ends the run), else wait for the next ``trial start``."""
-        run, self.trial = self.trial, None
+        run, self.trial, self._looks_loaded = self.trial, None, False
         if early:
             self.runtime.log.warning("trial %d stopped at %.1f s of %.1f s: writing what it has", run.trial,
                                      self.runtime.figures.get("t_s", 0.0), run.duration_s)
@@ -216,6 +275,7 @@ class TrialsNode:
             self.finish(early=True)
         self.poses.close()
         self.stimuli.close()
+        self.displays.close()
         self.runtime.close()
 
 

@@ -15,10 +15,18 @@ the trial's start, the exposure of its first camera frame.
 A stimulus is one of:
 
 - ``kind = "behaviour"``: a virtual fish doing ``behaviour`` (one of the animator's), with optional
-  ``motion`` (a ``vfish learn`` motion file) and ``look`` (a side-view texture PNG);
-- ``kind = "playback"``: the virtual fish of an earlier session (``session``, its stimulus.csv);
+  ``motion`` (a ``vfish learn`` motion file) and ``look`` (the name of a ``[look.NAME]``);
+- ``kind = "playback"``: the virtual fish of an earlier session (``session``, its stimulus.csv; optionally ``look``);
 - ``kind = "static"``: a fish that holds still (optionally ``look``);
 - ``kind = "blank"``: nothing on the screen.
+
+A look (``[look.NAME]``) is what a display draws for the virtual fish: ``texture`` (a side-view fish image,
+cropped to the fish, snout at the ``snout_side`` edge; a path from the protocol's folder; empty: the
+display's own ``[display] texture``), ``tint`` ([r, g, b], 0-4: the texture's colours times these) and
+``length_mm`` (the body length drawn; empty: ``[fish] length_mm``; the motion, its speeds in body lengths,
+stays the animator's). A stimulus without a look shows the display's own. When a phase starts, the trials
+node tells each display the look of its stimulus (``control.look``); every display loads each of the
+protocol's looks once, when the trial starts.
 
 Zones (``[[zone]]``, tank mm): ``rect = [x0, y0, x1, y1]`` or ``polygon = [[x, y], ...]``, with the
 ``display`` whose stimulus it is the choice zone of (empty: a neutral zone). Without zones the default
@@ -38,6 +46,8 @@ from rig.errors import VfishError
 from rig.tomlfile import read_toml
 
 KINDS = ("behaviour", "playback", "static", "blank")
+#: the keys of a [look.NAME] table
+LOOK_KEYS = ("texture", "snout_side", "tint", "length_mm")
 #: the animator's behaviours (kept in step with animator.config.BEHAVIOURS by a test)
 BEHAVIOURS = ("cruise", "approach", "follow", "court", "avoid", "playback", "static", "hover")
 
@@ -56,7 +66,8 @@ class Stimulus:
     session: str = ""
 
     def command(self) -> dict:
-        """What the animator is told for a display that shows this stimulus (``control.show`` args)."""
+        """What the animator is told for a display that shows this stimulus (``control.show`` args; the
+        look goes to the display, :meth:`Protocol.look_command`)."""
         out = {"stimulus": self.name, "kind": self.kind}
         if self.kind == "behaviour":
             out["behaviour"] = self.behaviour
@@ -65,13 +76,27 @@ class Stimulus:
         elif self.kind == "playback":
             out["behaviour"] = "playback"
             out["session"] = self.session
-        for key in ("motion", "look"):
-            if getattr(self, key):
-                out[key] = getattr(self, key)
+        if self.motion:
+            out["motion"] = self.motion
         return out
 
 
 BLANK = Stimulus("blank", "blank")
+
+
+@dataclass(frozen=True)
+class Look:
+    """A ``[look.NAME]``: what a display draws for the virtual fish (see the module docstring)."""
+
+    name: str
+    texture: str = ""  # absolute path; empty: the display's own
+    snout_side: str = "left"
+    tint: tuple = (1.0, 1.0, 1.0)
+    length_mm: float = 0.0  # 0: [fish] length_mm
+
+    def spec(self) -> dict:
+        """The look as ``control.look`` carries it (what the display loads)."""
+        return {"texture": self.texture, "snout_side": self.snout_side, "tint": list(self.tint), "length_mm": self.length_mm}
 
 
 @dataclass(frozen=True)
@@ -106,9 +131,22 @@ class Protocol:
     metadata: dict = field(default_factory=dict)
     trial_metadata: list = field(default_factory=list)
     source: str = "protocol.toml"
+    looks: dict = field(default_factory=dict)  # name -> Look
 
     def stimulus(self, name: str | None) -> Stimulus:
         return BLANK if not name else self.stimuli[name]
+
+    def look_command(self, stimulus: str) -> dict | None:
+        """``control.look`` args for a display that shows ``stimulus``: its look (``""``: the display's
+        own) and every look of the protocol, for the display to load those it has not; None for a
+        blank stimulus or a protocol without looks (the displays keep their own)."""
+        s = self.stimulus(stimulus)
+        if not self.looks or s.kind == "blank":
+            return None
+        return {"look": s.look, "looks": self.look_specs()}
+
+    def look_specs(self) -> dict:
+        return {name: look.spec() for name, look in self.looks.items()}
 
 
 @dataclass(frozen=True)
@@ -152,7 +190,7 @@ def _known(table, keys, where):
 
 def parse_protocol(tables: dict, source: str = "protocol.toml") -> Protocol:
     """Validate the tables of a protocol file and build the :class:`Protocol`."""
-    _known(tables, ("protocol", "metadata", "stimulus", "phase", "zone", "trial"), f"{source}:")
+    _known(tables, ("protocol", "metadata", "look", "stimulus", "phase", "zone", "trial"), f"{source}:")
     head = _get(tables, "protocol", dict, f"{source}:", {})
     w = f"{source}: [protocol]"
     _known(head, ("name", "displays", "seed", "trials", "repetitions", "repeat_from", "preference"), w)
@@ -166,6 +204,7 @@ def parse_protocol(tables: dict, source: str = "protocol.toml") -> Protocol:
         raise ProtocolError(f"{w} trials: expected at least 1, got {trials}")
     if reps < 1:
         raise ProtocolError(f"{w} repetitions: expected at least 1, got {reps}")
+    looks = parse_looks(_get(tables, "look", dict, f"{source}:", {}), source)
     stimuli = {}
     for name, t in _get(tables, "stimulus", dict, f"{source}:", {}).items():
         ws = f"{source}: [stimulus.{name}]"
@@ -183,7 +222,13 @@ def parse_protocol(tables: dict, source: str = "protocol.toml") -> Protocol:
             raise ProtocolError(f"{ws} session: a playback needs the session folder it replays")
         if name == "blank" and kind != "blank":
             raise ProtocolError(f"{ws}: the name blank is kept for the empty screen")
-        stimuli[name] = Stimulus(name, kind, behaviour, _get(t, "motion", str, ws, ""), _get(t, "look", str, ws, ""), session)
+        look = _get(t, "look", str, ws, "")
+        if look and kind == "blank":
+            raise ProtocolError(f"{ws} look: a blank stimulus shows no fish, so it has no look")
+        if look and look not in looks:
+            known = f"known: {', '.join(looks)}" if looks else "the protocol has no [look.NAME]"
+            raise ProtocolError(f"{ws} look: no look {look!r} ({known})")
+        stimuli[name] = Stimulus(name, kind, behaviour, _get(t, "motion", str, ws, ""), look, session)
     stimuli.setdefault("blank", BLANK)
     phases = []
     raw_phases = _get(tables, "phase", list, f"{source}:", [])
@@ -258,7 +303,35 @@ def parse_protocol(tables: dict, source: str = "protocol.toml") -> Protocol:
             if not isinstance(v, (str, int, float, bool)):
                 raise ProtocolError(f"{where} {k}: expected a string or a number, got {v!r}")
     return Protocol(_get(head, "name", str, w, Path(source).stem), list(displays), stimuli, phases,
-                    _get(head, "seed", int, w, 1), trials, reps, repeat_from, pref, zones, dict(metadata), list(trial_meta), source)
+                    _get(head, "seed", int, w, 1), trials, reps, repeat_from, pref, zones, dict(metadata), list(trial_meta), source,
+                    looks)
+
+
+def parse_looks(tables: dict, source: str = "protocol.toml") -> dict:
+    """The ``[look.NAME]`` tables of a protocol as :class:`Look` (texture paths from the protocol's folder)."""
+    looks = {}
+    for name, t in tables.items():
+        wl = f"{source}: [look.{name}]"
+        if not isinstance(t, dict):
+            raise ProtocolError(f"{wl}: expected a table")
+        _known(t, LOOK_KEYS, wl)
+        texture = _get(t, "texture", str, wl, "")
+        if texture:
+            path = (Path(source).parent / texture).resolve()
+            if not path.is_file():
+                raise ProtocolError(f"{wl} texture: no such image file {str(path)!r}")
+            texture = str(path)
+        side = _get(t, "snout_side", str, wl, "left")
+        if side not in ("left", "right"):
+            raise ProtocolError(f"{wl} snout_side: expected left or right, got {side!r}")
+        tint = _get(t, "tint", list, wl, [1.0, 1.0, 1.0])
+        if len(tint) != 3 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 4 for v in tint):
+            raise ProtocolError(f"{wl} tint: expected [r, g, b], each 0 to 4 (the texture's colours times these), got {tint!r}")
+        length = _get(t, "length_mm", float, wl, 0.0)
+        if "length_mm" in t and not (1.0 <= length <= 1000.0):
+            raise ProtocolError(f"{wl} length_mm: expected 1 to 1000 (mm), got {length!r}")
+        looks[name] = Look(name, texture, side, tuple(float(v) for v in tint), length)
+    return looks
 
 
 def load_protocol(path) -> Protocol:

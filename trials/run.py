@@ -11,7 +11,8 @@ Files (in the session folder): ``trials.csv`` (one row per phase and zone, :data
 ``trial.json`` (the protocol's name, the schedule row, the timeline, the zones, every switch, the
 per-phase figures), ``switches.csv`` (each display switch: when it was due, the camera frame of the
 newest pose when it was sent, the camera frame of the first stimulus that showed it, and the
-animator's answer),
+animator's answer; where the protocol has looks, the look sent to the display, the camera frame of
+the first refresh the display drew it at (its ``shown`` message), and the display's answer),
 ``trial_samples.csv`` (frame, t_s, head in tank mm) and ``trial.png`` (:mod:`trials.pictures`).
 """
 
@@ -74,6 +75,7 @@ class TrialRun:
         self.frames, self.t_s, self.head = [], [], []
         self.switches: list[dict] = []
         self._pending: dict = {}  # display -> the switch waiting for a stimulus that shows it
+        self._pending_look: dict = {}  # display -> the switch waiting for a refresh that draws its look
 
     @property
     def duration_s(self) -> float:
@@ -127,14 +129,27 @@ class TrialRun:
         self.t_s.append(float(t_s))
         self.head.append(mm)
 
-    def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float) -> dict:
-        """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``;
-        returns its record (its ``answer`` is the animator's, set when it comes)."""
+    def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float, look: str | None = None) -> dict:
+        """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``,
+        with ``look`` to the display (None: no look sent); returns its record (its ``answer`` is the
+        animator's, ``look_answer`` the display's, set when they come)."""
         record = {"phase": phase.name, "display": display, "stimulus": stimulus, "due_s": round(phase.t0, 6),
-                  "sent_s": round(t_s, 6), "sent_frame": int(frame), "shown_frame": None, "shown_s": None, "answer": None}
+                  "sent_s": round(t_s, 6), "sent_frame": int(frame), "shown_frame": None, "shown_s": None, "answer": None,
+                  "look": look, "look_frame": None, "look_s": None, "look_answer": None}
         self.switches.append(record)
         self._pending[display] = record
+        if look is not None:
+            self._pending_look[display] = record
         return record
+
+    def looked(self, display: str, look: str, frame: int, t_s: float | None) -> None:
+        """A refresh of ``display`` drew ``look`` (its ``shown`` message, descending from camera frame
+        ``frame``): the first one after a look was sent is when it took effect."""
+        record = self._pending_look.get(display)
+        if record is not None and record["look"] == look:
+            record["look_frame"] = int(frame)
+            record["look_s"] = None if t_s is None else round(t_s, 6)
+            del self._pending_look[display]
 
     def shown(self, display: str, stimulus: str, frame: int, t_s: float | None) -> None:
         """A stimulus of ``display`` showing ``stimulus`` (descending from camera frame ``frame``): the
@@ -178,7 +193,7 @@ class TrialRun:
         rows = self.rows()
         write_rows(out / f"{prefix}trials.csv", rows)
         with open(out / f"{prefix}switches.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, ["phase", "display", "stimulus", "due_s", "sent_s", "sent_frame", "shown_frame", "shown_s", "answer"])
+            w = csv.DictWriter(f, SWITCH_COLUMNS)
             w.writeheader()
             w.writerows({k: ("" if v is None else v) for k, v in s.items()} for s in self.switches)
         t, head = self.samples()
@@ -193,6 +208,12 @@ class TrialRun:
         pictures.trial_picture(out / f"{prefix}trial.png", t, head, self.phases, self.zones, self.calibration.tank_mm,
                                title=f"{self.protocol.name}: trial {self.trial}{' (mirrored)' if self.row and self.row['mirrored'] else ''} {meta}")
         return summary
+
+
+#: the columns of switches.csv (``look`` empty with a ``look_answer``: the display's own look; without one:
+#: no look was sent, as for a blank screen or a protocol without looks)
+SWITCH_COLUMNS = ["phase", "display", "stimulus", "due_s", "sent_s", "sent_frame", "shown_frame", "shown_s", "answer",
+                  "look", "look_frame", "look_s", "look_answer"]
 
 
 def write_rows(path, rows) -> None:

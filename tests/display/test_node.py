@@ -103,3 +103,61 @@ def test_a_named_display_takes_its_own_stream_and_config(running):
 def test_a_display_not_in_rig_displays_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match=r"display 'side': not in \[rig\] displays \(main\)"):
         DisplayNode(config_for(tmp_path), install_signals=False, display="side")
+
+
+def test_control_look_switches_what_the_display_draws_from_the_next_refresh(running, tmp_path):
+    """The trials node's control.look: the looks load once, the display draws the one named from the
+    next refresh on and says so in shown.NAME; a look it does not have is refused in one line."""
+    import cv2
+    import numpy as np
+
+    from rig.control import send_command
+
+    red = np.zeros((20, 100, 4), np.uint8)
+    red[..., 2], red[..., 3] = 255, 255  # BGRA: a red fish
+    cv2.imwrite(str(tmp_path / "red.png"), red)
+    node, animator, sub = running()
+    config = node.config
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.topic == "shown.main" for m in got))
+    assert all(m.header["look"] == "" for m in got if m.kind == "shown")  # the display's own
+    looks = {"red": {"texture": str(tmp_path / "red.png")}, "big": {"length_mm": 60.0, "tint": [1.0, 0.8, 0.6]}}
+    answer = send_command(config, "look", {"looks": looks}, wait_s=30, target="display.main")  # at a trial's start
+    assert answer.accepted and answer.reason == "looks loaded: big, red", answer
+    answer = send_command(config, "look", {"look": "red", "looks": looks, "phase": "choice 1"}, wait_s=30, target="display.main")
+    assert answer.accepted and answer.reason == "look red from the next refresh (phase choice 1)", answer  # loaded once
+    assert node.presenter.scene.look == "red" and set(node.presenter.scene.looks) == {"", "red", "big"}
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.header["look"] == "red" for m in got))
+    answer = send_command(config, "look", {"look": "blue"}, wait_s=30, target="display.main")
+    assert not answer.accepted and answer.reason == "no look 'blue' (loaded: red, big)", answer
+    assert node.presenter.scene.look == "red"
+    answer = send_command(config, "look", {"look": ""}, wait_s=30, target="display.main")
+    assert answer.accepted and node.presenter.scene.look == ""
+    bad = send_command(config, "look", {"look": "x", "looks": {"x": {"texture": str(tmp_path / "none.png")}}}, wait_s=30,
+                       target="display.main")
+    assert not bad.accepted and bad.reason == f"look 'x': {tmp_path / 'none.png'}: no such look's texture image file", bad
+
+
+def test_a_look_for_a_stimulus_waits_for_that_stimulus(running):
+    """control.look with ``stimulus``: the look changes at the refresh that draws the first stimulus of
+    that name (the animator's switch), not before, so fish and look change together."""
+    from rig.control import send_command
+
+    node, animator, sub = running()
+    assert animator.wait_for_subscribers("stimulus.main")
+    animator.publish("stimulus.main", dict(STIM, stimulus="still"), frame=10, t={})
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.frame == 10 for m in got))
+    looks = {"dim": {"tint": [0.5, 0.5, 0.5]}}
+    answer = send_command(node.config, "look", {"look": "dim", "looks": looks, "stimulus": "courting"}, wait_s=30, target="display.main")
+    assert answer.accepted and answer.reason == "look dim with the first stimulus courting; loaded now: dim", answer
+    animator.publish("stimulus.main", dict(STIM, stimulus="still"), frame=11, t={})
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.frame == 11 for m in got))
+    assert node.presenter.scene.look == "" and all(m.header["look"] == "" for m in got if m.kind == "shown")
+    animator.publish("stimulus.main", dict(STIM, stimulus="courting"), frame=12, t={})
+    got = []
+    assert wait_for(lambda: got.extend(sub.receive_waiting(20)) or any(m.kind == "shown" and m.frame == 12 for m in got))
+    assert {m.header["look"] for m in got if m.kind == "shown" and m.frame == 12} == {"dim"}  # from its first refresh
+    assert all(m.header["look"] == "" for m in got if m.kind == "shown" and m.frame == 11)

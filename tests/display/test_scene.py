@@ -284,3 +284,82 @@ def test_many_bones_render(gl_surface, small_config):
     fish = FishConfig(n_bones=24)
     img = render(gl_surface, small_config, dict(STRAIGHT, bends=[0.03] * 23), fish)
     assert fish_mask(img, small_config).sum() > 1000
+
+
+# --------------------------------------------------------------------------------------------
+# looks: a stimulus's own texture, tint and size, loaded once and switched between draws
+
+
+def draw_look(surface, scene, look, stimulus=STRAIGHT):
+    scene.set_look(look)
+    scene.draw(stimulus)
+    surface.swap()
+    return surface.read_rgb()
+
+
+def test_a_look_changes_the_render_and_is_loaded_once(gl_surface, small_config, fish, tmp_path):
+    config = dataclasses.replace(small_config, background_color=BLUE)
+    red = np.zeros((40, 200, 4), np.uint8)
+    red[..., 0], red[..., 3] = 255, 255  # a plain red fish: RGBA on disk as BGRA
+    cv2.imwrite(str(tmp_path / "red.png"), cv2.cvtColor(red, cv2.COLOR_RGBA2BGRA))
+    scene = FishScene(gl_surface, config, fish)
+    try:
+        own = draw_look(gl_surface, scene, "")
+        assert scene.load_look("red", {"texture": str(tmp_path / "red.png")}) is True
+        assert scene.load_look("red", {"texture": str(tmp_path / "red.png")}) is False  # once: the same look again is kept
+        assert scene.load_look("dim", {"tint": [0.5, 0.5, 0.5]}) and scene.load_look("big", {"length_mm": 60.0})
+        red_img = draw_look(gl_surface, scene, "red")
+        dim_img = draw_look(gl_surface, scene, "dim")
+        big_img = draw_look(gl_surface, scene, "big")
+        again = draw_look(gl_surface, scene, "")
+        save(red_img, "look_red.png")
+    finally:
+        scene.release()
+    mask = fish_mask(own, config)
+    np.testing.assert_array_equal(again, own)  # back to the display's own, exactly
+    np.testing.assert_array_equal(fish_mask(red_img, config), mask)  # the same fish, another texture
+    body = mask & (own.astype(int).sum(axis=2) > 200)  # lit body pixels (not its darkest spots)
+    r, g, b = (red_img[body][:, k].astype(float) for k in range(3))
+    assert np.median(r) > 3 * max(np.median(g), np.median(b), 1.0)
+    dim_ratio = dim_img[body].astype(float).sum(axis=1) / own[body].astype(float).sum(axis=1)
+    assert 0.4 < np.median(dim_ratio) < 0.6  # the texture's colours halved
+    x0, x1, _, _ = extent(mask)
+    b0, b1, _, _ = extent(fish_mask(big_img, config))
+    assert abs((b1 - b0 + 1) - 60.0 / 40.0 * (x1 - x0 + 1)) <= 2.0  # 60 mm long where the fish is 40 mm
+
+
+def test_a_looks_length_scales_the_chain_about_the_snout(gl_surface, small_config):
+    """A look 60 mm long on a 40 mm rig fish skins the mesh as a 60 mm fish's scene does."""
+    stim = dict(BENT, x_mm=3.0, depth_mm=20.0, heading=0.4)
+    rig_fish, long_fish = FishConfig(), FishConfig(length_mm=60.0)
+    scene = FishScene(gl_surface, small_config, rig_fish)
+    long_scene = FishScene(gl_surface, small_config, long_fish)
+    try:
+        scene.load_look("long", {"length_mm": 60.0})
+        scene.set_look("long")
+        world = skinning.skin(scene.mesh.positions, scene.mesh.bone_ids, scene.mesh.weights, scene.bone_matrices(stim))
+        ref = skinning.skin(long_scene.mesh.positions, long_scene.mesh.bone_ids, long_scene.mesh.weights, long_scene.bone_matrices(stim))
+    finally:
+        scene.release()
+        long_scene.release()
+    np.testing.assert_allclose(world, ref, atol=1e-4)  # mm; the meshes are float32
+
+
+def test_a_bad_look_raises_naming_the_key_or_the_file(gl_surface, small_config, fish, tmp_path):
+    scene = FishScene(gl_surface, small_config, fish)
+    try:
+        with pytest.raises(ValueError, match=r"tint: expected \[r, g, b\], each 0 to 4"):
+            scene.load_look("x", {"tint": [1, 2]})
+        with pytest.raises(ValueError, match=r"colour: unknown key \(known: texture, snout_side, tint, length_mm\)"):
+            scene.load_look("x", {"colour": [1, 0, 0]})
+        with pytest.raises(ValueError, match=r"length_mm: expected 1 to 1000"):
+            scene.load_look("x", {"length_mm": -3})
+        from display.texture import TextureError
+
+        with pytest.raises(TextureError, match=r"nope.png: no such look's texture image file"):
+            scene.load_look("x", {"texture": str(tmp_path / "nope.png")})
+        with pytest.raises(ValueError, match=r"no look 'x' loaded \(loaded: none\)"):
+            scene.set_look("x")
+        assert scene.look == "" and set(scene.looks) == {""}
+    finally:
+        scene.release()

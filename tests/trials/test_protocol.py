@@ -121,3 +121,51 @@ def test_trial_out_of_the_schedule():
 def test_missing_file():
     with pytest.raises(ProtocolError, match="nope.toml: no such protocol file"):
         load_protocol("nope.toml")
+
+
+LOOKS = """
+[look.orange]
+tint = [1.0, 0.7, 0.45]
+length_mm = 45
+[look.photo]
+texture = "male.png"
+snout_side = "right"
+"""
+
+
+def test_a_stimulus_names_a_look_of_the_protocol(tmp_path):
+    (tmp_path / "male.png").write_bytes(b"")  # only its existence is checked here; the display reads it
+    text = LOOKS + BASE.replace('kind = "behaviour"', 'kind = "behaviour"\nlook = "orange"').replace('kind = "static"', 'kind = "static"\nlook = "photo"')
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    p = load_protocol(path)
+    assert p.looks["orange"].spec() == {"texture": "", "snout_side": "left", "tint": [1.0, 0.7, 0.45], "length_mm": 45.0}
+    assert p.looks["photo"].spec() == {"texture": str(tmp_path / "male.png"), "snout_side": "right", "tint": [1.0, 1.0, 1.0],
+                                       "length_mm": 0.0}  # the texture from the protocol's folder
+    assert p.stimuli["a"].look == "orange" and "look" not in p.stimuli["a"].command()  # the look goes to the display
+    assert p.look_command("a") == {"look": "orange", "looks": p.look_specs()}
+    assert p.look_command("blank") is None
+    assert load_protocol(EXAMPLE).look_command("still")["look"] == "plain"
+
+
+def test_a_stimulus_without_a_look_shows_the_displays_own():
+    p = parse(LOOKS.replace('texture = "male.png"\n', "") + BASE)
+    assert p.look_command("b") == {"look": "", "looks": p.look_specs()}
+    assert parse().look_command("a") is None  # no looks in the protocol: nothing is sent to the displays
+
+
+@pytest.mark.parametrize("text, match", [
+    (BASE.replace('kind = "static"', 'kind = "static"\nlook = "male"'),
+     r"^p.toml: \[stimulus.b\] look: no look 'male' \(the protocol has no \[look.NAME\]\)$"),
+    (LOOKS.replace('texture = "male.png"\n', "") + BASE.replace('kind = "static"', 'kind = "static"\nlook = "male"'),
+     r"^p.toml: \[stimulus.b\] look: no look 'male' \(known: orange, photo\)$"),
+    ("[look.x]\ntint = [1, 2]\n" + BASE, r"\[look.x\] tint: expected \[r, g, b\], each 0 to 4"),
+    ("[look.x]\nlength_mm = 0\n" + BASE, r"\[look.x\] length_mm: expected 1 to 1000 \(mm\), got 0.0"),
+    ("[look.x]\nsnout_side = \"up\"\n" + BASE, r"\[look.x\] snout_side: expected left or right, got 'up'"),
+    ("[look.x]\ncolour = [1, 0, 0]\n" + BASE, r"\[look.x\] colour: unknown key \(known keys: texture, snout_side, tint, length_mm\)"),
+    ("[look.x]\ntexture = \"nowhere.png\"\n" + BASE, r"\[look.x\] texture: no such image file '.*nowhere.png'"),
+    ("[look.x]\n" + BASE + '\n[stimulus.c]\nkind = "blank"\nlook = "x"\n', r"\[stimulus.c\] look: a blank stimulus shows no fish"),
+])
+def test_bad_looks_are_one_line_errors(text, match):
+    with pytest.raises(ProtocolError, match=match):
+        parse(text)

@@ -66,7 +66,24 @@ def test_switch_takes_effect_at_the_first_stimulus_showing_it():
     run.shown("left", "blank", 7, 0.7)
     run.shown("left", "blank", 9, 0.9)
     assert run.switches == [{"phase": "acclimation", "display": "left", "stimulus": "blank", "due_s": 0.0, "sent_s": 0.0,
-                             "sent_frame": 0, "shown_frame": 7, "shown_s": 0.7, "answer": None}]
+                             "sent_frame": 0, "shown_frame": 7, "shown_s": 0.7, "answer": None,
+                             "look": None, "look_frame": None, "look_s": None, "look_answer": None}]
+
+
+def test_a_look_takes_effect_at_the_first_refresh_that_draws_it(tmp_path):
+    run = make_run()
+    run.clock(0, 0)
+    (p,) = run.due(0.0)
+    record = run.sent(p, "left", "a", 3, 0.0, look="red")
+    run.looked("left", "", 4, 0.4)  # a refresh before the display switched: still its own look
+    run.looked("right", "red", 5, 0.5)  # another display's
+    run.looked("left", "red", 6, 0.6)
+    run.looked("left", "red", 8, 0.8)
+    assert (record["look"], record["look_frame"], record["look_s"]) == ("red", 6, 0.6)
+    assert run.write(tmp_path)["switches"][0]["look_frame"] == 6
+    with open(tmp_path / "switches.csv", newline="") as f:
+        (row,) = csv.DictReader(f)
+    assert (row["look"], row["look_frame"], row["look_answer"]) == ("red", "6", "")
 
 
 def test_writes_the_trials_files(tmp_path):

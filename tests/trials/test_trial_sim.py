@@ -46,6 +46,14 @@ def test_every_switch_reached_its_display(session):
         assert s["answer"] == "accepted", s
     shows = {(s["phase"], s["display"]): s["stimulus"] for s in switches}
     assert shows[("choice 1", "left")] == shows[("choice 2", "right")] != shows[("choice 1", "right")]
+    looks = {"courting": "orange", "still": "plain", "blank": ""}  # the example's stimuli's looks
+    for s in switches:  # each stimulus's look reached its display, at the refresh its fish did
+        if s["stimulus"] == "blank":
+            assert (s["look"], s["look_answer"], s["look_frame"]) == ("", "", ""), s
+        else:
+            assert s["look"] == looks[s["stimulus"]] and s["look_answer"] == "accepted", s
+            # drawn with the first stimulus of its fish that the display took (newest first: it may skip one)
+            assert s["look_frame"] != "" and 0 <= int(s["look_frame"]) - int(s["shown_frame"]) <= 3, s
 
 
 def test_times_match_the_truth_and_the_preference_holds_on_both_sides(session):
