@@ -255,8 +255,9 @@ class CaptureNode:
         if self.inline:
             self.runtime.publish("frame", fields, frame=captured.index, t=t, pixels=pixels)
         else:
-            slot, gen = self.write_ring(pixels)
-            self.runtime.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=captured.index, t=t)
+            # the message goes out as the copy starts: readers copy right behind the writer (rig.ring)
+            self.write_ring(pixels, lambda slot, gen: self.runtime.publish("frame", {**fields, "slot": slot, "gen": gen},
+                                                                             frame=captured.index, t=t))
         self.runtime.counts["processed"] += 1
         self.runtime.latency.add((captured.t_captured_ns - captured.t_exposure_ns) / 1e6)
         self.runtime.figures["camera_dropped"] = self.dropped
@@ -268,13 +269,14 @@ class CaptureNode:
         if self.max_frames and self.runtime.counts["processed"] >= self.max_frames:
             self.runtime.stop.set()
 
-    def write_ring(self, pixels) -> tuple[int, int]:
-        """Copy a frame into the ring (made at the first frame, for its shape and dtype); its slot and gen."""
+    def write_ring(self, pixels, announce=None) -> tuple[int, int]:
+        """Copy a frame into the ring (made at the first frame, for its shape and dtype); its slot and gen.
+        ``announce(slot, gen)`` sends the frame message once the slot is marked (:meth:`rig.ring.FrameRing.write`)."""
         try:
             if self.ring is None:
                 self.ring = ring.FrameRing(ring.ring_name(self.config.rig.resolved_runtime_dir()), ring.slots_for(self.config.rig.hwm),
                                            pixels.shape, pixels.dtype, self.runtime.epoch)
-            return self.ring.write(pixels)
+            return self.ring.write(pixels, announce)
         except ring.RingError as exc:
             raise NodeFailure(str(exc)) from None
 

@@ -30,6 +30,7 @@ from rig.benchreport import BenchReport
 from rig.cli import frame_size, positive
 
 _BARE_HEADER = struct.Struct("<qq")
+WARM_UP_FRAMES = 40  # untimed frames before the measured ones: more than the ring's slots (rig.ring.slots_for)
 
 
 def paced(n: int, rate_hz: float):
@@ -62,9 +63,9 @@ def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, s
         else:
             frames = ring.FrameRing(ring_name, ring.slots_for(hwm), shape, np.uint8, epoch=1)
 
-            def send(i, t_ns):
-                slot, gen = frames.write(pixels)
-                pub.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=i, t={"captured": t_ns}, epoch=1)
+            def send(i, t_ns):  # as capture does: the message announced, then the pixels copied in
+                frames.write(pixels, announce=lambda slot, gen: pub.publish(
+                    "frame", {**fields, "slot": slot, "gen": gen}, frame=i, t={"captured": t_ns}, epoch=1))
     else:
         ctx = zmq.Context.instance()
         pub = ctx.socket(zmq.PUB)
@@ -78,11 +79,14 @@ def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, s
             except zmq.Again:
                 pass
 
-    # warm up until the receiver has seen a frame (PUB/SUB slow joiner)
+    # warm up until the receiver has seen a frame (PUB/SUB slow joiner), then a ring's worth more at the
+    # measured rate (untimed, read like the rest): both sides' buffers and the ring's pages are touched
+    # before the first timed frame
     while not started.is_set():
         send(-1, time.monotonic_ns())
         started.wait(0.01)
-    time.sleep(0.05)
+    for _ in paced(WARM_UP_FRAMES, rate_hz):
+        send(-1, time.monotonic_ns())
     for i in paced(n, rate_hz):
         send(i, time.monotonic_ns())
     done.wait(30)
@@ -121,9 +125,9 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
             msg = sub.receive_newest(timeout_ms=100)
             if msg is None:
                 continue
-            if msg.pixels is None and msg.frame >= 0:
+            if msg.pixels is None:  # warm-up frames (-1) are read too, untimed
                 if reader.read(msg.header) is None:
-                    dropped += 1
+                    dropped += msg.frame >= 0
                     started.set()
                     last_rx = time.monotonic()
                     continue

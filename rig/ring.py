@@ -7,15 +7,23 @@ shared-memory segment instead, and the ``frame`` message carries ``slot`` and ``
 
 The segment (``/dev/shm/<name>``, :func:`ring_name`: one per runtime directory)
 ----------------------------------------------------------------------------------
-- a header page: magic ``VFRING1``, the slot count, the bytes of a slot, the ``epoch`` of the capture
-  start that made it, the writer's pid; then one 64-bit generation counter per slot;
+- a header page: magic ``VFRING1``, the slot count, the layout version, the bytes of a slot, the
+  ``epoch`` of the capture start that made it, the writer's pid; then one 64-bit generation counter
+  per slot, and one 64-bit progress counter per slot (the chunks of the frame written so far);
 - the slots, each a page-aligned run of ``slot_bytes`` (height x width x itemsize of the camera frame).
 
 Generations (a sequence lock per slot): the writer makes a slot's ``gen`` odd before it writes the
 pixels and the next even value after, and that even value goes in the message. A reader checks the
 slot's ``gen`` against the message's before and after it copies the pixels out: a slot rewritten
 meanwhile (the reader was too late, or was overtaken while copying) is a *dropped* frame, counted,
-never tracked. The slots outnumber the frames the sockets can hold (:func:`slots_for`), so a reader
+never tracked.
+
+Announced frames: capture may send the ``frame`` message as soon as the slot is odd, before the pixels
+are in (:meth:`FrameRing.write` with ``announce``), so the message travels while the frame is copied.
+The writer copies in chunks of about :data:`CHUNK_BYTES` and counts them in the slot's progress
+counter; a reader that finds the slot still odd (its gen - 1) copies each chunk once it is written,
+right behind the writer, and waits at most :data:`WAIT_S` for the rest (a stalled writer is a dropped
+frame). The closing ``gen`` check is the same, so a torn frame is still never returned. The slots outnumber the frames the sockets can hold (:func:`slots_for`), so a reader
 that takes the newest message finds its slot intact unless it stalls for a whole ring.
 
 Ownership: the capture node creates the segment at each start (unlinking one of the same name that a
@@ -36,6 +44,7 @@ import hashlib
 import mmap
 import os
 import struct
+import time
 from pathlib import Path
 
 import _posixshmem
@@ -46,8 +55,17 @@ from rig.errors import VfishError
 MAGIC = b"VFRING1\0"
 PAGE = 4096
 _HEADER = struct.Struct("<8sIIqqq")  # magic, slots, version, slot_bytes, epoch, writer pid
+LAYOUT = 2  # 2: a progress counter per slot after the generations
 _GENS_AT = 64
-MAX_SLOTS = (PAGE - _GENS_AT) // 8
+MAX_SLOTS = (PAGE - _GENS_AT) // 16
+_PROGRESS_AT = _GENS_AT + 8 * MAX_SLOTS
+CHUNK_BYTES = 1 << 17  # a chunk stays in the cache between the writer's copy and the reader's
+WAIT_S = 0.02  # the longest a reader waits for an announced frame's pixels
+
+
+def chunks_of(slot_bytes: int) -> int:
+    """How many chunks the writer copies a slot of ``slot_bytes`` in (and counts in its progress)."""
+    return max(1, -(-int(slot_bytes) // CHUNK_BYTES))
 
 
 class RingError(VfishError):
@@ -138,14 +156,20 @@ class FrameRing:
             raise RingError(f"frame ring /dev/shm/{name}: cannot make {size / 1e6:.1f} MB ({exc.strerror or exc})") from None
         finally:
             os.close(fd)
-        _HEADER.pack_into(self._map, 0, MAGIC, self.slots, 1, self.slot_bytes, self.epoch, os.getpid())
+        _HEADER.pack_into(self._map, 0, MAGIC, self.slots, LAYOUT, self.slot_bytes, self.epoch, os.getpid())
         self._gens = np.ndarray((self.slots,), np.uint64, self._map, _GENS_AT)
+        self._progress = np.ndarray((self.slots,), np.uint64, self._map, _PROGRESS_AT)
         self._views = [np.ndarray(self.shape, self.dtype, self._map, PAGE + i * stride) for i in range(self.slots)]
+        self._chunks = chunks_of(self.slot_bytes)
         self._next = 0
         self.written = 0
 
-    def write(self, pixels: np.ndarray) -> tuple[int, int]:
-        """Copy ``pixels`` into the next slot; returns ``(slot, gen)`` for the frame message."""
+    def write(self, pixels: np.ndarray, announce=None) -> tuple[int, int]:
+        """Copy ``pixels`` into the next slot; returns ``(slot, gen)`` for the frame message.
+
+        ``announce(slot, gen)``, when given, is called once the slot is marked as being written and
+        before the pixels go in: it sends the frame message, which then travels while the pixels are
+        copied (readers copy right behind the writer, see the module's docstring)."""
         if pixels.shape != self.shape or pixels.dtype != self.dtype:
             raise RingError(f"frame ring: a {pixels.dtype} frame of {list(pixels.shape)} does not fit slots of "
                             f"{self.dtype} {list(self.shape)}")
@@ -153,8 +177,20 @@ class FrameRing:
         self._next = (slot + 1) % self.slots
         gen = int(self._gens[slot]) + 1
         self._gens[slot] = gen  # odd: being written
-        np.copyto(self._views[slot], pixels)
-        self._gens[slot] = gen + 1
+        self._progress[slot] = 0
+        if announce is None:
+            np.copyto(self._views[slot], pixels)
+            self._gens[slot] = gen + 1
+        else:
+            try:
+                announce(slot, gen + 1)
+            finally:  # the message may be out even when announce raised: the pixels go in all the same
+                dst = self._views[slot].reshape(-1).view(np.uint8)
+                src = pixels.reshape(-1).view(np.uint8)
+                for i in range(self._chunks):
+                    np.copyto(dst[i * CHUNK_BYTES:(i + 1) * CHUNK_BYTES], src[i * CHUNK_BYTES:(i + 1) * CHUNK_BYTES])
+                    self._progress[slot] = i + 1
+                self._gens[slot] = gen + 1
         self.written += 1
         return slot, gen + 1
 
@@ -163,7 +199,7 @@ class FrameRing:
         if self._map is None:
             return
         self._views = []
-        self._gens = None
+        self._gens = self._progress = None
         try:
             self._map.close()
         except BufferError:  # a view still exported (a test holding one): the mapping goes with the process
@@ -176,6 +212,14 @@ class FrameRing:
 def _copy_out(dst: np.ndarray, src: np.ndarray) -> None:
     """The one copy a reader makes out of a slot (a seam for the torn-read test)."""
     np.copyto(dst, src)
+
+
+def _pause(idle: int) -> None:
+    """A reader's wait for the writer's next chunk, its ``idle``-th in a row (a seam for tests)."""
+    if idle < 50:
+        os.sched_yield()  # the writer is mid-chunk: a few microseconds
+    else:
+        time.sleep(50e-6)  # the writer was preempted: let it have the core
 
 
 class RingReader:
@@ -214,17 +258,22 @@ class RingReader:
             self._map = mmap.mmap(fd, size, prot=mmap.PROT_READ)
         finally:
             os.close(fd)
-        magic, slots, _version, slot_bytes, epoch, _pid = _HEADER.unpack_from(self._map, 0)
+        magic, slots, layout, slot_bytes, epoch, _pid = _HEADER.unpack_from(self._map, 0)
         if magic != MAGIC or not 1 <= slots <= MAX_SLOTS or PAGE + slots * _stride(slot_bytes) > size:
             self._detach()
             raise RingError(f"frame ring /dev/shm/{self.name}: not a frame ring (magic {magic!r})")
+        if layout != LAYOUT:
+            self._detach()
+            raise RingError(f"frame ring /dev/shm/{self.name}: layout {layout}, this reader knows {LAYOUT} (a capture of another version)")
         self.slots, self.slot_bytes, self._epoch = slots, slot_bytes, epoch
         self._stride = _stride(slot_bytes)
+        self._chunks = chunks_of(slot_bytes)
         self._gens = np.ndarray((slots,), np.uint64, self._map, _GENS_AT)
+        self._progress = np.ndarray((slots,), np.uint64, self._map, _PROGRESS_AT)
 
     def _detach(self) -> None:
         if self._map is not None:
-            self._gens = None
+            self._gens = self._progress = None
             try:
                 self._map.close()
             except BufferError:
@@ -252,17 +301,50 @@ class RingReader:
             self.missing += 1
             self.last_error = str(exc)
             return None
-        if int(self._gens[slot]) != gen:
+        now = int(self._gens[slot])
+        if now != gen and now != gen - 1:  # rewritten since (or never this frame's)
             self.dropped += 1
             return None
         src = np.ndarray(shape, dtype, self._map, PAGE + slot * self._stride)
         out = np.empty(shape, dtype)
-        _copy_out(out, src)
+        if now == gen:
+            _copy_out(out, src)
+        elif not self._follow(slot, gen, out.reshape(-1).view(np.uint8), src.reshape(-1).view(np.uint8)):
+            self.dropped += 1
+            return None
         if int(self._gens[slot]) != gen:  # overtaken while copying: the copy may be torn
             self.dropped += 1
             return None
         out.flags.writeable = False
         return out
+
+    def _follow(self, slot: int, gen: int, dst: np.ndarray, src: np.ndarray) -> bool:
+        """Copy an announced frame's chunks as the writer finishes them (bytes views ``dst``, ``src``);
+        False when the slot moved on to another frame or the writer took longer than :data:`WAIT_S`."""
+        gens, progress, chunks = self._gens, self._progress, self._chunks
+        done = 0
+        idle = 0
+        deadline = None
+        while done < chunks:
+            now = int(gens[slot])
+            if now == gen:
+                ready = chunks
+            elif now == gen - 1:
+                ready = min(int(progress[slot]), chunks)  # read after the gen: this write's count
+            else:
+                return False
+            if ready > done:
+                _copy_out(dst[done * CHUNK_BYTES:ready * CHUNK_BYTES], src[done * CHUNK_BYTES:ready * CHUNK_BYTES])
+                done, idle = ready, 0
+                continue
+            idle += 1
+            if deadline is None:
+                deadline = time.monotonic() + WAIT_S
+            elif time.monotonic() > deadline:
+                return False
+            _pause(idle)
+        return True
+
 
     def close(self) -> None:
         self._detach()

@@ -2,9 +2,11 @@
 rings cleaned up."""
 
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import uuid
 
 import numpy as np
@@ -116,6 +118,60 @@ def test_a_restarted_capture_makes_a_new_ring_and_readers_follow_its_epoch(name)
     finally:
         reader.close()
         second.close()
+
+
+def test_an_announced_frame_is_copied_right_behind_the_writer(name, monkeypatch):
+    """The frame message goes out once the slot is marked, before the pixels; a reader that gets it
+    early copies each chunk as the writer finishes it, and ends with the whole frame."""
+    monkeypatch.setattr(ring, "CHUNK_BYTES", 16)  # a 6x10 uint8 frame in 4 chunks
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    announced, reader_waits = queue.Queue(), threading.Event()
+    real_pause, real_copy = ring._pause, ring._copy_out
+    copies = []
+
+    def pause(idle):
+        reader_waits.set()
+        real_pause(idle)
+
+    def copy(dst, src):
+        copies.append(dst.size)
+        real_copy(dst, src)
+
+    def announce(slot, gen):
+        announced.put((slot, gen))
+        assert reader_waits.wait(10)  # the reader has the message and waits for the pixels
+
+    monkeypatch.setattr(ring, "_pause", pause)
+    monkeypatch.setattr(ring, "_copy_out", copy)
+    try:
+        writer.write(frame(0))  # slot 0, gen 2
+        # the slot's generation is 3 (being written) when the second lap's message arrives
+        written = threading.Thread(target=writer.write, args=(frame(0),), kwargs={"announce": announce})
+        written.start()
+        slot, gen = announced.get(timeout=10)
+        assert (slot, gen) == (1, 2)
+        got = reader.read(header(slot, gen))
+        written.join(10)
+        np.testing.assert_array_equal(got, frame(0))
+        assert sum(copies) == 60 and (reader.dropped, reader.missing) == (0, 0)
+    finally:
+        reader.close()
+        writer.close()
+
+
+def test_an_announced_frame_whose_writer_stalls_is_a_dropped_frame(name, monkeypatch):
+    monkeypatch.setattr(ring, "WAIT_S", 0.01)
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    got = []
+    try:  # the reader runs inside the announce: the writer cannot go on until it gives up
+        slot, gen = writer.write(frame(0), announce=lambda slot, gen: got.append(reader.read(header(slot, gen))))
+        assert got == [None] and (reader.dropped, reader.missing) == (1, 0)
+        np.testing.assert_array_equal(reader.read(header(slot, gen)), frame(0))  # once written, it reads whole
+    finally:
+        reader.close()
+        writer.close()
 
 
 READER = """
