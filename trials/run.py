@@ -13,7 +13,8 @@ per-phase figures), ``switches.csv`` (each display switch: when it was due, the 
 newest pose when it was sent, the camera frame of the first stimulus that showed it, and the
 animator's answer; where the protocol has looks, the look sent to the display, the camera frame of
 the first refresh the display drew it at (its ``shown`` message), and the display's answer),
-``trial_samples.csv`` (frame, t_s, head in tank mm) and ``trial.png`` (:mod:`trials.pictures`).
+``trial_samples.csv`` (frame, t_s, head in tank mm), ``trial.png`` (:mod:`trials.pictures`) and, for
+looks with a texture of their own, a copy of each image in ``looks/`` (trial.json names them).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -183,7 +185,9 @@ class TrialRun:
                 "t0_ns": self.t0_ns, "epoch": self.epoch, "start_after_s": self.start_s, "camera_start_s": self.camera_start_s,
                 "frames": len(self.frames), "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
                                                        "points_mm": [list(p) for p in z.points]} for z in self.zones],
-                "switches": self.switches, "phases": phases}
+                "switches": self.switches, "phases": phases,
+                "looks": {n: {**look.spec(), "copy": f"looks/{n}{Path(look.texture).suffix}" if look.texture else ""}
+                          for n, look in self.protocol.looks.items()}}
 
     def write(self, out_dir, prefix: str = "") -> dict:
         """Write trials.csv, trial.json, switches.csv, trial_samples.csv and trial.png into ``out_dir``
@@ -203,6 +207,13 @@ class TrialRun:
             for fr, ti, (x, y) in zip(self.frames, t, head):
                 w.writerow([fr, f"{ti:.6f}", "" if math.isnan(x) else f"{x:.4f}", "" if math.isnan(y) else f"{y:.4f}"])
         summary = self.summary(rows)
+        for look in summary["looks"].values():  # the images the displays drew, for the methods
+            if look["copy"] and not (out / look["copy"]).exists():
+                try:
+                    (out / "looks").mkdir(exist_ok=True)
+                    shutil.copyfile(look["texture"], out / look["copy"])
+                except OSError:  # gone since the trial started: the scores are written all the same
+                    look["copy"] = ""
         (out / f"{prefix}trial.json").write_text(json.dumps(summary, indent=2) + "\n")
         meta = " ".join(f"{k}={v}" for k, v in (self.row or {}).items() if k not in ("trial", "mirrored") and v != "")
         pictures.trial_picture(out / f"{prefix}trial.png", t, head, self.phases, self.zones, self.calibration.tank_mm,

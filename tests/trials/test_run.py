@@ -131,3 +131,15 @@ def test_a_preferring_fish_spends_its_time_in_front_of_the_preferred_wall():
     a = swim_path(SimConfig(fish_length_px=100.0, prefer_walls="0:left"), tank, seed=2)
     b = swim_path(SimConfig(fish_length_px=100.0, prefer_walls="0:left"), tank, seed=2)
     assert a.state_at(30.0) == b.state_at(30.0)
+
+
+def test_the_session_keeps_the_images_of_the_looks(tmp_path):
+    (tmp_path / "male.png").write_bytes(b"\x89PNG male")
+    text = f'[look.male]\ntexture = "{tmp_path / "male.png"}"\n[look.dim]\ntint = [0.5, 0.5, 0.5]\n' + PROTOCOL
+    protocol = parse_protocol(tomllib.loads(text), str(tmp_path / "p.toml"))
+    cal = sim_calibration(640, 512, (31.5, 25.1, 607.5, 486.3), 0.4, ("left", "right"))
+    out = tmp_path / "session"
+    summary = TrialRun(protocol, 1, 0.0, cal, 40.0, 0.1).write(out)
+    assert summary["looks"]["male"]["copy"] == "looks/male.png" and summary["looks"]["dim"]["copy"] == ""
+    assert (out / "looks" / "male.png").read_bytes() == b"\x89PNG male"
+    assert json.loads((out / "trial.json").read_text())["looks"]["dim"]["tint"] == [0.5, 0.5, 0.5]
