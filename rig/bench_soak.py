@@ -238,7 +238,8 @@ def report_of(args, config, session, sampler, launcher, trial_params, recorded, 
     """The soak's report: figures of CPU and memory per node, and the checks' counts and lines."""
     report = BenchReport("soak", {"minutes": args.minutes, "warmup_minutes": args.warmup, "fps": config.capture.fps,
                                   "size": f"{config.capture.width}x{config.capture.height}", "every_s": args.every,
-                                  "session": str(session), "samples": str(session / "soak_samples.csv"), "displays": list(config.rig.displays), "record": recorded,
+                                  "session": str(session), "samples": str(session / "soak_samples.csv"),
+                                  "displays": list(config.rig.displays), "record": recorded,
                                   "record_mode": config.record.mode if recorded else None, "console": bool(args.console),
                                   **({"trial": trial_params} if trial_params else {})})
     warmup_s = args.warmup * 60.0
