@@ -39,6 +39,9 @@ from rig.errors import CommandError
 TARGETS = {"behaviour": "animator", "show": "animator", "record": "capture", "mark": "capture", "trial": "trials"}
 #: the longest mark label (characters)
 MARK_MAX = 200
+#: how long ``vfish control record`` waits for its answer by default (s): a start measures the codec
+#: and the disk first, a stop drains the recorder's queue
+RECORD_WAIT_S = 10.0
 
 
 class Refused(CommandError):
@@ -149,14 +152,15 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True, metavar="behaviour|record|mark|trial")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--config", help="the running rig's config TOML (for its endpoints)")
-    common.add_argument("--wait", type=positive(float, zero=True), default=3.0, help="how long to wait for the answer (s, default 3)")
+    common.add_argument("--wait", type=positive(float, zero=True), help="how long to wait for the answer (s, default 3; record: "
+                        f"{RECORD_WAIT_S:g}, as a start measures what this machine can record first)")
     b = sub.add_parser("behaviour", parents=[common], help="switch the virtual fish's behaviour (cruise, approach, follow, court, avoid, playback, static, hover, auto)")
     b.add_argument("name", help="behaviour name")
     b.add_argument("--display", help="only the virtual fish of this display ([rig] displays; default: every display)")
     r = sub.add_parser("record", parents=[common], help="start the recording of the camera (into DIR; default [record] dir, "
                        "under vfish sim/run the session's recording/) or stop it")
     r.add_argument("action", choices=["start", "stop"])
-    r.add_argument("dir", nargs="?", help="record start: the folder the recording goes into")
+    r.add_argument("dir", nargs="?", metavar="DIR", help="record start: the folder the recording goes into")
     m = sub.add_parser("mark", parents=[common], help="mark this moment in the session (control.csv, the capture log)")
     m.add_argument("label", help="what happened (one line)")
     t = sub.add_parser("trial", parents=[common], help="start a trial of a protocol on the trials node, or stop it")
@@ -183,7 +187,8 @@ def main(argv=None) -> int:
         payload = {"action": args.action, **({"protocol": args.protocol} if args.action == "start" else {})}
         what = f"trial {args.action}"
     try:
-        answer = send_command(config, args.command, payload, wait_s=args.wait)
+        wait = args.wait if args.wait is not None else RECORD_WAIT_S if args.command == "record" else 3.0
+        answer = send_command(config, args.command, payload, wait_s=wait)
     except NoAnswer as exc:
         print(f"vfish control: {exc}", file=sys.stderr, flush=True)
         return 1
