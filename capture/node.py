@@ -82,6 +82,8 @@ class RecordJob:
             self.result = self._work()
         except (RecorderError, OSError, ValueError) as exc:
             self.error = str(exc)
+        except Exception as exc:  # an encoder's own error: the command is refused with it, the camera goes on
+            self.error = f"{type(exc).__name__}: {exc}"
 
     def done(self) -> bool:
         return not self.thread.is_alive()
