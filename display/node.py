@@ -14,7 +14,8 @@ margin, marker, look), ``[fish]``, ``[rig]``; the visible picture's mm from the 
 (``[rig] calibration``: ``[display.NAME] width_mm, height_mm``).
 
 The refresh loop is :class:`display.presenter.Presenter`'s: plan the next refresh, sleep until its latch,
-take the newest stimulus, draw, swap, publish. A stimulus that decodes but cannot be drawn (a bad field)
+take the newest stimulus (waiting a little for one that is late: :meth:`DisplayNode.take_stimulus`), draw,
+swap, publish. A stimulus that decodes but cannot be drawn (a bad field)
 is counted in ``errors``, logged and not shown; the last good picture stays up.
 """
 
@@ -29,9 +30,12 @@ from rig import calibration as rig_calibration
 from rig.config import ConfigError
 from rig.errors import VfishError
 from rig.node import LATER, NodeFailure, NodeRuntime, run_node
+from rig.wire import now_ns
 
 #: the display a plain ``vfish node display`` runs
 DEFAULT_DISPLAY = "main"
+#: the animator counts as live while its latest stimulus is younger than this (s): a late one is waited for
+LIVE_S = 0.5
 
 
 def check(config) -> None:
@@ -74,6 +78,7 @@ class DisplayNode:
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         self.presenter = None  # made by run(), in the thread that draws: a GL context is current in one thread
         self.current = None  # the stimulus message on the screen
+        self._stimulus_ns = None  # when the latest stimulus came
         self.runtime.control_handlers["look"] = self.switch_look
         self._loader = None  # the thread that reads looks' images (made at the first look to load)
         self._loading: dict = {}  # look name -> (its checked spec, the future of its PreparedLook)
@@ -192,9 +197,7 @@ class DisplayNode:
         p = self.presenter
         if not p.wait_for_latch(self.runtime.stop):
             return
-        msg = self.runtime.receive(timeout_ms=0)
-        if msg is not None and msg.topic != self.stimulus_topic:  # a display whose name starts with ours
-            msg = None
+        msg = self.take_stimulus()
         stimulus = msg.header if msg is not None else None  # blank: the empty tank
         if self._look_at is not None and stimulus is not None and stimulus.get("stimulus") == self._look_at[0]:
             self.set_look(self._look_at[1])  # the look changes with the fish it belongs to
@@ -227,6 +230,39 @@ class DisplayNode:
         f["lead_ms"] = round((nxt.t_next - nxt.t_latch) / 1e6, 3)
         if self._loading:
             self.poll_looks()
+
+    def _receive(self, timeout_ms: int):
+        msg = self.runtime.receive(timeout_ms=timeout_ms)
+        if msg is not None and msg.topic != self.stimulus_topic:  # a display whose name starts with ours
+            return None
+        if msg is not None:
+            self._stimulus_ns = now_ns()
+        return msg
+
+    def take_stimulus(self):
+        """At the latch: the newest stimulus, or None (the same picture again).
+
+        While the animator is live (a stimulus within the last :data:`LIVE_S`), one meant for an
+        earlier refresh than the planned one (``t_show`` before ``t_next``) means the stimulus for this
+        refresh is on its way: the display waits for it until its render p99 no longer fits before the
+        refresh (:meth:`display.presenter.Presenter.wait_deadline`), then draws what it has. On a busy
+        machine the animator's publish ~1 ms before the latch is often a little late; without the
+        wait each such refresh would show the previous stimulus, a whole period older."""
+        msg = self._receive(0)
+        if self._stimulus_ns is None or now_ns() - self._stimulus_ns > LIVE_S * 1e9:
+            return msg
+        p = self.presenter
+        t_next, deadline = p.plan().t_next, p.wait_deadline()
+        earlier = t_next - p.clock.period_ns // 2  # a t_show before this is meant for an earlier refresh
+        newest = msg if msg is not None else self.current
+        while newest is None or int(newest.header.get("t_show", t_next)) < earlier:
+            left_ms = (deadline - now_ns()) // 1_000_000
+            if left_ms < 1:
+                break
+            got = self._receive(int(min(left_ms, 50)))
+            if got is not None:
+                msg = newest = got
+        return msg
 
     def run(self) -> None:
         """Open the display, warm up, serve until stopped; the GL is released here, by the thread that made it."""

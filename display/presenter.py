@@ -141,6 +141,13 @@ class Presenter:
                 return True
             self._sleep(min(delay / 1e9, WAIT_STEP_S))
 
+    def wait_deadline(self) -> int:
+        """The latest instant (ns) at which a render can start and still be ready for the planned
+        refresh at its p99: ``t_next - render p99``. A display whose stimulus for ``t_next`` has not
+        come by ``t_latch`` may wait for it until then (the margin is spent, not the refresh)."""
+        plan = self.plan()
+        return max(plan.t_latch, plan.t_next - self.timer.p99_ns)
+
     def _draw_marker(self) -> None:
         w, h = self.surface.size
         s = max(1, min(self._marker_px, w, h))

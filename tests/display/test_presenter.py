@@ -197,3 +197,14 @@ def test_window_mode_latches_on_the_monitors_refresh(xvfb_display):
     assert out[-1][3] >= 12
     if r["refresh_hz"]:  # the video mode's rate starts the measured period
         assert r["period_ns"] > 0
+
+
+def test_a_late_stimulus_may_be_waited_for_until_the_render_p99_no_longer_fits(presenter):
+    refresh(presenter, STIM)  # a 2 ms render, 1 ms late: the margin is 2 ms now
+    plan = presenter.plan()
+    assert plan.t_latch == plan.t_next - 4 * MS  # render p99 2 ms + margin 2 ms
+    assert presenter.wait_deadline() == plan.t_next - 2 * MS  # the margin may be waited, not the render
+    presenter.timer.add(20 * MS)  # a render longer than the lead: no time to wait at all
+    presenter._plan = None
+    plan = presenter.plan()
+    assert presenter.wait_deadline() == plan.t_latch
