@@ -134,11 +134,12 @@ def run_with_loop(width, height, fps, seconds, mode, codec, allow_drops, directo
             if msg.get("topic") == "stats.capture":
                 capture = msg
     figures = capture.get("figures", {})
+    from rig.recording import read_csv, segments
+
     if figures.get("record_error") and not any(recording.glob("*.csv")):
         return {"refused": figures["record_error"]}
-    if proc.returncode != 0 and not recording.exists():
-        return {"refused": (proc.stderr.strip().splitlines() or [f"vfish sim exited {proc.returncode}"])[-1]}
-    from rig.recording import read_csv, segments
+    if proc.returncode != 0 and not segments(recording):  # the folder may be there, empty
+        return {"refused": refusal_line(proc.stderr, proc.stdout) or f"vfish sim exited {proc.returncode}"}
 
     rows = np.concatenate([read_csv(s.with_suffix(".csv")) for s in segments(recording)] or [np.zeros((0, 7), np.int64)])
     recorded = {(int(e), int(f)) for e, f in rows[:, :2]}
@@ -157,6 +158,21 @@ def run_with_loop(width, height, fps, seconds, mode, codec, allow_drops, directo
         camera = _camera(width, height, fps, conf.capture.seed, conf.fish, conf.sim)
         out["verify"] = verify(recording, camera)
     return out
+
+
+def refusal_line(*outputs: str) -> str:
+    """Why a ``vfish sim --record`` recorded nothing, from its output: what the capture node said in its
+    last error line (a recorder refused at its start: ``recorder: recording 1280x1024 at 200 fps cannot
+    keep up on this machine: ...``), else the last line of the first output that has one; "" for none."""
+    for text in outputs:
+        for line in reversed(text.splitlines()):
+            _, found, said = line.partition("capture: error: ")
+            if found and said.strip():
+                return said.strip()
+    for text in outputs:
+        if text.strip():
+            return text.strip().splitlines()[-1]
+    return ""
 
 
 def _published(session: Path):

@@ -792,3 +792,32 @@ def test_a_capture_node_whose_recording_cannot_keep_up_stops_as_a_config_error(t
             node.step()
     finally:
         node.close()
+
+
+def test_bench_record_with_the_loop_reports_a_refusal_at_start_where_the_folder_is_there_empty(tmp_path, monkeypatch):
+    """The capture node refuses the recording at its first frame (exit 78, the rig fails): the session's
+    ``recording/`` is there, empty; the report's ``refused`` is the capture node's line, as without the loop."""
+    from capture.recorder import bench as bench_module
+
+    said = "recorder: recording 1280x1024 at 200 fps cannot keep up on this machine: FFV1 (roi) holds 50 fps (needs 1.5x)"
+
+    def sim(cmd, **kwargs):
+        session = Path(cmd[cmd.index("--record") + 1])
+        (session / "recording").mkdir(parents=True)
+        out = f"vfish: not ready yet\ncapture: error: {said}\n"
+        err = f"vfish sim: node capture exited with status 78 while starting: capture: error: {said}\n"
+        return subprocess.CompletedProcess(cmd, 2, out, err)
+
+    monkeypatch.setattr(bench_module.subprocess, "run", sim)
+    c = bench_module.bench(1280, 1024, 200.0, 1.0, mode="roi", with_loop=True, directory=tmp_path / "b", do_verify=True).to_dict()["counts"]
+    assert c["refused"] == said and c["frames_in"] == 0
+
+
+def test_the_refusal_line_of_a_failed_sim_is_the_capture_nodes_error_else_the_last_line():
+    from capture.recorder.bench import refusal_line
+
+    assert refusal_line("vfish sim: node capture exited with status 78 while starting: capture: error: recorder: too fast\n",
+                        "capture: error: other\n") == "recorder: too fast"
+    assert refusal_line("", "tracker: INFO: ready\ncapture: error: recorder: too fast\nvfish: stopping\n") == "recorder: too fast"
+    assert refusal_line("vfish sim: node tracker failed\n\n", "a\n") == "vfish sim: node tracker failed"
+    assert refusal_line("", "") == ""
