@@ -11,7 +11,7 @@ Times are integer nanoseconds of ``time.monotonic_ns()`` (CLOCK_MONOTONIC, the r
   period) - 1`` for a swap interval longer than 1.5 periods).
 - :class:`LatchTimer` measures the render time (latch -> finish) and gives the lead at which to latch
   before a refresh: its p99 over the last refreshes plus a margin it learns, larger after a refresh
-  that was missed, shrinking back slowly while none is.
+  that was missed, shrinking back a little with every refresh that was not.
 
 The display **latches late** (ARCHITECTURE.md, ``shown``): ``t_latch = t_next - lead``; at ``t_latch``
 it takes the newest stimulus, draws and swaps, so the picture is as fresh as the render time allows.
@@ -163,24 +163,27 @@ class LatchTimer:
     window : int
         Render times kept (the newest), for the p99.
     settle : int
-        Refreshes without a miss after which the learned margin shrinks by a quarter of its excess.
+        The time constant, in refreshes, at which the learned margin shrinks back to its floor: each
+        refresh that was on time takes back ``1 / settle`` of the margin above the floor.
 
     Notes
     -----
     ``lead = p99(render) + margin``, at most one period. A missed refresh (the picture was ready after
     its refresh) adds what it was late by to the margin, at most a quarter period (a stall of the whole
-    machine is not what a margin can absorb); ``settle`` good refreshes in a row take back a quarter of
-    the margin above its floor.
+    machine is not what a margin can absorb); every good refresh takes back ``1 / settle`` of the
+    margin above its floor. So the margin follows the rate of misses: with misses a fraction ``r`` of
+    the refreshes, late by ``a`` on average, it settles near ``floor + settle * r * a``. (Taking it
+    back only after ``settle`` good refreshes in a row let a busy machine's occasional miss hold the
+    margin, and with it the lead, at a whole period for good.)
     """
 
-    def __init__(self, margin_ns: int, window: int = 300, settle: int = 300):
+    def __init__(self, margin_ns: int, window: int = 300, settle: int = 120):
         if int(margin_ns) < 0:
             raise ValueError(f"margin_ns must be >= 0, got {margin_ns}")
         self.floor_ns = int(margin_ns)
         self.margin_ns = int(margin_ns)
         self._renders = collections.deque(maxlen=int(window))
-        self._settle = int(settle)
-        self._good = 0
+        self._settle = max(1, int(settle))
         self._p99 = None
 
     def add(self, render_ns: int) -> None:
@@ -206,9 +209,5 @@ class LatchTimer:
         """Learn from one refresh: ``late_ns`` > 0 when the picture was ready that long after its refresh."""
         if late_ns > 0:
             self.margin_ns = min(int(period_ns), self.margin_ns + min(int(late_ns), int(period_ns) // 4))
-            self._good = 0
             return
-        self._good += 1
-        if self._good >= self._settle:
-            self._good = 0
-            self.margin_ns -= (self.margin_ns - self.floor_ns) // 4
+        self.margin_ns -= (self.margin_ns - self.floor_ns) // self._settle

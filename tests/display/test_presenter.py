@@ -102,7 +102,7 @@ def test_a_slow_refresh_counts_the_refreshes_it_missed(presenter):
     plan, slow = refresh(presenter, STIM)
     assert slow.t_shown_ns == plan.t_latch + 37 * MS
     # ready 3.3 periods after its refresh: it and the next three kept the old picture
-    assert slow.missed == 4 and slow.late_ms == pytest.approx(33.0)
+    assert slow.missed == 4 and slow.late_ms == pytest.approx(33.0, abs=0.05)  # the on-time refresh took a little margin back
     presenter.fake_time.render_ns = 2 * MS
     _, back = refresh(presenter, STIM)
     assert back.missed == 0 and back.missed_total == slow.missed_total

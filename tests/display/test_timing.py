@@ -105,12 +105,23 @@ def test_latch_margin_grows_after_a_miss_and_settles_back():
     for _ in range(3):
         lt.on_refresh(late_ns=P, period_ns=P)
     assert lt.margin_ns == P  # at most a period
-    for _ in range(10):
-        lt.on_refresh(late_ns=-1, period_ns=P)
-    assert lt.margin_ns == P - (P - 1 * MS) // 4
+    lt.on_refresh(late_ns=-1, period_ns=P)
+    assert lt.margin_ns == P - (P - 1 * MS) // 10  # each good refresh takes back a tenth of the excess
+    for _ in range(9):
+        lt.on_refresh(late_ns=0, period_ns=P)
+    excess = (lt.margin_ns - 1 * MS) / (P - 1 * MS)
+    assert 0.9**10 - 0.01 < excess < 0.9**10 + 0.01  # one time constant: about a third is left
     for _ in range(10 * 200):
         lt.on_refresh(late_ns=0, period_ns=P)
-    assert lt.margin_ns < 1 * MS + 4  # back to the floor, never below it
-    assert lt.margin_ns >= 1 * MS
+    assert 1 * MS <= lt.margin_ns < 1 * MS + 10  # back to the floor, never below it
     with pytest.raises(ValueError, match="margin_ns"):
         LatchTimer(-1)
+
+
+def test_an_occasional_miss_does_not_hold_the_margin_up():
+    # a miss 1 ms late every 5th refresh: the margin settles near floor + settle * 1/5 * 1 ms, it does not
+    # climb to a period (as when only settle good refreshes in a row took any back)
+    lt = LatchTimer(1 * MS, settle=10)
+    for i in range(2000):
+        lt.on_refresh(late_ns=1 * MS if i % 5 == 0 else 0, period_ns=P)
+    assert 1 * MS + 1 * MS < lt.margin_ns < 1 * MS + 4 * MS
