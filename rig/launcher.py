@@ -229,7 +229,9 @@ class Launcher:
             "PYTHONUNBUFFERED": "1",
             "VFISH_MONITOR_TOPICS": ",".join(MONITOR_TOPICS),
             "VFISH_RUN_NODES": ",".join(self.nodes),  # the readers a publisher waits for (rig.node.side_readers)
-            "LP_NUM_THREADS": env.get("LP_NUM_THREADS", "1"),
+            # llvmpipe rasterises in the display's own thread: no hand-off to a raster thread and back,
+            # each a wait for a core on a busy machine (render p50 10 -> 4 ms on the loaded 2-core VM)
+            "LP_NUM_THREADS": env.get("LP_NUM_THREADS", "0"),
             "OMP_NUM_THREADS": "1",
         })
         rig = self.config.rig
