@@ -10,7 +10,8 @@ command with ``--cluster ADDRESS``. Every run's CSVs must equal the first run's 
 
 Report (ARCHITECTURE.md, Benchmarks): figures ``j1``, ``j2``, … and ``cluster`` in frames/s (one sample
 per repeat, whole command: start-up, reading, tracking and writing); ratios ``jN/j1`` (p50 over p50);
-counts ``frames`` (per run), ``recordings``, ``csv_identical`` (every run's CSVs equal the first's),
+counts ``frames`` (per run), ``recordings``, ``csv_identical`` (every run's CSVs equal the first's;
+``csv_differ`` lists the runs and files that do not: the code the runs import must not change meanwhile),
 ``cpu_s_jN`` (CPU seconds of the whole command, all its processes, median over repeats: a ``-j 2`` that
 takes more CPU than ``-j 1`` pays for its parallelism) and ``load_1min`` at the start and the end.
 """
@@ -100,6 +101,11 @@ def csvs(folder) -> dict:
     return {p.name: p.read_bytes() for p in sorted(Path(folder).glob("*.csv"))}
 
 
+def differing(got: dict, reference: dict) -> list[str]:
+    """The CSV names whose bytes differ between two runs, or that only one of them wrote."""
+    return sorted(set(got) ^ set(reference) | {k for k in got.keys() & reference.keys() if got[k] != reference[k]})
+
+
 def count_frames(folder) -> int:
     return sum(max(0, data.count(b"\n") - 1) for data in csvs(folder).values())
 
@@ -130,19 +136,20 @@ def bench(recordings=8, jobs=(1, 2), width=1280, height=1024, fps=200.0, seconds
         run_track(track_command(inputs[:1], root / "warm", 1, progress=False, max_frames=20))  # numba's cache
         sessions = [root / "sessions"]
         runs = {f"j{n}": [] for n in jobs}
-        reference = None
-        identical = True
-        frames = None
+        reference = frames = None
+        differ = []  # "RUN: FILE, ..." of each run whose CSVs are not the first run's
 
         def timed(name, **kw):
-            nonlocal reference, identical, frames
+            nonlocal reference, frames
             out = root / "poses" / name
             shutil.rmtree(out, ignore_errors=True)
             r = run_track(track_command(sessions, out, progress=progress, **kw))
             got = csvs(out)
             if reference is None:
                 reference, frames = got, count_frames(out)
-            identical = identical and got == reference
+            bad = differing(got, reference)
+            if bad:
+                differ.append(f"{name}: {', '.join(bad)}")
             runs.setdefault(name.split("-")[0], []).append(r)
 
         for k in range(repeat):
@@ -154,13 +161,14 @@ def bench(recordings=8, jobs=(1, 2), width=1280, height=1024, fps=200.0, seconds
                     timed(f"cluster-{k}", cluster=c.scheduler_address)
         for name, rs in runs.items():
             report.add_figure(name, [frames / r["wall_s"] for r in rs], "frames/s")
-            report.counts[f"cpu_s_{name}"] = round(statistics.median(r["cpu_s"] for r in rs), 2)
+            if name != "cluster":  # the cluster's workers are not the command's processes
+                report.counts[f"cpu_s_{name}"] = round(statistics.median(r["cpu_s"] for r in rs), 2)
             report.counts[f"wall_s_{name}"] = round(statistics.median(r["wall_s"] for r in rs), 2)
         for name in runs:
             if name != f"j{jobs[0]}":
                 report.add_ratio(name, f"j{jobs[0]}")
-        report.counts.update({"frames": frames, "recordings": recordings, "csv_identical": identical,
-                              "load_1min_end": os.getloadavg()[0]})
+        report.counts.update({"frames": frames, "recordings": recordings, "csv_identical": not differ,
+                              "csv_differ": differ, "load_1min_end": os.getloadavg()[0]})
     finally:
         if tmp is not None:
             tmp.cleanup()

@@ -40,7 +40,7 @@ def test_the_bench_tracks_every_frame_with_each_job_count_and_the_same_csvs(tmp_
     assert set(report["figures"]) == {"j1", "j2"}
     assert all(f["unit"] == "frames/s" and f["n"] == 1 and f["p50"] > 0 for f in report["figures"].values())
     assert report["ratios"]["j2/j1"] == pytest.approx(report["figures"]["j2"]["p50"] / report["figures"]["j1"]["p50"])
-    assert report["counts"]["frames"] == 3 * 15 and report["counts"]["csv_identical"] is True
+    assert report["counts"]["frames"] == 3 * 15 and report["counts"]["csv_identical"] is True and report["counts"]["csv_differ"] == []
     assert report["counts"]["cpu_s_j1"] > 0 and report["counts"]["cpu_s_j2"] > 0
     poses = tmp_path / "work" / "poses"
     assert sorted(p.name for p in (poses / "j2-0").glob("*.csv")) == ["s00__recording.csv", "s01__recording.csv",
@@ -56,3 +56,9 @@ def test_job_lists(text, want):
 def test_bad_job_lists_are_refused(text):
     with pytest.raises(argparse.ArgumentTypeError, match="job counts"):
         bench_archive.jobs_list(text)
+
+
+def test_runs_whose_csvs_differ_name_the_files():
+    ref = {"a.csv": b"1", "b.csv": b"2", "c.csv": b"3"}
+    assert bench_archive.differing(dict(ref), ref) == []
+    assert bench_archive.differing({"a.csv": b"1", "b.csv": b"X", "d.csv": b"4"}, ref) == ["b.csv", "c.csv", "d.csv"]
