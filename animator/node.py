@@ -126,7 +126,7 @@ class AnimatorNode:
         self.links = {d: DisplayLink(d, a, config.named("display", d).refresh_hz) for d, a in animators.items()}
         base = config.animator
         self.predict = bool(base.predict)
-        self.predictor = Predictor(base.predict_window_s, base.predict_degree, base.predict_max_s)
+        self.predictor = Predictor(base.predict_window_s, base.predict_degree, base.predict_max_s, min_confidence=base.min_confidence)
         self.lead_ns = int(round(base.publish_lead_ms * 1e6))
         self.runtime.control_handlers["behaviour"] = self.switch_behaviour
         self.runtime.control_handlers["show"] = self.show
@@ -176,7 +176,7 @@ class AnimatorNode:
         pose = Pose.from_fields(msg.header)
         self._pose, self._frame, self._t = pose, msg.frame, {**msg.t, "received": received}
         if pose.found and pose.head is not None:
-            self.predictor.add(msg.t.get("exposure", received), pose.head, pose.heading)
+            self.predictor.add(msg.t.get("exposure", received), pose.head, pose.heading, pose.confidence)
         elif not pose.found:
             self.predictor.reset()
         if not self.predict:

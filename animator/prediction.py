@@ -11,6 +11,12 @@ through the head positions of the poses in the last ``window_s`` (45 ms) before 
 the wanted instant; the heading, unwrapped, is fitted by a straight line (a constant turn rate). The
 horizon is capped at ``max_horizon_s``: past it the fit is held, not extrapolated further.
 
+The acceleration of a fit over ``window_s`` says how the fish moved within those 45 ms, not much
+further: a burst's acceleration lasts tens of milliseconds and a head swinging with the tail beats turns
+back within half a beat. So the terms past the velocity are followed only ``accel_horizon_s`` (half the
+window) past the newest pose; beyond, the velocity reached there is continued in a straight line. Poses
+below ``min_confidence`` (``[animator] min_confidence``, the level the behaviours ignore) are not fitted.
+
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel; heading in
 radians, ``atan2(dy, dx)`` in image coordinates; times in integer nanoseconds of CLOCK_MONOTONIC (the
 poses' exposure stamps).
@@ -75,9 +81,15 @@ class Predictor:
         The farthest past the newest pose the fit is extrapolated (s, >= 0).
     max_gap_s : float
         A pose this long after the previous one starts the history again (the fish was lost).
+    min_confidence : float
+        Poses below this confidence are not fitted (counted in :attr:`gated`).
+    accel_horizon_s : float or None
+        How far past the newest pose the terms past the velocity are followed (s; default None: half of
+        ``window_s``); beyond, the velocity there goes on.
     """
 
-    def __init__(self, window_s: float = 0.045, degree: int = 2, max_horizon_s: float = 0.1, max_gap_s: float = 0.25):
+    def __init__(self, window_s: float = 0.045, degree: int = 2, max_horizon_s: float = 0.1, max_gap_s: float = 0.25,
+                 min_confidence: float = 0.0, accel_horizon_s: float | None = None):
         if not window_s > 0:
             raise ValueError(f"window_s must be positive, got {window_s}")
         if int(degree) != degree or not 0 <= degree <= 3:
@@ -90,6 +102,12 @@ class Predictor:
         self.degree = int(degree)
         self.max_horizon_ns = int(round(max_horizon_s * 1e9))
         self.max_gap_ns = int(round(max_gap_s * 1e9))
+        self.min_confidence = float(min_confidence)
+        accel_horizon_s = window_s / 2 if accel_horizon_s is None else accel_horizon_s
+        if not accel_horizon_s >= 0:
+            raise ValueError(f"accel_horizon_s must be >= 0, got {accel_horizon_s}")
+        self.accel_horizon_ns = int(round(accel_horizon_s * 1e9))
+        self.gated = 0
         self._poses = collections.deque()
         self._fit = None
 
@@ -106,15 +124,19 @@ class Predictor:
         """Exposure time of the newest pose, or None."""
         return self._poses[-1][0] if self._poses else None
 
-    def add(self, t_ns: int, head, heading: float) -> bool:
-        """Take a found pose: exposure ``t_ns`` (ns), ``head`` (x, y) px, ``heading`` (rad).
+    def add(self, t_ns: int, head, heading: float, confidence: float = 1.0) -> bool:
+        """Take a found pose: exposure ``t_ns`` (ns), ``head`` (x, y) px, ``heading`` (rad), its ``confidence``.
 
-        Returns False (and keeps nothing) for a pose not newer than the newest one or not finite.
+        Returns False (and keeps nothing) for a pose not newer than the newest one, not finite, or below
+        ``min_confidence`` (counted in :attr:`gated`).
         """
         t = int(t_ns)
         x, y = (float(v) for v in head)
         h = float(heading)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(h)):
+            return False
+        if float(confidence) < self.min_confidence:
+            self.gated += 1
             return False
         if self._poses:
             last_t = self._poses[-1][0]
@@ -159,11 +181,13 @@ class Predictor:
         horizon = t - newest
         tau = min(horizon, self.max_horizon_ns) * 1e-9
         cx, cy, ch = self._coefficients()
-        head = np.array([np.polyval(cx, tau), np.polyval(cy, tau)])
+        bend = min(tau, self.accel_horizon_ns * 1e-9) if cx.size > 2 else tau  # where the line takes over
+        head = np.array([np.polyval(cx, bend), np.polyval(cy, bend)])
         if cx.size > 1:
-            vel = np.array([np.polyval(np.polyder(cx), tau), np.polyval(np.polyder(cy), tau)])
+            vel = np.array([np.polyval(np.polyder(cx), bend), np.polyval(np.polyder(cy), bend)])
         else:
             vel = np.zeros(2)
+        head = head + vel * (tau - bend)
         heading = float(wrap_angle(np.polyval(ch, tau)))
         return Prediction(head=head, heading=heading, speed_px_s=float(np.hypot(*vel)), velocity_px_s=vel, t_ns=t,
                           horizon_s=horizon * 1e-9)

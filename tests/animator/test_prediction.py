@@ -127,3 +127,35 @@ def test_old_late_and_bad_poses():
 def test_settings_are_checked(kw, match):
     with pytest.raises(ValueError, match=match):
         Predictor(**kw)
+
+
+def test_acceleration_is_followed_half_the_window_then_the_velocity_reached_goes_on():
+    p = Predictor(degree=2, window_s=0.045)  # the second-order term for 22.5 ms past the newest pose
+    a = 4000.0  # px/s^2 from rest: a burst start
+    ts = feed(p, lambda s: np.array([0.5 * a * s * s, 200.0]), lambda s: 0.0, 40)
+    s_n = (ts[-1] - T0) / NS
+    bend = s_n + 0.0225
+    r = p.predict(ts[-1] + 40_000_000)  # 40 ms on
+    np.testing.assert_allclose(r.head, [0.5 * a * bend * bend + a * bend * 0.0175, 200.0], atol=1e-6)
+    assert r.speed_px_s == pytest.approx(a * bend)
+    assert r.horizon_s == pytest.approx(0.04)
+    near = p.predict(ts[-1] + 10_000_000)  # within the 22.5 ms: the quadratic itself
+    assert near.head[0] == pytest.approx(0.5 * a * (s_n + 0.01) ** 2)
+    q = Predictor(degree=2, accel_horizon_s=0.1)  # followed as far as asked
+    feed(q, lambda s: np.array([0.5 * a * s * s, 200.0]), lambda s: 0.0, 40)
+    assert q.predict(ts[-1] + 40_000_000).head[0] == pytest.approx(0.5 * a * (s_n + 0.04) ** 2)
+
+
+def test_poses_below_min_confidence_are_not_fitted():
+    p = Predictor(min_confidence=0.5)
+    v = np.array([1000.0, 0.0])
+    for i, t in enumerate(times(30)):
+        s = (t - T0) / NS
+        if i % 5 == 3:  # a reflection taken for the fish, at low confidence
+            assert not p.add(t, (400.0, 300.0), 2.0, confidence=0.2)
+        else:
+            assert p.add(t, v * s, 0.0, confidence=0.9)
+    assert p.gated == 6
+    t = times(30)[-1] + HORIZON_NS
+    np.testing.assert_allclose(p.predict(t).head, v * ((t - T0) / NS), atol=1e-6)
+    assert p.predict(t).heading == pytest.approx(0.0)
