@@ -3,7 +3,9 @@
 A contour vertex is a boundary pixel: on a blunt snout it lands beside the tip, and a low threshold puts
 it a pixel or so outside the fish. So the head end goes to the contour's extreme point along the head's
 axis (the snout tip, :func:`extreme_point`), and each end then to the half-contrast level of the
-background difference along the axis (:func:`half_level_crossing`), a sub-pixel edge.
+background difference along the axis (:func:`half_level_crossing`), a sub-pixel edge. A half-level edge
+lies inside a sharply rounded snout, so the head end then goes to the tip the difference's mass puts it
+at (:func:`snout_tip`), sub-pixel along and across.
 
 Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
 """
@@ -17,6 +19,11 @@ import cv2
 import numpy as np
 
 from tracker import geometry
+
+#: :func:`snout_tip` gives up where its second look still finds the head turned from its grid by more than
+#: SETTLED_SLOPE (a head that is no parabola: two dark eyes in grainy light), or moves the tip across the
+#: given axis by more than MAX_ACROSS_PX
+SETTLED_SLOPE, MAX_ACROSS_PX = 0.1, 1.0
 
 
 def extreme_point(points, index, direction, window, tol=0.5):
@@ -102,13 +109,124 @@ def half_level_crossing(image, point, direction, background=0.0, inside_px=4.0, 
     return xs[i] + t * (xs[i + 1] - xs[i]), ys[i] + t * (ys[i + 1] - ys[i])
 
 
-def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0):
+def snout_tip(image, point, direction, cut_px=2.5, back_px=5.6, half_px=7.6, step=0.5):
+    """The snout tip from the mass of the background difference around it: sub-pixel along and across.
+
+    A half-level edge lies inside a sharply rounded tip: the blur and the pixel footprint spread its few
+    pixels outwards, so the difference on the axis falls below half before the tip (0.65 px inside on a
+    70 px fish). Blur keeps mass: on a grid in the head's frame (u along ``direction`` from ``point``, v
+    across) each row's sum is the fish's width there times its contrast. With the snout a parabola near
+    its tip, the area beyond a cut k px behind the tip is 2/3 k times the width at the cut, so the tip lies
+    1.5 A / W beyond the cut ``cut_px`` behind ``point`` (the contrast cancels). Across, the tip lies on the
+    line fitted through the rows' centroids from ``back_px`` behind ``point`` (each row weighed by its mass,
+    within its own width of the line). Those centroids run parallel to the head's axis through the point
+    furthest along ``direction``, which is the tip only when ``direction`` is the axis: so the grid is
+    turned onto the line's direction and the tip measured again. The zero level is the mean of the rows
+    2.5 to 4 px ahead.
+
+    Parameters
+    ----------
+    image : ndarray (h, w)
+        Difference image (fish positive), pixel (i, j) at (x, y) = (j, i) in its own coordinates.
+    point : array_like (2,)
+        A point near the tip on the head's axis (x, y), in the image's coordinates (the half-level edge).
+    direction : array_like (2,)
+        Unit vector pointing out of the fish along its axis.
+    cut_px : float
+        How far behind ``point`` the cut lies (px): beyond twice the blur, within the snout's rounded part.
+    back_px : float
+        How far behind ``point`` the rows for the line across reach (px; at least ``cut_px``).
+    half_px : float
+        Half-width of the grid across (px): more than the head's half-width plus the blur.
+    step : float
+        Grid spacing (px).
+
+    Returns
+    -------
+    (float, float) or None
+        The tip, None when the grid leaves the image or the mass is not a tip's (see
+        :data:`SETTLED_SLOPE`).
+    """
+    px, py = float(point[0]), float(point[1])
+    dx, dy = float(direction[0]), float(direction[1])
+    grid = _grid(float(cut_px), float(back_px), float(half_px), float(step))
+    img = np.asarray(image, np.float32)
+    first = _tip_once(img, px, py, dx, dy, grid, float(cut_px), float(step))
+    if first is None:
+        return None
+    # the rows' centroids run parallel to the head's axis: turn the grid onto it and measure again
+    tx, ty, slope = first
+    n = math.hypot(1.0, slope)
+    dx, dy = (dx - slope * dy) / n, (dy + slope * dx) / n
+    second = _tip_once(img, tx, ty, dx, dy, grid, float(cut_px), float(step))
+    if second is None or abs(second[2]) > SETTLED_SLOPE:
+        return None
+    across = abs((second[0] - px) * -float(direction[1]) + (second[1] - py) * float(direction[0]))
+    return None if across > MAX_ACROSS_PX else second[:2]
+
+
+def _tip_once(image, px, py, dx, dy, grid, cut_px, step):
+    """One measurement of :func:`snout_tip` on a grid along (dx, dy) from (px, py): (x, y, slope) or
+    None, the slope that of the rows' centroids across against u."""
+    us, vs, n_ahead = grid
+    h, w = image.shape
+    nx, ny = -dy, dx
+    corners_x = [px + u * dx + v * nx for u in (us[0], us[-1]) for v in (vs[0], vs[-1])]
+    corners_y = [py + u * dy + v * ny for u in (us[0], us[-1]) for v in (vs[0], vs[-1])]
+    if min(corners_x) < 0 or min(corners_y) < 0 or max(corners_x) > w - 1 or max(corners_y) > h - 1:
+        return None
+    uu, vv = np.meshgrid(us, vs, indexing="ij")
+    maps_x = (px + uu * dx + vv * nx).astype(np.float32)
+    maps_y = (py + uu * dy + vv * ny).astype(np.float32)
+    d = cv2.remap(image, maps_x, maps_y, cv2.INTER_LINEAR)
+    d = d[:-n_ahead] - float(d[-n_ahead:].mean())
+    ur = us[: d.shape[0]]
+    mass = d.sum(axis=1) * step  # width x contrast, row by row
+    i0 = int(np.searchsorted(ur, -float(cut_px) - 1e-9))
+    area = step * (0.5 * float(mass[i0]) + float(mass[i0 + 1 :].sum()))
+    if mass[i0] <= 0.0 or area <= 0.0:
+        return None
+    k = 1.5 * area / float(mass[i0])
+    if not 0.0 < k < 2.0 * cut_px + 3.0:
+        return None
+    u = float(ur[i0]) + k
+    # across: the rows' centroids, each within its width (mass / peak contrast) + 1.5 px of the line
+    peak = max(float(d.max()), 1e-9)
+    width = np.clip(mass / peak, 0.0, None)
+    line = np.zeros(ur.shape[0])
+    for _ in range(2):
+        keep = np.abs(vs[None, :] - line[:, None]) <= 0.5 * width[:, None] + 1.5
+        sub = np.where(keep, d, 0.0)
+        total = sub.sum(axis=1)
+        good = total > 0.2 * peak
+        if np.count_nonzero(good) < 4:
+            return None
+        centroid = (sub * vs[None, :]).sum(axis=1)[good] / total[good]
+        slope, offset = np.polyfit(ur[good], centroid, 1, w=np.sqrt(total[good]))
+        line = offset + slope * ur
+    v = float(offset + slope * u)
+    if abs(v) > cut_px or abs(slope) > 0.5:
+        return None
+    return px + u * dx + v * nx, py + u * dy + v * ny, float(slope)
+
+
+@functools.lru_cache(maxsize=64)
+def _grid(cut_px, back_px, half_px, step):
+    """The grid of :func:`snout_tip`: u from -max(cut_px, back_px) to 4 px, v across +-half_px, and how
+    many rows lie at u >= 2.5 (the zero level's)."""
+    us = np.arange(-max(cut_px, back_px), 4.0 + 1e-9, step)
+    vs = np.arange(-half_px, half_px + 1e-9, step)
+    return us, vs, int(np.count_nonzero(us >= 2.5 - 1e-9))
+
+def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0, snout=True):
     """Place both ends of an oriented middle curve: the snout tip, then the sub-pixel edge of each end.
 
     Each end's direction is taken along the curve without that end's own vertex, from the point about
     max(4, 0.1 L) px of arc before it (L the curve's arc length); the snout goes to the contour's extreme
     point along it, then each end to the half-contrast edge of the background difference along the same
-    direction (within 3 px). An end moves only when it stays within 0.1 L + 3 px of where it was.
+    direction (within 3 px), and the snout from there to :func:`snout_tip` (within 3 px; cut at 0.04 L,
+    2.5 to 6 px, rows across from 0.08 L back). An end moves only when it stays within 0.1 L + 3 px of
+    where it was.
 
     Parameters
     ----------
@@ -124,6 +242,9 @@ def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0):
         Frame position of ``diff``'s pixel (0, 0).
     level : float
         Background level of ``diff``.
+    snout : bool
+        Whether the snout goes on to :func:`snout_tip` (not on a foreground mask such as MOG2's, whose
+        extent is the mask's, not the fish's).
 
     Returns
     -------
@@ -162,6 +283,11 @@ def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0):
             edge = half_level_crossing(diff, (px - ox, py - oy), (dx, dy), level)
             if edge is not None and math.hypot(edge[0] + ox - px, edge[1] + oy - py) < 3.0:
                 px, py = edge[0] + ox, edge[1] + oy
+                if end == 0 and snout:
+                    tip = snout_tip(diff, (px - ox, py - oy), (dx, dy), min(6.0, max(2.5, 0.04 * length)),
+                                    0.08 * length, max(7.0, 0.08 * length + 2.0))
+                    if tip is not None and math.hypot(tip[0] + ox - px, tip[1] + oy - py) < 3.0:
+                        px, py = tip[0] + ox, tip[1] + oy
         if math.hypot(px - ex, py - ey) <= reach:
             poly[end] = (px, py)
     return poly

@@ -261,7 +261,8 @@ class Tracker:
             poly, head_index = curve.points, v1.index * contour.step
         else:
             poly, head_index = curve.points[::-1], v2.index * contour.step
-        poly = place_ends(poly, contour.full, head_index, blob.diff if c.subpixel_vertices else None, blob.origin, blob.level)
+        poly = place_ends(poly, contour.full, head_index, blob.diff if c.subpixel_vertices else None, blob.origin, blob.level,
+                          snout=c.background != "mog2")
         t, timings["headtail"] = clock(), clock() - t
         chain = fit_chain(poly, self.fractions)
         t, timings["bones"] = clock(), clock() - t

@@ -409,6 +409,52 @@ def test_half_level_crossing_finds_the_edge_of_a_ramp():
     assert ends.half_level_crossing(img, (1.0, 2.0), (-1.0, 0.0)) is None  # leaves the image
 
 
+def parabola_head(tip, angle, r=2.0, contrast=80.0, blur=0.0, size=(48, 64), ss=10):
+    """A snout: the parabola u = -v^2 / (2 r) (radius r at its tip) facing ``angle``, 20 px long, each
+    pixel its exact coverage (1/ss sampling) times ``contrast``, then a Gaussian blur of sigma ``blur``."""
+    h, w = size
+    ys, xs = np.mgrid[0 : h * ss, 0 : w * ss]
+    x, y = (xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5
+    ux, uy = math.cos(angle), math.sin(angle)
+    u = (x - tip[0]) * ux + (y - tip[1]) * uy
+    v = -(x - tip[0]) * uy + (y - tip[1]) * ux
+    img = ((u <= -v * v / (2.0 * r)) & (u > -20.0)).reshape(h, ss, w, ss).mean(axis=(1, 3)) * contrast
+    return (cv2.GaussianBlur(img, (0, 0), blur) if blur else img).astype(np.float32)
+
+
+def test_snout_tip_finds_the_tip_of_a_parabola():
+    tip = (40.3, 24.6)
+    img = parabola_head(tip, 0.0)
+    np.testing.assert_allclose(ends.snout_tip(img, (39.6, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0), tip, atol=0.05)
+    # the contrast cancels
+    a = ends.snout_tip(parabola_head(tip, 0.0, contrast=30.0), (39.6, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0)
+    b = ends.snout_tip(parabola_head(tip, 0.0, contrast=120.0), (39.6, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0)
+    np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_snout_tip_follows_a_head_turned_from_the_given_axis():
+    # the point furthest along the given axis lies r * tan(0.15) = 0.3 px across from the tip
+    tip = (40.3, 24.6)
+    for angle in (0.15, -0.15):
+        img = parabola_head(tip, angle)
+        np.testing.assert_allclose(ends.snout_tip(img, (39.6, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0), tip, atol=0.08)
+
+
+def test_snout_tip_lies_beyond_the_half_level_edge_of_a_blurred_snout():
+    tip = (40.3, 24.6)
+    img = parabola_head(tip, 0.0, r=1.0, blur=0.8)  # a 70 px fish's snout in the sim's blur
+    edge = ends.half_level_crossing(img, (38.3, 24.6), (1.0, 0.0), background=0.0)
+    assert tip[0] - edge[0] > 0.4  # the half level falls inside the rounded tip
+    x, y = ends.snout_tip(img, edge, (1.0, 0.0), 2.5, 6.0, 7.0)
+    # the blur's leak across the cut puts it 0.2 px beyond the tip
+    assert 0.0 < x - tip[0] < 0.25 and abs(y - tip[1]) < 0.01
+
+
+def test_snout_tip_is_none_where_its_grid_leaves_the_image():
+    img = parabola_head((60.0, 24.6), 0.0)
+    assert ends.snout_tip(img, (59.3, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0) is None
+
+
 # ---------------------------------------------------------------------------------- bones
 
 
