@@ -26,6 +26,7 @@ in tests (pass ``stop`` and ``install_signals=False``).
 from __future__ import annotations
 
 import collections
+import gc
 import logging
 import os
 import signal
@@ -440,6 +441,13 @@ def run_node(node_cls, argv=None, prog=None) -> int:
     except VfishError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return EXIT_CONFIG if isinstance(exc, ConfigError) else 1
+    # what the node built as it started (its modules, numba's compiled tracker, GL) is left out of every
+    # collection from here: the interpreter's teardown collected it all once more after close(), which
+    # took a starved process past the launcher's 2 s between SIGTERM and SIGKILL (the tracker's ~0.4 s of
+    # CPU); the loop's own collections no longer walk it either. What start-up left over (the warm-up's
+    # tracker) is collected first.
+    gc.collect()
+    gc.freeze()
     try:
         node.run()
     except VfishError as exc:  # one line on stderr (the node's log goes there too, so it is not logged twice)

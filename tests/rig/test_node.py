@@ -1,5 +1,6 @@
 """The node runtime and the capture node, run in threads of this process."""
 
+import gc
 import threading
 import time
 
@@ -161,6 +162,39 @@ def test_run_node_exits_78_for_a_wrong_config_and_1_otherwise(tmp_path, capsys, 
 
     assert run_node(Failing, ["--config", str(config_file)]) == status
     assert f"capture: error: {error}" in capsys.readouterr().err
+
+
+def test_run_node_leaves_what_the_node_built_at_its_start_out_of_the_collector(tmp_path):
+    """Before its loop runs, what the node built as it started (its runtime, its modules) is frozen out of
+    the garbage collector: the interpreter's teardown does not walk it all again after close (a loaded
+    tracker spent over 2 s there, and the launcher killed it)."""
+    config_file = tmp_path / "rig.toml"
+    config_file.write_text(f'[rig]\nruntime_dir = "{tmp_path}"\n')
+    seen = {}
+
+    class Node:
+        """A node that looks at the collector from its loop."""
+
+        name = "capture"
+
+        def __init__(self, config):
+            self.runtime = NodeRuntime(self.name, config, install_signals=False)
+            self.state = ["built at start"]  # a list: always tracked by the collector
+
+        def run(self):
+            tracked = {id(o) for o in gc.get_objects()}
+            seen["runtime"], seen["state"] = id(self.runtime) in tracked, id(self.state) in tracked
+            late = ["built in the loop"]
+            seen["late"] = any(o is late for o in gc.get_objects())
+
+        def close(self):
+            self.runtime.close()
+
+    try:
+        assert run_node(Node, ["--config", str(config_file)]) == 0
+    finally:
+        gc.unfreeze()  # the test process's own objects go back to the collector
+    assert seen == {"runtime": False, "state": False, "late": True}
 
 
 @pytest.mark.parametrize("node, section", [
