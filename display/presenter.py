@@ -142,11 +142,13 @@ class Presenter:
             self._sleep(min(delay / 1e9, WAIT_STEP_S))
 
     def wait_deadline(self) -> int:
-        """The latest instant (ns) at which a render can start and still be ready for the planned
-        refresh at its p99: ``t_next - render p99``. A display whose stimulus for ``t_next`` has not
-        come by ``t_latch`` may wait for it until then (the margin is spent, not the refresh)."""
+        """How long (ns, an instant) a display whose stimulus for ``t_next`` has not come by ``t_latch``
+        may wait for it: until the render p99 no longer fits before the refresh (``t_next - render p99``:
+        the margin is spent, not the refresh). Where the lead is a whole period and the p99 does not fit
+        anyway (a busy machine), the margin's floor (``[display] latch_margin_ms``): a typical render
+        still fits, and the stimulus caught is a period fresher than the one before it."""
         plan = self.plan()
-        return max(plan.t_latch, plan.t_next - self.timer.p99_ns)
+        return min(plan.t_next, max(plan.t_latch + self.timer.floor_ns, plan.t_next - self.timer.p99_ns))
 
     def _draw_marker(self) -> None:
         w, h = self.surface.size

@@ -204,7 +204,8 @@ def test_a_late_stimulus_may_be_waited_for_until_the_render_p99_no_longer_fits(p
     plan = presenter.plan()
     assert plan.t_latch == plan.t_next - 4 * MS  # render p99 2 ms + margin 2 ms
     assert presenter.wait_deadline() == plan.t_next - 2 * MS  # the margin may be waited, not the render
-    presenter.timer.add(20 * MS)  # a render longer than the lead: no time to wait at all
+    presenter.timer.add(20 * MS)  # a p99 longer than the period: the lead is the period, the wait the margin's floor
     presenter._plan = None
     plan = presenter.plan()
-    assert presenter.wait_deadline() == plan.t_latch
+    assert plan.t_latch == plan.t_next - P
+    assert presenter.wait_deadline() == plan.t_latch + 1 * MS
