@@ -41,6 +41,7 @@ relies on.
 from __future__ import annotations
 
 import hashlib
+import math
 import mmap
 import os
 import struct
@@ -241,6 +242,7 @@ class RingReader:
         self.name = name
         self._map = None
         self._epoch = None
+        self._views = {}
         self.dropped = 0
         self.missing = 0
         self.last_error = ""
@@ -270,10 +272,12 @@ class RingReader:
         self._chunks = chunks_of(slot_bytes)
         self._gens = np.ndarray((slots,), np.uint64, self._map, _GENS_AT)
         self._progress = np.ndarray((slots,), np.uint64, self._map, _PROGRESS_AT)
+        self._views = {}
 
     def _detach(self) -> None:
         if self._map is not None:
             self._gens = self._progress = None
+            self._views = {}
             try:
                 self._map.close()
             except BufferError:
@@ -292,11 +296,9 @@ class RingReader:
                 if self._epoch != epoch:  # the message is older (or newer) than the ring there now
                     raise RingError(f"frame ring /dev/shm/{self.name}: holds epoch {self._epoch}, the frame is of epoch {epoch}")
             slot, gen = header["slot"], header["gen"]
-            dtype = np.dtype(header["dtype"])
-            shape = tuple(header["shape"])
-            if not 0 <= slot < self.slots or int(np.prod(shape)) * dtype.itemsize != self.slot_bytes:
-                raise RingError(f"frame ring /dev/shm/{self.name}: slot {slot} of a {list(shape)} {dtype} frame does not fit "
-                                f"{self.slots} slots of {self.slot_bytes} bytes")
+            if not 0 <= slot < self.slots:
+                raise RingError(f"frame ring /dev/shm/{self.name}: slot {slot} of {self.slots}")
+            src = self._slot_view(slot, header["shape"], header["dtype"])
         except RingError as exc:
             self.missing += 1
             self.last_error = str(exc)
@@ -305,8 +307,7 @@ class RingReader:
         if now != gen and now != gen - 1:  # rewritten since (or never this frame's)
             self.dropped += 1
             return None
-        src = np.ndarray(shape, dtype, self._map, PAGE + slot * self._stride)
-        out = np.empty(shape, dtype)
+        out = np.empty(src.shape, src.dtype)
         if now == gen:
             _copy_out(out, src)
         elif not self._follow(slot, gen, out.reshape(-1).view(np.uint8), src.reshape(-1).view(np.uint8)):
@@ -317,6 +318,21 @@ class RingReader:
             return None
         out.flags.writeable = False
         return out
+
+    def _slot_view(self, slot: int, shape, dtype) -> np.ndarray:
+        """The pixels of ``slot`` as a ``shape`` ``dtype`` array over the mapping (made once per slot and
+        frame format: a frame's header names the same format every time)."""
+        key = (slot, tuple(shape), dtype)
+        view = self._views.get(key)
+        if view is None:
+            dt = np.dtype(dtype)
+            if math.prod(key[1]) * dt.itemsize != self.slot_bytes:
+                raise RingError(f"frame ring /dev/shm/{self.name}: a {list(shape)} {dt} frame does not fit "
+                                f"slots of {self.slot_bytes} bytes")
+            if len(self._views) > 4 * self.slots:  # formats that came and went
+                self._views.clear()
+            view = self._views[key] = np.ndarray(key[1], dt, self._map, PAGE + slot * self._stride)
+        return view
 
     def _follow(self, slot: int, gen: int, dst: np.ndarray, src: np.ndarray) -> bool:
         """Copy an announced frame's chunks as the writer finishes them (bytes views ``dst``, ``src``);

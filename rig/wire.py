@@ -241,6 +241,12 @@ class Publisher:
         """Stamp ``v``, ``seq`` and ``epoch``, encode and send. Returns the header sent (a new dict)."""
         header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "epoch": int(epoch), "t": dict(t)}
         if pixels is None:
+            if topic == "frame":  # a frame in the ring, the hot path: checked by every subscriber's decode
+                try:
+                    self.send_parts([b"frame", msgpack.packb(header, use_bin_type=True)])
+                    return header
+                except (TypeError, ValueError, OverflowError):
+                    pass  # numpy scalars in the fields: the general encoder below
             self.send_parts(encode(topic, header))
             return header
         # frames, the hot path: the pixels themselves must match the header; the header's other fields

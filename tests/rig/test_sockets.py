@@ -147,3 +147,13 @@ def test_control_message_reaches_subscribers(tmp_path):
 
 def test_send_control_without_rig_reaches_nobody(tmp_path):
     assert wire.send_control(f"ipc://{tmp_path}/none.sock", "behaviour", {"name": "x"}, wait_s=0.2) == 0
+
+
+def test_a_frame_in_the_ring_is_published_with_its_slot_and_gen(endpoint):
+    with connected(endpoint, "frame", hwm=100) as (pub, sub):
+        pub.publish("frame", {**_frame_fields((4, 6)), "slot": 3, "gen": 8}, frame=0, t={"captured": 5}, epoch=2)
+        pub.publish("frame", {**_frame_fields((4, 6)), "slot": np.int64(4), "gen": np.uint64(10)}, frame=1, t={"captured": 6}, epoch=2)
+        got = []
+        assert wait_for(lambda: got.extend(sub.receive_latest(10, limit=2)) is None and len(got) >= 2)
+        assert [(m.frame, m.header["slot"], m.header["gen"], m.epoch, m.pixels) for m in got] == [(0, 3, 8, 2, None), (1, 4, 10, 2, None)]
+        assert sub.errors == 0
