@@ -90,18 +90,20 @@ class DisplayLink:
         A refresh the display announced and nothing was published for yet: ``lead_ns`` before its
         latch; where that latch has passed when the announcement comes (a display whose render takes
         about its period latches right after each refresh), the first later refresh whose latch is
-        still ahead, at the same lead. Otherwise (published for it already, or the display is silent) the refresh after the
-        last one published for, at its refresh rate, half a period before it: the display's next
-        ``shown.NAME`` normally comes first and says better.
+        still ahead, at the same lead. Published for it already: the display's refresh after the last
+        one published for, on its grid and at its latest lead (its next ``shown.NAME`` normally comes
+        first and says better). A silent display: the refresh after the last one published for, at
+        its refresh rate, half a period before it.
         """
         heard = self.heard_ns is not None and now - self.heard_ns < QUIET_S * 1e9
         if heard and self.t_next is not None:
             latch_lead = self.t_next - self.t_latch
             target = self.t_next
+            if self.done_for is not None and target <= self.done_for:  # a whole number of periods on
+                target += -(-(self.done_for + 1 - target) // self.period_ns) * self.period_ns
             while target - latch_lead <= now:  # it latched already (its render fills the period): the refresh after
                 target += self.period_ns
-            if self.done_for is None or target > self.done_for:
-                return target - latch_lead - lead_ns, target
+            return target - latch_lead - lead_ns, target
         if self.done_for is None:
             return now, now
         t_show = max(self.done_for + self.period_ns, now)

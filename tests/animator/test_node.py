@@ -142,3 +142,25 @@ def test_a_latch_already_past_is_published_for_the_refresh_after(rig):
     k, rest = divmod(first.header["t_show"] - t_next, period)
     assert k >= 1 and rest == 0
     assert t_latch < first.t["animated"] < first.header["t_show"] - 10 * MS
+
+
+def test_due_follows_the_displays_announcements_on_its_grid():
+    from animator.node import DisplayLink
+
+    P = int(round(1e9 / 60.0))
+    link = DisplayLink("main", animator=None, refresh_hz=60.0)
+    now = 10**12
+    assert link.due(now, MS) == (now, now)  # nothing heard, nothing published: at once
+    t_next = now + 10 * MS
+    link.on_shown({"t_next": t_next, "t_latch": t_next - 4 * MS}, now)
+    assert link.due(now, MS) == (t_next - 5 * MS, t_next)  # 1 ms before its latch
+    link.done_for = t_next  # published for it; its next shown.main not heard yet
+    assert link.due(now + 7 * MS, MS) == (t_next + P - 5 * MS, t_next + P)  # the refresh after, at the same lead
+    # the latch announced has passed already (a render of most of a period): the refresh after it
+    link.done_for = None
+    link.on_shown({"t_next": t_next, "t_latch": t_next - 15 * MS}, now)
+    assert link.due(now, MS) == (t_next + P - 16 * MS, t_next + P)
+    # silent for longer than QUIET_S: paced at refresh_hz, half a period before
+    link.done_for = t_next
+    later = now + int(0.6e9)
+    assert link.due(later, MS) == (later - P // 2, later)
