@@ -160,7 +160,7 @@ def downstream_of(name: str, config) -> str | None:
 #: in ``$VFISH_RUN_NODES`` and starts the downstream ones first) a publisher counts them among the
 #: subscribers it waits for: else theirs could stand in for the launcher's, and what was published
 #: before the launcher joined would be missing from the session's files
-SIDE_READERS = {"console": ("frame", "pose", "stimulus", "shown"), "trials": ("pose", "stimulus")}
+SIDE_READERS = {"console": ("frame", "pose", "stimulus", "shown"), "trials": ("pose", "stimulus", "shown")}
 
 
 def side_readers(topic: str) -> int:
