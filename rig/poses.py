@@ -12,7 +12,8 @@ Two optional columns: ``epoch`` after ``frame`` (the capture start a frame of a 
 recording came from; a restarted camera counts its frames from 0 again, so (epoch, frame) names a
 frame), and ``reason`` after ``found`` (why a row has no pose: ``lost``, tracked with no fish found;
 ``skipped``, the live loop took a newer frame; ``dropped``, the frame's ring slot was rewritten before
-it was read). :func:`read_poses` reads files with and without them.
+it was read; ``missed``, the session did not receive the frame's message nor a pose for it).
+:func:`read_poses` reads files with and without them.
 
 A JSON sidecar (``poses.json`` beside ``poses.csv``) holds source, fps, frame size, N, bone lengths,
 version and, for synthetic clips, every generator parameter.
@@ -101,8 +102,9 @@ def replace_text(path, text: str) -> None:
         raise
 
 
-#: what a ``reason`` cell may say (empty in a found row)
-REASONS = ("lost", "skipped", "dropped")
+#: what a ``reason`` cell may say (empty in a found row); ``missed``: a live session did not receive the
+#: frame's message (a ``seq`` gap, :class:`LiveRows`) nor a pose for it
+REASONS = ("lost", "skipped", "dropped", "missed")
 
 
 def columns(n_bones: int, k: int = K_MIDLINE, epoch: bool = False, reason: bool = False) -> list[str]:
@@ -196,11 +198,11 @@ def not_finite(pose: Pose, n_bones: int) -> str:
 
 
 def row_reason(pose: Pose) -> str:
-    """The ``reason`` cell of a pose's row: "" when found, ``skipped`` or ``dropped`` where the pose says
-    so, else ``lost``."""
+    """The ``reason`` cell of a pose's row: "" when found, ``skipped``, ``dropped`` or ``missed`` where the
+    pose says so, else ``lost``."""
     if pose.found:
         return ""
-    return pose.reason if pose.reason in ("skipped", "dropped") else "lost"
+    return pose.reason if pose.reason in ("skipped", "dropped", "missed") else "lost"
 
 
 def pose_row(frame: int, t_s: float, pose: Pose, n_bones: int, epoch: int | None = None, reason: bool = False) -> list[str]:
@@ -403,6 +405,13 @@ class LiveRows:
     or at :meth:`finish`. The tracker never goes back to an older frame, so nothing that went out can
     still get a pose; one that comes anyway (after the hold) is counted in ``counts["late"]``.
 
+    A frame header the session did not receive (a gap in the frame stream's ``seq``: the publisher drops
+    at its high-water mark when the machine stalls) still gets its row: where the gap is as long as the
+    gap in frame numbers, the missing frames are known and their rows are made (``counts["inferred"]``;
+    exposure time interpolated), with the pose if one came, else reason ``missed``. Where the camera
+    also skipped numbers, which of them were published is not known: those go in ``counts["unplaced"]``
+    (a frame of them that has a pose still gets its row from the pose).
+
     Each call returns the rows that are due, as ``(epoch, frame, t_exposure_ns, Pose)``.
     """
 
@@ -415,17 +424,42 @@ class LiveRows:
         self._dropped: set = set()
         self._newest = None  # (key, t_exposure_ns) of the newest frame header
         self.last = None  # the key of the last row out
-        self.counts = {"rows": 0, "tracked": 0, "skipped": 0, "dropped": 0, "late": 0}
+        self._last_header = None  # (seq, key, t_exposure_ns) of the last frame header received
+        self._missed: set = set()  # inferred frames: their header never came
+        self.counts = {"rows": 0, "tracked": 0, "skipped": 0, "dropped": 0, "missed": 0, "late": 0, "inferred": 0,
+                       "unplaced": 0}
 
-    def frame(self, epoch: int, frame: int, t_exposure_ns: int) -> list:
-        """A published frame's header."""
+    def frame(self, epoch: int, frame: int, t_exposure_ns: int, seq: int | None = None) -> list:
+        """A published frame's header; ``seq`` its header's ``seq`` (gaps: headers not received)."""
         key = (int(epoch), int(frame))
+        if seq is not None:
+            self._infer(key, int(t_exposure_ns), int(seq))
         if self.last is not None and key <= self.last:
             return []  # its row went out already (a pose after it came first, then the hold passed)
         self._frames[key] = int(t_exposure_ns)
         if self._newest is None or key > self._newest[0]:
             self._newest = (key, int(t_exposure_ns))
         return self._due()
+
+    def _infer(self, key, t_ns: int, seq: int) -> None:
+        """Rows for the frames between the last header and this one whose headers were not received."""
+        last, self._last_header = self._last_header, (seq, key, t_ns)
+        if last is None or seq <= last[0] or key[0] != last[1][0] or key <= last[1]:
+            return  # the first header, or a restarted publisher / new capture start: no gap to count
+        gap = seq - last[0] - 1
+        if gap <= 0:
+            return
+        first, span = last[1][1], key[1] - last[1][1]
+        if span - 1 != gap:  # the camera skipped numbers too: which frames were published is unknown
+            self.counts["unplaced"] += gap
+            return
+        for n in range(1, span):
+            k = (key[0], first + n)
+            if self.last is not None and k <= self.last:
+                continue
+            self._frames.setdefault(k, last[2] + (t_ns - last[2]) * n // span)
+            self._missed.add(k)
+        self.counts["inferred"] += gap
 
     def pose(self, epoch: int, frame: int, t_exposure_ns: int, pose: Pose, dropped=()) -> list:
         """A pose, with the frames the tracker dropped since its previous one (``dropped_frames``)."""
@@ -468,13 +502,14 @@ class LiveRows:
                 self.counts["tracked"] += 1
             else:
                 t = self._frames.pop(key)
-                reason = "dropped" if key in self._dropped else "skipped"
+                reason = "dropped" if key in self._dropped else "missed" if key in self._missed else "skipped"
                 pose = Pose.lost(reason)
                 self.counts[reason] += 1
             rows.append((key[0], key[1], t, pose))
         self.counts["rows"] += len(rows)
         self.last = upto
         self._dropped = {k for k in self._dropped if k > upto}
+        self._missed = {k for k in self._missed if k > upto}
         return rows
 
 

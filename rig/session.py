@@ -215,6 +215,7 @@ class SessionRecord:
         self._streams: dict = {}
         self.counts = {"pose": 0, "stimulus": 0, "shown": 0, "control": 0, "stats": 0}
         self.pose_rows = LiveRows()  # poses.csv: a row per published frame, fed the frame headers and the poses
+        self.topics = TopicGaps()  # per topic: messages recorded, and missed (seq gaps), for summary.json
         self.clock = Clock()  # the wall clock beside the monotonic one, for summary.json
         self.series = LatencySeries()  # latency per stage against time, for the report
         try:
@@ -262,11 +263,14 @@ class SessionRecord:
     def add(self, msg) -> None:
         """Record one message of the pose, stimulus, shown, control or stats topics."""
         kind, h = msg.kind, msg.header
+        if kind != "control":  # control messages come from every sender at once, each with its own seq
+            self.topics.add(msg.topic, h.get("seq"))
         if kind in ("frame", "pose", "stimulus", "shown"):  # each stage's latency against time, for the report
             self.series.add(h["t"], h["frame"], h.get("epoch", 0))
         if kind == "frame":  # a published frame: its row waits for its pose, or says why it has none
             t = h["t"]
-            self._poses_do(self._write_rows, self.pose_rows.frame(h.get("epoch", 0), h["frame"], t.get("exposure", t.get("captured", 0))))
+            self._poses_do(self._write_rows, self.pose_rows.frame(h.get("epoch", 0), h["frame"], t.get("exposure", t.get("captured", 0)),
+                                                                  h.get("seq")))
             return
         if kind == "pose":
             self._add_pose(h)
@@ -318,9 +322,16 @@ class SessionRecord:
             self._poses_do(self._write_rows, self.pose_rows.finish())
         c = self.pose_rows.counts
         return {"rows": c["rows"], "with_pose": c["tracked"], "skipped": c["skipped"], "dropped": c["dropped"],
+                "missed": c["missed"], "inferred": c["inferred"], "unplaced": c["unplaced"],
                 "note": "poses.csv has a row per published frame; the live loop takes the newest frame, so a row says "
                         "skipped where it took a newer one and dropped where the frame's ring slot was rewritten before it "
-                        "was read: vfish track on the recording gives every frame"}
+                        "was read: vfish track on the recording gives every frame. inferred: rows made for frames whose "
+                        "message the session did not receive (a seq gap), missed where no pose came for them either; "
+                        "unplaced: frames not received where the camera also skipped numbers, so no row could be placed"}
+
+    def recorded_summary(self) -> dict:
+        """Per topic, the messages recorded and those missed (``seq`` gaps), for summary.json's ``recorded``."""
+        return self.topics.summary()
 
     def _write_pose(self, epoch, frame, t_s, pose) -> None:
         if self._poses is None:
@@ -384,6 +395,7 @@ class SessionRecord:
         ``status``: ``ok`` or what failed (:func:`rig.session_summary.run_status`).
         """
         frames = summary.get("stages", {}).get("capture", {}).get("counts", {}).get("published", self.counts["pose"])
+        summary = {**summary, "recorded": self.recorded_summary()}
         out = readable(summary, self.clock, status, int(frames or 0))
         self.write_json("summary.json", out)
         try:
@@ -431,6 +443,43 @@ class SessionRecord:
             except OSError as exc:
                 failures.append(_session_error(f"{self.path / 'logs' / (node + '.log')}: cannot write ({_why(exc)})", exc.errno))
         _raise_all(failures, f"{self.path}: the session is incomplete")
+
+
+class TopicGaps:
+    """Per topic, the messages a session received and the ones it missed, from gaps in the header's ``seq``
+    (a per-topic counter of its publisher): a publisher drops at its high-water mark when the machine
+    stalls, and what was dropped must be counted, never silently lost. A ``seq`` that goes back is a
+    restarted publisher (counted in ``restarts``; its ``seq`` starts again)."""
+
+    def __init__(self):
+        self._topics: dict = {}  # topic -> [received, missed, restarts, last seq]
+
+    def add(self, topic: str, seq) -> int:
+        """Count a message of ``topic``; returns how many of the topic were missed just before it."""
+        c = self._topics.setdefault(topic, [0, 0, 0, None])
+        c[0] += 1
+        gap = 0
+        if seq is not None:
+            seq = int(seq)
+            if c[3] is not None:
+                if seq <= c[3]:
+                    c[2] += 1
+                else:
+                    gap = seq - c[3] - 1
+                    c[1] += gap
+            c[3] = seq
+        return gap
+
+    def missed(self, prefix: str = "") -> int:
+        return sum(c[1] for t, c in self._topics.items() if t.startswith(prefix))
+
+    def summary(self) -> dict:
+        """``{"missed": total, "topics": {topic: {"received", "missed", "restarts"}}, "note"}``."""
+        topics = {t: {"received": c[0], "missed": c[1], "restarts": c[2]} for t, c in sorted(self._topics.items())}
+        return {"missed": self.missed(), "topics": topics,
+                "note": "messages of each topic the session received, and missed: gaps in the publisher's seq, lost "
+                        "when the machine stalled (a missed stimulus or shown has no row; a missed frame's row is "
+                        "inferred in poses.csv, see poses); what a publisher sent before the session joined is not counted"}
 
 
 def _raise_all(failures: list, what: str) -> None:

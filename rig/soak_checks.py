@@ -53,7 +53,7 @@ def frames(rows: dict, capture: dict) -> dict:
     """
     published = int(capture.get("counts", {}).get("published", 0))
     camera_dropped = capture.get("figures", {}).get("camera_dropped", 0)
-    by_reason = {r: 0 for r in ("tracked", "lost", "skipped", "dropped")}
+    by_reason = {r: 0 for r in ("tracked", "lost", "skipped", "dropped", "missed")}
     for reason in rows.values():
         by_reason["tracked" if reason == "" else reason] = by_reason.get("tracked" if reason == "" else reason, 0) + 1
     gaps = 0
@@ -63,6 +63,7 @@ def frames(rows: dict, capture: dict) -> dict:
     ok = published > 0 and len(rows) == published and gaps == 0
     line = (f"frames: {'PASS' if ok else 'FAIL'}: capture published {published}, poses.csv has {len(rows)} rows "
             f"({by_reason['tracked']} found, {by_reason['lost']} lost, {by_reason['skipped']} skipped, {by_reason['dropped']} dropped); "
+            f"{by_reason['missed']} rows missed (the session did not receive the frame's message, its row inferred); "
             f"{gaps} frame indices missing (the camera says it dropped {camera_dropped})")
     return {"ok": ok, "line": line, "published": published, "rows": len(rows), "gaps": gaps, "camera_dropped": camera_dropped,
             **by_reason}
@@ -157,9 +158,21 @@ def streams(session, stages: dict, displays) -> dict:
         rows = _csv_rows(session / (f"shown.{d}.csv" if several else "shown.csv"))
         shown[d] = {"published": published, "rows": rows}
         ok = ok and rows == published and published > 0
+    missed = _missed_by_topic(session)
     line = (f"streams: {'PASS' if ok else 'FAIL'}: animator published {animator} stimuli, {stimulus_rows} rows; "
-            + ", ".join(f"display.{d} showed {v['published']}, {v['rows']} rows" for d, v in shown.items()))
-    return {"ok": ok, "line": line, "stimulus_published": animator, "stimulus_rows": stimulus_rows, "shown": shown}
+            + ", ".join(f"display.{d} showed {v['published']}, {v['rows']} rows" for d, v in shown.items())
+            + ("; the session missed (seq gaps) " + ", ".join(f"{n} {t}" for t, n in missed.items()) if missed else ""))
+    return {"ok": ok, "line": line, "stimulus_published": animator, "stimulus_rows": stimulus_rows, "shown": shown,
+            "missed": missed}
+
+
+def _missed_by_topic(session: Path) -> dict:
+    """{topic: messages the session missed} from its ``summary.json`` (``recorded``), where any were."""
+    try:
+        topics = json.loads((session / "summary.json").read_text()).get("recorded", {}).get("topics", {})
+    except (OSError, ValueError):
+        return {}
+    return {t: c["missed"] for t, c in topics.items() if c.get("missed")}
 
 
 def trial(session, rows: dict) -> dict:

@@ -77,8 +77,8 @@ def test_the_epoch_is_given_exactly_when_the_file_has_its_column(tmp_path):
 @pytest.mark.parametrize("cells, match", [
     ("0,x1,0.0,0,lost", "line 2: column epoch: expected a whole number, got 'x1'"),
     ("0,,0.0,0,lost", "line 2: column epoch is empty"),
-    ("0,4,0.0,0,late", "line 2: column reason: expected one of lost, skipped, dropped, got 'late'"),
-    ("0,4,0.0,0,", "line 2: column reason: expected one of lost, skipped, dropped, got ''"),
+    ("0,4,0.0,0,late", "line 2: column reason: expected one of lost, skipped, dropped, missed, got 'late'"),
+    ("0,4,0.0,0,", "line 2: column reason: expected one of lost, skipped, dropped, missed, got ''"),
 ])
 def test_a_bad_epoch_or_reason_cell_is_named(tmp_path, cells, match):
     header = ",".join(columns(2, epoch=True, reason=True))
@@ -350,7 +350,7 @@ def test_live_rows_give_every_published_frame_a_row_in_order_with_why_it_has_no_
     # the tracker took frame 3 (2 and 3 waited together); frame 1's slot was rewritten before it read it
     out += rows.pose(3, 3, 1003, a_pose(), dropped=[1])
     assert _keys(out) == [(3, 0, "pose"), (3, 1, "dropped"), (3, 2, "skipped"), (3, 3, "pose")]
-    assert rows.counts == {"rows": 4, "tracked": 2, "skipped": 1, "dropped": 1, "late": 0}
+    assert rows.counts == {"rows": 4, "tracked": 2, "skipped": 1, "dropped": 1, "missed": 0, "late": 0, "inferred": 0, "unplaced": 0}
 
 
 def test_a_pose_that_comes_before_an_earlier_frames_header_waits_for_its_own():
