@@ -16,15 +16,15 @@ Generations (a sequence lock per slot): the writer makes a slot's ``gen`` odd be
 pixels and the next even value after, and that even value goes in the message. A reader checks the
 slot's ``gen`` against the message's before and after it copies the pixels out: a slot rewritten
 meanwhile (the reader was too late, or was overtaken while copying) is a *dropped* frame, counted,
-never tracked.
+never tracked. The slots outnumber the frames the sockets can hold (:func:`slots_for`), so a reader
+that takes the newest message finds its slot intact unless it stalls for a whole ring.
 
 Announced frames: capture may send the ``frame`` message as soon as the slot is odd, before the pixels
 are in (:meth:`FrameRing.write` with ``announce``), so the message travels while the frame is copied.
 The writer copies in chunks of about :data:`CHUNK_BYTES` and counts them in the slot's progress
 counter; a reader that finds the slot still odd (its gen - 1) copies each chunk once it is written,
 right behind the writer, and waits at most :data:`WAIT_S` for the rest (a stalled writer is a dropped
-frame). The closing ``gen`` check is the same, so a torn frame is still never returned. The slots outnumber the frames the sockets can hold (:func:`slots_for`), so a reader
-that takes the newest message finds its slot intact unless it stalls for a whole ring.
+frame). The closing ``gen`` check is the same, so a torn frame is still never returned.
 
 Ownership: the capture node creates the segment at each start (unlinking one of the same name that a
 SIGKILLed capture left) and unlinks it on a clean exit; the launcher unlinks what is left after a
