@@ -235,7 +235,8 @@ class Launcher:
             "OMP_NUM_THREADS": "1",
         })
         rig = self.config.rig
-        endpoints = [rig.endpoint(n) for n in self.nodes if n != "console"]  # the console publishes nothing
+        # the nodes' record channels (large high-water mark): a stalled launcher loses nothing of the session
+        endpoints = [wire.record_endpoint(rig.endpoint(n)) for n in self.nodes if n != "console"]  # the console publishes nothing
         self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
         self.control = wire.Collector(control_endpoints(self.config), ["control."], allow_remote=rig.allow_remote)
         if self.skipped_nodes:

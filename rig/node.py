@@ -198,7 +198,8 @@ class NodeRuntime:
         self._context = wire.new_context()
         self.input = self.control = None
         try:
-            self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote, context=self._context)
+            self.publisher = wire.Publisher(rig.endpoint(name), hwm=hwm, allow_remote=rig.allow_remote, context=self._context,
+                                            record=True)  # the session reads the record channel: nothing lost to a stall
             self.topics, subscribes = topics_of(name, config)
             if subscribes is not None:
                 upstream, topic = subscribes

@@ -56,7 +56,7 @@ class SessionNode(Launcher):
                 signal.signal(s, self.request_stop)
         self.error = None
         rig = self.config.rig
-        endpoints = [rig.endpoint(n) for n in self.nodes if n != "console"]  # the console publishes nothing
+        endpoints = [wire.record_endpoint(rig.endpoint(n)) for n in self.nodes if n != "console"]  # lossless (rig.wire)
         self.collector = wire.Collector(endpoints, ["stats.", *MONITOR_TOPICS], allow_remote=rig.allow_remote)
         self.control = wire.Collector(control_endpoints(self.config), ["control."], allow_remote=rig.allow_remote)
 

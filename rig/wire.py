@@ -12,6 +12,9 @@ Sockets
   skipped from ``seq`` gaps.
 - :class:`Collector`: a subscriber that keeps every message it can, in order (stats, the session
   record, monitoring, benches).
+- The record channel (:func:`record_endpoint`): a node's second XPUB, beside its ipc endpoint, sending the
+  same messages with a large high-water mark (:data:`RECORD_HWM`), read by the session record alone, so
+  that a stalled launcher loses nothing while the live path keeps its small one.
 """
 
 from __future__ import annotations
@@ -132,6 +135,18 @@ def pixels_inline(endpoint: str) -> bool:
     return endpoint.startswith("tcp://")
 
 
+#: the record channel's send high-water mark (messages): what a stalled session may fall behind by before
+#: its publisher drops for it too (a few MB of headers; about 100 s of frames at 200 fps)
+RECORD_HWM = 20000
+
+
+def record_endpoint(endpoint: str) -> str:
+    """The record channel beside a node's ``ipc://PATH`` endpoint, ``ipc://PATH.record``: the same messages,
+    with a large high-water mark, for the session record only (the live path keeps its small one). A
+    ``tcp://`` endpoint has none: its record reader uses the lossy endpoint itself (gaps counted)."""
+    return endpoint + ".record" if endpoint.startswith("ipc://") else endpoint
+
+
 def _prepare_ipc(endpoint: str):
     if endpoint.startswith("ipc://"):
         path = Path(endpoint[len("ipc://") :])
@@ -172,9 +187,13 @@ class Publisher:
     allow_remote : bool
         Allow a non-loopback endpoint.
     context : zmq.Context, optional
+    record : bool
+        Also bind :func:`record_endpoint` (ipc only): every message goes there too, with
+        :data:`RECORD_HWM`, so that the session record loses nothing when it stalls a while; its
+        subscribers count in :meth:`subscribers`.
     """
 
-    def __init__(self, endpoint: str, hwm: int = 4, allow_remote: bool = False, context=None):
+    def __init__(self, endpoint: str, hwm: int = 4, allow_remote: bool = False, context=None, record: bool = False):
         self.endpoint = check_endpoint(endpoint, allow_remote)
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.XPUB)
@@ -195,20 +214,42 @@ class Publisher:
             raise WireError(f"cannot bind {self.endpoint}: {exc}") from None
         if self.endpoint.startswith("ipc://"):  # in /run/vfish, the group's nodes and users may connect
             lockfile.share_with_group(self.endpoint[len("ipc://"):])
+        self._record = None
+        self.record_dropped = 0
+        if record and self.endpoint.startswith("ipc://"):  # the endpoint's lock covers its record path too
+            self._record = self._ctx.socket(zmq.XPUB)
+            self._record.setsockopt(zmq.SNDHWM, RECORD_HWM)
+            self._record.setsockopt(zmq.LINGER, 0)
+            self._record.setsockopt(zmq.XPUB_VERBOSER, 1)
+            try:
+                self._record.bind(record_endpoint(self.endpoint))
+            except zmq.ZMQError as exc:
+                self.close()
+                raise WireError(f"cannot bind {record_endpoint(self.endpoint)}: {exc}") from None
+            lockfile.share_with_group(record_endpoint(self.endpoint)[len("ipc://"):])
         self.subscriptions: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.sent = 0
 
     def poll_subscriptions(self, timeout_ms: int = 0) -> None:
-        """Read subscription events (a subscriber connected or left)."""
-        while self._sock.poll(timeout_ms, zmq.POLLIN):
-            timeout_ms = 0
-            event = self._sock.recv()
-            if not event:
+        """Read subscription events (a subscriber connected or left), of the record channel's too."""
+        socks = [self._sock] if self._record is None else [self._sock, self._record]
+        while True:
+            ready = [s for s in socks if s.poll(0, zmq.POLLIN)]
+            if not ready and timeout_ms:
+                zmq.select(socks, [], [], timeout_ms / 1000)
+                timeout_ms = 0
                 continue
-            prefix = event[1:].decode("utf-8", "replace")
-            delta = 1 if event[0] == 1 else -1
-            self.subscriptions[prefix] = max(0, self.subscriptions.get(prefix, 0) + delta)
+            if not ready:
+                return
+            timeout_ms = 0
+            for sock in ready:
+                event = sock.recv()
+                if not event:
+                    continue
+                prefix = event[1:].decode("utf-8", "replace")
+                delta = 1 if event[0] == 1 else -1
+                self.subscriptions[prefix] = max(0, self.subscriptions.get(prefix, 0) + delta)
 
     def subscribers(self, topic: str) -> int:
         """How many subscriptions would receive ``topic`` (prefix match)."""
@@ -236,6 +277,11 @@ class Publisher:
             self.sent += 1
         except zmq.Again:
             pass
+        if self._record is not None and len(parts) == 2:  # headers only: its memory stays small however far behind
+            try:
+                self._record.send_multipart(parts, flags=zmq.NOBLOCK, copy=False)
+            except zmq.Again:
+                self.record_dropped += 1
 
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int = 0) -> dict:
         """Stamp ``v``, ``seq`` and ``epoch``, encode and send. Returns the header sent (a new dict)."""
@@ -275,11 +321,17 @@ class Publisher:
 
     def close(self, linger_ms: int = 0) -> None:
         self._sock.close(linger_ms)
+        paths = [self.endpoint]
+        if self._record is not None:
+            self._record.close(linger_ms)
+            self._record = None
+            paths.append(record_endpoint(self.endpoint))
         if self._lock is not None:  # ipc, and still ours: nobody else can have bound the path since
-            try:
-                os.unlink(self.endpoint[len("ipc://") :])
-            except OSError:
-                pass
+            for path in paths:
+                try:
+                    os.unlink(path[len("ipc://") :])
+                except OSError:
+                    pass
         self._release()
 
     def _release(self) -> None:

@@ -47,7 +47,8 @@ def test_capture_node_waits_for_its_subscriber_then_publishes_every_frame(tmp_pa
     config = cfg(tmp_path, nodes=["capture", "tracker"])
     stop = threading.Event()
     node = CaptureNode(config, stop=stop, install_signals=False, source=CountingSource(50))
-    sub = wire.Collector([config.rig.endpoint("capture")], ["frame", "stats."])
+    # the record channel, as the launcher reads it: the live endpoint drops at its high-water mark on a busy machine
+    sub = wire.Collector([wire.record_endpoint(config.rig.endpoint("capture"))], ["frame", "stats."])
     got = []
     t = threading.Thread(target=node.run)
     t.start()

@@ -109,3 +109,39 @@ def test_the_summary_json_counts_what_the_session_missed(tmp_path, monkeypatch):
     rec.close()
     summary = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert summary["recorded"]["topics"]["frame"] == {"received": 3, "missed": 3, "restarts": 0}
+
+
+def test_the_record_channel_keeps_every_message_a_stalled_reader_would_lose_on_the_live_endpoint(tmp_path):
+    """A burst far past the live high-water mark (4) and the kernel's socket buffers, sent while neither reader
+    reads (a stalled launcher): the record channel's reader still gets every message, in order; the live
+    endpoint's reader gets a gap, counted."""
+    from rig import wire
+
+    endpoint = f"ipc://{tmp_path}/capture.sock"
+    context = wire.new_context()
+    pub = wire.Publisher(endpoint, hwm=4, context=context, record=True)
+    record = wire.Collector([wire.record_endpoint(endpoint)], ["stimulus"], context=context)
+    live = wire.Collector([endpoint], ["stimulus"], hwm=4, context=context)
+    try:
+        assert pub.wait_for_subscribers("stimulus", 2, timeout_s=30)
+        n = 5000
+        stimulus = {"x_mm": 0.0, "y_mm": 0.0, "depth_mm": 0.0, "heading": 0.0, "behaviour": "swim", "t_show": 1,
+                    "bends": [0.0] * 200}  # 5000 of about 2 kB: more than any socket buffer holds
+        for i in range(n + 1):
+            pub.publish("stimulus.main", stimulus, frame=i, t={"show": i})
+        got = []
+        while not got or got[-1].frame < n:
+            got += record.receive_waiting(timeout_ms=1000)
+        assert [m.frame for m in got] == list(range(n + 1)) and pub.record_dropped == 0
+        seen = []
+        while True:
+            batch = live.receive_waiting(timeout_ms=500)
+            if not batch:
+                break
+            seen += batch
+        assert len(seen) < n and live.counters["stimulus.main"].skipped > 0
+    finally:
+        for sock in (record, live, pub):
+            sock.close()
+        wire.close_context(context)
+    assert not (tmp_path / "capture.sock.record").exists()
