@@ -18,6 +18,17 @@ import numpy as np
 from tracker.segment import (auto_threshold, border_samples, expand_box, find_contours, fish_mask, robust_level, robust_level_u8,
                              select_blob)
 
+#: a blob this many times the fish's running median area holds the fish and something touching it
+#: (another fish, a splash): the predicted centre coasts on the fish's velocity instead of following the
+#: blob's centroid, for at most COAST_FRAMES frames, slowing by COAST_DAMP a frame
+MERGED, COAST_FRAMES, COAST_DAMP = 1.5, 15, 0.5
+#: while the fish was tracked a moment ago, the whole-frame search takes no blob farther from its
+#: predicted centre than GATE_K body lengths plus GATE_V times its speed (px per frame)
+GATE_K, GATE_V = 1.0, 3.0
+
+#: a region's border level this many noise sigmas above its running level is a flicker of the light
+FLICKER_SIGMAS = 2.0
+
 #: margin of the tracking region of interest (px): TRACK_K * body length + TRACK_C + TRACK_V * speed
 #: (px per frame) around the previous box stretched by the velocity; a blob that touches it is searched again
 #: on the whole frame
@@ -49,7 +60,10 @@ class FishArea:
     While the fish is tracked, only a region of interest around its predicted box is searched (blurred
     background difference, a threshold from the region's border, outer contours, :func:`select_blob`);
     when the fish is lost or its blob reaches the region's edge, the whole frame is searched (the floor
-    pipeline: difference, threshold, contours), then its box again at full precision. State that persists
+    pipeline: difference, threshold, contours), then its box again at full precision; while the fish was
+    tracked a moment ago, that search takes no blob far from its predicted centre (another fish). A blob
+    much larger than the fish (the fish touching another) leaves the predicted centre coasting, so the
+    fish is itself again when the two part. State that persists
     (the previous blob, its velocity, the region's threshold) lives here; ``reset()`` forgets it.
 
     Parameters
@@ -70,8 +84,11 @@ class FishArea:
         self.missing = 0
         self.last_fallback = False
         self._threshold = None
+        self._sigma = None
         self._level = 0.0
         self._frames = 0
+        self.centre = None
+        self._coast = 0
 
     def _fixed_threshold(self):
         return 127.0 if self.config.background == "mog2" else float(self.config.threshold)
@@ -91,16 +108,22 @@ class FishArea:
             diff = blur(diff, c.blur_px | 1)
         if c.threshold > 0 or c.background == "mog2":
             thr = self._fixed_threshold()
-        elif self._threshold is not None and self._frames % 4:
-            thr = self._threshold
         else:
+            # the border's level every frame: where a lamp's flicker lifts the whole difference by more
+            # than two noise sigmas from one frame to the next, the threshold rises with it at once
             border = border_samples(diff)
             med, sigma = robust_level_u8(border) if border.dtype == np.uint8 else robust_level(border)
-            thr = max(c.min_threshold, med + c.noise_k * sigma)
-            if self._threshold is not None:
-                thr = 0.7 * self._threshold + 0.3 * thr
-                med = 0.7 * self._level + 0.3 * med
-            self._threshold, self._level = thr, med
+            if self._threshold is None:
+                thr = max(c.min_threshold, med + c.noise_k * sigma)
+            elif self._frames % 4 == 0:
+                thr = 0.7 * self._threshold + 0.3 * max(c.min_threshold, med + c.noise_k * sigma)
+                sigma, med = 0.7 * self._sigma + 0.3 * sigma, 0.7 * self._level + 0.3 * med
+            else:
+                thr, sigma, level = self._threshold, self._sigma, med
+                med = self._level
+                if level > med + FLICKER_SIGMAS * sigma:
+                    thr = max(thr, level + c.noise_k * sigma)
+            self._threshold, self._level, self._sigma = thr, med, sigma
         if c.open_px > 1:
             mask, _ = fish_mask(diff, thr, 0, c.open_px)
         else:
@@ -123,11 +146,17 @@ class FishArea:
             # compression noise or uneven light cannot join half the tank into one blob
             thr = max(auto_threshold(samples, c.noise_k, c.min_threshold), 0.5 * float(samples.max()))
         _, mask = cv2.threshold(diff, thr, 255, cv2.THRESH_BINARY)
-        near = None
+        near = gate = None
         if self.prev is not None and self.missing < c.lost_frames:
-            near = self.prev.centroid
+            near = self._predicted()
+            if length is not None:
+                gate = GATE_K * length + GATE_V * math.hypot(*self.velocity)
         return select_blob(find_contours(mask), c.min_area_px * 0.5, c.max_area_px, frame.shape, None, near=near, prefer_area=area,
-                           diff=diff, length=length)
+                           diff=diff, length=length, gate=gate)
+
+    def _predicted(self):
+        """Where the fish's centre is expected in this frame: its centre moved on by its velocity."""
+        return self.centre + np.array(self.velocity)
 
     def _margin(self, length):
         if self.config.roi_margin_px > 0:
@@ -158,9 +187,17 @@ class FishArea:
         self._frames += 1
         blob = self._search(frame, length, area)
         if blob:
-            if self.prev is not None and self.missing == 0:
-                (vx, vy), (cx, cy), (px, py) = self.velocity, blob.centroid.tolist(), self.prev.centroid.tolist()
-                self.velocity = (0.5 * vx + 0.5 * (cx - px), 0.5 * vy + 0.5 * (cy - py))
+            merged = area is not None and self.centre is not None and blob.area > MERGED * area
+            self._coast = self._coast + 1 if merged else 0
+            if merged and self._coast <= COAST_FRAMES:
+                # the fish in a merge is mostly one slowing beside another: its speed halves each frame
+                self.velocity = (COAST_DAMP * self.velocity[0], COAST_DAMP * self.velocity[1])
+                self.centre = self._predicted()
+            else:
+                if self.prev is not None and self.missing == 0:
+                    (vx, vy), (cx, cy), (px, py) = self.velocity, blob.centroid.tolist(), self.centre.tolist()
+                    self.velocity = (0.5 * vx + 0.5 * (cx - px), 0.5 * vy + 0.5 * (cy - py))
+                self.centre = blob.centroid.copy()
             self.prev, self.missing = blob, 0
         else:
             self.lost()
@@ -179,8 +216,7 @@ class FishArea:
             x0, y0, x1, y1 = self.prev.box
             box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
             roi = expand_box(box, self._track_margin(length), frame.shape)
-            near = self.prev.centroid + np.array(self.velocity)
-            blob = self._in_region(frame, roi, near, area)
+            blob = self._in_region(frame, roi, self._predicted(), area)
             if blob and not blob.touches_roi:
                 return blob
         self.last_fallback = True

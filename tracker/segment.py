@@ -184,7 +184,7 @@ class Blob:
     touches_roi : bool
         The blob reaches an edge of the region it was searched in that is not a frame edge.
     candidates : int
-        Contours within the area range.
+        Contours within the area range (and the gate, where one is given).
     diff : ndarray (h, w) uint8 or None
         The (blurred) background difference of the region the blob was found in.
     origin : tuple (x0, y0)
@@ -259,7 +259,8 @@ def fish_likeness(area, elong, contrast, top_contrast, touches_edge, distance=No
     return score
 
 
-def select_blob(contours, min_area, max_area, frame_shape, region=None, near=None, prefer_area=None, diff=None, length=None):
+def select_blob(contours, min_area, max_area, frame_shape, region=None, near=None, prefer_area=None, diff=None, length=None,
+                gate=None):
     """The fish among contours: within [min_area, max_area], nearest ``near`` (else the largest), or the most fish-like.
 
     Parameters
@@ -281,6 +282,9 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
         :func:`fish_likeness` (``near``, ``prefer_area`` and ``length`` as its terms).
     length : float, optional
         The fish's running median length (px), for the distance term.
+    gate : float, optional
+        With ``near``, contours whose centroid lies farther from it (px) are not candidates (another
+        fish, while this one was tracked a moment ago).
 
     Returns
     -------
@@ -304,13 +308,15 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
         area = abs(oriented) + 0.5 * len(c)
         if area < min_area or area > max_area:
             continue
-        n += 1
         m = cv2.moments(c)
         m00 = m["m00"]
         if m00 > 0:
             cen = np.array((m["m10"] / m00, m["m01"] / m00))
         else:
             cen = c.reshape(-1, 2).mean(axis=0).astype(float)
+        if gate is not None and near is not None and math.hypot(float(cen[0]) - float(near[0]), float(cen[1]) - float(near[1])) > gate:
+            continue
+        n += 1
         if diff is not None:
             x, y, bw, bh = cv2.boundingRect(c)
             mask = np.zeros((bh, bw), np.uint8)

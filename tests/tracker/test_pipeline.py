@@ -261,6 +261,36 @@ def test_full_frame_search_ignores_a_large_faint_difference():
     assert pose.area < 3000
 
 
+def test_a_lamp_flicker_that_darkens_one_frame_keeps_the_fish_in_its_roi():
+    # the whole frame is 12 grey levels darker for one frame (mains flicker): the region's threshold
+    # rises with its border at once, so the blob is still the fish, not the whole region
+    tr = make_tracker()
+    areas = []
+    for i in range(24):
+        img = shapes.blank(level=188 if i == 20 else 200)
+        shapes.tapered_fish(img, (60 + 3 * i, 120), 0.0, 120, head_radius=10, value=48 if i == 20 else 60)
+        pose = tr.track(shapes.add_noise(img, 1.5, seed=i))
+        assert pose.found, f"frame {i}: {pose.reason}"
+        areas.append(pose.area)
+    assert tr.fallbacks == 1  # only the first frame searched the whole frame
+    assert areas[20] == pytest.approx(np.median(areas), rel=0.15)
+
+
+def test_a_fish_that_touches_another_is_followed_after_they_part():
+    # the tracked fish swims right, 8 px a frame, across the tail of a resting one (one blob for about
+    # 15 frames); while the two are one blob its predicted centre coasts, so it is itself once they part
+    tr = make_tracker(frame_shape=(240, 640))
+    for i in range(45):
+        img = shapes.add_noise(shapes.blank(240, 640), 1.5, seed=i)
+        shapes.tapered_fish(img, (200, 40), 0.5 * math.pi, 110, head_radius=9)  # resting, head up, tail tip at y = 150
+        shapes.tapered_fish(img, (60 + 8 * i, 150), math.pi, 100, head_radius=9)  # swimming, head right
+        pose = tr.track(img)
+        assert pose.found, f"frame {i}: {pose.reason}"
+    # the swimmer's midline runs from its head disc at x = 60 + 8 * 44 = 412 back 100 px, on the row
+    # y = 150 (the resting fish's midline centres on (200, 95))
+    assert pose.midline.mean(axis=0) == pytest.approx((362.0, 150.0), abs=6.0)
+
+
 def test_light_that_dims_is_followed_by_the_background():
     tr = make_tracker(stripe_rows=24)  # the model is visited every 10 frames
     areas = []

@@ -225,6 +225,21 @@ def test_select_blob_by_area_and_nearest_position():
     assert not none and "no blob" in none.reason
 
 
+def test_select_blob_gate_leaves_out_blobs_far_from_the_prediction():
+    mask = np.zeros((60, 80), np.uint8)
+    mask[10:20, 10:20] = 255  # centroid (14.5, 14.5)
+    mask[30:50, 40:60] = 255  # centroid (49.5, 39.5)
+    contours = seg.find_contours(mask)
+    diff = mask // 4
+    # nearest within the gate; the larger, more fish-like blob is beyond it
+    near = seg.select_blob(contours, 50, 1000, mask.shape, near=(10, 10), diff=diff, length=40.0, gate=10.0)
+    assert near.box == (10, 10, 20, 20) and near.candidates == 1
+    # both beyond it: no blob rather than another fish
+    none = seg.select_blob(contours, 50, 1000, mask.shape, near=(10, 10), diff=diff, length=40.0, gate=5.0)
+    assert not none and none.candidates == 0
+    assert seg.select_blob(contours, 50, 1000, mask.shape, near=(10, 10), diff=diff, length=40.0, gate=60.0).candidates == 2
+
+
 def test_select_blob_flags_frame_and_region_edges():
     mask = np.zeros((40, 40), np.uint8)
     mask[0:10, 5:20] = 255
