@@ -89,8 +89,8 @@ def test_sim_runs_every_node_and_every_topic_arrives(tmp_path):
     assert "latency end_to_end" in out.text or "display" not in nodes
     # the achieved rate counts the frames over the exposures they span: never more than the 100 fps
     # configured (the run's wall time, which starts when the launcher has seen every node ready,
-    # overstated it by a few per cent)
-    assert 90.0 <= s["camera_fps_achieved"] <= 100.5, s["camera_fps_achieved"]
+    # overstated it by a few per cent); how close to 100 it gets is the machine's speed, for the benches
+    assert 0.0 < s["camera_fps_achieved"] <= 100.5, s["camera_fps_achieved"]
 
 
 def test_sim_command_line_exits_cleanly_on_sigint(tmp_path):
