@@ -5,7 +5,8 @@ fish at 1280x1024 that ``vfish synth`` writes for the run (the sim's default pre
 as a separate command, since the tracker never imports the sim and so cannot see the truth). The
 tracker runs single-threaded (``cv2.setNumThreads(1)``) on every frame and does all it does in the node:
 background upkeep, region of interest, full-frame fallbacks. On the same frames, interleaved so both
-see the same machine load, runs the floor pipeline: ``cv2.absdiff`` against a fixed background,
+see the same machine load, runs the floor pipeline: ``cv2.absdiff`` against a fixed background (the
+median of the frames the tracker learns its background from, :func:`floor_background`),
 ``cv2.threshold`` and ``cv2.findContours(RETR_EXTERNAL, CHAIN_APPROX_NONE)`` on the full frame. The
 tracker thus runs right after a full frame went through the caches, as it does in the node after
 receiving one. A second pass in alternating blocks of 50 frames gives both on warm caches
@@ -81,6 +82,13 @@ def clip_frames(path, n=None):
     return frames
 
 
+def floor_background(frames):
+    """The floor's fixed background: the per-pixel median of frames sampled across the clip. An absdiff
+    against the tracker's brightest-value model would start every pixel a few noise sigmas off and
+    leave the floor's threshold among the noise, timing findContours on thousands of specks."""
+    return np.median(np.stack(frames), axis=0).round().astype(np.uint8)
+
+
 def floor_pipeline(background, frame, threshold):
     """The floor: absdiff against a fixed background, threshold, outer contours on the full frame."""
     diff = cv2.absdiff(background, frame)
@@ -120,7 +128,7 @@ def run(frames, config=None, fish=None, warmup=10, background_frames=30, rounds=
     tracker = Tracker(config or TrackerConfig(), fish or FishConfig(), frames[0].shape)
     pick = np.linspace(0, len(frames) - 1, min(background_frames, len(frames))).astype(int)
     tracker.learn_background([frames[i] for i in pick])
-    background = tracker.background.model.copy()
+    background = floor_background([frames[i] for i in pick])
     for f in frames[: int(warmup)]:
         tracker.track(f)
     tracker.fallbacks = 0

@@ -242,6 +242,16 @@ def test_bench_track_takes_its_frames_from_vfish_synth_without_a_clip(tmp_path):
     assert r["counts"]["frames"] == 6
 
 
+def test_floor_background_is_the_median_of_its_frames_without_the_fish():
+    frames = [np.full((20, 30), 200, np.uint8) for _ in range(3)]
+    for k, f in enumerate(frames):
+        f[5:10, 5 + 8 * k : 10 + 8 * k] = 60  # the fish in a different place in each frame
+    frames[0][0, 0] = 230  # one bright outlier sample: the brightest-value model would keep it
+    bg = bench.floor_background(frames)
+    assert bg.dtype == np.uint8 and bg.shape == (20, 30)
+    assert np.all(bg == 200)
+
+
 def test_bench_wire_pass_times_both_pipelines_on_received_frames():
     frames, _ = fish_frames(16)
     from rig.config import FishConfig
