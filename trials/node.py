@@ -61,11 +61,12 @@ LIVE_FIGURES = ("time_left_s", "phase_time_left_s", "time_in_zone_s", "preferenc
 def live_figures(run: TrialRun, t_s: float) -> dict:
     """A running trial as the console shows it: time left in the trial and in its phase (s), each zone's
     time so far in the phase (s) and its preference index (scored as trials.csv scores them), and the
-    zones as camera-pixel polygons (``{"name": {"px": [[x, y], ...]}}``, the tank outside the others left out)."""
+    zones as camera-pixel polygons (``{"name": {"px": [[x, y], ...]}}``, the tank outside the others left out).
+    Its cost does not grow with the trial's length (the phase is scored as its frames come)."""
     if run.current < 0 or run.t0_ns is None:
         return {}
     phase = run.phases[run.current]
-    rows = [r for r in run.rows() if r["phase"] == phase.name]
+    rows = run.phase_rows(run.current)
     zones = {z.name: {"px": run.calibration.mm_to_px(np.asarray(z.points, float)).round(1).tolist()} for z in run.zones if not z.rest}
     return {"time_left_s": round(max(0.0, run.duration_s - t_s), 1), "phase_time_left_s": round(max(0.0, phase.t1 - t_s), 1),
             "time_in_zone_s": {r["zone"]: round(r["time_in_zone_s"] or 0.0, 2) for r in rows},
@@ -88,6 +89,8 @@ class TrialsNode:
         self.one_trial = self.trial is not None  # vfish trial: the run ends with the trial
         self.session_dir = Path(config.trials.out_dir or Path(config.source).parent)
         self.out_dir = self.session_dir
+        if self.trial is not None:  # its samples go to the session as they come
+            self.trial.samples_path = self.out_dir / "trial_samples.csv"
         self.runtime = NodeRuntime(self.name, config, stop=stop, install_signals=install_signals)
         rig = config.rig
         # every pose, in order (not the newest only, as the live path takes them): the trial scores each
@@ -123,6 +126,7 @@ class TrialsNode:
         self.out_dir = self.session_dir / "trials" / f"{Path(protocol).stem}_trial{run.trial}_{self.started}"
         self.out_dir.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(protocol, self.out_dir / "protocol.toml")
+        run.samples_path = self.out_dir / "trial_samples.csv"
         self.trial, self._start_next = run, True
         self.runtime.figures.update(trial=run.trial, phase="")
         self.load_looks()

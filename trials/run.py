@@ -15,6 +15,11 @@ animator's answer; where the protocol has looks, the look sent to the display, t
 the first refresh the display drew it at (its ``shown`` message), and the display's answer),
 ``trial_samples.csv`` (frame, t_s, head in tank mm), ``trial.png`` (:mod:`trials.pictures`) and, for
 looks with a texture of their own, a copy of each image in ``looks/`` (trial.json names them).
+
+Memory and CPU stay flat however long the trial: each phase is scored as its frames come
+(:class:`trials.scoring.PhaseTally`, the figures of :func:`trials.scoring.score_trial` to the last bit),
+and the samples go to ``trial_samples.csv`` as they come (``samples_path``, the session's file, so a
+crash keeps them; else a temporary file), from which the picture is drawn at the end.
 """
 
 from __future__ import annotations
@@ -23,13 +28,20 @@ import csv
 import json
 import math
 import shutil
+import tempfile
+from array import array
 from pathlib import Path
 
 import numpy as np
 
 from trials import pictures, scoring
 from trials.protocol import Protocol, preference_pair, schedule, timeline
-from trials.zones import Zone, default_zones
+from trials.zones import Zone, default_zones, membership
+
+#: poses kept before they are scored and written in one go (bounds the memory between live figures)
+BATCH = 1000
+#: the columns of trial_samples.csv
+SAMPLE_COLUMNS = ["frame", "t_s", "head_x_mm", "head_y_mm"]
 
 
 def zones_for(protocol: Protocol, calibration, body_length_mm: float) -> list[Zone]:
@@ -57,10 +69,13 @@ class TrialRun:
         The camera's frame period.
     start_s : float
         The trial's start after camera frame 0 (``[trials] start_after_s``).
+    samples_path : path or None
+        Where trial_samples.csv is written as the samples come (None: a temporary file that
+        :meth:`write` copies into its folder). ``phases`` and this may be replaced before the first sample.
     """
 
     def __init__(self, protocol: Protocol, trial: int, seconds: float, calibration, body_length_mm: float, period_s: float,
-                 start_s: float = 0.0):
+                 start_s: float = 0.0, samples_path=None):
         self.protocol = protocol
         self.trial = int(trial)
         self.row = schedule(protocol)[self.trial - 1] if 1 <= self.trial <= protocol.trials else None
@@ -74,7 +89,13 @@ class TrialRun:
         self.frame0_ns = None  # camera frame 0's exposure (ns)
         self.epoch = None
         self.current = -1  # index of the phase whose switches were sent
-        self.frames, self.t_s, self.head = [], [], []
+        self.frames = 0  # samples taken (frames from the trial's start)
+        self.samples_path = samples_path
+        self._batch: list = []  # (frame, t_s, head px or None) not yet scored and written
+        self.batch = BATCH
+        self._tallies = None  # per phase, its figures so far (made at the first sample)
+        self._file = None  # trial_samples.csv being written
+        self._written = None  # trial_samples.csv once the trial's files are written
         self.switches: list[dict] = []
         self._pending: dict = {}  # display -> the switch waiting for a stimulus that shows it
         self._pending_look: dict = {}  # display -> the switch waiting for a refresh that draws its look
@@ -123,13 +144,42 @@ class TrialRun:
         frames before the trial's start are left out."""
         if t_s < 0:
             return
-        if head_px is None:
-            mm = (math.nan, math.nan)
-        else:
-            mm = tuple(float(v) for v in self.calibration.px_to_mm(np.asarray(head_px, float)))
-        self.frames.append(int(frame))
-        self.t_s.append(float(t_s))
-        self.head.append(mm)
+        if self._written is not None:
+            raise RuntimeError(f"trial {self.trial}: a pose after the trial's files were written")
+        self._batch.append((int(frame), float(t_s), None if head_px is None else (float(head_px[0]), float(head_px[1]))))
+        self.frames += 1
+        if len(self._batch) >= self.batch:
+            self._score_batch()
+
+    def _score_batch(self) -> None:
+        """Score the poses taken since the last batch and append them to trial_samples.csv."""
+        if self._tallies is None:
+            self._tallies = [scoring.PhaseTally(p, self.zones, self.period_s) for p in self.phases]
+        if not self._batch:
+            return
+        batch, self._batch = self._batch, []
+        head = np.full((len(batch), 2), math.nan)
+        at = [i for i, b in enumerate(batch) if b[2] is not None]
+        if at:
+            head[at] = self.calibration.px_to_mm(np.array([batch[i][2] for i in at], float))
+        inside = membership(self.zones, head)
+        found = np.all(np.isfinite(head), axis=1)
+        rows = []
+        for (frame, t, _), mm, zin, ok in zip(batch, head.tolist(), inside.tolist(), found.tolist()):
+            for tally in self._tallies:
+                if tally.phase.t0 <= t < tally.phase.t1:
+                    tally.add(t, mm if ok else None, zin if ok else None)
+            x, y = mm
+            rows.append([frame, f"{t:.6f}", "" if math.isnan(x) else f"{x:.4f}", "" if math.isnan(y) else f"{y:.4f}"])
+        if self._file is None:
+            if self.samples_path is None:
+                self._file = tempfile.TemporaryFile("w+", newline="")
+            else:
+                Path(self.samples_path).parent.mkdir(parents=True, exist_ok=True)
+                self._file = open(self.samples_path, "w+", newline="")
+            csv.writer(self._file).writerow(SAMPLE_COLUMNS)
+        csv.writer(self._file).writerows(rows)
+        self._file.flush()
 
     def sent(self, phase, display: str, stimulus: str, frame: int, t_s: float, look: str | None = None) -> dict:
         """A switch of ``display`` to ``stimulus`` for ``phase`` was sent when the newest pose was ``frame``,
@@ -164,11 +214,34 @@ class TrialRun:
 
     # -- the figures -------------------------------------------------------------------------------
     def samples(self):
-        return np.asarray(self.t_s, float), np.asarray(self.head, float).reshape(-1, 2)
+        """Every sample so far, as trial_samples.csv holds it: exposure times (s) and head points (tank
+        mm, NaN where untracked); (n,), (n, 2)."""
+        self._score_batch()
+        t, xy = array("d"), array("d")
+        f = open(self._written, newline="") if self._written is not None else self._file
+        if f is not None:
+            f.seek(0)
+            reader = csv.reader(f)
+            next(reader, None)
+            nan = math.nan
+            for _, ti, x, y in reader:
+                t.append(float(ti))
+                xy.append(float(x) if x else nan)
+                xy.append(float(y) if y else nan)
+            if f is self._file:
+                f.seek(0, 2)
+            else:
+                f.close()
+        return np.frombuffer(t, float), np.frombuffer(xy, float).reshape(-1, 2)
+
+    def phase_rows(self, index: int) -> list[dict]:
+        """Phase ``index``'s rows of trials.csv so far (the live figures: no rescoring)."""
+        self._score_batch()
+        return self._tallies[index].rows(self.pair, self.trial)
 
     def rows(self) -> list[dict]:
-        t, head = self.samples()
-        return scoring.score_trial(t, head, self.period_s, self.phases, self.zones, self.pair, self.trial)
+        """Every phase's rows of trials.csv so far (:func:`trials.scoring.score_trial` of the samples)."""
+        return [row for i in range(len(self.phases)) for row in self.phase_rows(i)]
 
     def summary(self, rows=None) -> dict:
         rows = self.rows() if rows is None else rows
@@ -183,7 +256,7 @@ class TrialRun:
         return {"protocol": self.protocol.name, "protocol_file": Path(self.protocol.source).name, "trial": self.trial,
                 "schedule_row": self.row, "preference": list(self.pair), "period_s": self.period_s,
                 "t0_ns": self.t0_ns, "epoch": self.epoch, "start_after_s": self.start_s, "camera_start_s": self.camera_start_s,
-                "frames": len(self.frames), "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
+                "frames": self.frames, "zones": [{"name": z.name, "display": z.display, "rest": z.rest,
                                                        "points_mm": [list(p) for p in z.points]} for z in self.zones],
                 "switches": self.switches, "phases": phases,
                 "looks": {n: {**look.spec(), "copy": f"looks/{n}{Path(look.texture).suffix}" if look.texture else ""}
@@ -200,12 +273,7 @@ class TrialRun:
             w = csv.DictWriter(f, SWITCH_COLUMNS)
             w.writeheader()
             w.writerows({k: ("" if v is None else v) for k, v in s.items()} for s in self.switches)
-        t, head = self.samples()
-        with open(out / f"{prefix}trial_samples.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["frame", "t_s", "head_x_mm", "head_y_mm"])
-            for fr, ti, (x, y) in zip(self.frames, t, head):
-                w.writerow([fr, f"{ti:.6f}", "" if math.isnan(x) else f"{x:.4f}", "" if math.isnan(y) else f"{y:.4f}"])
+        self._finish_samples(out / f"{prefix}trial_samples.csv")
         summary = self.summary(rows)
         for look in summary["looks"].values():  # the images the displays drew, for the methods
             if look["copy"] and not (out / look["copy"]).exists():
@@ -215,10 +283,32 @@ class TrialRun:
                 except OSError:  # gone since the trial started: the scores are written all the same
                     look["copy"] = ""
         (out / f"{prefix}trial.json").write_text(json.dumps(summary, indent=2) + "\n")
+        t, head = self.samples()
         meta = " ".join(f"{k}={v}" for k, v in (self.row or {}).items() if k not in ("trial", "mirrored") and v != "")
         pictures.trial_picture(out / f"{prefix}trial.png", t, head, self.phases, self.zones, self.calibration.tank_mm,
                                title=f"{self.protocol.name}: trial {self.trial}{' (mirrored)' if self.row and self.row['mirrored'] else ''} {meta}")
         return summary
+
+
+    def _finish_samples(self, path: Path) -> None:
+        """Close trial_samples.csv, copied to ``path`` where it was written elsewhere."""
+        self._score_batch()
+        if self._written is not None:
+            if Path(self._written).resolve() != path.resolve():
+                shutil.copyfile(self._written, path)
+            self._written = path
+            return
+        if self._file is None:  # no sample
+            with open(path, "w", newline="") as f:
+                csv.writer(f).writerow(SAMPLE_COLUMNS)
+        elif self.samples_path is not None and Path(self.samples_path).resolve() == path.resolve():
+            self._file.close()
+        else:
+            self._file.seek(0)
+            with open(path, "w", newline="") as f:
+                shutil.copyfileobj(self._file, f)
+            self._file.close()
+        self._file, self._written = None, path
 
 
 #: the columns of switches.csv (``look`` empty with a ``look_answer``: the display's own look; without one:

@@ -16,9 +16,15 @@ which the fish swims about a body length at most) is bridged by the frame before
 - ``preference_index`` = (t_A - t_B) / (t_A + t_B), t_A the time in the zones of the displays that
   show stimulus A in the phase (by stimulus, not side); empty where the phase does not show both or the
   fish visited neither.
+
+Sums of times and distances are exact (``math.fsum``, correctly rounded), so that :class:`PhaseTally`,
+which scores a running phase frame by frame in constant memory and time, gives the same figures to the
+last bit as :func:`score_phase` over all its frames.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -53,24 +59,30 @@ def score_phase(t_s, head_mm, period_s: float, phase, zones: list[Zone], pair=()
     weight = frame_weights(t, phase.t1, period_s)
     found = np.all(np.isfinite(head), axis=1)
     inside = membership(zones, head)
-    tracked_s = float(weight[found].sum())
+    tracked_s = math.fsum(weight[found])
     untracked = max(0.0, phase.seconds - tracked_s)
-    hf = head[found]
-    distance = float(np.sum(np.linalg.norm(np.diff(hf, axis=0), axis=1))) if len(hf) > 1 else 0.0
+    d = np.diff(head[found], axis=0)
+    distance = math.fsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
     speed = distance / tracked_s if tracked_s > 0 else 0.0
-    times = {}
     rows = []
     for j, z in enumerate(zones):
         zin = inside[found, j]
         before = np.r_[False, zin[:-1]]
         entries_at = np.flatnonzero(zin & ~before)
-        time_in = float(weight[found][zin].sum())
-        times[z.name] = time_in
+        time_in = math.fsum(weight[found][zin])
         first = float(t[found][entries_at[0]] - phase.t0) if len(entries_at) else None
-        rows.append({"trial": trial, "phase": phase.name, "zone": z.name, "display": z.display,
-                     "stimulus": phase.show.get(z.display, "") if z.display else "",
-                     "time_in_zone_s": time_in, "entries": int(len(entries_at)), "first_entry_s": first,
-                     "distance_mm": distance, "mean_speed_mm_s": speed, "untracked_s": untracked})
+        rows.append(_row(trial, phase, z, time_in, len(entries_at), first, distance, speed, untracked))
+    return _with_index(rows, pair)
+
+
+def _row(trial, phase, zone, time_in, entries, first, distance, speed, untracked) -> dict:
+    return {"trial": trial, "phase": phase.name, "zone": zone.name, "display": zone.display,
+            "stimulus": phase.show.get(zone.display, "") if zone.display else "", "time_in_zone_s": time_in,
+            "entries": entries, "first_entry_s": first, "distance_mm": distance, "mean_speed_mm_s": speed,
+            "untracked_s": untracked}
+
+
+def _with_index(rows, pair) -> list[dict]:
     pi = preference_index(rows, pair)
     for r in rows:
         r["preference_index"] = pi
@@ -108,6 +120,96 @@ def preference_index(rows: list[dict], pair) -> float | None:
 def score_trial(t_s, head_mm, period_s: float, phases, zones, pair=(), trial: int = 1) -> list[dict]:
     """:func:`score_phase` for every phase of a trial, in order."""
     return [row for p in phases for row in score_phase(t_s, head_mm, period_s, p, zones, pair, trial)]
+
+
+class ExactSum:
+    """A running sum of floats kept exactly (Shewchuk's non-overlapping partials, a few floats whatever
+    the count): :meth:`value` is ``math.fsum`` of every value added."""
+
+    __slots__ = ("partials",)
+
+    def __init__(self):
+        self.partials: list[float] = []
+
+    def add(self, x: float) -> None:
+        partials, i = self.partials, 0
+        for y in partials:
+            if abs(x) < abs(y):
+                x, y = y, x
+            hi = x + y
+            lo = y - (hi - x)
+            if lo:
+                partials[i] = lo
+                i += 1
+            x = hi
+        partials[i:] = [x]
+
+    def value(self, extra: float = 0.0) -> float:
+        """The correctly rounded sum, with ``extra`` added (not kept)."""
+        return math.fsum(self.partials + [extra])
+
+
+class PhaseTally:
+    """One phase's figures as its frames come, by :func:`score_phase`'s rule, in constant memory: feed
+    it the frames with ``phase.t0 <= t < phase.t1`` in order (:meth:`add`); :meth:`rows` equals
+    ``score_phase`` over the frames so far. A frame's weight waits for the next frame (the newest
+    stands until the phase's end, at most one period)."""
+
+    def __init__(self, phase, zones: list[Zone], period_s: float):
+        self.phase, self.zones, self.period_s = phase, zones, float(period_s)
+        self.gap = max_gap_s(period_s)
+        self.tracked = ExactSum()
+        self.distance = ExactSum()
+        self.time_in = [ExactSum() for _ in zones]
+        self.entries = [0] * len(zones)
+        self.first: list[float | None] = [None] * len(zones)
+        self.frames = 0
+        self._last_t = None  # the newest frame: its time and zones (None: untracked), its weight not yet known
+        self._last_in = None
+        self._head = None  # the newest tracked frame: its head and zones
+        self._head_in = None
+
+    def add(self, t: float, head, inside) -> None:
+        """A frame at ``t`` (s): ``head`` (x, y) tank mm and ``inside`` its zones (bools, as
+        :func:`trials.zones.membership`), or both None where the fish was not tracked."""
+        if self._last_t is not None:
+            self._weigh(min(max(t - self._last_t, 0.0), self.gap))
+        self.frames += 1
+        if inside is not None:
+            if self._head is not None:
+                dx, dy = head[0] - self._head[0], head[1] - self._head[1]
+                self.distance.add(math.sqrt(dx * dx + dy * dy))
+            before = self._head_in
+            for j, zin in enumerate(inside):
+                if zin and not (before is not None and before[j]):
+                    self.entries[j] += 1
+                    if self.first[j] is None:
+                        self.first[j] = t - self.phase.t0
+            self._head, self._head_in = head, inside
+        self._last_t, self._last_in = t, inside
+
+    def _weigh(self, w: float) -> None:
+        if self._last_in is None:
+            return
+        self.tracked.add(w)
+        for j, zin in enumerate(self._last_in):
+            if zin:
+                self.time_in[j].add(w)
+
+    def rows(self, pair=(), trial: int = 1) -> list[dict]:
+        """The phase's rows of trials.csv so far."""
+        w = 0.0  # the newest frame's weight, until the phase's end (at most one period)
+        if self._last_t is not None and self._last_in is not None:
+            w = min(max(min(self.phase.t1, self._last_t + self.period_s) - self._last_t, 0.0), self.gap)
+        tracked_s = self.tracked.value(w)
+        untracked = max(0.0, self.phase.seconds - tracked_s)
+        distance = self.distance.value()
+        speed = distance / tracked_s if tracked_s > 0 else 0.0
+        rows = []
+        for j, z in enumerate(self.zones):
+            time_in = self.time_in[j].value(w if self._last_in is not None and self._last_in[j] else 0.0)
+            rows.append(_row(trial, self.phase, z, time_in, self.entries[j], self.first[j], distance, speed, untracked))
+        return _with_index(rows, pair)
 
 
 def format_row(row: dict) -> dict:
