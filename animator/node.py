@@ -149,16 +149,13 @@ class AnimatorNode:
         return f"{name} on {', '.join(names)}"
 
     def show(self, display: str, stimulus: str, kind: str, behaviour: str = "", session: str = "", motion: str = "",
-             look: str = "", phase: str = "") -> str:
+             phase: str = "") -> str:
         """``control.show`` (the trials node): display D shows stimulus S, a behaviour, a playback of a
         session, a still fish or nothing (``blank``), with its own beat (``motion``, a motion file) where
         it has one; its stimuli carry the name (``stimulus``). What it shows is the answer."""
         link = self.links.get(display)
         if link is None:
             raise ValueError(f"no display {display!r} (displays: {', '.join(self.links)})")
-        if look:
-            raise ValueError(f"stimulus {stimulus}: a look of its own is not switched during a run yet; "
-                             f"give it as [display.{display}] texture")
         if motion:  # the stimulus's own beat (a vfish learn motion file)
             link.animator.motion = load_motion(motion)
             link.animator.generator = Generator(link.animator.motion, self.config.fish.fractions, link.animator.cfg)

@@ -105,15 +105,18 @@ def parse(body, displays=("main",)) -> tuple[str, dict]:
     return command, {"action": "start", "protocol": protocol}
 
 
-def send(config, command: str, args: dict, wait_s: float = 5.0) -> dict:
+def send(config, command: str, args: dict, wait_s: float | None = None) -> dict:
     """Send a checked command through the rig's control sender (:func:`rig.control.send_command`, which
-    checks it again against the rig) and wait for the target node's answer.
+    checks it again against the rig) and wait for the target node's answer (``wait_s``; default as
+    ``vfish control``: 10 s for ``record``, whose start measures the machine first, else 5 s).
 
     Returns ``{"command", "args", "ok", "answer", "node"}``: ``ok`` True when the node accepted it,
     False when it or the sender refused it or no answer came; ``answer`` the reason, or what happened.
     """
     from rig import control
 
+    if wait_s is None:
+        wait_s = control.RECORD_WAIT_S if command == "record" else 5.0
     try:
         answer = control.send_command(config, command, args, wait_s=wait_s)
     except VfishError as exc:  # refused before sending, or no answer in time
