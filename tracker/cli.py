@@ -197,7 +197,8 @@ def track_main(argv=None) -> int:
     args = _parser().parse_args(argv)
     config = load_config(args.config)
     fish = fish_for(config, args.bones)
-    single = len(args.video) == 1 and args.output.lower().endswith(".csv") and not args.cluster and args.jobs is None
+    # one input into one CSV is one job, whatever -j says
+    single = len(args.video) == 1 and args.output.lower().endswith(".csv") and not args.cluster
     if not single:
         from tracker import archive
 

@@ -152,3 +152,13 @@ def test_the_longest_inputs_are_tracked_first_and_reported_in_the_order_given(tm
     lines = capsys.readouterr().out.splitlines()
     assert [Path(line.split(":")[0]).name for line in lines] == ["a__recording.csv", "b__recording.csv", "c__recording.csv"]
     assert [int(line.split(": ")[1].split()[0]) for line in lines] == [5, 20, 10]
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_one_input_into_one_csv_is_tracked_whatever_j_says(tmp_path, capsys, jobs):
+    source = str(record(tmp_path / "s" / "recording", n=6))
+    plain, with_j = tmp_path / "plain.csv", tmp_path / "with_j.csv"
+    assert cli.track_main([source, "-o", str(plain), "--no-progress"]) == 0
+    assert cli.track_main([source, "-o", str(with_j), "-j", jobs, "--no-progress"]) == 0
+    assert with_j.read_bytes() == plain.read_bytes()
+    assert f"{with_j}: 6 frames" in capsys.readouterr().out
