@@ -1,7 +1,8 @@
 """What a recording will cost, measured at its start: can this machine hold it, which codec, how much disk.
 
 :func:`plan` encodes a few copies of the first frame (and of a crop, in ``roi`` mode) with the settings
-the recorder will use, on this machine as loaded now, and, when FFV1 cannot hold the rate, writes raw
+the recorder will use and with one thread, on this machine as loaded now, and counts on the rate of the
+cores the encoder can have while the rig runs (:func:`measure_ffv1_rate`); when FFV1 cannot hold it, writes raw
 frames to the recording's disk (with ``fsync``) for a fraction of a second. The order is that of
 ARCHITECTURE.md's Recordings: FFV1 if it keeps up, else raw if the disk keeps up, else a refusal naming
 the rates measured, unless ``[record] allow_drops = true`` (then the faster of the two, dropping what
@@ -114,6 +115,24 @@ def _encoder(shape: tuple, dtype, threads: int):
     cc.thread_count = max(1, int(threads))
     cc.options = {"level": "3", "slices": str(ffv1_slices(threads)), "slicecrc": "1", "g": "1"}
     return cc
+
+
+def encoder_cores(threads: int) -> int:
+    """The cores a recording's encoder can count on while the rig runs: half the machine (the loop's
+    nodes and the capture thread take the rest), at least one, at most its slice threads."""
+    return max(1, min(int(threads), (os.cpu_count() or 1) // 2))
+
+
+def measure_ffv1_rate(image: np.ndarray, threads: int) -> tuple[float, float]:
+    """(ms per frame, bytes per frame) that FFV1 sustains on ``image`` in a running rig.
+
+    A lone burst with every slice thread runs on an idle machine; while recording, the encoder shares
+    the cores (and the GIL) with the capture loop and the other nodes. Measured on the 2-core VM at
+    640x512: the burst said 316 fps, the recording then wrote 178 fps on 93 % of one core. So the rate
+    is that of one thread times :func:`encoder_cores`, and never more than the burst's."""
+    burst_ms, nbytes = measure_ffv1(image, threads)
+    one_ms = measure_ffv1(image, 1)[0] if threads > 1 else burst_ms
+    return max(burst_ms, one_ms / encoder_cores(threads)), nbytes
 
 
 def measure_ffv1(image: np.ndarray, threads: int, budget_s: float = 0.15) -> tuple[float, float]:
@@ -239,11 +258,11 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
     ffv1_fps = raw_fps = 0.0
     ffv1_gb = 0.0
     if config.codec in ("auto", "ffv1"):
-        key_ms, key_bytes = measure_ffv1(sample, threads)
+        key_ms, key_bytes = measure_ffv1_rate(sample, threads)
         measured.update(encode_ms_whole=round(key_ms, 3), bytes_whole=round(key_bytes))
         if crop:
             y, x = (h - crop[0]) // 2, (w - crop[1]) // 2
-            crop_ms, crop_bytes = measure_ffv1(sample[y:y + crop[0], x:x + crop[1]], threads)
+            crop_ms, crop_bytes = measure_ffv1_rate(sample[y:y + crop[0], x:x + crop[1]], threads)
             find_ms = measure_find(CropFinder(shape, crop, fps), sample)
             keys = min(fps, 1.0 / config.keyframe_s + LOST_KEYFRAMES_PER_S)
             per_s = (fps - keys) * (crop_ms + find_ms) + keys * (key_ms + find_ms)  # ms of work a second

@@ -220,6 +220,26 @@ def test_plan_measures_ffv1_and_takes_it_when_it_keeps_up(tmp_path, monkeypatch)
     assert (p.codec, p.mode, p.sustained_fps, p.queue_frames) == ("ffv1", "full", 500.0, 250)  # 0.5 s at 500 fps
 
 
+@pytest.mark.parametrize("cores, threads, expect_ms", [
+    (2, 2, 6.0),  # a 2-core rig: one core for the encoder, at its one-thread rate
+    (16, 16, 1.0),  # half of 16 cores at the one-thread rate, as fast as the burst
+    (16, 4, 2.0),  # 4 slice threads: 4 cores at most
+    (2, 1, 6.0),  # one thread is measured once
+])
+def test_ffv1_rate_counts_the_cores_the_encoder_has_while_the_rig_runs(monkeypatch, cores, threads, expect_ms):
+    calls = []
+
+    def measure(image, n, budget_s=0.15):
+        calls.append(n)
+        return (8.0 if cores == 16 else 6.0) / (min(n, 8) if cores == 16 else n), 1000.0 + n
+
+    monkeypatch.setattr(estimate, "measure_ffv1", measure)
+    monkeypatch.setattr(estimate.os, "cpu_count", lambda: cores)
+    ms, nbytes = estimate.measure_ffv1_rate(np.zeros((8, 8), np.uint8), threads)
+    assert ms == pytest.approx(expect_ms) and nbytes == 1000.0 + threads  # the bytes as the recorder writes them
+    assert calls == ([threads, 1] if threads > 1 else [1])
+
+
 @pytest.mark.parametrize("disk_mb_s, expect", [(1000.0, "raw"), (10.0, None)])
 def test_plan_falls_back_to_raw_then_refuses_naming_the_rates(tmp_path, monkeypatch, disk_mb_s, expect):
     monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))  # 40 fps
