@@ -175,39 +175,12 @@ def _tip_once(image, px, py, dx, dy, grid, cut_px, step):
     corners_y = [py + u * dy + v * ny for u in (us[0], us[-1]) for v in (vs[0], vs[-1])]
     if min(corners_x) < 0 or min(corners_y) < 0 or max(corners_x) > w - 1 or max(corners_y) > h - 1:
         return None
-    uu, vv = np.meshgrid(us, vs, indexing="ij")
-    maps_x = (px + uu * dx + vv * nx).astype(np.float32)
-    maps_y = (py + uu * dy + vv * ny).astype(np.float32)
-    d = cv2.remap(image, maps_x, maps_y, cv2.INTER_LINEAR)
-    d = d[:-n_ahead] - float(d[-n_ahead:].mean())
-    ur = us[: d.shape[0]]
-    mass = d.sum(axis=1) * step  # width x contrast, row by row
-    i0 = int(np.searchsorted(ur, -float(cut_px) - 1e-9))
-    area = step * (0.5 * float(mass[i0]) + float(mass[i0 + 1 :].sum()))
-    if mass[i0] <= 0.0 or area <= 0.0:
+    maps_x, maps_y = geometry.grid_maps(px, py, dx, dy, us, vs)
+    ok, u, v, slope = geometry.tip_from_mass(cv2.remap(image, maps_x, maps_y, cv2.INTER_LINEAR), us, vs, n_ahead,
+                                             cut_px, step)
+    if not ok:
         return None
-    k = 1.5 * area / float(mass[i0])
-    if not 0.0 < k < 2.0 * cut_px + 3.0:
-        return None
-    u = float(ur[i0]) + k
-    # across: the rows' centroids, each within its width (mass / peak contrast) + 1.5 px of the line
-    peak = max(float(d.max()), 1e-9)
-    width = np.clip(mass / peak, 0.0, None)
-    line = np.zeros(ur.shape[0])
-    for _ in range(2):
-        keep = np.abs(vs[None, :] - line[:, None]) <= 0.5 * width[:, None] + 1.5
-        sub = np.where(keep, d, 0.0)
-        total = sub.sum(axis=1)
-        good = total > 0.2 * peak
-        if np.count_nonzero(good) < 4:
-            return None
-        centroid = (sub * vs[None, :]).sum(axis=1)[good] / total[good]
-        slope, offset = np.polyfit(ur[good], centroid, 1, w=np.sqrt(total[good]))
-        line = offset + slope * ur
-    v = float(offset + slope * u)
-    if abs(v) > cut_px or abs(slope) > 0.5:
-        return None
-    return px + u * dx + v * nx, py + u * dy + v * ny, float(slope)
+    return px + u * dx + v * nx, py + u * dy + v * ny, slope
 
 
 @functools.lru_cache(maxsize=64)

@@ -1,9 +1,12 @@
-"""The per-contour geometry of the tracker, compiled with numba: sharpness, vertex refinement, nearest pairs.
+"""The per-contour geometry of the tracker, compiled with numba: sharpness, vertex refinement, nearest pairs,
+the snout tip's grid.
 
-These loops run on every frame over a contour of about 160 points; compiled, they cost a few
-microseconds each where numpy spent most of its time in call overhead. Each function is the one
-implementation of its step (no numpy twin); the step modules (:mod:`tracker.vertices`,
-:mod:`tracker.refine`, :mod:`tracker.fins`) check their inputs and call these.
+These loops run on every frame over a contour of about 160 points (or a grid of about 700 samples
+around the snout); compiled, they cost a few microseconds each where numpy spent most of its time in
+call overhead. Each function is the one implementation of its step (no numpy twin); the step modules
+(:mod:`tracker.vertices`, :mod:`tracker.refine`, :mod:`tracker.fins`, :mod:`tracker.ends`) check their
+inputs and call these. The module is over 400 lines because it holds every compiled kernel, so that
+they share one cache setting.
 
 Compiled code is cached on disk (``cache=True``) so a node does not compile at every start. The folder
 is ``$NUMBA_CACHE_DIR`` when set, else ``$CACHE_DIRECTORY/numba`` (systemd's ``CacheDirectory=vfish``, which
@@ -396,3 +399,97 @@ def extreme_point(points, index, dx, dy, window, tol):
             sy += points[q, 1]
             n += 1
     return sx / n, sy / n
+
+
+@_jit
+def grid_maps(px, py, dx, dy, us, vs):
+    """Sampling maps (x, y; float32, rows along ``us``, columns along ``vs``) of the points
+    (px, py) + u (dx, dy) + v (-dy, dx): a grid turned onto the direction (dx, dy), for ``cv2.remap``."""
+    nx, ny = -dy, dx
+    maps_x = np.empty((us.shape[0], vs.shape[0]), np.float32)
+    maps_y = np.empty((us.shape[0], vs.shape[0]), np.float32)
+    for i in range(us.shape[0]):
+        for j in range(vs.shape[0]):
+            maps_x[i, j] = px + us[i] * dx + vs[j] * nx
+            maps_y[i, j] = py + us[i] * dy + vs[j] * ny
+    return maps_x, maps_y
+
+
+@_jit
+def tip_from_mass(d, us, vs, n_ahead, cut_px, step):
+    """The snout tip on a grid of the background difference in the head's frame (:func:`tracker.ends.snout_tip`).
+
+    ``d`` is sampled at (u, v) = (``us[i]``, ``vs[j]``), u along the head's axis, and its last ``n_ahead``
+    rows (ahead of the tip) give the zero level. The tip lies 1.5 A / W beyond the row at -``cut_px``
+    (A the mass beyond that row, W the row's mass); across, on the line fitted (weighted least squares,
+    twice) through the rows' centroids, each row's within its width + 1.5 px of the line. Returns (ok, u, v,
+    slope): ok False where the mass is not a tip's.
+    """
+    rows, cols = d.shape[0] - n_ahead, d.shape[1]
+    zero = 0.0
+    for i in range(rows, d.shape[0]):
+        for j in range(cols):
+            zero += d[i, j]
+    zero /= n_ahead * cols
+    diff = np.empty((rows, cols))
+    mass = np.empty(rows)
+    peak = -np.inf
+    for i in range(rows):
+        s = 0.0
+        for j in range(cols):
+            x = d[i, j] - zero
+            diff[i, j] = x
+            s += x
+            peak = max(peak, x)
+        mass[i] = s * step  # width x contrast, row by row
+    i0 = 0
+    while i0 < rows and us[i0] < -cut_px - 1e-9:
+        i0 += 1
+    if i0 >= rows or mass[i0] <= 0.0:
+        return False, 0.0, 0.0, 0.0
+    area = 0.5 * mass[i0]
+    for i in range(i0 + 1, rows):
+        area += mass[i]
+    area *= step
+    if area <= 0.0:
+        return False, 0.0, 0.0, 0.0
+    k = 1.5 * area / mass[i0]
+    if not 0.0 < k < 2.0 * cut_px + 3.0:
+        return False, 0.0, 0.0, 0.0
+    u = us[i0] + k
+    peak = max(peak, 1e-9)
+    slope = offset = 0.0
+    total = np.empty(rows)
+    centroid = np.empty(rows)
+    for it in range(2):
+        n_good = 0
+        sw = swx = swy = 0.0
+        for i in range(rows):
+            line = offset + slope * us[i]
+            reach = 0.5 * max(mass[i] / peak, 0.0) + 1.5
+            t = c = 0.0
+            for j in range(cols):
+                if abs(vs[j] - line) <= reach:
+                    t += diff[i, j]
+                    c += diff[i, j] * vs[j]
+            total[i] = t
+            if t > 0.2 * peak:
+                centroid[i] = c / t
+                n_good += 1
+                sw += t
+                swx += t * us[i]
+                swy += t * centroid[i]
+        if n_good < 4:
+            return False, 0.0, 0.0, 0.0
+        xm, ym = swx / sw, swy / sw
+        sxx = sxy = 0.0
+        for i in range(rows):
+            if total[i] > 0.2 * peak:
+                sxx += total[i] * (us[i] - xm) * (us[i] - xm)
+                sxy += total[i] * (us[i] - xm) * (centroid[i] - ym)
+        slope = sxy / sxx
+        offset = ym - slope * xm
+    v = offset + slope * u
+    if abs(v) > cut_px or abs(slope) > 0.5:
+        return False, 0.0, 0.0, 0.0
+    return True, u, v, slope

@@ -242,3 +242,70 @@ def test_the_compiled_functions_are_cached_on_disk():
     folder = Path(os.environ["NUMBA_CACHE_DIR"])  # set by tracker.geometry at import
     assert folder == geo.cache_dir() or folder.name.startswith("vfish-numba-")
     assert any(folder.rglob("geometry.sharpness-*.nbi")) and any(folder.rglob("geometry.sharpness-*.nbc"))
+
+
+def test_grid_maps_are_the_grid_turned_onto_the_direction():
+    us, vs = np.array([-1.0, 0.0, 2.0]), np.array([-0.5, 0.5])
+    mx, my = geo.grid_maps(10.0, 20.0, 0.0, 1.0, us, vs)  # along +y: across is (-1, 0)
+    assert mx.dtype == np.float32 and mx.shape == (3, 2)
+    np.testing.assert_array_equal(mx, [[10.5, 9.5]] * 3)
+    np.testing.assert_array_equal(my, [[19.0, 19.0], [20.0, 20.0], [22.0, 22.0]])
+
+
+def bar_grid(centre_v=0.0, contrast=10.0):
+    """A grid (u from -3 to 3.5 by 0.5, v from -3 to 3 by 0.5) of a flat-ended bar: columns within 1 px of
+    ``centre_v`` at ``contrast`` for u <= 0, nothing beyond."""
+    us, vs = np.arange(-3.0, 3.75, 0.5), np.arange(-3.0, 3.25, 0.5)
+    d = np.where((us[:, None] <= 0.0) & (np.abs(vs[None, :] - centre_v) <= 1.0), contrast, 0.0).astype(np.float32)
+    return d, us, vs
+
+
+@pytest.mark.parametrize("centre_v", [0.0, 1.0])
+def test_tip_from_mass_of_a_bar(centre_v):
+    # rows -2.5 .. 0 hold the mass W each: A = 0.5 (W / 2 + 5 W), so the tip is 1.5 A / W = 4.125 px beyond the cut
+    d, us, vs = bar_grid(centre_v)
+    ok, u, v, slope = geo.tip_from_mass(d, us, vs, 3, 2.5, 0.5)
+    assert ok and u == pytest.approx(1.625) and v == pytest.approx(centre_v) and slope == pytest.approx(0.0, abs=1e-12)
+    assert not geo.tip_from_mass(np.zeros_like(d), us, vs, 3, 2.5, 0.5)[0]  # no mass, no tip
+
+
+def tip_from_mass_numpy(d, us, vs, n_ahead, cut_px, step):
+    """tracker.geometry.tip_from_mass written out with numpy and np.polyfit."""
+    d = d[:-n_ahead].astype(float) - d[-n_ahead:].astype(float).mean()
+    ur = us[: d.shape[0]]
+    mass = d.sum(axis=1) * step
+    i0 = int(np.searchsorted(ur, -cut_px - 1e-9))
+    area = step * (0.5 * mass[i0] + mass[i0 + 1 :].sum())
+    if mass[i0] <= 0.0 or area <= 0.0 or not 0.0 < 1.5 * area / mass[i0] < 2.0 * cut_px + 3.0:
+        return None
+    u = ur[i0] + 1.5 * area / mass[i0]
+    peak = max(d.max(), 1e-9)
+    width = np.clip(mass / peak, 0.0, None)
+    line = np.zeros(ur.shape[0])
+    for _ in range(2):
+        sub = np.where(np.abs(vs[None, :] - line[:, None]) <= 0.5 * width[:, None] + 1.5, d, 0.0)
+        total = sub.sum(axis=1)
+        good = total > 0.2 * peak
+        if np.count_nonzero(good) < 4:
+            return None
+        centroid = (sub * vs[None, :]).sum(axis=1)[good] / total[good]
+        slope, offset = np.polyfit(ur[good], centroid, 1, w=np.sqrt(total[good]))
+        line = offset + slope * ur
+    v = offset + slope * u
+    return None if abs(v) > cut_px or abs(slope) > 0.5 else (u, v, slope)
+
+
+def test_tip_from_mass_is_the_weighted_fit_of_numpy_on_random_grids():
+    rng = np.random.default_rng(5)
+    found = 0
+    for _ in range(200):
+        d, us, vs = bar_grid(rng.uniform(-1.5, 1.5), rng.uniform(5.0, 100.0))
+        d = (d * (1.0 + 0.3 * rng.standard_normal(d.shape)) + rng.normal(0.0, 3.0, d.shape)).astype(np.float32)
+        cut = float(rng.uniform(1.5, 2.9))
+        expected = tip_from_mass_numpy(d, us, vs, 3, cut, 0.5)
+        ok, u, v, slope = geo.tip_from_mass(d, us, vs, 3, cut, 0.5)
+        assert ok == (expected is not None)
+        if ok:
+            found += 1
+            np.testing.assert_allclose((u, v, slope), expected, rtol=0, atol=1e-9)
+    assert found > 100
