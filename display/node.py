@@ -208,7 +208,7 @@ class DisplayNode:
                 self.runtime.counts["processed"] += 1
         except ValueError as exc:  # a stimulus that decodes but cannot be drawn: counted, not shown
             self.runtime.counts["errors"] += 1
-            self.runtime.log.warning("stimulus %d not shown: %s", msg.seq, exc)
+            self.runtime.log.warning("stimulus %s not shown: %s", msg.seq if msg is not None else "(none)", exc)
             shown = p.show(None)
         if p.should_close:
             self.runtime.stop.set()

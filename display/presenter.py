@@ -189,8 +189,8 @@ class Presenter:
         missed_before = self.clock.missed
         if self.headless:
             t_shown = max(t_ready, plan.t_next)
-            while self._now() < t_shown:  # as a vsync'd swap blocks until the refresh
-                self._sleep((t_shown - self._now()) / 1e9)
+            while (left_ns := t_shown - self._now()) > 0:  # as a vsync'd swap blocks until the refresh
+                self._sleep(left_ns / 1e9)  # one reading of the clock: what is left is never negative
             self.surface.swap()
             self.clock.on_shown(t_ready)
             late = t_ready - plan.t_next

@@ -209,3 +209,29 @@ def test_a_late_stimulus_may_be_waited_for_until_the_render_p99_no_longer_fits(p
     plan = presenter.plan()
     assert plan.t_latch == plan.t_next - P
     assert presenter.wait_deadline() == plan.t_latch + 1 * MS
+
+
+@pytest.mark.parametrize("step_us", [100, 700, 1500, 2900, 4300])
+def test_the_wait_for_the_refresh_never_asks_for_a_negative_sleep(presenter, step_us):
+    # the clock moves between readings (it does on a busy machine): a sleep computed from a second
+    # reading can be negative, and time.sleep raises on it
+    ft = presenter.fake_time
+    ticking = ft.clock
+
+    def clock():
+        ft.t += step_us * 1000  # every reading is a little later than the last
+        return ticking()
+
+    def strict_sleep(seconds):
+        if seconds < 0:
+            raise ValueError("sleep length must be non-negative")
+        ft.sleep(seconds)
+
+    presenter._now, presenter._sleep = clock, strict_sleep
+    presenter.clock._clock = clock
+    for i in range(40):
+        ft.render_ns = (i * 937 * step_us) % (3 * MS)  # renders of every length up to 3 ms
+        plan = presenter.plan()
+        presenter.wait_for_latch()
+        shown = presenter.show(STIM)
+        assert shown.t_shown_ns >= plan.t_next or shown.late_ms > 0
