@@ -493,3 +493,19 @@ def tip_from_mass(d, us, vs, n_ahead, cut_px, step):
     if abs(v) > cut_px or abs(slope) > 0.5:
         return False, 0.0, 0.0, 0.0
     return True, u, v, slope
+
+
+@_jit
+def closed_arc(points):
+    """Arc length from point 0 to point i of a closed contour, shape (P + 1,) (the last: the perimeter)."""
+    p = points.shape[0]
+    arc = np.empty(p + 1)
+    arc[0] = 0.0
+    s = 0.0
+    for i in range(p):
+        q = (i + 1) % p
+        dx = points[q, 0] - points[i, 0]
+        dy = points[q, 1] - points[i, 1]
+        s += np.sqrt(dx * dx + dy * dy)
+        arc[i + 1] = s
+    return arc

@@ -56,11 +56,7 @@ class RefinedVertex:
 
 def _arc(pts):
     """Arc length from point 0 to point i of a closed contour, shape (P + 1,) (the last: the perimeter)."""
-    d = np.roll(pts, -1, axis=0) - pts
-    arc = np.empty(pts.shape[0] + 1)
-    arc[0] = 0.0
-    np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]), out=arc[1:])
-    return arc
+    return geometry.closed_arc(pts)
 
 
 def _refined(pts, arc, index, span, tol, iterations):

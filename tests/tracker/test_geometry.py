@@ -309,3 +309,12 @@ def test_tip_from_mass_is_the_weighted_fit_of_numpy_on_random_grids():
             found += 1
             np.testing.assert_allclose((u, v, slope), expected, rtol=0, atol=1e-9)
     assert found > 100
+
+
+def test_closed_arc_of_a_square_and_of_random_contours():
+    np.testing.assert_array_equal(geo.closed_arc(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])), [0, 2, 4, 6, 8])
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        pts = random_contour(rng, grid=rng.random() < 0.5)
+        expected = np.concatenate(([0.0], np.cumsum(np.hypot(*(np.roll(pts, -1, axis=0) - pts).T))))
+        np.testing.assert_allclose(geo.closed_arc(pts), expected, rtol=1e-12, atol=1e-9)
