@@ -150,7 +150,7 @@ def snout_tip(image, point, direction, cut_px=2.5, back_px=5.6, half_px=7.6, ste
     px, py = float(point[0]), float(point[1])
     dx, dy = float(direction[0]), float(direction[1])
     grid = _grid(float(cut_px), float(back_px), float(half_px), float(step))
-    img = np.asarray(image, np.float32)
+    img = np.asarray(image)
     first = _tip_once(img, px, py, dx, dy, grid, float(cut_px), float(step))
     if first is None:
         return None
@@ -175,9 +175,8 @@ def _tip_once(image, px, py, dx, dy, grid, cut_px, step):
     corners_y = [py + u * dy + v * ny for u in (us[0], us[-1]) for v in (vs[0], vs[-1])]
     if min(corners_x) < 0 or min(corners_y) < 0 or max(corners_x) > w - 1 or max(corners_y) > h - 1:
         return None
-    maps_x, maps_y = geometry.grid_maps(px, py, dx, dy, us, vs)
-    ok, u, v, slope = geometry.tip_from_mass(cv2.remap(image, maps_x, maps_y, cv2.INTER_LINEAR), us, vs, n_ahead,
-                                             cut_px, step)
+    d = geometry.grid_samples(image, px, py, dx, dy, us, vs)
+    ok, u, v, slope = geometry.tip_from_mass(d, us, vs, n_ahead, cut_px, step)
     if not ok:
         return None
     return px + u * dx + v * nx, py + u * dy + v * ny, slope

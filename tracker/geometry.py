@@ -1,7 +1,7 @@
 """The per-contour geometry of the tracker, compiled with numba: sharpness, vertex refinement, nearest pairs,
 the snout tip's grid.
 
-These loops run on every frame over a contour of about 160 points (or a grid of about 700 samples
+These loops run on every frame over a contour of about 160 points (or a grid of a few thousand samples
 around the snout); compiled, they cost a few microseconds each where numpy spent most of its time in
 call overhead. Each function is the one implementation of its step (no numpy twin); the step modules
 (:mod:`tracker.vertices`, :mod:`tracker.refine`, :mod:`tracker.fins`, :mod:`tracker.ends`) check their
@@ -402,17 +402,24 @@ def extreme_point(points, index, dx, dy, window, tol):
 
 
 @_jit
-def grid_maps(px, py, dx, dy, us, vs):
-    """Sampling maps (x, y; float32, rows along ``us``, columns along ``vs``) of the points
-    (px, py) + u (dx, dy) + v (-dy, dx): a grid turned onto the direction (dx, dy), for ``cv2.remap``."""
+def grid_samples(image, px, py, dx, dy, us, vs):
+    """Bilinear samples (float64; rows along ``us``, columns along ``vs``) of ``image`` at the points
+    (px, py) + u (dx, dy) + v (-dy, dx): a grid turned onto the direction (dx, dy), every point within
+    [0, w - 1] x [0, h - 1] (the caller checks the grid's corners); pixel (i, j) at (x, y) = (j, i)."""
+    h, w = image.shape
     nx, ny = -dy, dx
-    maps_x = np.empty((us.shape[0], vs.shape[0]), np.float32)
-    maps_y = np.empty((us.shape[0], vs.shape[0]), np.float32)
+    out = np.empty((us.shape[0], vs.shape[0]))
     for i in range(us.shape[0]):
         for j in range(vs.shape[0]):
-            maps_x[i, j] = px + us[i] * dx + vs[j] * nx
-            maps_y[i, j] = py + us[i] * dy + vs[j] * ny
-    return maps_x, maps_y
+            x = px + us[i] * dx + vs[j] * nx
+            y = py + us[i] * dy + vs[j] * ny
+            x0, y0 = min(int(np.floor(x)), w - 1), min(int(np.floor(y)), h - 1)
+            x1, y1 = min(x0 + 1, w - 1), min(y0 + 1, h - 1)
+            fx, fy = x - x0, y - y0
+            top = (1.0 - fx) * image[y0, x0] + fx * image[y0, x1]
+            bottom = (1.0 - fx) * image[y1, x0] + fx * image[y1, x1]
+            out[i, j] = (1.0 - fy) * top + fy * bottom
+    return out
 
 
 @_jit

@@ -244,12 +244,27 @@ def test_the_compiled_functions_are_cached_on_disk():
     assert any(folder.rglob("geometry.sharpness-*.nbi")) and any(folder.rglob("geometry.sharpness-*.nbc"))
 
 
-def test_grid_maps_are_the_grid_turned_onto_the_direction():
-    us, vs = np.array([-1.0, 0.0, 2.0]), np.array([-0.5, 0.5])
-    mx, my = geo.grid_maps(10.0, 20.0, 0.0, 1.0, us, vs)  # along +y: across is (-1, 0)
-    assert mx.dtype == np.float32 and mx.shape == (3, 2)
-    np.testing.assert_array_equal(mx, [[10.5, 9.5]] * 3)
-    np.testing.assert_array_equal(my, [[19.0, 19.0], [20.0, 20.0], [22.0, 22.0]])
+def test_grid_samples_are_the_grid_turned_onto_the_direction():
+    ramp = np.add.outer(3.0 * np.arange(30), 2.0 * np.arange(40))  # 2 x + 3 y: bilinear sampling is exact
+    us, vs = np.array([-1.0, 0.0, 2.5]), np.array([-0.5, 0.25])
+    got = geo.grid_samples(ramp, 10.0, 20.0, 0.6, 0.8, us, vs)  # across is (-0.8, 0.6)
+    x = 10.0 + 0.6 * us[:, None] - 0.8 * vs[None, :]
+    y = 20.0 + 0.8 * us[:, None] + 0.6 * vs[None, :]
+    np.testing.assert_allclose(got, 2.0 * x + 3.0 * y, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(geo.grid_samples(ramp, 39.0, 29.0, 1.0, 0.0, np.zeros(1), np.zeros(1)), [[2 * 39 + 3 * 29]])
+
+
+def test_grid_samples_are_opencvs_bilinear_remap():
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (60, 50)).astype(np.uint8)
+    us, vs = np.arange(-6.0, 4.25, 0.5), np.arange(-7.0, 7.25, 0.5)
+    for _ in range(20):
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        px, py, dx, dy = rng.uniform(20.0, 30.0), rng.uniform(20.0, 40.0), math.cos(a), math.sin(a)
+        maps_x = (px + us[:, None] * dx - vs[None, :] * dy).astype(np.float32)
+        maps_y = (py + us[:, None] * dy + vs[None, :] * dx).astype(np.float32)
+        expected = cv2.remap(img.astype(np.float32), maps_x, maps_y, cv2.INTER_LINEAR)
+        np.testing.assert_allclose(geo.grid_samples(img, px, py, dx, dy, us, vs), expected, rtol=0, atol=2e-3)
 
 
 def bar_grid(centre_v=0.0, contrast=10.0):
