@@ -210,7 +210,9 @@ def test_vfish_sim_refuses_a_record_folder_that_holds_a_session(tmp_path, capsys
     used = tmp_path / "run1"
     used.mkdir()
     (used / "stimulus.csv").write_text("t_show_ns\n")
-    assert main(["sim", "--seconds", "1", "--record", str(used)]) == 2
+    config = tmp_path / "rig.toml"  # a runtime dir of its own: another rig may be running on this machine
+    config.write_text(f'[rig]\nruntime_dir = "{tmp_path / "run"}"\n')
+    assert main(["sim", "--config", str(config), "--seconds", "1", "--record", str(used)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "run1: not empty (stimulus.csv)" in err
     assert (used / "stimulus.csv").read_text() == "t_show_ns\n"
