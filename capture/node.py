@@ -8,8 +8,8 @@ Config: ``[capture]`` (source, size, rate, trigger box), ``[record]`` (the recor
 and ``[sim]`` for the sim camera.
 
 Whatever must be lossless is done here, before publishing: the recorder is fed every frame first.
-The recorder starts at the first frame (``[record] enabled``) or on ``vfish control record start [DIR]``
-and stops on ``record stop``; a commanded start measures the machine and a stop finishes the files in
+The recorder starts as the camera opens, measured on a first frame that is not published
+(``[record] enabled``), or on ``vfish control record start [DIR]``, and stops on ``record stop``; a commanded start measures the machine and a stop finishes the files in
 a thread of their own (:class:`RecordJob`), so the camera loop never waits, and the answer goes out
 when that is done.
 The ring is made at the first frame of each start (unlinking one a killed capture left) and unlinked
@@ -120,9 +120,33 @@ class CaptureNode:
         self.runtime.epoch = time.monotonic_ns()
         self.runtime.figures.update({"source": self.source.name, "shape": list(self.source.shape), "fps_nominal": self.source.fps,
                                      "epoch": self.runtime.epoch})
+        if self.config.record.enabled and self.recorder is None and not self._record_closed:
+            self.recorder_before_the_run()
+
+    def recorder_before_the_run(self) -> None:
+        """Measure the recorder ([record] enabled) on a first frame, then start the camera again: the
+        measurement (up to a second) comes before the run's first exposure. Made at the first published
+        frame instead, it held up the capture loop, and a free-running camera dropped what it exposed
+        meanwhile (19 frames at 30 fps in a soak)."""
+        first = None
+        try:
+            while first is None and not self.runtime.stop.is_set():
+                first = self.source.read()
+        except EndOfStream:  # nothing to record: the loop sees the end of the stream itself
+            return
+        except SourceError as exc:
+            raise NodeFailure(f"camera: {exc}") from None
+        if first is None:  # asked to stop
+            return
+        self.open_recorder(first)
+        self.source.close()
+        try:
+            self.source.open()  # the sample is not published: the run starts at the camera's next first frame
+        except SourceError as exc:
+            raise NodeFailure(f"camera: {exc}") from None
 
     def open_recorder(self, first) -> None:
-        """Start the recorder ([record]) at the first frame (a sample for the disk-use estimate); every
+        """Start the recorder ([record]) for frames like ``first`` (a sample for the disk-use estimate); every
         frame is handed to it before it is published. The disk is checked here and while it records.
 
         A restarted node (the launcher restarts one that crashed) or a reused ``[record] dir`` finds the

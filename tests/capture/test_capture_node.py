@@ -21,7 +21,7 @@ class PatternSource(FrameSource):
         self.shape, self.fps = (16, 20), 50.0
 
     def open(self):
-        pass
+        self.i = 0  # a camera starts at its frame 0
 
     def read(self):
         px = np.full(self.shape, self.value + self.i, np.uint8)

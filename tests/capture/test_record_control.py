@@ -168,3 +168,34 @@ def test_vfish_control_record_start_and_stop_in_a_running_sim(tmp_path):
     published = read_poses(session / "poses.csv")  # a row per frame the camera published
     between = published.frame[(published.frame >= csv[0, 1]) & (published.frame <= csv[-1, 1])]
     np.testing.assert_array_equal(csv[:, 1], between)  # every frame published between start and stop is recorded
+
+
+class RestartingSource(CountingSource):
+    """A CountingSource that starts again from frame 0 at each open, and counts its opens."""
+
+    def __init__(self):
+        super().__init__()
+        self.opens = 0
+
+    def open(self):
+        self.opens += 1
+        self.i = 0
+
+
+def test_a_recording_at_launch_is_measured_before_the_run_starts(tmp_path):
+    # [record] enabled: the recorder is measured on a frame read at open, and the camera starts again,
+    # so the measurement does not hold up the run's first exposures (a free-running camera drops them)
+    source = RestartingSource()
+    node = node_for(tmp_path, source, enabled=True)
+    try:
+        assert source.opens == 2 and node.recorder is not None  # measured, then the camera started again
+        published = []
+        node.runtime.publish = lambda topic, fields, frame, t, **kw: published.append(frame)
+        node.write_ring = lambda pixels, announce=None: announce(0, 2) if announce else (0, 2)
+        for _ in range(5):
+            node.step()
+        assert published == [0, 1, 2, 3, 4]  # the sample was not published: the run's frame 0 is the camera's
+    finally:
+        node.close()
+    rows = np.concatenate([read_csv(s.with_suffix(".csv")) for s in segments(tmp_path / "rec")])
+    assert rows[:, 1].tolist() == [0, 1, 2, 3, 4]  # every published frame recorded, and only those

@@ -806,10 +806,9 @@ def test_a_capture_node_whose_recording_cannot_keep_up_stops_as_a_config_error(t
     config = load_config(None, {"rig": {"runtime_dir": str(tmp_path / "run")},
                                 "record": {"enabled": True, "dir": str(tmp_path / "rec"), "min_free_mb": 0, "mode": "full"}})
     node = CaptureNode(config, install_signals=False, source=Camera())
-    try:
-        node.open()
+    try:  # refused as the camera opens, on a first frame, before the run's first exposure
         with pytest.raises(ConfigError, match=r"^recorder: recording 80x64 at 200 fps cannot keep up .* FFV1 \(full\) holds 10 fps"):
-            node.step()
+            node.open()
     finally:
         node.close()
 
