@@ -167,7 +167,8 @@ def test_counts_add_up_over_a_nodes_restarts(tmp_path):
     pub = None
     try:
         la.start()
-        pub = wire.Publisher(config.rig.endpoint("capture"), hwm=100)  # stands in for the node's stats
+        # stands in for the node's stats, with the record channel the launcher reads, as a node has
+        pub = wire.Publisher(config.rig.endpoint("capture"), hwm=100, record=True)
         assert pub.wait_for_subscribers("stats.capture", 1, 10)
         for pid, published, errors in ((101, 10, 1), (202, 5, 0), (202, 7, 0)):
             pub.publish("stats.capture", {"name": "capture", "pid": pid, "uptime_s": 1.0, "rates": {},
@@ -179,6 +180,7 @@ def test_counts_add_up_over_a_nodes_restarts(tmp_path):
     finally:
         if pub is not None:
             pub.close()
+        la.stop()  # a failed wait leaves the node running: never leak it past the test
         la.close()
 
 
