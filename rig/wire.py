@@ -15,6 +15,9 @@ Sockets
 - The record channel (:func:`record_endpoint`): a node's second XPUB, beside its ipc endpoint, sending the
   same messages with a large high-water mark (:data:`RECORD_HWM`), read by the session record alone, so
   that a stalled launcher loses nothing while the live path keeps its small one.
+
+Over 400 lines because it is the one module that imports zmq: every socket role, the endpoint checks
+and the record channel stay in one place (the message format already went to :mod:`rig.message`).
 """
 
 from __future__ import annotations
