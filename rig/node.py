@@ -283,16 +283,19 @@ class NodeRuntime:
         self._extra.append(sub)
         return sub
 
-    def pixels(self, msg):
+    def pixels(self, msg, in_place: bool = False):
         """The pixels of a ``frame`` message: inline, or a generation-checked copy out of the frame ring
         (:mod:`rig.ring`). None when the slot was rewritten before the copy was complete (counted in
         ``counts["dropped"]``: a frame that is never tracked) or the ring is not there (counted in
-        ``counts["ring_missing"]``, logged at most every 5 s)."""
+        ``counts["ring_missing"]``, logged at most every 5 s).
+
+        ``in_place``: the ring slot itself, read-only, instead of a copy (:meth:`rig.ring.RingReader.view`);
+        the caller keeps nothing of it and asks :meth:`pixels_intact` before it uses what it computed."""
         if msg.pixels is not None:
             return msg.pixels
         if self._ring is None:
             self._ring = ring.RingReader(ring.ring_name(self.config.rig.resolved_runtime_dir()))
-        pixels = self._ring.read(msg.header)
+        pixels = self._ring.view(msg.header) if in_place else self._ring.read(msg.header)
         if pixels is None:
             self.counts["dropped"] = self._ring.dropped
             self.counts["ring_missing"] = self._ring.missing
@@ -302,6 +305,16 @@ class NodeRuntime:
                 self.log.warning("frame %d not read: %s (%d so far)", msg.frame, self._ring.last_error, self._ring.missing)
                 self._ring.last_error = ""
         return pixels
+
+    def pixels_intact(self, msg) -> bool:
+        """After ``pixels(msg, in_place=True)``: whether the ring slot still held the frame; False (counted
+        in ``counts["dropped"]``) when capture began rewriting it meanwhile, and the pixels may have been torn."""
+        if msg.pixels is not None or self._ring is None:
+            return True
+        if self._ring.held(msg.header):
+            return True
+        self.counts["dropped"] = self._ring.dropped
+        return False
 
     def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None) -> dict:
         """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults

@@ -26,6 +26,11 @@ counter; a reader that finds the slot still odd (its gen - 1) copies each chunk 
 right behind the writer, and waits at most :data:`WAIT_S` for the rest (a stalled writer is a dropped
 frame). The closing ``gen`` check is the same, so a torn frame is still never returned.
 
+In place: a reader that only reads the pixels once and keeps nothing of them (the tracker) takes
+:meth:`RingReader.view`, the slot itself once it is written, instead of a copy, and asks
+:meth:`RingReader.held` when it is done: a slot rewritten meanwhile makes what it computed a dropped
+frame, counted and never used.
+
 Ownership: the capture node creates the segment at each start (unlinking one of the same name that a
 SIGKILLed capture left) and unlinks it on a clean exit; the launcher unlinks what is left after a
 rig stops. Readers map the segment read-only and do not register it with Python's resource tracker
@@ -285,24 +290,68 @@ class RingReader:
             self._map = None
             self._epoch = None
 
-    def read(self, header: dict) -> np.ndarray | None:
-        """A generation-checked copy of the pixels of the frame message ``header`` (its ``epoch``,
-        ``slot``, ``gen``, ``shape``, ``dtype``); None, counted, when the slot was rewritten before the
-        copy was complete (:attr:`dropped`) or the ring is not there or does not match (:attr:`missing`)."""
+    def _source(self, header: dict) -> np.ndarray | None:
+        """The slot of frame message ``header`` as an array over the mapping (attached for its epoch);
+        None, counted in :attr:`missing`, when the ring is not there or does not match."""
         epoch = header.get("epoch", 0)
         try:
             if self._map is None or self._epoch != epoch:
                 self._attach()
                 if self._epoch != epoch:  # the message is older (or newer) than the ring there now
                     raise RingError(f"frame ring /dev/shm/{self.name}: holds epoch {self._epoch}, the frame is of epoch {epoch}")
-            slot, gen = header["slot"], header["gen"]
+            slot = header["slot"]
             if not 0 <= slot < self.slots:
                 raise RingError(f"frame ring /dev/shm/{self.name}: slot {slot} of {self.slots}")
-            src = self._slot_view(slot, header["shape"], header["dtype"])
+            return self._slot_view(slot, header["shape"], header["dtype"])
         except RingError as exc:
             self.missing += 1
             self.last_error = str(exc)
             return None
+
+    def view(self, header: dict) -> np.ndarray | None:
+        """The pixels of the frame message ``header`` in place, without a copy: a read-only array over
+        its slot, once the writer has finished it (an announced frame is waited for, at most
+        :data:`WAIT_S`). None, counted, as :meth:`read`.
+
+        The slot may be rewritten at any moment: whoever uses the view calls :meth:`held` when done with
+        it and trusts what it computed from the pixels only when that says True; it keeps no reference to
+        them (nor to any view of them) past that."""
+        src = self._source(header)
+        if src is None:
+            return None
+        slot, gen = header["slot"], header["gen"]
+        gens, idle, deadline = self._gens, 0, None
+        while True:
+            now = int(gens[slot])
+            if now == gen:
+                return src
+            if now != gen - 1:  # rewritten since (or never this frame's)
+                self.dropped += 1
+                return None
+            idle += 1  # announced, still being written
+            if deadline is None:
+                deadline = time.monotonic() + WAIT_S
+            elif time.monotonic() > deadline:
+                self.dropped += 1
+                return None
+            _pause(idle)
+
+    def held(self, header: dict) -> bool:
+        """Whether the slot of ``header`` (given out by :meth:`view`) still holds that frame: False, a
+        dropped frame counted, when the writer has started on another frame there since."""
+        if self._gens is not None and self._epoch == header.get("epoch", 0) and int(self._gens[header["slot"]]) == header["gen"]:
+            return True
+        self.dropped += 1
+        return False
+
+    def read(self, header: dict) -> np.ndarray | None:
+        """A generation-checked copy of the pixels of the frame message ``header`` (its ``epoch``,
+        ``slot``, ``gen``, ``shape``, ``dtype``); None, counted, when the slot was rewritten before the
+        copy was complete (:attr:`dropped`) or the ring is not there or does not match (:attr:`missing`)."""
+        src = self._source(header)
+        if src is None:
+            return None
+        slot, gen = header["slot"], header["gen"]
         now = int(self._gens[slot])
         if now != gen and now != gen - 1:  # rewritten since (or never this frame's)
             self.dropped += 1
@@ -360,7 +409,6 @@ class RingReader:
                 return False
             _pause(idle)
         return True
-
 
     def close(self) -> None:
         self._detach()

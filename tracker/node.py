@@ -2,9 +2,11 @@
 
 Subscribes: ``frame``. Latency first: whenever more than one frame waits, the node takes the newest;
 the ones it skipped are counted from ``seq`` gaps (a fresh pose matters more than a complete one:
-``vfish track`` on the recording gives every frame). The pixels come out of the frame ring (a copy
-checked against the slot's generation); a frame whose slot was rewritten before it was read is
-*dropped*, counted and never tracked, and the next pose lists it in ``dropped_frames``.
+``vfish track`` on the recording gives every frame). The frame is tracked in place in its ring slot
+(no copy: the tracker keeps nothing of the pixels past a frame, its background model copies the rows it
+updates), and the slot's generation is checked again after tracking: a frame whose slot was rewritten
+before or while it was tracked is *dropped*, counted, its pose never published, and the next pose lists
+it in ``dropped_frames``.
 Publishes: ``pose`` (found, confidence, head, tail, heading, midline, bones, length, area, and the fish's
 ``contour`` for views: at most :data:`CONTOUR_POINTS` of its boundary pixels; with the frame's ``t``
 chain plus ``t.tracked``) and ``stats.tracker``.
@@ -82,19 +84,27 @@ class TrackerNode:
         msg = self.runtime.receive(timeout_ms=50)
         if msg is None:
             return
-        pixels = self.runtime.pixels(msg)
+        pixels = self.runtime.pixels(msg, in_place=True)
         if pixels is None:
-            if self._dropped_epoch != msg.epoch:
-                self.dropped_frames = []  # the camera restarted
-            self._dropped_epoch = msg.epoch
-            if len(self.dropped_frames) < 64:
-                self.dropped_frames.append(msg.frame)
+            self.drop(msg)
             return
         self.track(msg, pixels)
 
+    def drop(self, msg) -> None:
+        """Count a frame whose ring slot was rewritten before it was tracked: the next pose names it."""
+        if self._dropped_epoch != msg.epoch:
+            self.dropped_frames = []  # the camera restarted
+        self._dropped_epoch = msg.epoch
+        if len(self.dropped_frames) < 64:
+            self.dropped_frames.append(msg.frame)
+
     def track(self, msg, pixels) -> None:
         pose = self.tracker.track(pixels, msg.header.get("bits"))  # uint16: scaled by the camera's declared bits
-        t = {**msg.t, "tracked": now_ns()}
+        t_tracked = now_ns()
+        if not self.runtime.pixels_intact(msg):  # rewritten while tracked: the pose may be of torn pixels
+            self.drop(msg)
+            return
+        t = {**msg.t, "tracked": t_tracked}
         fields = pose.to_fields()
         blob = self.tracker.last_blob
         fields["contour"] = outline(blob.contour) if pose.found and blob else None

@@ -174,6 +174,62 @@ def test_an_announced_frame_whose_writer_stalls_is_a_dropped_frame(name, monkeyp
         writer.close()
 
 
+def test_a_frame_in_place_is_its_slot_until_the_writer_laps_it(name):
+    """view() gives the slot itself, read-only, no copy; held() says whether the frame is still there
+    after its use, and counts a dropped frame when capture rewrote it meanwhile."""
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    try:
+        slot, gen = writer.write(frame(0))
+        got = reader.view(header(slot, gen))
+        np.testing.assert_array_equal(got, frame(0))
+        assert not got.flags.writeable and not got.flags.owndata
+        assert reader.held(header(slot, gen)) and reader.dropped == 0
+        writer.write(frame(1))
+        assert reader.held(header(slot, gen))  # the other slot: frame 0 is still there
+        writer.write(frame(2))  # slot 0 again, under the reader's view
+        np.testing.assert_array_equal(got, frame(2))  # the view is the slot: it changed with it
+        assert not reader.held(header(slot, gen)) and reader.dropped == 1
+        assert reader.view(header(slot, gen)) is None and reader.dropped == 2  # too late for it at all
+        assert reader.view(header(slot, gen, epoch=4)) is None and reader.missing == 1
+        assert not reader.held(header(0, 6, epoch=4))  # a view of another ring is never held
+    finally:
+        del got
+        reader.close()
+        writer.close()
+
+
+def test_a_frame_in_place_waits_for_an_announced_frame_to_be_written(name, monkeypatch):
+    """An announced frame (slot still odd) is given out only once the writer has finished it; a writer
+    that stalls past WAIT_S makes it a dropped frame."""
+    writer = ring.FrameRing(name, 2, (6, 10), np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    waits = []
+    real_pause = ring._pause
+
+    def pause(idle):
+        waits.append(idle)
+        if len(waits) == 3:  # the writer finishes frame 1 after the reader's third wait
+            writer._gens[0] += 1
+        real_pause(idle)
+
+    try:
+        writer.write(frame(0))
+        writer._gens[0] += 1  # frame 1 announced into slot 0: gen 3, its message says 4
+        writer._views[0][:] = frame(1)
+        monkeypatch.setattr(ring, "_pause", pause)
+        got = reader.view(header(0, 4))
+        assert waits == [1, 2, 3]
+        np.testing.assert_array_equal(got, frame(1))
+        writer._gens[0] += 1  # frame 2 announced, never finished
+        monkeypatch.setattr(ring, "WAIT_S", 0.01)
+        assert reader.view(header(0, 6)) is None and reader.dropped == 1
+        del got
+    finally:
+        reader.close()
+        writer.close()
+
+
 READER = """
 import sys
 sys.path.insert(0, {root!r})

@@ -92,6 +92,114 @@ def test_a_frame_whose_ring_slot_was_rewritten_is_dropped_never_tracked_and_the_
         slots.close()
 
 
+def test_a_slot_rewritten_while_its_frame_is_tracked_in_place_is_dropped_and_its_pose_never_published(tmp_path):
+    """The node tracks the frame in its ring slot, without a copy; capture laps the ring while frame 1 is
+    being tracked: that pose may be of torn pixels, so it is not published; the frame is counted as
+    dropped and the next pose names it."""
+    from rig import ring
+
+    config = _config(tmp_path)
+    frames = wire.Publisher(config.rig.endpoint("capture"), hwm=100)
+    slots = ring.FrameRing(ring.ring_name(tmp_path), 2, (48, 64), np.uint8, epoch=7)
+    stop = threading.Event()
+    node = TrackerNode(config, stop=stop, install_signals=False)
+    poses = wire.Collector([config.rig.endpoint("tracker")], ["pose"])
+    thread = threading.Thread(target=node.run, daemon=True)
+    real_track = node.tracker.track
+    seen = []
+
+    def track(pixels, bits=None):
+        seen.append(pixels)
+        pose = real_track(pixels, bits)
+        if len(seen) == 2:  # frame 1: capture writes two frames, the second into its slot
+            slots.write(np.full((48, 64), 90, np.uint8))
+            slots.write(np.full((48, 64), 90, np.uint8))
+        return pose
+
+    node.tracker.track = track
+    try:
+        assert frames.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert node.runtime.publisher.wait_for_subscribers("pose", 1, timeout_s=10)
+        thread.start()
+        fields = {"shape": [48, 64], "dtype": "uint8", "trigger": -1, "source": "test"}
+        got = []
+        for frame in range(3):
+            slot, gen = slots.write(np.full((48, 64), 200, np.uint8))
+            frames.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=frame, t={"captured": wire.now_ns()}, epoch=7)
+            assert wait_for(lambda: len(seen) == frame + 1 and node.runtime.counts.get("dropped", 0) + node.runtime.counts["processed"] > frame, 20)
+        assert wait_for(lambda: got.extend(poses.receive_waiting(20)) or len(got) == 2, 20)
+        assert [(m.frame, m.header.get("dropped_frames")) for m in got] == [(0, None), (2, [1])]
+        assert (node.runtime.counts["dropped"], node.runtime.counts["processed"]) == (1, 2)
+        # in place: what the tracker was given is the slot itself, read-only, not a copy of it
+        assert all(not px.flags.writeable and not px.flags.owndata for px in seen)
+    finally:
+        stop.set()
+        if thread.is_alive():
+            thread.join(5)
+        node.close()
+        poses.close()
+        frames.close()
+        slots.close()
+
+
+def _arrays_in(obj, depth=6, seen=None):
+    """Every numpy array reachable from ``obj`` through attributes, dicts, lists and tuples."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth < 0:
+        return
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        yield obj
+        return
+    if isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, (list, tuple, set)):
+        children = list(obj)
+    elif hasattr(obj, "__dict__") and type(obj).__module__.startswith(("tracker", "rig")):
+        children = list(vars(obj).values())
+    else:
+        return
+    for child in children:
+        yield from _arrays_in(child, depth - 1, seen)
+
+
+def test_the_tracker_keeps_nothing_of_a_frame_it_tracked_in_place(tmp_path):
+    """Tracking in the ring slot is safe only while the tracker holds no view of the pixels after a frame:
+    its background model, region of interest and blob are its own arrays. Frames with a drawn fish, read in
+    place from a ring, then every array the tracker holds is checked against the ring's memory."""
+    import cv2
+
+    from rig import ring
+    from tracker.pipeline import Tracker
+
+    config = _config(tmp_path)
+    name = ring.ring_name(tmp_path)
+    writer = ring.FrameRing(name, 4, (256, 320), np.uint8, epoch=3)
+    reader = ring.RingReader(name)
+    tracker = Tracker(config.tracker, config.fish)
+    views = []
+    try:
+        for i in range(12):
+            px = np.full((256, 320), 200, np.uint8)
+            if i >= 3:
+                cv2.ellipse(px, (120 + 4 * i, 128), (60, 9), 10, 0, 360, 40, -1)
+                cv2.ellipse(px, (62 + 4 * i, 118), (14, 5), 10, 0, 360, 40, -1)
+            slot, gen = writer.write(px)
+            view = reader.view({"slot": slot, "gen": gen, "epoch": 3, "shape": [256, 320], "dtype": "uint8"})
+            assert view is not None and not view.flags.owndata
+            views.append(view)
+            pose = tracker.track(view)
+            assert reader.held({"slot": slot, "gen": gen, "epoch": 3})
+        assert pose.found
+        held = list(_arrays_in(tracker))
+        assert held and tracker.background.model is not None
+        assert not [a.shape for a in held if any(np.may_share_memory(a, v) for v in views)]
+    finally:
+        views.clear()
+        reader.close()
+        writer.close()
+
+
 def test_catch_up_frames_is_a_config_error_that_says_what_replaced_it(tmp_path):
     with pytest.raises(ConfigError, match=r"\[rig\] catch_up_frames: removed: the tracker always takes the newest frame"):
         _config(tmp_path, catch_up_frames=16)
