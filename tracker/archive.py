@@ -10,7 +10,10 @@
 - **Resumable.** An output whose sidecar says ``complete`` for the same input is skipped; any other (a
   run that was killed half-way) is tracked again from the start.
 - **Parallel.** ``-j N`` processes (default one per core), each tracking one input at a time and decoding
-  with one thread; one progress bar over the frames of all inputs. ``--cluster ADDRESS`` sends the same
+  with one thread; one progress bar over the frames of all inputs. The parent loads the tracker's
+  compiled code once and forks the workers while it runs no other thread, so they inherit it instead of
+  each importing and loading it again (about 1.3 s of a core per worker on the 2-core VM); with other
+  threads running it spawns them instead. ``--cluster ADDRESS`` sends the same
   jobs to a ``dask.distributed`` scheduler instead (optional extra ``vfish[cluster]``); the workers write
   the CSVs, so the output folder must be on a disk they share. The tracking is the same code with the
   same inputs, so the CSVs are the same byte for byte either way.
@@ -138,11 +141,7 @@ def track_many(paths, output, args, config, fish) -> int:
                      "fps": args.fps, "max_frames": args.max_frames})
     totals = {j["input"]: _count(j["input"]) for j in jobs}  # also opens each input: bad ones refused up front
     total = sum(min(t, args.max_frames) if args.max_frames else t for t in totals.values())
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total or None, unit="frame", desc=f"tracking {len(jobs)} inputs", file=sys.stderr, dynamic_ncols=True)
+    bar = _Bar(None if args.no_progress else total, len(jobs))
     if skipped:
         print(f"{len(skipped)} of {len(inputs)} inputs already tracked into {out_dir}: skipped", file=sys.stderr)
     # the longest first, so no job is left running alone at the end while the other cores wait
@@ -153,12 +152,11 @@ def track_many(paths, output, args, config, fish) -> int:
         elif args.cluster:
             results = _run_cluster(order, args.cluster, bar)
         else:
-            results = _run_local(order, args.jobs or os.cpu_count() or 1, bar)
+            results = _run_local(order, args.jobs or os.cpu_count() or 1, bar, config, fish)
         by_input = {r["input"]: r for r in results}
         results = [by_input[j["input"]] for j in jobs]
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     status = 0
     for r in results:
         if r.get("error"):
@@ -175,6 +173,30 @@ def track_many(paths, output, args, config, fish) -> int:
     return status
 
 
+class _Bar:
+    """The progress bar over all frames, made at its first :meth:`update` or :meth:`show`: the workers are
+    forked first, before tqdm starts its monitor thread. ``total`` None: no bar."""
+
+    def __init__(self, total, n_jobs: int):
+        self.total, self.n_jobs, self.bar = total, n_jobs, None
+
+    def show(self):
+        if self.bar is None and self.total is not None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total or None, unit="frame", desc=f"tracking {self.n_jobs} inputs", file=sys.stderr,
+                            dynamic_ncols=True)
+        return self.bar
+
+    def update(self, n):
+        if self.show() is not None:
+            self.bar.update(n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
 class _Counter:
     """Progress of in-process tracking: straight to the bar."""
 
@@ -182,8 +204,35 @@ class _Counter:
         self.bar = bar
 
     def put(self, n):
-        if self.bar is not None:
-            self.bar.update(n)
+        self.bar.update(n)
+
+
+def load_tracker(config, fish) -> None:
+    """Import the tracker and load its compiled code (numba's disk cache) in this process, by tracking a
+    drawn fish the way the tracker node warms up: forked workers then start with it loaded."""
+    import cv2
+    import numpy as np
+
+    from tracker.pipeline import Tracker
+
+    cv2.setNumThreads(1)  # no OpenCV thread pool in a process that forks
+    tracker = Tracker(config.tracker, fish)
+    tank, body = (200, 40) if config.tracker.polarity == "dark" else (40, 200)
+    for i in range(9):
+        frame = np.full((256, 320), tank, np.uint8)
+        if i >= 3:  # three empty frames for the background, then the fish
+            cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, body, -1)
+            cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, body, -1)
+        tracker.track(frame)
+
+
+def start_method() -> str:
+    """How ``-j N`` starts its workers: ``fork`` while this process runs no other thread (a thread's lock
+    held at the fork would stay held in the child), else ``spawn``."""
+    import multiprocessing as mp
+    import threading
+
+    return "fork" if threading.active_count() == 1 and "fork" in mp.get_all_start_methods() else "spawn"
 
 
 _progress = None  # a worker's queue of frame counts for the bar (set by _init_worker)
@@ -198,14 +247,18 @@ def _run_in_worker(job: dict) -> dict:
     return run_job(job, _progress)
 
 
-def _run_local(jobs, n_jobs: int, bar) -> list[dict]:
+def _run_local(jobs, n_jobs: int, bar, config=None, fish=None) -> list[dict]:
     if n_jobs <= 1 or len(jobs) == 1:
+        bar.show()
         return [run_job(j, _Counter(bar)) for j in jobs]
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import ProcessPoolExecutor, wait
 
-    ctx = mp.get_context("spawn")  # no threads or open decoders inherited by the workers
+    method = start_method()
+    if method == "fork" and config is not None:
+        load_tracker(config, fish)  # once here, not once per worker
+    ctx = mp.get_context(method)
     progress = ctx.Queue()
 
     def drain():
@@ -214,12 +267,12 @@ def _run_local(jobs, n_jobs: int, bar) -> list[dict]:
                 n = progress.get_nowait()
             except queue_mod.Empty:
                 return
-            if bar is not None:
-                bar.update(n)
+            bar.update(n)
 
     with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=ctx, initializer=_init_worker,
                              initargs=(progress,)) as pool:
-        futures = [pool.submit(_run_in_worker, j) for j in jobs]
+        futures = [pool.submit(_run_in_worker, j) for j in jobs]  # the first submit starts every worker
+        bar.show()
         pending = set(futures)
         while pending:
             _, pending = wait(pending, timeout=0.2)
@@ -239,6 +292,7 @@ def _run_cluster(jobs, address: str, bar) -> list[dict]:
     except (OSError, TimeoutError) as exc:
         raise CommandError(f"--cluster {address}: cannot reach the scheduler ({exc})") from None
     try:
+        bar.show()
         progress = Queue(f"vfish-track-{os.getpid()}", client=client)
         futures = client.map(run_job, jobs, progress=progress, pure=False)
         while not all(f.done() for f in futures):
@@ -255,7 +309,6 @@ def _drain(progress, bar) -> None:
         n = progress.qsize()
         if n:
             for v in progress.get(batch=n):
-                if bar is not None:
-                    bar.update(v)
+                bar.update(v)
     except Exception as exc:  # noqa: BLE001 - progress is cosmetic; the results say what happened
         log.debug("progress from the cluster: %s", exc)

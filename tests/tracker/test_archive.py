@@ -162,3 +162,34 @@ def test_one_input_into_one_csv_is_tracked_whatever_j_says(tmp_path, capsys, job
     assert cli.track_main([source, "-o", str(with_j), "-j", jobs, "--no-progress"]) == 0
     assert with_j.read_bytes() == plain.read_bytes()
     assert f"{with_j}: 6 frames" in capsys.readouterr().out
+
+
+def test_workers_are_forked_only_while_no_other_thread_runs():
+    """A fork inherits the tracker the parent loaded; a lock another thread holds would stay held in the
+    child, so with a second thread running the workers are spawned."""
+    import threading
+
+    if threading.active_count() != 1:
+        pytest.skip("another test left a thread running in this process")
+    assert archive.start_method() == "fork"
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert archive.start_method() == "spawn"
+    finally:
+        release.set()
+        other.join()
+    assert archive.start_method() == "fork"
+
+
+def test_the_progress_bar_is_made_at_its_first_update_and_not_at_all_without_a_total(capsys):
+    bar = archive._Bar(None, 2)
+    bar.update(5)
+    assert bar.bar is None
+    bar = archive._Bar(10, 2)
+    assert bar.bar is None
+    bar.update(4)
+    assert bar.bar.n == 4 and bar.bar.total == 10
+    bar.close()
+    assert "tracking 2 inputs" in capsys.readouterr().err
