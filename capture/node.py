@@ -2,8 +2,9 @@
 
 Subscribes: ``control.*`` (from ``vfish control``: ``record start [DIR] | stop``, ``mark LABEL``).
 Publishes: ``frame`` (grey pixels, with ``t.exposure`` and ``t.captured``) and ``stats.capture``. The
-pixels go into the frame ring (:mod:`rig.ring`, one copy) and the message carries ``slot`` and ``gen``;
-on a ``tcp://`` endpoint they travel inline instead, zero-copy.
+pixels go into the frame ring (:mod:`rig.ring`) and the message carries ``slot`` and ``gen``: the sim
+camera draws each frame straight into its slot, other sources' frames are copied in (one copy, the
+message out as it starts); on a ``tcp://`` endpoint they travel inline instead, zero-copy.
 Config: ``[capture]`` (source, size, rate, trigger box), ``[record]`` (the recorder), ``[rig]``, ``[fish]``
 and ``[sim]`` for the sim camera.
 
@@ -108,6 +109,8 @@ class CaptureNode:
         self._last_index = None
         self.dropped = 0
         self.inline = pixels_inline(config.rig.endpoint(self.name))
+        #: the camera draws each frame straight into its ring slot (no copy); else frames are copied in
+        self.fills = not self.inline and getattr(self.source, "fills", False)
         self.ring = None
 
     def open(self) -> None:
@@ -254,8 +257,9 @@ class CaptureNode:
                 self.runtime.figures["record_stopped_at"] = st["stopped_at"]
 
     def step(self) -> None:
+        out = self.slot_to_fill() if self.fills else None
         try:
-            captured = self.source.read()
+            captured = self.source.read(out=out) if out is not None else self.source.read()
         except EndOfStream as exc:
             self.runtime.log.info("%s", exc)
             self.runtime.stop.set()
@@ -280,6 +284,9 @@ class CaptureNode:
         fields = {"shape": list(pixels.shape), "dtype": dtype_name(pixels.dtype), "trigger": int(captured.trigger), "source": self.source.name}
         if self.inline:
             self.runtime.publish("frame", fields, frame=captured.index, t=t, pixels=pixels)
+        elif out is not None and pixels is out:  # drawn in its slot: nothing to copy
+            slot, gen = self.ring.filled()
+            self.runtime.publish("frame", {**fields, "slot": slot, "gen": gen}, frame=captured.index, t=t)
         else:
             # the message goes out as the copy starts: readers copy right behind the writer (rig.ring)
             self.write_ring(pixels, lambda slot, gen: self.runtime.publish("frame", {**fields, "slot": slot, "gen": gen},
@@ -299,12 +306,23 @@ class CaptureNode:
         """Copy a frame into the ring (made at the first frame, for its shape and dtype); its slot and gen.
         ``announce(slot, gen)`` sends the frame message once the slot is marked (:meth:`rig.ring.FrameRing.write`)."""
         try:
-            if self.ring is None:
-                self.ring = ring.FrameRing(ring.ring_name(self.config.rig.resolved_runtime_dir()), ring.slots_for(self.config.rig.hwm),
-                                           pixels.shape, pixels.dtype, self.runtime.epoch)
-            return self.ring.write(pixels, announce)
+            return self._ring_for(pixels.shape, pixels.dtype).write(pixels, announce)
         except ring.RingError as exc:
             raise NodeFailure(str(exc)) from None
+
+    def slot_to_fill(self):
+        """The ring slot the camera draws its next frame into (a source that :attr:`~capture.source.FrameSource.fills`:
+        the sim camera), the ring made for the source's shape and dtype at the first frame."""
+        try:
+            return self._ring_for(tuple(self.source.shape), self.source.dtype).slot_to_fill()
+        except ring.RingError as exc:
+            raise NodeFailure(str(exc)) from None
+
+    def _ring_for(self, shape, dtype) -> ring.FrameRing:
+        if self.ring is None:
+            self.ring = ring.FrameRing(ring.ring_name(self.config.rig.resolved_runtime_dir()), ring.slots_for(self.config.rig.hwm),
+                                       shape, dtype, self.runtime.epoch)
+        return self.ring
 
     def run(self) -> None:
         # the camera (and its trigger box) start only once the tracker listens: the run's first
@@ -329,6 +347,7 @@ class CaptureNode:
         self.source.close()
         if getattr(self.source, "sim_box", None) is not None:
             self.source.sim_box.close()
+        self._newest = None  # (a view of a ring slot, when the camera draws there)
         if self.ring is not None:
             self.ring.close()  # and unlinked: readers keep their mapping until they let it go
             self.ring = None

@@ -38,6 +38,7 @@ class SimSource(FrameSource):
     READOUT_NS = 1_000_000
 
     name = "sim"
+    fills = True  # draws into the ring slot it is given
 
     def __init__(self, config, fish=None, sim=None, realtime: bool = True, trigger_box=None):
         self.config = config
@@ -83,7 +84,7 @@ class SimSource(FrameSource):
     def exposure_ns(self, index: int) -> int:
         return self._t0 + int(round(index * 1e9 / self.fps))
 
-    def _read_triggered(self) -> CapturedFrame | None:
+    def _read_triggered(self, out=None) -> CapturedFrame | None:
         pulse = self.trigger_box.next_exposure(timeout=READ_WAIT_S)
         if pulse is None:
             now = time.monotonic_ns()
@@ -100,14 +101,15 @@ class SimSource(FrameSource):
             self.dropped += 1
         index = self._next
         self._next += 1
-        pixels = self.camera.render_at(max(0.0, (pulse.t_ns - self._t0) / 1e9))
+        pixels = self.camera.render_at(max(0.0, (pulse.t_ns - self._t0) / 1e9), out)
         return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=pulse.t_ns + self.READOUT_NS, t_captured_ns=time.monotonic_ns())
 
-    def read(self) -> CapturedFrame | None:
+    def read(self, out=None) -> CapturedFrame | None:
+        """The next frame, drawn into ``out`` (a ring slot) when given, else into a buffer of its own."""
         if self.camera is None:
             raise SourceError("sim camera: read() before open()")
         if self.trigger_box is not None:
-            return self._read_triggered()
+            return self._read_triggered(out)
         index = self._next
         if self.realtime:
             now = time.monotonic_ns()
@@ -123,8 +125,8 @@ class SimSource(FrameSource):
             if wait > 0:
                 time.sleep(wait / 1e9)
         t_exposure = self.exposure_ns(index)
-        # a fresh buffer per frame: earlier frames may still sit in ZeroMQ's queue (sent zero-copy)
-        pixels = self.camera.render(index)
+        # without out, a fresh buffer per frame: earlier frames may still sit in ZeroMQ's queue (sent zero-copy)
+        pixels = self.camera.render(index, out)
         self._next = index + 1
         return CapturedFrame(pixels=pixels, index=index, t_exposure_ns=t_exposure, t_captured_ns=time.monotonic_ns())
 

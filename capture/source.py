@@ -78,6 +78,9 @@ class FrameSource:
     shape: tuple = (0, 0)
     dtype = np.uint8
     fps: float = 0.0
+    #: whether ``read(out=...)`` draws the frame into ``out`` (a ring slot of ``shape`` and ``dtype``)
+    #: and returns it as the frame's pixels, so that capture copies nothing; False: ``read()`` only
+    fills = False
 
     @classmethod
     def check_config(cls, config) -> None:
@@ -90,7 +93,7 @@ class FrameSource:
 
     def read(self) -> CapturedFrame | None:
         """The next frame, once it is due; None when it is not due within :data:`READ_WAIT_S` (call
-        again). Raises SourceError (EndOfStream at the end)."""
+        again). Raises SourceError (EndOfStream at the end). A source that :attr:`fills` takes ``out``."""
         raise NotImplementedError
 
     def close(self) -> None:

@@ -19,6 +19,10 @@ meanwhile (the reader was too late, or was overtaken while copying) is a *droppe
 never tracked. The slots outnumber the frames the sockets can hold (:func:`slots_for`), so a reader
 that takes the newest message finds its slot intact unless it stalls for a whole ring.
 
+Filled in place: a camera source that can draw into a buffer of its own choosing (the sim camera)
+draws the frame straight into the slot (:meth:`FrameRing.slot_to_fill`, then :meth:`FrameRing.filled`),
+and the message goes out once it is there: no copy at all.
+
 Announced frames: capture may send the ``frame`` message as soon as the slot is odd, before the pixels
 are in (:meth:`FrameRing.write` with ``announce``), so the message travels while the frame is copied.
 The writer copies in chunks of about :data:`CHUNK_BYTES` and counts them in the slot's progress
@@ -168,6 +172,7 @@ class FrameRing:
         self._views = [np.ndarray(self.shape, self.dtype, self._map, PAGE + i * stride) for i in range(self.slots)]
         self._chunks = chunks_of(self.slot_bytes)
         self._next = 0
+        self._filling = None  # the slot handed out by slot_to_fill(), until filled()
         self.written = 0
 
     def write(self, pixels: np.ndarray, announce=None) -> tuple[int, int]:
@@ -181,8 +186,10 @@ class FrameRing:
                             f"{self.dtype} {list(self.shape)}")
         slot = self._next
         self._next = (slot + 1) % self.slots
-        gen = int(self._gens[slot]) + 1
-        self._gens[slot] = gen  # odd: being written
+        self._filling = None
+        gen = int(self._gens[slot])
+        gen += 1 - gen % 2  # odd: being written (it is already when slot_to_fill() handed it out)
+        self._gens[slot] = gen
         self._progress[slot] = 0
         if announce is None:
             np.copyto(self._views[slot], pixels)
@@ -199,6 +206,29 @@ class FrameRing:
                 self._gens[slot] = gen + 1
         self.written += 1
         return slot, gen + 1
+
+    def slot_to_fill(self) -> np.ndarray:
+        """The next slot, marked as being written, for a camera source that draws its frame straight
+        into it (no copy); :meth:`filled` then gives the frame out. Until then each call returns the same
+        slot (a read that had no frame yet leaves it for the next)."""
+        if self._filling is None:
+            slot = self._next
+            self._gens[slot] = int(self._gens[slot]) + 1  # odd: being written
+            self._progress[slot] = 0
+            self._filling = slot
+        return self._views[self._filling]
+
+    def filled(self) -> tuple[int, int]:
+        """The slot of :meth:`slot_to_fill` holds its frame now: ``(slot, gen)`` for the frame message."""
+        slot = self._filling
+        if slot is None:
+            raise RingError("frame ring: filled() without a slot_to_fill()")
+        self._filling = None
+        self._next = (slot + 1) % self.slots
+        gen = int(self._gens[slot]) + 1
+        self._gens[slot] = gen
+        self.written += 1
+        return slot, gen
 
     def close(self, unlink_segment: bool = True) -> None:
         """Unmap the ring and (default) unlink its segment; safe to call twice."""

@@ -149,3 +149,39 @@ def test_sigterm_ends_a_recording_triggered_capture_node_within_1_5_s_with_its_f
         rows, video = read_csv(segment.with_suffix(".csv")), read_raw(segment)
         assert video.torn_bytes == 0 and len(video) == len(rows) > 0
         np.testing.assert_array_equal(video.records["frame"], rows[:, 1])
+
+
+def test_the_sim_camera_draws_each_frame_straight_into_its_ring_slot(tmp_path, monkeypatch):
+    """No copy in capture: the sim camera renders into the slot it is handed, the message names that
+    slot once the frame is in, and a reader gets exactly the frame the camera renders for that index."""
+    from rig import ring
+    from sim.camera import SimCamera
+
+    config = load_config(None, {"rig": {"runtime_dir": str(tmp_path / "run")},
+                                "capture": {"source": "sim", "width": 320, "height": 256, "fps": 100.0, "realtime": False}})
+
+    def no_copy(*args, **kwargs):
+        raise AssertionError("a frame was copied into the ring")
+
+    monkeypatch.setattr(ring.FrameRing, "write", no_copy)
+    node = CaptureNode(config, install_signals=False)
+    published = []
+    node.runtime.publish = lambda topic, fields, frame, t, **kw: published.append((frame, fields))
+    reader = ring.RingReader(ring.ring_name(config.rig.resolved_runtime_dir()))
+    got = []
+    try:
+        assert node.fills
+        node.open()
+        for _ in range(15):  # more frames than slots: the ring goes round
+            node.step()
+            frame, fields = published[-1]
+            got.append((frame, reader.read({**fields, "epoch": node.runtime.epoch})))
+        camera = SimCamera(width=320, height=256, fps=100.0, seed=config.capture.seed, fish=config.fish, sim=config.sim)
+        assert [f for f, _ in got] == list(range(15)) and node.ring.slots < 15
+        for frame, pixels in got:
+            np.testing.assert_array_equal(pixels, camera.render(frame))
+        assert [fields["slot"] for _, fields in published] == [i % node.ring.slots for i in range(15)]
+        assert reader.dropped == reader.missing == 0
+    finally:
+        reader.close()
+        node.close()

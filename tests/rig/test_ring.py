@@ -230,6 +230,33 @@ def test_a_frame_in_place_waits_for_an_announced_frame_to_be_written(name, monke
         writer.close()
 
 
+def test_a_slot_handed_to_the_camera_stays_its_own_until_a_frame_is_in(name):
+    """A read that has no frame yet leaves the slot it was handed for the next read: the ring does not
+    advance, and the slot is marked as being written (a reader of its old frame drops that one)."""
+    writer = ring.FrameRing(name, 3, (4, 5), np.uint8, epoch=2)
+    reader = ring.RingReader(name)
+    try:
+        slot, gen = writer.write(np.full((4, 5), 7, np.uint8))
+        first = writer.slot_to_fill()
+        assert writer.slot_to_fill() is first  # no frame came: the same slot again
+        first[:] = 9
+        assert writer.filled() == (1, 2)
+        again = writer.slot_to_fill()  # slot 2, then round to slot 0
+        again[:] = 11
+        assert writer.filled() == (2, 2)
+        writer.slot_to_fill()[:] = 13  # slot 0 handed out: frame 0's slot is being rewritten
+        assert reader.read({"slot": slot, "gen": gen, "epoch": 2, "shape": [4, 5], "dtype": "uint8"}) is None
+        assert writer.write(np.full((4, 5), 15, np.uint8)) == (0, 4)  # a copied frame takes the slot handed out
+        got = reader.read({"slot": 0, "gen": 4, "epoch": 2, "shape": [4, 5], "dtype": "uint8"})
+        assert got is not None and int(got[0, 0]) == 15
+        assert int(reader.read({"slot": 1, "gen": 2, "epoch": 2, "shape": [4, 5], "dtype": "uint8"})[0, 0]) == 9
+        with pytest.raises(ring.RingError, match="filled\\(\\) without a slot_to_fill"):
+            writer.filled()
+    finally:
+        reader.close()
+        writer.close()
+
+
 READER = """
 import sys
 sys.path.insert(0, {root!r})
