@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: the near plane's distance from the camera, as a fraction of the viewing distance
+NEAR_FRACTION = 0.05
+
 
 def projection_matrix(screen_mm, distance_mm: float, far_mm: float) -> np.ndarray:
     """OpenGL perspective projection whose frustum meets the screen's edges at the glass.
@@ -41,7 +44,7 @@ def projection_matrix(screen_mm, distance_mm: float, far_mm: float) -> np.ndarra
         raise ValueError(f"distance_mm must be positive, got {distance_mm}")
     if not far_mm > 0:
         raise ValueError(f"far_mm must be positive, got {far_mm}")
-    near = 0.05 * d
+    near = NEAR_FRACTION * d
     far = d + float(far_mm)
     right, top = 0.5 * w * near / d, 0.5 * h * near / d
     m = np.zeros((4, 4))

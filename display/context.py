@@ -64,6 +64,8 @@ class Surface:
         self._owned = list(owned)
         self._readback = None
         self._closed = False
+        #: what drew the picture in :attr:`fbo` last (a scene repaints only what changed where it was itself)
+        self.painter = None
         #: the monitor's refresh rate from its video mode (Hz; window mode), None where unknown
         self.refresh_hz = None
 

@@ -15,6 +15,9 @@ of sockets. One refresh:
 vsync'd swap; headless, ``max(finish, t_next)`` (the loop sleeps until then, as a swap would block), so
 headless figures stand for a real monitor. Missed refreshes are counted against the real refresh.
 
+Headless, the framebuffer keeps its picture: a refresh repaints only what changed
+(:meth:`display.scene.FishScene.draw`), and the same stimulus again draws nothing at all.
+
 The photodiode marker (``[display] marker``): a small square in a corner that turns white and black
 in turn with each new stimulus, for ``vfish bench photon``.
 """
@@ -111,6 +114,7 @@ class Presenter:
         self._marker_px = int(config.marker_px)
         self._marker_corner = config.marker_corner
         self._plan = None
+        self._picture = False  # the framebuffer holds this presenter's picture, marker included
 
     @property
     def headless(self) -> bool:
@@ -177,14 +181,17 @@ class Presenter:
                 self.marker ^= 1
         plan = self.plan()
         t0 = self._now()
-        if self.last is not None:
-            self.scene.draw(self.last)
-        else:
-            self.surface.fbo.use()
-            self.scene.background.draw(self.surface.fbo)
-        if self.marker is not None:
-            self._draw_marker()
-        self.surface.ctx.finish()
+        # headless, the framebuffer keeps its picture: the same stimulus again needs no drawing
+        drawn = stimulus is not None or not self._picture or not self.scene.partial or self.surface.painter is not self.scene
+        if drawn:
+            if self.last is not None:
+                self.scene.draw(self.last)
+            else:
+                self.scene.draw_empty()
+            if self.marker is not None:
+                self._draw_marker()
+            self.surface.ctx.finish()
+            self._picture = True
         t_ready = self._now()
         missed_before = self.clock.missed
         if self.headless:
@@ -199,7 +206,8 @@ class Presenter:
             self.clock.on_swap(t_shown)
             # a swap more than half a period after the refresh it was drawn for came a refresh later
             late = t_shown - plan.t_next - self.clock.period_ns // 2 if self.clock.refresh > 1 else 0
-        self.timer.add(t_ready - t0)
+        if drawn:  # the render p99 is of refreshes that draw
+            self.timer.add(t_ready - t0)
         self.timer.on_refresh(late, self.clock.period_ns)
         self._plan = None
         return Shown(
@@ -224,8 +232,9 @@ class Presenter:
             self.surface.ctx.finish()
             if i >= 1:
                 self.timer.add(self._now() - t0)
-        self.scene.background.draw(self.surface.fbo)
+        self.scene.draw_empty()
         self.surface.ctx.finish()
+        self._picture = False  # no marker yet
 
     @property
     def should_close(self) -> bool:

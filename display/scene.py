@@ -9,6 +9,13 @@ and tinted without GL (:func:`prepare_look`, which the display node runs off its
 uploaded (:meth:`FishScene.add_look`); they are switched between refreshes (:meth:`FishScene.set_look`).
 The display's own look is ``""``. Frames and angles: :mod:`display.skinning`; the view:
 :mod:`display.camera`. GLSL lives in ``display/shaders/*.glsl``, loaded by package-relative path.
+
+A headless framebuffer keeps its picture between draws, so :meth:`FishScene.draw` repaints (clear,
+background, fish; scissor test) only the screen box of the fish now and of the fish it drew last
+(:class:`display.fishbox.FishBox`): at 960x540 that is a few % of the pixels, and filling pixels is what llvmpipe's
+render costs. The picture is the one a full redraw gives, pixel for pixel (rasterisation and shading
+are per pixel; the scissor only drops fragments). A window's back buffer is undefined after a swap:
+there, and after a look switch or anything else the scene did not draw itself, it draws it all.
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from importlib import resources
 import numpy as np
 
 from display import camera, skinning
+from display.fishbox import FishBox, union_box
 from display.mesh import FishMesh, build_mesh
 from display.texture import check_look, look_image, read_image, texture_for
 
@@ -245,6 +253,13 @@ class FishScene:
         self.background = Background(self.ctx, config)
         self.texture_size = self.material.texture_size
         self.last_matrices = None
+        self.box = FishBox(self.mesh, camera.view_projection(config), camera.NEAR_FRACTION * config.viewing_distance_mm)
+        #: repaint only what changed (headless); False: every draw paints the whole screen
+        self.partial = surface.mode == "headless"
+        #: the box the latest draw repainted (GL pixels, see :meth:`FishBox.pixels`), None: nothing
+        self.repainted = None
+        self._fish_at = None  # the box of the fish in the picture (None: no fish on the screen)
+        self._painted = None  # the surface size when this scene painted the whole picture, None: not yet
         self.looks = {"": FishLook("", None, self.material.texture, self.texture_size, owned=False)}
         self.look = ""  # the look drawn: "" the display's own
 
@@ -271,10 +286,49 @@ class FishScene:
         return True
 
     def set_look(self, name: str) -> None:
-        """Draw look ``name`` (loaded; ``""`` the display's own) from the next :meth:`draw` on."""
+        """Draw look ``name`` (loaded; ``""`` the display's own) from the next :meth:`draw` on (a
+        whole new picture)."""
         if name not in self.looks:
             raise ValueError(f"no look {name!r} loaded (loaded: {', '.join(n for n in self.looks if n) or 'none'})")
+        if name != self.look:
+            self.invalidate()
         self.look = name
+
+    def invalidate(self) -> None:
+        """The next draw paints the whole screen (call it after drawing into the framebuffer yourself)."""
+        self._painted = None
+
+    def _box_to_paint(self, fish_box, whole: bool) -> tuple | None:
+        """What a draw must repaint to give the picture a full redraw would: the whole screen unless
+        this scene's picture is in the framebuffer, else the fish's box now and where it was."""
+        size = tuple(self.surface.size)
+        if whole or not self.partial or self._painted != size or self.surface.painter is not self:
+            return (0, 0, *size)
+        return union_box(fish_box, self._fish_at)
+
+    def _paint(self, box, matrices) -> None:
+        """Clear, background and (with ``matrices``) the fish, inside ``box`` only (scissor test)."""
+        self.repainted = box
+        if box is None:
+            return
+        fbo = self.surface.fbo
+        whole = box == (0, 0, *self.surface.size)
+        fbo.scissor = None if whole else (box[0], box[1], box[2] - box[0], box[3] - box[1])
+        fbo.use()
+        try:
+            self.background.draw(fbo)
+            if matrices is not None:
+                self._draw_fish(matrices)
+        finally:
+            fbo.scissor = None
+        self._painted = tuple(self.surface.size)
+        self.surface.painter = self
+
+    def draw_empty(self) -> None:
+        """The empty tank (a blank stimulus): the whole screen where the fish was on it, nothing where
+        this scene's empty tank is on the screen already."""
+        self._paint(self._box_to_paint(None, whole=self._fish_at is not None), None)
+        self._fish_at = None
 
     def bone_matrices(self, stimulus: dict) -> np.ndarray:
         """World-from-rest bone matrices (N, 4, 4) for a stimulus (:func:`display.skinning.bone_matrices`),
@@ -286,13 +340,17 @@ class FishScene:
         m = skinning.bone_matrices(stimulus, self.fish.length_mm * scale, self.fractions)
         return m @ np.diag([scale, scale, scale, 1.0])
 
-    def draw(self, stimulus: dict) -> None:
-        """Render one stimulus into ``surface.fbo`` (no swap, no finish).
+    def draw(self, stimulus: dict, whole: bool = False) -> None:
+        """Render one stimulus into ``surface.fbo`` (no swap, no finish): the fish's box now and at
+        the last draw, or the whole screen (``whole``, the first draw, a window; see the module
+        docstring).
 
         Parameters
         ----------
         stimulus : dict
             ``x_mm``, ``y_mm``, ``depth_mm``, ``heading`` (rad), ``bends`` (N-1 rad); other keys ignored.
+        whole : bool
+            Paint the whole screen whatever changed.
 
         Raises
         ------
@@ -301,9 +359,11 @@ class FishScene:
         """
         matrices = self.bone_matrices(stimulus)
         self.last_matrices = matrices
-        fbo = self.surface.fbo
-        fbo.use()
-        self.background.draw(fbo)
+        fish_box = self.box.pixels(matrices, self.surface.size)
+        self._paint(self._box_to_paint(fish_box, whole), matrices)
+        self._fish_at = fish_box
+
+    def _draw_fish(self, matrices) -> None:
         self.bones.write(matrices)
         self.bones.bind()
         ctx = self.ctx
