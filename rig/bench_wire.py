@@ -8,7 +8,9 @@ the slot); on ``tcp`` the pixels travel inline, from just before the send to jus
 ``bare_pyzmq`` is a PUB/SUB multipart ``[small header, frame buffer]`` sent with ``copy=False`` and
 received with ``copy=False``, nothing else. The two run in alternating blocks so that a noisy machine
 affects both alike; the ratio ``ours/bare_pyzmq`` compares their medians. Frames whose slot was
-rewritten before they were read are counted (``ours_dropped``), not timed.
+rewritten before they were read are counted (``ours_dropped``), not timed. Through the ring, ``ours``
+is split in two more figures: ``ours_header`` (until the reader has the decoded header) and
+``ours_copy`` (from there until it holds the checked copy).
 
 A third phase slows the subscriber on purpose (it sleeps after every frame) while the publisher
 runs at full rate: its memory must stay bounded and ``received + skipped`` must equal what was sent.
@@ -97,7 +99,7 @@ def _sender(mode: str, endpoint: str, shape, n: int, rate_hz: float, hwm: int, s
 
 def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float = 0.0, timeout_s: float = 30.0, ring_name=None):
     """Receive ``n`` measured frames; returns (latencies ms, received, skipped, last frame, max RSS MB
-    growth, frames dropped from the ring)."""
+    growth, frames dropped from the ring, the ring's share: [header ms, copy ms] per frame)."""
     import zmq
 
     from rig import ring, wire
@@ -114,6 +116,7 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
         sub.connect(endpoint)
         sub.setsockopt(zmq.SUBSCRIBE, b"")
     latencies, received, last_seq = [], 0, -1
+    parts_ms = []  # ours through the ring: the header's way over ZeroMQ (decoded), then the copy out of the slot
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     deadline = time.monotonic() + timeout_s
     first_measured = None
@@ -125,6 +128,7 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
             msg = sub.receive_newest(timeout_ms=100)
             if msg is None:
                 continue
+            t_header = time.monotonic_ns()
             if msg.pixels is None:  # warm-up frames (-1) are read too, untimed
                 if reader.read(msg.header) is None:
                     dropped += msg.frame >= 0
@@ -148,6 +152,8 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
         received += 1
         last_seq = i
         latencies.append((t_rx - t_tx) / 1e6)
+        if mode == "ours" and msg.pixels is None:
+            parts_ms.append(((t_header - t_tx) / 1e6, (t_rx - t_header) / 1e6))
         if slow_s:
             time.sleep(slow_s)
         if i == n - 1:
@@ -166,7 +172,7 @@ def _receive(mode: str, endpoint: str, n: int, hwm: int, started, slow_s: float 
     if reader is not None:
         reader.close()
     rss_growth_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024.0
-    return latencies, received, skipped, last_seq, rss_growth_mb, dropped
+    return latencies, received, skipped, last_seq, rss_growth_mb, dropped, parts_ms
 
 
 def run_block(mode: str, n: int, rate_hz: float, hwm: int, shape, transport: str, slow_s: float = 0.0):
@@ -214,25 +220,30 @@ def main(argv=None) -> int:
     report = BenchReport("wire", {"size": f"{w}x{h}", "frames": per_block * args.blocks, "blocks": args.blocks,
                                   "rate_hz": args.rate, "hwm": args.hwm, "transport": args.transport})
     samples = {"ours": [], "bare_pyzmq": []}
+    ring_parts = []
     lost = {"ours": 0, "bare_pyzmq": 0}
     ring_dropped = 0
     for b in range(args.blocks):
         order = ("ours", "bare") if b % 2 == 0 else ("bare", "ours")
         for mode in order:
-            lat, received, _, _, _, dropped = run_block(mode, per_block, args.rate, args.hwm, shape, args.transport)
+            lat, received, _, _, _, dropped, parts = run_block(mode, per_block, args.rate, args.hwm, shape, args.transport)
             key = "ours" if mode == "ours" else "bare_pyzmq"
             samples[key] += lat
+            ring_parts += parts
             lost[key] += per_block - received
             ring_dropped += dropped
         print(f"block {b + 1}/{args.blocks}: ours p50 {np.median(samples['ours']):.3f} ms, bare p50 {np.median(samples['bare_pyzmq']):.3f} ms", flush=True)
     report.add_figure("ours", samples["ours"])
     report.add_figure("bare_pyzmq", samples["bare_pyzmq"])
+    if ring_parts:  # where ours spends its time: the header over ZeroMQ, then the copy out of the slot
+        report.add_figure("ours_header", [h for h, _ in ring_parts])
+        report.add_figure("ours_copy", [c for _, c in ring_parts])
     report.add_ratio("ours", "bare_pyzmq", "p50")
     report.ratios["ours/bare_pyzmq p99"] = (report.figures["ours"]["p99"] / report.figures["bare_pyzmq"]["p99"]) if samples["bare_pyzmq"] else None
     report.counts.update({"ours_not_received": lost["ours"], "bare_not_received": lost["bare_pyzmq"], "ours_dropped": ring_dropped})
     if args.slow_frames:
         slow_s = 0.02
-        lat, received, skipped, last_seq, rss, dropped = run_block("ours", args.slow_frames, args.rate, args.hwm, shape, args.transport,
+        lat, received, skipped, last_seq, rss, dropped, _ = run_block("ours", args.slow_frames, args.rate, args.hwm, shape, args.transport,
                                                                     slow_s=slow_s)
         acc = skipped or {"received": 0, "skipped": 0, "first_seq": 0, "last_seq": -1}
         report.counts.update({
