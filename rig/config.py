@@ -220,6 +220,10 @@ class RecordConfig:
     rotate_s: float = field(default=600.0, metadata=_meta("start a new file after this many seconds", min=1.0, max=86400.0))
     queue_frames: int = field(default=0, metadata=_meta("most frames the writer may hold (0: what it drains in 0.5 s)", min=0, max=100000))
     min_free_mb: int = field(default=500, metadata=_meta("stop recording when less disk than this is left (MB)", min=0, max=10_000_000))
+    planned_s: float = field(default=0.0, metadata=_meta("how long a recording is meant to run (s): one that will not fit "
+                                                         "on the disk is refused at its start (0: not known, warn when "
+                                                         "the space lasts under 10 min; vfish sim/run --seconds sets it)",
+                                                         min=0.0, max=31_536_000.0))
 
 
 # --------------------------------------------------------------------------------------------

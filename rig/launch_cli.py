@@ -46,8 +46,7 @@ def sim_main(argv=None) -> int:
         overrides["capture"]["width"], overrides["capture"]["height"] = args.size
     if args.trigger:
         overrides["capture"]["trigger"] = args.trigger
-    if args.record:
-        overrides["record"] = {"enabled": True}
+    overrides["record"] = {"enabled": True, **_planned(args)} if args.record else _planned(args)
     config = load_sim_config(args.config, overrides, args.display_size)
     return _launch_session(config, args)
 
@@ -72,8 +71,14 @@ def run_main(argv=None) -> int:
     examples(parser, "vfish run --config rig.toml                      until Ctrl-C, the session in ./sessions/<date-time>/",
              "vfish run --config rig.toml --record fish07-day1  the camera recorded too")
     args = parser.parse_args(argv)
-    config = load_config(args.config, {"record": {"enabled": True}} if args.record else None)
+    config = load_config(args.config, {"record": {"enabled": True, **_planned(args)} if args.record else _planned(args)})
     return _launch_session(config, args)
+
+
+def _planned(args) -> dict:
+    """``[record] planned_s`` from ``--seconds`` (a recording, from the start or commanded, that will not fit
+    on its disk is refused at its start); nothing without it."""
+    return {"planned_s": float(args.seconds)} if args.seconds else {}
 
 
 def _launch_session(config, args) -> int:

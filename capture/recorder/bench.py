@@ -12,8 +12,11 @@ capture node measured it at its start); counts ``frames_in`` (frames the camera 
 loop, every frame capture published: the session's ``poses.csv`` has a row for each), ``frames_lost``
 (of those, not in the recording, by epoch and frame), ``frames_verified`` (``--verify``: read back and found
 bit-exact: whole frames entire, crops over the crop, against the sim camera's own rendering of that
-frame index, with the CSV's row), ``gb_per_hour``; params ``mode``, ``size``, ``fps``, ``minutes``. A
-recording that cannot keep up is refused at its start: the report's ``counts.refused`` holds that line.
+frame index, with the CSV's row), ``gb_per_hour``, ``disk_figure`` (raw: the disk rate the start went by
+and where it came from, the start's write test or one remembered from a recording the disk held back;
+printed too); params ``mode``, ``size``, ``fps``, ``minutes``. A recording that cannot keep up, or whose
+planned length (the run's) will not fit on the disk, is refused at its start: the report's
+``counts.refused`` holds that line.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from capture.recorder.disk import disk_figure_note
 from rig.cli import frame_size, positive
 
 
@@ -88,7 +92,7 @@ def run_alone(width, height, fps, seconds, mode, codec, allow_drops, directory, 
     cfg = RecordConfig(enabled=True, dir=str(directory), mode=mode, codec=codec, allow_drops=allow_drops,
                        min_free_mb=100, rotate_mb=10_000_000, rotate_s=86400.0)
     try:
-        rec = Recorder(directory, cfg, fps, first.shape, first.dtype, sample=first)
+        rec = Recorder(directory, cfg, fps, first.shape, first.dtype, sample=first, planned_s=seconds)
     except RecorderError as exc:
         return {"refused": str(exc)}
     n = max(1, round(seconds * fps))
@@ -223,7 +227,7 @@ def bench(width=1280, height=1024, fps=200.0, seconds=10.0, mode="roi", codec="a
             "gb_per_hour": run["bytes"] / max(1, recorded) * fps * 3600 / 1e9,
             "codec": plan.get("codec"), "mode": plan.get("mode"), "camera_dropped": run["capture_figures"].get("camera_dropped"),
             "record_error": run["capture_figures"].get("record_error"), "mismatches": v.get("mismatches"),
-            "sim_status": run["sim_status"],
+            "sim_status": run["sim_status"], "disk_figure": disk_figure_note(plan) or None,
         })
         if run["sim_status"]:
             report.counts["sim_error"] = (run["stderr_tail"] or [""])[-1]
@@ -240,6 +244,7 @@ def bench(width=1280, height=1024, fps=200.0, seconds=10.0, mode="roi", codec="a
             "dropped_frames": st["dropped_frames"][:20], "error": st["error"], "mismatches": v.get("mismatches"),
             "cpu_percent_of_one_core": 100.0 * st["process_cpu_s"] / run["wall_s"],
             "producer_late_frames": run["producer_late_frames"],
+            "disk_figure": disk_figure_note(run["plan"].measured) or None, "warning": st["warning"] or None,
         })
         report.params["plan"] = run["plan"].measured
     if tmp is not None:
@@ -269,6 +274,8 @@ def bench_main(argv=None) -> int:
     w, h = a.size
     report = bench(w, h, a.fps, seconds, a.mode, a.codec, a.allow_drops, a.with_loop, a.dir, a.verify)
     print(report.table())
+    if report.counts.get("disk_figure"):
+        print(report.counts["disk_figure"])
     if "refused" in report.counts:
         print(f"refused at start: {report.counts['refused']}")
     if a.output:

@@ -8,25 +8,35 @@ ARCHITECTURE.md's Recordings: FFV1 if it keeps up, else raw if the disk keeps up
 the rates measured, unless ``[record] allow_drops = true`` (then the faster of the two, dropping what
 does not fit, counted). A codec named in ``[record] codec`` is measured the same way. A short disk test
 can overstate what a disk sustains (the page cache; a virtual disk whose host acknowledges ``fsync``
-early): a raw recording that falls behind keeps the rate it sustained, per machine and disk
-(:func:`remember_disk_mb_s`), and later starts on that disk go by the lower figure.
+early): a raw recording that falls behind because of the disk keeps the rate it sustained, per machine
+and disk (:mod:`capture.recorder.disk`), and later starts on that disk go by the lower figure. Whose
+stall it was is read from the writer thread's scheduler counts (:func:`capture.recorder.disk.disk_stall`):
+one that waited for a core (a CPU-starved machine) says nothing about the disk and is not kept.
+
+Space: a recording with a planned length (``[record] planned_s``, which ``vfish sim/run --seconds``
+set) that will not fit on its disk at the planned rate is refused at its start (:func:`check_space`);
+without one, a start whose free space lasts under :data:`WARN_FREE_MIN` minutes is warned about.
 
 The writer's queue holds what it drains in 0.5 s at the measured rate, so a stop waits at most that long.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
-import socket
 import time
 from dataclasses import dataclass, field
 from fractions import Fraction
-from pathlib import Path
 
 import numpy as np
 
+from capture.recorder.disk import (  # noqa: F401 - kept here too: callers and tests know them as estimate.*
+    cached_disk,
+    cached_disk_mb_s,
+    disk_cache_path,
+    measure_disk,
+    remember_disk_mb_s,
+)
 from rig.errors import VfishError
 from rig.recording import raw_record_dtype
 
@@ -36,6 +46,8 @@ MARGIN = 1.2  # a codec must measure this much faster than the camera to be chos
 DRAIN_S = 0.5
 LOST_KEYFRAMES_PER_S = 1.0  # allowance in roi mode for whole frames stored when the crop is lost
 CSV_ROW_BYTES = 60
+WARN_FREE_MIN = 10.0  # a start without a planned length warns when the free space lasts less (minutes)
+#: a raw writer's stall is the disk's when it waited for a core less than this share of the time ...
 
 
 class RecorderError(VfishError):
@@ -44,6 +56,10 @@ class RecorderError(VfishError):
 
 class RateError(RecorderError):
     """This machine cannot record at the rate and size asked (:func:`plan` refuses): no restart helps."""
+
+
+class SpaceError(RateError):
+    """The planned recording does not fit on its disk (:func:`check_space` refuses): no restart helps."""
 
 
 @dataclass
@@ -173,56 +189,55 @@ def measure_find(finder, image: np.ndarray, n: int = 20) -> float:
     return ms
 
 
-def measure_disk(directory, nbytes: int, chunk: int) -> float:
-    """MB/s of writing ``nbytes`` in ``chunk``-byte writes to a temporary file in ``directory``, fsync
-    included (the file is removed)."""
-    path = os.path.join(directory, f".vfish-disk-test-{os.getpid()}")
-    block = np.random.default_rng(0).integers(0, 256, max(1, chunk), np.uint8).tobytes()
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    try:
-        t0 = time.perf_counter()
-        done = 0
-        while done < nbytes:
-            done += os.write(fd, block)
-        os.fsync(fd)
-        dt = time.perf_counter() - t0
-    finally:
-        os.close(fd)
-        os.unlink(path)
-    return done / 1e6 / max(dt, 1e-9)
+def check_space(plan_: Plan, config, fps: float, shape: tuple, free_mb: float, directory, planned_s: float) -> str:
+    """Whether the recording fits on its disk. Raises :class:`SpaceError` (one line: the rates measured, the
+    size an hour and planned, the free space, the options) when ``planned_s`` > 0 and it will not; returns
+    a warning line when no length is planned and the free space lasts under :data:`WARN_FREE_MIN`
+    minutes, else ""."""
+    gb_h = plan_.gb_per_hour
+    usable_gb = max(0.0, free_mb - config.min_free_mb) / 1e3
+    if gb_h <= 0:
+        return ""
+    w, h = int(shape[1]), int(shape[0])
+    what = f"recording {w}x{h} at {fps:g} fps as {plan_.codec} ({plan_.mode})"
+    minutes_left = usable_gb / gb_h * 60.0
+    options = []
+    if plan_.mode == "full":
+        options.append('[record] mode = "roi"')
+    options += ["a smaller frame size or rate", "fewer minutes" if planned_s else "a shorter recording",
+                "a folder on another disk ([record] dir)"]
+    where = f"{directory} has {usable_gb:.1f} GB free (less [record] min_free_mb = {config.min_free_mb})"
+    if planned_s and planned_s > 0:
+        need_gb = gb_h * planned_s / 3600.0
+        if need_gb > usable_gb:
+            raise SpaceError(f"{what} for the planned {_duration(planned_s)} needs about {need_gb:.1f} GB ({gb_h:.0f} GB "
+                             f"per hour; {_rates(plan_)}), but {where}, enough for about {_duration(60 * minutes_left)}: "
+                             f"use {', '.join(options[:-1])} or {options[-1]}")
+        return ""
+    if minutes_left < WARN_FREE_MIN:
+        return (f"{what}: {where}, enough for about {_duration(60 * minutes_left)} at about {gb_h:.0f} GB per hour "
+                f"({_rates(plan_)}); it stops cleanly when the disk is full. For longer, use {', '.join(options[:-1])} "
+                f"or {options[-1]}")
+    return ""
 
 
-def _disk_key(directory) -> str:
-    return f"{socket.gethostname()}:{os.stat(directory).st_dev}"
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
-def disk_cache_path() -> Path:
-    """Where the disk rates recordings sustained are kept (``$XDG_CACHE_HOME/vfish/record-disk.json``)."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "vfish" / "record-disk.json"
-
-
-def cached_disk_mb_s(directory) -> float | None:
-    """The MB/s a raw recording on this machine and disk sustained before it fell behind, if one did."""
-    try:
-        return float(json.loads(disk_cache_path().read_text())[_disk_key(directory)])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def remember_disk_mb_s(directory, mb_s: float) -> None:
-    """Keep what a raw recording sustained on this disk (the short test at a start can overstate it: the
-    page cache, a host that acknowledges fsync early), so the next start on it refuses in time."""
-    path = disk_cache_path()
-    try:
-        known = json.loads(path.read_text()) if path.exists() else {}
-        known[_disk_key(directory)] = round(float(mb_s), 1)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(known, indent=1))
-        os.replace(tmp, path)
-    except (OSError, ValueError) as exc:
-        log.warning("%s: cannot keep the disk rate (%s)", path, exc)
+def _rates(plan_: Plan) -> str:
+    """The rates measured at the start, for a refusal or warning."""
+    m = plan_.measured
+    said = []
+    if "ffv1_fps" in m:
+        said.append(f"FFV1 holds {m['ffv1_fps']:.0f} fps")
+    if "disk_mb_s" in m:
+        said.append(f"the disk takes {m['disk_mb_s']:.0f} MB/s ({m.get('disk_from', 'measured')})")
+    return ", ".join(said) or f"the writer holds {plan_.sustained_fps:.0f} fps"
 
 
 def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, directory) -> Plan:
@@ -280,10 +295,14 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
     if need_disk:
         nbytes = int(min(64e6, max(8e6, record * fps * 0.25)))
         disk = measure_disk(directory, nbytes, record)
-        cached = cached_disk_mb_s(directory)
-        if cached is not None and cached < disk:
+        measured["disk_from"] = f"the start's {nbytes / 1e6:.0f} MB write test (fsync included)"
+        cached = cached_disk(directory)
+        if cached is not None and cached["mb_s"] < disk:
             measured["disk_mb_s_test"] = round(disk, 1)
-            disk = cached  # what a recording on this disk sustained before (see remember_disk_mb_s)
+            measured["disk_from"] = (f"remembered in {disk_cache_path()} from a raw recording that fell behind "
+                                     f"{cached['learned']} ({cached['how']}); the start's test said {disk:.0f} MB/s; "
+                                     f"delete the file to go by the test")
+            disk = cached["mb_s"]  # what a recording on this disk sustained before (see remember_disk_mb_s)
         raw_fps = disk * 1e6 / record
         measured.update(disk_mb_s=round(disk, 1), raw_fps=round(raw_fps, 1))
     raw_ok = need_disk and raw_fps >= MARGIN * fps
@@ -300,7 +319,7 @@ def plan(config, fps: float, shape: tuple, dtype, sample: np.ndarray | None, dir
         if config.codec in ("auto", "ffv1"):
             said.append(f"FFV1 ({mode}) holds {ffv1_fps:.0f} fps")
         if need_disk:
-            said.append(f"the disk takes raw frames at {raw_fps:.0f} fps ({measured['disk_mb_s']:.0f} MB/s)")
+            said.append(f"the disk takes raw frames at {raw_fps:.0f} fps ({measured['disk_mb_s']:.0f} MB/s, {measured['disk_from']})")
         options = ["lower [capture] fps or the frame size"]
         if mode == "full":
             options.append('use [record] mode = "roi"')

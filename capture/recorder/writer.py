@@ -16,7 +16,13 @@ queue to segments (:mod:`capture.recorder.segment`), FFV1 encoding in FFmpeg's s
   full the writer has fallen behind (a slow disk, a machine busier than at the start): the recording
   stops cleanly, with one line saying when and why, unless ``allow_drops`` (then the frame is dropped and
   counted by index). The capture loop goes on either way.
-- Disk space is checked every ``check_every_s``; below ``min_free_mb`` the recording stops the same way.
+- Disk space: a recording with a planned length (``planned_s``, ``[record] planned_s``) that will not fit
+  is refused at the start, one without warned about when the space lasts under 10 minutes
+  (:func:`~capture.recorder.estimate.check_space`); then it is checked every ``check_every_s``, and
+  below ``min_free_mb`` the recording stops the same way.
+- A raw recording whose writer fell behind because of the disk (not a busy machine: the writer
+  thread's scheduler counts over its last second say which, :mod:`capture.recorder.disk`) keeps the
+  rate it sustained for the next start on that disk.
   A write that fails (ENOSPC, EIO) stops it too, the files cut back to the frames written whole.
 - :meth:`Recorder.close` (also from a SIGTERM handler, or at interpreter exit) writes what is queued
   within its deadline, counts the rest as dropped, and finishes every file.
@@ -25,6 +31,7 @@ queue to segments (:mod:`capture.recorder.segment`), FFV1 encoding in FFmpeg's s
 from __future__ import annotations
 
 import atexit
+import collections
 import logging
 import queue
 import resource
@@ -38,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from capture.indexset import IndexSet
-from capture.recorder import estimate
+from capture.recorder import disk, estimate
 from capture.recorder.estimate import Plan, RecorderError
 from capture.recorder.roi import CropFinder
 from capture.recorder.segment import Ffv1Segment, RawSegment, SegmentError
@@ -47,6 +54,7 @@ from rig.recording import SEGMENT_PREFIX, next_segment_number, raw_record_dtype
 log = logging.getLogger(__name__)
 
 LOST_KEYFRAME_S = 0.1
+MARK_S = 0.5  # the writer notes its scheduler counts this often: a stall is judged over the last 0.5-1.5 s
 
 
 def _disk_free_mb(path: Path) -> float:
@@ -93,17 +101,20 @@ class Recorder:
         How to record; default measured now (:func:`capture.recorder.estimate.plan`).
     polarity : str
         ``dark`` or ``bright`` fish (``[tracker] polarity``), for finding its crop in ``roi`` mode.
+    planned_s : float, optional
+        How long the recording is meant to run (s); default ``[record] planned_s``; 0: not known.
 
     Raises
     ------
     RecorderError
         The folder cannot be made, less than ``min_free_mb`` is free, the rate cannot be held (see
-        :func:`~capture.recorder.estimate.plan`), or the first segment cannot be opened.
+        :func:`~capture.recorder.estimate.plan`), the planned length will not fit on the disk
+        (:class:`~capture.recorder.estimate.SpaceError`), or the first segment cannot be opened.
     """
 
     def __init__(self, directory, config, fps: float, shape: tuple, dtype=np.uint8, *, sample=None, epoch: int = 0,
                  prefix: str = SEGMENT_PREFIX, disk_free_mb=None, check_every_s: float = 1.0, plan: Plan | None = None,
-                 polarity: str = "dark"):
+                 polarity: str = "dark", planned_s: float | None = None):
         if not fps > 0:
             raise ValueError(f"fps: expected > 0, got {fps!r}")
         if len(shape) != 2 or min(shape) < 1:
@@ -134,6 +145,12 @@ class Recorder:
             raise RecorderError(f"{self.directory}: {free:.0f} MB free, below [record] min_free_mb = {config.min_free_mb}")
         self.plan = plan or estimate.plan(config, self.fps, self.shape, self.dtype, sample, self.directory)
         self.estimate_gb_per_hour = self.plan.gb_per_hour
+        self.planned_s = float(getattr(config, "planned_s", 0.0) if planned_s is None else planned_s)
+        self.warning = estimate.check_space(self.plan, config, self.fps, self.shape, free, self.directory, self.planned_s)
+        if self.warning:
+            log.warning("recorder %s: %s", self.directory, self.warning)
+        if disk.disk_figure_note(self.plan.measured):
+            log.info("recorder %s: %s", self.directory, disk.disk_figure_note(self.plan.measured))
         self.threads = estimate.threads_for(config)
         hours = free / 1e3 / self.estimate_gb_per_hour if self.estimate_gb_per_hour > 0 else float("inf")
         log.info("recording %dx%d %s at %g fps as %s (%s) to %s: holds about %.0f fps here, about %.1f GB per hour; "
@@ -164,6 +181,9 @@ class Recorder:
         self._seg_bytes = 0.0  # what the frames taken for the current segment will take (submit's estimate)
         self._raw_bytes = raw_record_dtype(self.shape, self.dtype).itemsize + 48
         self._t_start = self._t_last = None
+        self._tid = None  # the writer thread's id, for its scheduler counts
+        self._idle_ns = 0  # the writer's time waiting for frames
+        self._marks = collections.deque(maxlen=3)  # (monotonic ns, written, (cpu ns, wait ns) or None, idle ns)
         self._cpu0 = resource.getrusage(resource.RUSAGE_SELF)
         self._open_segment()  # here, not in the writer: a codec or folder that fails does so up front
         self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
@@ -197,10 +217,11 @@ class Recorder:
                 self._count_dropped(frame.index, stopped=False)
                 return False
             held = self.written / ((self._t_last - self._t_start) / 1e9) if self._t_start and self._t_last and self._t_last > self._t_start else 0.0
-            if self.plan.codec == "raw" and held > 0:
-                estimate.remember_disk_mb_s(self.directory, held * self._raw_bytes / 1e6)
+            why = "a slow disk or a busier machine"
+            if self.plan.codec == "raw":
+                why = self._judge_stall()
             self._stop_soon(frame, f"the writer fell behind (its queue of {self._queue.maxsize} frames, 0.5 s, is full; "
-                                   f"about {held:.0f} fps written, the camera gives {self.fps:g}: a slow disk or a busier machine); "
+                                   f"about {held:.0f} fps written, the camera gives {self.fps:g}: {why}); "
                                    f"recording stopped at frame {frame.index}, {self.written} frames written "
                                    f"(set [record] allow_drops = true to drop frames instead)")
             self._count_dropped(frame.index, stopped=True)
@@ -232,6 +253,29 @@ class Recorder:
                      int(frame.t_captured_ns), stored, roi, new_segment, whole)
         self._queue.put_nowait(item)  # only this thread puts frames: not full, checked above
         return True
+
+    def _judge_stall(self) -> str:
+        """Whose stall a raw writer's was, over its last marks (:func:`capture.recorder.disk.disk_stall`); the
+        disk's rate is kept when it was the disk's. Says what was seen."""
+        marks = list(self._marks)
+        now = (time.monotonic_ns(), self.written, disk.thread_sched(self._tid) if self._tid else None, self._idle_ns)
+        if not marks or marks[0][2] is None or now[2] is None:
+            return "a slow disk or a busier machine (no scheduler counts to tell which: the disk figure is not kept)"
+        t0, n0, (cpu0, wait0), idle0 = marks[0]
+        frames = now[1] - n0
+        mb_s, seen = disk.disk_stall((now[0] - t0) / 1e9, (now[2][0] - cpu0) / 1e9, (now[2][1] - wait0) / 1e9,
+                                     (now[3] - idle0) / 1e9, frames * self._raw_bytes)
+        if mb_s is None or frames < 1:
+            return f"{seen}; the disk figure is not kept"
+        disk.remember_disk_mb_s(self.directory, mb_s, f"{self.shape[1]}x{self.shape[0]} at {self.fps:g} fps, {seen}")
+        return f"the disk: {seen}, {mb_s:.0f} MB/s; kept in {disk.disk_cache_path()} for the next start"
+
+    def _mark(self) -> None:
+        """Note the writer's scheduler counts (in the writer thread), at most every :data:`MARK_S`."""
+        now = time.monotonic_ns()
+        if self._marks and now - self._marks[-1][0] < MARK_S * 1e9:
+            return
+        self._marks.append((now, self.written, disk.thread_sched(self._tid), self._idle_ns))
 
     def _rotate_due(self, t: int) -> bool:
         if self._seg_t_first is None or t == self._seg_t_first:
@@ -321,6 +365,7 @@ class Recorder:
             "stopped": self.stopped,
             "stopped_at": self.stopped_at,
             "error": self.error,
+            "warning": self.warning,
         }
 
     # -- writer thread -----------------------------------------------------------------------
@@ -337,10 +382,14 @@ class Recorder:
     def _run(self) -> None:
         next_check = 0.0
         item = None
+        self._tid = threading.get_native_id()
         try:
             while True:
                 item = None
+                self._mark()
+                t_wait = time.monotonic_ns()
                 item = self._queue.get()
+                self._idle_ns += time.monotonic_ns() - t_wait
                 if item is None:
                     break
                 if self.error and not self._write_after_stop(item):

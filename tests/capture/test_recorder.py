@@ -249,7 +249,8 @@ def test_plan_falls_back_to_raw_then_refuses_naming_the_rates(tmp_path, monkeypa
         assert (p.codec, p.mode) == ("raw", "full") and p.queue_frames == int(0.5 * 1000e6 / (512 * 640 + 32))
         return
     with pytest.raises(RecorderError, match=r"^recording 640x512 at 200 fps cannot keep up on this machine: FFV1 \(full\) "
-                                            r"holds 40 fps, the disk takes raw frames at 31 fps \(10 MB/s\).*allow_drops = true"):
+                                            r"holds 40 fps, the disk takes raw frames at 31 fps \(10 MB/s, the start's 16 MB write test "
+                                            r"\(fsync included\)\).*allow_drops = true"):
         estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path)
     p = estimate.plan(cfg(mode="full", allow_drops=True), 200.0, (512, 640), np.uint8, None, tmp_path)
     assert (p.codec, p.allow_drops, p.queue_frames) == ("ffv1", True, 20)
@@ -334,20 +335,158 @@ def test_a_writer_that_falls_behind_stops_the_recording_cleanly_saying_when_and_
     assert_recording_exact(tmp_path, frames, expect_indices=[0, 1, 2, 3, 4])  # what was queued is written, complete
 
 
-def test_a_raw_recording_that_falls_behind_keeps_the_rate_and_the_next_start_refuses(tmp_path, monkeypatch):
+def stall_window(rec, monkeypatch, cpu_s, wait_s, frames=50, wall_s=1.0):
+    """As if, over the last ``wall_s`` before now, the gated writer had written ``frames`` frames, ``cpu_s``
+    on a core and ``wait_s`` waiting for one (the rest blocked: the gate stands in for a slow write)."""
+    from capture.recorder import disk
+
+    rec._marks.clear()
+    rec._marks.append((time.monotonic_ns() - int(wall_s * 1e9), rec.written - frames, (0, 0), rec._idle_ns))
+    monkeypatch.setattr(disk, "thread_sched", lambda tid: (int(cpu_s * 1e9), int(wait_s * 1e9)))
+
+
+def fall_behind(rec, frames):
+    assert [rec.submit(f) for f in frames[1:]] == [True] * 4 + [False] * 7
+    rec.release.set()
+    return rec.close()
+
+
+def test_a_raw_recording_the_disk_held_back_keeps_its_rate_and_the_next_start_goes_by_it(tmp_path, monkeypatch):
     frames = frames_for(12, shape=(512, 640))
     rec = recorder(tmp_path / "rec", "raw", shape=(512, 640), queue=4, cls=GatedRecorder)
     assert rec.submit(frames[0]) and rec.entered.wait(30)
-    rec.written, rec._t_start, rec._t_last = 50, 10**9, 2 * 10**9  # as if 50 frames had taken 1 s
-    assert [rec.submit(f) for f in frames[1:]] == [True] * 4 + [False] * 7
-    rec.release.set()
-    rec.close()
-    kept = estimate.cached_disk_mb_s(tmp_path / "rec")
-    assert kept == pytest.approx(50 * (512 * 640 + 32 + 48) / 1e6, abs=0.1)
+    stall_window(rec, monkeypatch, cpu_s=0.1, wait_s=0.02)  # blocked 88 % of the second: the disk's stall
+    stats = fall_behind(rec, frames)
+    assert "the disk: the writer blocked 88 %, on a core 10 %, waiting for a core 2 % of 1.0 s" in stats["error"]
+    kept = estimate.cached_disk(tmp_path / "rec")
+    assert kept["mb_s"] == pytest.approx(50 * (512 * 640 + 32 + 48) / 1e6, abs=0.1)
+    assert kept["how"].startswith("640x512 at 100 fps, the writer blocked 88 %")
     monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))
     monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 2000.0)  # the short test overstates it
-    with pytest.raises(RecorderError, match=r"the disk takes raw frames at 50 fps \(16 MB/s\)"):
+    with pytest.raises(RecorderError, match=r"the disk takes raw frames at 50 fps \(16 MB/s, remembered in .*record-disk\.json "
+                                            r"from a raw recording that fell behind .*the start's test said 2000 MB/s"):
         estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path / "rec")
+
+
+def test_a_cpu_starved_raw_writer_keeps_no_disk_figure_and_leaves_a_good_one_alone(tmp_path, monkeypatch):
+    frames = frames_for(12, shape=(512, 640))
+    (tmp_path / "rec").mkdir()
+    estimate.remember_disk_mb_s(tmp_path / "rec", 1100.0, "a disk-bound stall")
+    rec = recorder(tmp_path / "rec", "raw", shape=(512, 640), queue=4, cls=GatedRecorder)
+    assert rec.submit(frames[0]) and rec.entered.wait(30)
+    stall_window(rec, monkeypatch, cpu_s=0.3, wait_s=0.6)  # runnable 60 % of the time, no core free
+    stats = fall_behind(rec, frames)
+    assert ("the writer blocked 10 %, on a core 30 %, waiting for a core 60 % of 1.0 s: the machine was busy, not the disk; "
+            "the disk figure is not kept") in stats["error"]
+    assert estimate.cached_disk(tmp_path / "rec")["mb_s"] == 1100.0
+
+
+def test_a_writer_neither_starved_nor_blocked_keeps_no_disk_figure(tmp_path, monkeypatch):
+    frames = frames_for(12, shape=(512, 640))
+    rec = recorder(tmp_path / "rec", "raw", shape=(512, 640), queue=4, cls=GatedRecorder)
+    assert rec.submit(frames[0]) and rec.entered.wait(30)
+    stall_window(rec, monkeypatch, cpu_s=0.8, wait_s=0.1)  # busy on its core: the CPU's, not the disk's
+    assert "not held back by the disk; the disk figure is not kept" in fall_behind(rec, frames)["error"]
+    assert estimate.cached_disk(tmp_path / "rec") is None
+
+
+@pytest.mark.parametrize("wall, cpu, wait, idle, expect", [
+    (1.0, 0.1, 0.05, 0.0, 20.0),  # blocked 85 %: 20 MB in the second
+    (2.0, 0.2, 0.1, 0.2, 10.0),  # blocked 75 % of 2 s, some of it waiting for frames (not blocked)
+    (1.0, 0.1, 0.3, 0.0, None),  # waited 30 % for a core: a busy machine
+    (1.0, 0.4, 0.1, 0.2, None),  # blocked 30 %: not the disk
+    (0.0, 0.0, 0.0, 0.0, None),
+])
+def test_disk_stall_is_the_disks_only_when_the_writer_was_blocked_with_cores_free(wall, cpu, wait, idle, expect):
+    from capture.recorder import disk
+
+    mb_s, seen = disk.disk_stall(wall, cpu, wait, idle, 20e6)
+    assert mb_s == (pytest.approx(expect) if expect else None) and seen
+
+
+def test_a_bare_disk_figure_kept_before_whose_stall_was_known_is_not_used(tmp_path, monkeypatch):
+    """``{"vm:65024": 62.2}`` was learned from a CPU-starved run and refused every raw start after it."""
+    from capture.recorder import disk
+
+    cache = tmp_path / "cache" / "vfish" / "record-disk.json"
+    cache.parent.mkdir(parents=True)
+    cache.write_text(f'{{"{disk._disk_key(tmp_path)}": 62.2}}')
+    assert estimate.cached_disk(tmp_path) is None
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 1100.0)
+    p = estimate.plan(cfg(mode="full"), 200.0, (512, 640), np.uint8, None, tmp_path)
+    assert p.codec == "raw" and p.measured["disk_mb_s"] == 1100.0
+    assert disk.disk_figure_note(p.measured) == ("disk figure used: 1100 MB/s, the start's 16 MB write test (fsync included)")
+
+
+GB = 1e3  # MB
+
+
+def fake_free(monkeypatch, free_mb):
+    """The recording's disk has ``free_mb`` free, as ``shutil.disk_usage`` says."""
+    import shutil
+
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(500 * GB * 1e6, 0, int(free_mb * 1e6)))
+
+
+def slow_ffv1_fast_disk(monkeypatch):
+    monkeypatch.setattr(estimate, "measure_ffv1", lambda image, threads, budget_s=0.15: (25.0, 1000.0))  # 40 fps
+    monkeypatch.setattr(estimate, "measure_disk", lambda directory, nbytes, chunk: 1100.0)
+
+
+def test_a_planned_full_recording_that_will_not_fit_is_refused_naming_rates_sizes_space_and_options(tmp_path, monkeypatch):
+    slow_ffv1_fast_disk(monkeypatch)
+    fake_free(monkeypatch, 62 * GB)
+    with pytest.raises(estimate.SpaceError) as err:
+        Recorder(tmp_path, cfg(mode="full", min_free_mb=500), 200.0, (1024, 1280), planned_s=600.0)
+    assert str(err.value) == (
+        f"recording 1280x1024 at 200 fps as raw (full) for the planned 10 min needs about 157.3 GB (944 GB per hour; "
+        f"FFV1 holds 40 fps, the disk takes 1100 MB/s (the start's 64 MB write test (fsync included))), but {tmp_path} has "
+        f"61.5 GB free (less [record] min_free_mb = 500), enough for about 4 min: use [record] mode = \"roi\", a smaller "
+        f"frame size or rate, fewer minutes or a folder on another disk ([record] dir)")
+    assert not list(tmp_path.glob("video_*"))  # nothing started
+
+
+def test_a_planned_recording_that_fits_starts_and_one_without_a_length_warns_when_space_is_short(tmp_path, monkeypatch, caplog):
+    slow_ffv1_fast_disk(monkeypatch)
+    fake_free(monkeypatch, 62 * GB)
+    rec = Recorder(tmp_path / "a", cfg(mode="full"), 200.0, (1024, 1280), planned_s=180.0)  # 47 GB of 62
+    assert rec.close()["warning"] == ""
+    rec = Recorder(tmp_path / "b", cfg(mode="full", planned_s=0.0), 200.0, (1024, 1280))
+    assert rec.close()["warning"].startswith(f"recording 1280x1024 at 200 fps as raw (full): {tmp_path / 'b'} has 62.0 GB "
+                                             f"free (less [record] min_free_mb = 0), enough for about 4 min at about 944 GB "
+                                             f"per hour")
+    assert "it stops cleanly when the disk is full" in caplog.text
+    fake_free(monkeypatch, 200 * GB)  # 13 min: no warning
+    assert Recorder(tmp_path / "c", cfg(mode="full"), 200.0, (1024, 1280)).close()["warning"] == ""
+
+
+def test_the_record_config_gives_the_planned_length(tmp_path, monkeypatch):
+    slow_ffv1_fast_disk(monkeypatch)
+    fake_free(monkeypatch, 62 * GB)
+    with pytest.raises(estimate.SpaceError, match="for the planned 10 min needs about 157.3 GB"):
+        Recorder(tmp_path, cfg(mode="full", planned_s=600.0), 200.0, (1024, 1280))
+
+
+@pytest.mark.parametrize("record", [True, False])  # without --record: for a `vfish control record start`
+@pytest.mark.parametrize("argv, planned", [(["--seconds", "600"], 600.0), ([], 0.0)])
+def test_vfish_sim_with_seconds_plans_the_recordings_length(tmp_path, monkeypatch, record, argv, planned):
+    from rig import launch_cli
+
+    seen = []
+    monkeypatch.setattr(launch_cli, "_launch_session", lambda config, args: seen.append(config) or 0)
+    assert launch_cli.sim_main([*(["--record", str(tmp_path / "s")] if record else []), *argv]) == 0
+    assert seen[0].record.enabled == record and seen[0].record.planned_s == planned
+
+
+def test_bench_record_full_at_1280x1024_200_fps_for_10_minutes_is_refused_at_start_on_a_small_disk(tmp_path, monkeypatch):
+    from capture.recorder.bench import bench
+
+    slow_ffv1_fast_disk(monkeypatch)
+    fake_free(monkeypatch, 62 * GB)
+    c = bench(1280, 1024, 200.0, 600.0, mode="full", directory=tmp_path / "rec").to_dict()["counts"]
+    assert c["refused"].startswith("recording 1280x1024 at 200 fps as raw (full) for the planned 10 min needs about 157.3 GB")
+    assert c["frames_in"] == 0
 
 
 def test_refuses_to_start_without_disk(tmp_path):
