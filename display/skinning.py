@@ -196,14 +196,28 @@ def bone_matrices(stimulus: dict, length_mm: float, fractions) -> np.ndarray:
     """
     f = body.bone_fractions(len(fractions), fractions)
     x, y, depth, heading, bends = check_stimulus(stimulus, f.size)
-    angles, joints = chain_world(x, y, depth, heading, bends, length_mm, f)
-    rest_x = body.joint_fractions(f)[:-1] * float(length_mm)
+    # chain_world and rotation_y per bone, in one pass over arrays (the display does this every refresh)
+    angles = heading + math.pi + np.concatenate(([0.0], np.cumsum(bends)))
+    c, s = np.cos(angles), np.sin(angles)
+    arc = body.joint_fractions(f) * float(length_mm)  # joints' arc length from the snout (straight bones)
+    seg = np.diff(arc)
+    plane_x = np.concatenate(([0.0], np.cumsum(seg * c)))
+    plane_d = np.concatenate(([0.0], np.cumsum(seg * s)))
+    half = 0.5 * arc[-1]  # the middle of the body axis goes to (x_mm, depth_mm)
+    jx = plane_x[:-1] - np.interp(half, arc, plane_x) + x
+    jz = -(plane_d[:-1] - np.interp(half, arc, plane_d) + depth)
+    rest_x = arc[:-1]
     mats = np.zeros((f.size, 4, 4))
+    mats[:, 0, 0] = c
+    mats[:, 0, 2] = s
+    mats[:, 1, 1] = 1.0
+    mats[:, 2, 0] = -s
+    mats[:, 2, 2] = c
     mats[:, 3, 3] = 1.0
-    for k, a in enumerate(angles):
-        r = rotation_y(float(a))
-        mats[k, :3, :3] = r
-        mats[k, :3, 3] = joints[k] - r @ np.array([rest_x[k], 0.0, 0.0])
+    # translation: joint k less the rotated rest joint (rest_x, 0, 0)
+    mats[:, 0, 3] = jx - rest_x * c
+    mats[:, 1, 3] = y
+    mats[:, 2, 3] = jz + rest_x * s
     return mats
 
 

@@ -115,6 +115,24 @@ def test_one_joint_turned_moves_the_tail_tip_to_a_known_place(theta):
     np.testing.assert_allclose(out[2], [-10.0, 0.0, 0.0], atol=1e-9)
 
 
+def test_bone_matrices_are_the_chain_worlds_joints_and_angles():
+    """bone_matrices (arrays, every refresh) against chain_world and rotation_y, bone by bone."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 8, 24):
+        fr = body.bone_fractions(n, rng.uniform(0.5, 2.0, n))
+        for _ in range(20):
+            s = stim(x=rng.uniform(-50, 50), y=rng.uniform(-30, 30), depth=rng.uniform(0, 80), heading=rng.uniform(-4, 4),
+                     bends=list(rng.uniform(-0.6, 0.6, n - 1)))
+            m = skinning.bone_matrices(s, 37.0, fr)
+            angles, joints = skinning.chain_world(s["x_mm"], s["y_mm"], s["depth_mm"], s["heading"], s["bends"], 37.0, fr)
+            rest = body.joint_fractions(fr)[:-1] * 37.0
+            for k in range(n):
+                r = skinning.rotation_y(angles[k])
+                np.testing.assert_allclose(m[k, :3, :3], r, atol=1e-12)
+                np.testing.assert_allclose(m[k, :3, 3], joints[k] - r @ [rest[k], 0.0, 0.0], atol=1e-9)
+                np.testing.assert_array_equal(m[k, 3], [0.0, 0.0, 0.0, 1.0])
+
+
 def test_chain_world_joints_follow_rig_body():
     fr = body.bone_fractions(4, [2, 1, 1, 1])
     bends = [0.2, -0.1, 0.4]
