@@ -92,10 +92,11 @@ def test_bench_writes_the_report_shape(tmp_path, capsys):
     assert bench_main(["-o", str(out), "--frames", "3", "--warmup", "1"]) == 0
     report = json.loads(out.read_text())
     assert report["bench"] == "render"
-    assert set(report["figures"]) == {"1280x720", "1920x1080", "clear_1920x1080"}
+    assert set(report["figures"]) == {"1280x720", "1920x1080", "clear_1920x1080", "960x540", "partial_960x540"}
     for fig in report["figures"].values():
         assert fig["unit"] == "ms" and fig["n"] == 3 and fig["p50"] > 0
     for key in ("mesh_vertices", "mesh_triangles", "mesh_texture", "LP_NUM_THREADS", "loadavg_before"):
         assert key in report["params"]
-    assert "1920x1080/clear_1920x1080" in report["ratios"]
+    assert "1920x1080/clear_1920x1080" in report["ratios"] and "partial_960x540/960x540" in report["ratios"]
+    assert 0 < report["counts"]["partial_960x540_repainted_share"] < 0.1  # a 40 mm fish on a 24-inch monitor
     assert "clear_1920x1080" in capsys.readouterr().out
