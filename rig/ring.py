@@ -71,6 +71,9 @@ MAX_SLOTS = (PAGE - _GENS_AT) // 16
 _PROGRESS_AT = _GENS_AT + 8 * MAX_SLOTS
 CHUNK_BYTES = 1 << 17  # a chunk stays in the cache between the writer's copy and the reader's
 WAIT_S = 0.02  # the longest a reader waits for an announced frame's pixels
+# mapped with its pages in place: else the first lap of the ring takes a page fault per 4 kB written
+# (about 320 a 1280x1024 frame, on the writer's clock) and the reader's first reads take some too
+_POPULATED = mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0)
 
 
 def chunks_of(slot_bytes: int) -> int:
@@ -160,7 +163,7 @@ class FrameRing:
             raise RingError(f"frame ring /dev/shm/{name}: cannot create it ({exc.strerror or exc})") from None
         try:
             os.ftruncate(fd, size)
-            self._map = mmap.mmap(fd, size)
+            self._map = mmap.mmap(fd, size, flags=_POPULATED)
         except OSError as exc:
             unlink(name)
             raise RingError(f"frame ring /dev/shm/{name}: cannot make {size / 1e6:.1f} MB ({exc.strerror or exc})") from None
@@ -292,7 +295,7 @@ class RingReader:
             size = os.fstat(fd).st_size
             if size < PAGE:
                 raise RingError(f"frame ring /dev/shm/{self.name}: {size} bytes, not a frame ring")
-            self._map = mmap.mmap(fd, size, prot=mmap.PROT_READ)
+            self._map = mmap.mmap(fd, size, flags=_POPULATED, prot=mmap.PROT_READ)
         finally:
             os.close(fd)
         magic, slots, layout, slot_bytes, epoch, _pid = _HEADER.unpack_from(self._map, 0)

@@ -257,6 +257,32 @@ def test_a_slot_handed_to_the_camera_stays_its_own_until_a_frame_is_in(name):
         writer.close()
 
 
+def test_a_new_ring_is_mapped_with_its_pages_in_place(name):
+    """The first lap of a ring takes no page fault per 4 kB written (320 a 1280x1024 frame), nor does a
+    reader's first read: both mappings are populated when they are made."""
+    import resource
+
+    px = np.full((1024, 1280), 7, np.uint8)
+
+    def faults():
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+
+    writer = ring.FrameRing(name, 3, px.shape, np.uint8, epoch=5)
+    reader = ring.RingReader(name)
+    try:
+        before = faults()
+        written = [writer.write(px) for _ in range(3)]
+        assert faults() - before < 30
+        view = reader.view(header(*written[0], shape=px.shape))  # attaches here
+        before = faults()
+        assert int(view[::64, ::64].sum()) == 7 * 16 * 20
+        assert faults() - before < 10
+        del view
+    finally:
+        reader.close()
+        writer.close()
+
+
 READER = """
 import sys
 sys.path.insert(0, {root!r})
