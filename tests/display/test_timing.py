@@ -125,3 +125,30 @@ def test_an_occasional_miss_does_not_hold_the_margin_up():
     for i in range(2000):
         lt.on_refresh(late_ns=1 * MS if i % 5 == 0 else 0, period_ns=P)
     assert 1 * MS + 1 * MS < lt.margin_ns < 1 * MS + 4 * MS
+
+
+def test_after_a_burst_of_late_refreshes_the_lead_comes_back_down():
+    """At 60 Hz with the defaults (300 renders, settle 120): renders of 2 ms, then 5 of 25 ms that miss
+    their refreshes (a loaded machine), then 2 ms again. The lead jumps to a period, stays while the slow
+    renders are in the p99's window (5 s), then falls back to 2 ms plus the floor: it never only grows."""
+    period = 16_666_667
+    lt = LatchTimer(1 * MS)
+
+    def refresh(render_ns):
+        lead = lt.lead_ns(period)
+        lt.add(render_ns)
+        lt.on_refresh(render_ns - lead, period)  # latched `lead` before the refresh, ready `render` after the latch
+        return lead
+
+    for _ in range(1200):
+        refresh(2 * MS)
+    assert 3 * MS <= lt.lead_ns(period) < 3 * MS + 20_000  # the render p99 and the floor
+    for _ in range(5):
+        refresh(25 * MS)
+    assert lt.lead_ns(period) == period  # five misses: the margin and the p99 both went up
+    after = [refresh(2 * MS) for _ in range(900)]
+    assert after[0] == period
+    assert all(b <= a for a, b in zip(after, after[1:]))  # down, never up again, while renders are quick
+    assert after[290] == period  # the slow renders still in the window: their p99 holds the lead
+    assert after[300] < 4.5 * MS  # out of the window: the p99 is 2 ms, the margin's excess a third of a period's
+    assert after[-1] < 3 * MS + 20_000  # 15 s on: back to the render p99 plus the floor
