@@ -218,3 +218,16 @@ def test_the_presenter_with_its_marker_shows_the_full_redraws_picture(gl_surface
     finally:
         for p in presenters:
             p.scene.release()
+
+
+def test_a_window_repaints_the_whole_screen_at_every_draw(gl_surface, small_config, fish):
+    """A window's back buffer is undefined after a swap: nothing of the last picture can be kept."""
+    as_window = Surface(gl_surface.ctx, gl_surface.fbo, gl_surface.size, "window")
+    scene = FishScene(as_window, small_config, fish)
+    try:
+        assert scene.partial is False
+        for x in (0.0, 0.5, 1.0):
+            scene.draw(at(x_mm=x))
+            assert scene.repainted == (0, 0, *gl_surface.size)
+    finally:
+        scene.release()
