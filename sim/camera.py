@@ -19,9 +19,6 @@ The image model, per pixel: ``grey = light * (1 - density) + noise``, light the 
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel. Angles in
 radians, ``atan2(dy, dx)`` in image coordinates. Times in seconds.
 
-Over 400 lines because the camera is one class whose drawing steps share the frame's cached state; what
-else it films (moving water, a splash, overlays) is in :mod:`sim.scene`.
-
 Over 400 lines because a frame is one cached pipeline (background, noise bank, the fish rendered in its
 window, the scene's extras) whose steps share the camera's caches.
 """
@@ -211,6 +208,9 @@ class SimCamera:
             cy = min(max(st.y + 1.2 * L * math.sin(a), self.tank.y0 + 0.3 * L), self.tank.y1 - 0.3 * L)
             self.splash = scene.Splash(cx, cy, sim.splash_at_s, sim.splash_s, 0.6 * L, self.seed)
         self.overlay = scene.Overlay(self.width, self.height, self.fps) if sim.overlay else None
+        # one frame, untimed: numba loads (or, the first time, compiles) the sim's kernels here, not
+        # in the first frame of a live camera
+        self.render_at(0.0)
 
     @property
     def shape(self) -> tuple:

@@ -30,6 +30,7 @@ import numpy as np
 from rig import body
 from rig.poses import Pose
 from sim import raster
+from sim.compiled import jit
 from sim.config import SimConfig
 from sim.swim import S_AHEAD, SwimState
 
@@ -155,7 +156,7 @@ class FishModel:
         self._wi, self._ww = _interp_weights(s_all, K_RENDER)
         self._hb = hb * L
         self._hc = hc * L
-        self._scales = np.array([sc_ for sc_, _ in _SHADE])[:, None, None]
+        self._scales = np.array([sc_ for sc_, _ in _SHADE])
         self._shade_d = [rel * self.d_body for _, rel in _SHADE]
         self._hw_fin_base = 0.7 * float(body_half_width(0.2, sim.body_width)) * L
         self._fin = (0.05 * L, 0.0175 * L)
@@ -167,6 +168,10 @@ class FishModel:
         self._bend_shape = (self._s - S_REF) ** 2
         self._u_out = np.linspace(0.0, 1.0, K_RENDER)
         self._eye = (0.03 * L, 0.022 * L, 0.3 * sim.body_width * L)
+        # rows of each polygon in _shape_points' output: the rings, the caudal fin, the fins, the eyes
+        sizes = [2 * self._nb - 1] * self._scales.size + [2 * self._nc] + [_CIRCLE12.shape[0]] * 2 + [_CIRCLE14.shape[0]] * 2
+        ends = np.cumsum(sizes).tolist()
+        self._parts = list(zip([0] + ends[:-1], ends))
 
     # ------------------------------------------------------------------ midline
     def lateral(self, state: SwimState, t_s: float):
@@ -186,7 +191,7 @@ class FishModel:
 
         Equal (to rounding) to ``rig.body.body_curve(self.lateral(state, t_s), K_RENDER, BODY_SAMPLES)``
         — the same steps with the wave's two spatial modes precomputed (both models are
-        ``f(s) cos(wt) + g(s) sin(wt)``), about five times faster, as the live camera needs.
+        ``f(s) cos(wt) + g(s) sin(wt)``), compiled (:func:`_body_frame_midline`), as the live camera needs.
 
         Returns
         -------
@@ -195,24 +200,8 @@ class FishModel:
         """
         wt = 2.0 * math.pi * self.wave.freq_hz * float(t_s)
         amp = float(state.activity)
-        y = (amp * math.cos(wt)) * self._mode_cos + (amp * math.sin(wt)) * self._mode_sin - float(state.bend) * self._bend_shape
-        h = self._ds
-        dy = np.empty_like(y)
-        dy[1:-1] = (y[2:] - y[:-2]) * (0.5 / h)
-        dy[0] = (y[1] - y[0]) / h
-        dy[-1] = (y[-1] - y[-2]) / h
-        dx = np.sqrt(np.clip(1.0 - dy * dy, 0.05, 1.0))
-        x = np.empty_like(y)
-        x[0] = 0.0
-        np.cumsum((dx[1:] + dx[:-1]) * (0.5 * h), out=x[1:])
-        arc = np.empty_like(y)
-        arc[0] = 0.0
-        np.cumsum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]), out=arc[1:])
-        target = self._u_out * arc[-1]
-        out = np.empty((K_RENDER, 2))
-        out[:, 0] = np.interp(target, arc, x)
-        out[:, 1] = np.interp(target, arc, y)
-        return out
+        return _body_frame_midline(amp * math.cos(wt), amp * math.sin(wt), float(state.bend), self._mode_cos,
+                                   self._mode_sin, self._bend_shape, self._ds, self._u_out)
 
     def midline(self, state: SwimState, t_s: float) -> np.ndarray:
         """Midline in image px, snout first, shape (K_RENDER, 2), evenly spaced by arc length.
@@ -241,38 +230,16 @@ class FishModel:
         mid = np.asarray(midline, dtype=float)
         if mid.shape != (K_RENDER, 2):
             raise ValueError(f"midline must have shape ({K_RENDER}, 2), got {mid.shape}")
-        tang = np.empty_like(mid)
-        tang[1:-1] = mid[2:] - mid[:-2]
-        tang[0] = mid[1] - mid[0]
-        tang[-1] = mid[-1] - mid[-2]
-        i, w = self._wi, self._ww
-        p = mid[i] * (1.0 - w) + mid[i + 1] * w
-        t = tang[i] * (1.0 - w) + tang[i + 1] * w
-        t /= np.hypot(t[:, 0], t[:, 1])[:, None]
-        n = t[:, ::-1] * (-1.0, 1.0)
-        nb, nc = self._nb, self._nc
-        pb, ntb = p[:nb], n[:nb]
-        pc, ntc = p[nb : nb + nc], n[nb : nb + nc]
-        # body outline and its shading: nested outlines, darker toward the spine
-        off = ntb[None] * (self._hb[None, :, None] * self._scales)
-        left, right = pb[None] + off, pb[None] - off
-        rings = np.concatenate([left, right[:, ::-1][:, :-1]], axis=1)  # snout tip once, straight end
-        caudal = np.concatenate([pc + ntc * self._hc[:, None], (pc - ntc * self._hc[:, None])[::-1]])
-        # pectoral fins: paddles from the body's sides at s = 0.2, sweeping back and forth
-        pf, nf, tf = p[nb + nc], n[nb + nc], t[nb + nc]
-        fa, fb = self._fin
-        fins = []
-        for side, ph in ((1.0, 0.0), (-1.0, 0.6)):
-            sweep = 0.95 + PECTORAL_SWEEP * math.sin(2 * math.pi * PECTORAL_HZ * t_s + ph)
-            d = math.cos(sweep) * tf + (math.sin(sweep) * side) * nf
-            q = np.array([-d[1], d[0]])
-            c = pf + side * self._hw_fin_base * nf + fa * d
-            fins.append(c + np.outer(_CIRCLE12[:, 0] * fa, d) + np.outer(_CIRCLE12[:, 1] * fb, q))
-        # eyes: dark ovals either side of the head
-        pe, ne, te = p[-1], n[-1], t[-1]
-        ea, eb, eo = self._eye
-        ell = np.outer(_CIRCLE14[:, 0] * ea, te) + np.outer(_CIRCLE14[:, 1] * eb, ne)
-        eyes = [pe + eo * ne + ell, pe - eo * ne + ell]
+        sweeps = [0.95 + PECTORAL_SWEEP * math.sin(2 * math.pi * PECTORAL_HZ * t_s + ph) for ph in (0.0, 0.6)]
+        pts = _shape_points(mid, self._wi, self._ww, self._nb, self._nc, self._hb, self._hc, self._scales,
+                            self._hw_fin_base, self._fin[0], self._fin[1], math.cos(sweeps[0]), math.sin(sweeps[0]),
+                            math.cos(sweeps[1]), -math.sin(sweeps[1]), self._eye[0], self._eye[1], self._eye[2],
+                            _CIRCLE12, _CIRCLE14)
+        # the polygons are consecutive rows of pts: the shading's rings, the caudal fin, two pectoral
+        # fins, two eyes (as _shape_points writes them)
+        parts = [pts[a:b] for a, b in self._parts]
+        rings, (caudal, fin0, fin1, eye0, eye1) = parts[: len(self._scales)], parts[len(self._scales):]
+        fins, eyes = [fin0, fin1], [eye0, eye1]
         sim = self.sim
         db = self.d_body
         layers = [(fins, sim.fin_opacity * db), ([caudal], sim.caudal_opacity * db)]
@@ -280,8 +247,7 @@ class FishModel:
         layers.append((eyes, 0.5 * db))
         layers = [(polys, float(v)) for polys, v in layers if v > 0.0]
         solid = [rings[0]] + ([caudal] if sim.caudal_opacity >= 0.5 else []) + (fins if sim.fin_opacity >= 0.5 else [])
-        allp = np.concatenate([rings[0], caudal, fins[0], fins[1], eyes[0], eyes[1]])
-        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)  # the inner rings lie within the outline
         bbox = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
         return FishShapes(midline=mid, layers=layers, solid=solid, bbox=bbox, outline=rings[0], caudal=caudal)
 
@@ -307,6 +273,134 @@ class FishModel:
             length=float(body.cumulative_arc_length(mid21)[-1]),
             area=area,
         )
+
+
+# ---------------------------------------------------------------------- compiled steps
+# Each does its arithmetic in the order of the numpy code it replaced, so the frames stay the same to
+# the bit (tests/sim/test_fish.py keeps that numpy code as the reference).
+
+
+@jit
+def _body_frame_midline(a_cos, a_sin, bend, mode_cos, mode_sin, bend_shape, ds, u_out):
+    """:meth:`FishModel.body_frame_midline`'s curve: lateral y = a_cos f + a_sin g - bend (s - S_REF)^2 on
+    the samples, x from the inextensible body (dx = sqrt(1 - y'^2)), resampled evenly by arc length."""
+    n = mode_cos.size
+    y = (a_cos * mode_cos + a_sin * mode_sin) - bend * bend_shape
+    half = 0.5 / ds
+    dx = np.empty(n)
+    for k in range(n):
+        if k == 0:
+            d = (y[1] - y[0]) / ds
+        elif k == n - 1:
+            d = (y[n - 1] - y[n - 2]) / ds
+        else:
+            d = (y[k + 1] - y[k - 1]) * half
+        dx[k] = math.sqrt(min(max(1.0 - d * d, 0.05), 1.0))
+    x = np.empty(n)
+    arc = np.empty(n)
+    x[0] = 0.0
+    arc[0] = 0.0
+    step = 0.5 * ds
+    for k in range(1, n):
+        x[k] = x[k - 1] + (dx[k] + dx[k - 1]) * step
+        arc[k] = arc[k - 1] + math.hypot(x[k] - x[k - 1], y[k] - y[k - 1])
+    m = u_out.size
+    out = np.empty((m, 2))
+    total = arc[n - 1]
+    j = 0
+    for k in range(m):
+        # np.interp: the node's value on a node, else slope * (t - arc[j]) + value[j]
+        t = u_out[k] * total
+        if t >= total:
+            out[k, 0] = x[n - 1]
+            out[k, 1] = y[n - 1]
+            continue
+        while arc[j + 1] <= t:
+            j += 1
+        if arc[j] == t:
+            out[k, 0] = x[j]
+            out[k, 1] = y[j]
+        else:
+            h = arc[j + 1] - arc[j]
+            out[k, 0] = (x[j + 1] - x[j]) / h * (t - arc[j]) + x[j]
+            out[k, 1] = (y[j + 1] - y[j]) / h * (t - arc[j]) + y[j]
+    return out
+
+
+@jit
+def _shape_points(mid, wi, ww, nb, nc, hb, hc, scales, hw_fin, fa, fb, cos0, sin0, cos1, sin1, ea, eb, eo,
+                  circle12, circle14):
+    """Every polygon of :meth:`FishModel.shapes` as consecutive rows: a ring (outline at each shading
+    scale: left side snout to peduncle, right side back, the snout tip once), the caudal fin (upper edge
+    out, lower edge back), the pectoral fins (left, right: sweep cosine and side-signed sine) and the eyes.
+
+    The outline and fin points sit at fractions of the midline (``wi``, ``ww``: body, caudal, then the fin
+    base at s = 0.2 and the eyes at s = 0.075), offset along the interpolated unit normal."""
+    k_mid = mid.shape[0]
+    ns = wi.size
+    p = np.empty((ns, 2))
+    t = np.empty((ns, 2))
+    nrm = np.empty((ns, 2))
+    for u in range(ns):
+        i = wi[u]
+        w = ww[u, 0]
+        w1 = 1.0 - w
+        for c in range(2):
+            p[u, c] = mid[i, c] * w1 + mid[i + 1, c] * w
+            ta = mid[1, c] - mid[0, c] if i == 0 else mid[i + 1, c] - mid[i - 1, c]
+            i1 = i + 1
+            tb = mid[k_mid - 1, c] - mid[k_mid - 2, c] if i1 == k_mid - 1 else mid[i1 + 1, c] - mid[i1 - 1, c]
+            t[u, c] = ta * w1 + tb * w
+        norm = math.hypot(t[u, 0], t[u, 1])
+        t[u, 0] /= norm
+        t[u, 1] /= norm
+        nrm[u, 0] = -t[u, 1]
+        nrm[u, 1] = t[u, 0]
+    nr = 2 * nb - 1
+    n12, n14 = circle12.shape[0], circle14.shape[0]
+    out = np.empty((scales.size * nr + 2 * nc + 2 * n12 + 2 * n14, 2))
+    r = 0
+    for sc in range(scales.size):
+        for k in range(nb):
+            for c in range(2):
+                out[r + k, c] = p[k, c] + nrm[k, c] * (hb[k] * scales[sc])
+        for k in range(1, nb):
+            for c in range(2):
+                out[r + nr - k, c] = p[k, c] - nrm[k, c] * (hb[k] * scales[sc])
+        r += nr
+    for k in range(nc):
+        for c in range(2):
+            off = nrm[nb + k, c] * hc[k]
+            out[r + k, c] = p[nb + k, c] + off
+            out[r + 2 * nc - 1 - k, c] = p[nb + k, c] - off
+    r += 2 * nc
+    f = nb + nc
+    for side in range(2):
+        sgn = 1.0 if side == 0 else -1.0
+        cs = cos0 if side == 0 else cos1
+        sn = sin0 if side == 0 else sin1
+        d0 = cs * t[f, 0] + sn * nrm[f, 0]
+        d1 = cs * t[f, 1] + sn * nrm[f, 1]
+        q0, q1 = -d1, d0
+        base = sgn * hw_fin
+        c0 = (p[f, 0] + base * nrm[f, 0]) + fa * d0
+        c1 = (p[f, 1] + base * nrm[f, 1]) + fa * d1
+        for k in range(n12):
+            a = circle12[k, 0] * fa
+            b = circle12[k, 1] * fb
+            out[r + k, 0] = (c0 + a * d0) + b * q0
+            out[r + k, 1] = (c1 + a * d1) + b * q1
+        r += n12
+    e = ns - 1
+    for side in range(2):
+        for k in range(n14):
+            a = circle14[k, 0] * ea
+            b = circle14[k, 1] * eb
+            for c in range(2):
+                centre = p[e, c] + eo * nrm[e, c] if side == 0 else p[e, c] - eo * nrm[e, c]
+                out[r + k, c] = centre + (a * t[e, c] + b * nrm[e, c])
+        r += n14
+    return out
 
 
 # ---------------------------------------------------------------------- rasterising

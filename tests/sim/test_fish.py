@@ -126,3 +126,85 @@ def test_fast_body_curve_equals_rig_body_curve(wave, activity, bend, t):
     st = state(activity=activity, bend=bend)
     expected = body.body_curve(m.lateral(st, t), k=K_RENDER, samples=BODY_SAMPLES)
     np.testing.assert_allclose(m.body_frame_midline(st, t), expected, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- the compiled steps, bit for bit
+
+
+def reference_body_frame_midline(m, st, t_s):
+    """FishModel.body_frame_midline as numpy computed it before it was compiled."""
+    wt = 2.0 * np.pi * m.wave.freq_hz * float(t_s)
+    amp = float(st.activity)
+    y = (amp * np.cos(wt)) * m._mode_cos + (amp * np.sin(wt)) * m._mode_sin - float(st.bend) * m._bend_shape
+    h = m._ds
+    dy = np.empty_like(y)
+    dy[1:-1] = (y[2:] - y[:-2]) * (0.5 / h)
+    dy[0] = (y[1] - y[0]) / h
+    dy[-1] = (y[-1] - y[-2]) / h
+    dx = np.sqrt(np.clip(1.0 - dy * dy, 0.05, 1.0))
+    x = np.zeros_like(y)
+    np.cumsum((dx[1:] + dx[:-1]) * (0.5 * h), out=x[1:])
+    arc = np.zeros_like(y)
+    np.cumsum(np.hypot(x[1:] - x[:-1], y[1:] - y[:-1]), out=arc[1:])
+    target = m._u_out * arc[-1]
+    return np.stack([np.interp(target, arc, x), np.interp(target, arc, y)], axis=-1)
+
+
+def reference_polygons(m, mid, t_s):
+    """FishModel.shapes' polygons (the shading's rings, caudal fin, fins, eyes) as numpy computed them."""
+    import math
+
+    from sim.fish import _CIRCLE12, _CIRCLE14, PECTORAL_HZ, PECTORAL_SWEEP
+
+    tang = np.empty_like(mid)
+    tang[1:-1] = mid[2:] - mid[:-2]
+    tang[0] = mid[1] - mid[0]
+    tang[-1] = mid[-1] - mid[-2]
+    i, w = m._wi, m._ww
+    p = mid[i] * (1.0 - w) + mid[i + 1] * w
+    t = tang[i] * (1.0 - w) + tang[i + 1] * w
+    t /= np.hypot(t[:, 0], t[:, 1])[:, None]
+    n = t[:, ::-1] * (-1.0, 1.0)
+    nb, nc = m._nb, m._nc
+    off = n[:nb][None] * (m._hb[None, :, None] * m._scales[:, None, None])
+    left, right = p[:nb][None] + off, p[:nb][None] - off
+    rings = list(np.concatenate([left, right[:, ::-1][:, :-1]], axis=1))
+    pc, ntc = p[nb : nb + nc], n[nb : nb + nc]
+    caudal = np.concatenate([pc + ntc * m._hc[:, None], (pc - ntc * m._hc[:, None])[::-1]])
+    pf, nf, tf = p[nb + nc], n[nb + nc], t[nb + nc]
+    fa, fb = m._fin
+    fins = []
+    for side, ph in ((1.0, 0.0), (-1.0, 0.6)):
+        sweep = 0.95 + PECTORAL_SWEEP * math.sin(2 * math.pi * PECTORAL_HZ * t_s + ph)
+        d = math.cos(sweep) * tf + (math.sin(sweep) * side) * nf
+        q = np.array([-d[1], d[0]])
+        c = pf + side * m._hw_fin_base * nf + fa * d
+        fins.append(c + np.outer(_CIRCLE12[:, 0] * fa, d) + np.outer(_CIRCLE12[:, 1] * fb, q))
+    pe, ne, te = p[-1], n[-1], t[-1]
+    ea, eb, eo = m._eye
+    ell = np.outer(_CIRCLE14[:, 0] * ea, te) + np.outer(_CIRCLE14[:, 1] * eb, ne)
+    return rings + [caudal] + fins + [pe + eo * ne + ell, pe - eo * ne + ell]
+
+
+@pytest.mark.parametrize("kw", [{}, {"wave": "standing", "body_width": 0.16, "caudal_spread": 1.35},
+                                {"body_width": 0.09, "freq_hz": 12.0, "amplitude": 0.14}])
+def test_compiled_midline_and_polygons_are_the_numpy_ones_bit_for_bit(kw):
+    m = model(**kw)
+    rng = np.random.default_rng(18)
+    for _ in range(60):
+        st = state(x=rng.uniform(150, 250), y=rng.uniform(150, 250), heading=rng.uniform(-np.pi, np.pi),
+                   activity=rng.uniform(0, 1.2), bend=rng.uniform(-0.6, 0.6))
+        t_s = float(rng.uniform(0, 30))
+        np.testing.assert_array_equal(m.body_frame_midline(st, t_s), reference_body_frame_midline(m, st, t_s))
+        mid = m.midline(st, t_s)
+        sh = m.shapes(mid, t_s)
+        polys = [p for ps, _ in sh.layers for p in ps]
+        ref = reference_polygons(m, mid, t_s)
+        n_rings = m._scales.size
+        # layers: fins, caudal, the rings, eyes
+        expected = ref[n_rings + 1 : n_rings + 3] + [ref[n_rings]] + ref[:n_rings] + ref[n_rings + 3 :]
+        assert len(polys) == len(expected)
+        for got, want in zip(polys, expected):
+            np.testing.assert_array_equal(got, want)
+        allp = np.concatenate([ref[0]] + ref[n_rings:])
+        assert sh.bbox == (allp[:, 0].min(), allp[:, 1].min(), allp[:, 0].max(), allp[:, 1].max())

@@ -1,9 +1,73 @@
 """Exact pixel coverage of polygons (sim.raster)."""
 
+import cv2
 import numpy as np
 import pytest
 
 from sim.raster import coverage, polygon_area
+
+
+def reference_coverage(polys, weights, window):
+    """The numpy implementation the compiled one replaced (argsort of the crossings, bincount,
+    cv2.integral): the compiled coverage must give the same floats, bit for bit."""
+    x0, y0, x1, y1 = (int(v) for v in window)
+    w, h = x1 - x0, y1 - y0
+    if w <= 0 or h <= 0:
+        raise ValueError(f"window must be non-empty, got {window}")
+    if len(polys) != len(weights):
+        raise ValueError(f"weights must have one value per polygon ({len(polys)}), got {len(weights)}")
+    if not polys:
+        return np.zeros((h, w))
+    sizes = np.fromiter((len(p) for p in polys), np.int64, len(polys))
+    if sizes.min() < 3:
+        raise ValueError("every polygon needs at least 3 vertices")
+    # shift so that pixel (i, j) is the unit cell [j, j+1] x [i, i+1]
+    p0 = np.concatenate(polys).astype(float) - (x0 - 0.5, y0 - 0.5)
+    n_e = p0.shape[0]
+    starts = np.cumsum(sizes) - sizes
+    nxt = np.arange(1, n_e + 1)
+    nxt[starts + sizes - 1] = starts
+    p1 = p0[nxt]
+    area2 = np.add.reduceat(p0[:, 0] * p1[:, 1] - p1[:, 0] * p0[:, 1], starts)
+    wt = np.repeat(np.where(area2 > 0, -1.0, 1.0) * np.asarray(weights, float), sizes)
+    d = p1 - p0
+    # parameters t along each edge where it crosses x = integer or y = integer
+    lo = np.floor(np.minimum(p0, p1)) + 1.0
+    cnt = np.maximum(np.ceil(np.maximum(p0, p1)) - lo, 0.0).astype(np.int64).ravel()
+    rep = np.repeat(np.arange(2 * n_e), cnt)
+    first = np.cumsum(cnt) - cnt
+    k = lo.ravel()[rep] + (np.arange(rep.size) - first[rep])
+    t_cross = (k - p0.ravel()[rep]) / d.ravel()[rep]
+    edges = np.arange(n_e)
+    t = np.concatenate([np.zeros(n_e), np.ones(n_e), t_cross])
+    e = np.concatenate([edges, edges, rep >> 1])
+    order = np.argsort(e * 2.0 + t)
+    t, e = t[order], e[order]
+    same = e[1:] == e[:-1]
+    ee = e[1:][same]
+    tm = 0.5 * (t[1:] + t[:-1])[same]
+    dt = (t[1:] - t[:-1])[same]
+    # each piece lies in one cell: its signed height times the cell's share right of its middle
+    px, py, dx, dy_e = p0[:, 0][ee], p0[:, 1][ee], d[:, 0][ee], d[:, 1][ee]
+    mx = px + tm * dx
+    my = py + tm * dy_e
+    j = np.floor(mx).astype(np.int64)
+    i = np.floor(my).astype(np.int64)
+    dy = dt * dy_e * wt[ee]
+    frac = mx - j
+    # pieces left of the window cover all of its row to their right: they count in column 0
+    left = j < 0
+    j[left] = 0
+    frac[left] = 0.0
+    stride = w + 2
+    keep = (i >= 0) & (i < h) & (j < w)
+    idx = (i * stride + j)[keep]
+    dy, frac = dy[keep], frac[keep]
+    acc = np.bincount(np.concatenate([idx, idx + 1]), np.concatenate([dy * (1.0 - frac), dy * frac]),
+                      minlength=h * stride).astype(np.float64, copy=False)
+    # running sums along each row (cv2.integral is the fastest cumulative sum at hand)
+    run = cv2.integral(acc[: h * stride].reshape(h, stride), sdepth=cv2.CV_64F)
+    return run[1:, 1 : w + 1] - run[:-1, 1 : w + 1]
 
 
 def square(x0, y0, x1, y1):
@@ -84,3 +148,55 @@ def test_polygons_reaching_beyond_the_window_give_the_window_of_the_full_coverag
     full = coverage([blob], [1.0], (0, 0, 60, 60))
     x0, y0, x1, y1 = window
     np.testing.assert_allclose(coverage([blob], [1.0], window), full[y0:y1, x0:x1], atol=1e-12)
+
+
+def _random_polygons(rng):
+    polys = []
+    for _ in range(int(rng.integers(1, 6))):
+        m = int(rng.integers(3, 40))
+        kind = int(rng.integers(0, 3))
+        if kind == 0:  # self-intersecting scribbles
+            p = rng.uniform(-5.0, 45.0, (m, 2))
+        elif kind == 1:  # ellipses, either orientation
+            a = np.sort(rng.uniform(0.0, 2 * np.pi, m))[:: 1 if rng.integers(0, 2) else -1]
+            p = np.stack([20 + rng.uniform(2, 25) * np.cos(a), 20 + rng.uniform(2, 25) * np.sin(a)], axis=-1)
+        else:  # vertices on pixel edges and centres: crossings at pixel corners
+            p = np.round(rng.uniform(-3.0, 43.0, (m, 2)) * 2.0) / 2.0
+        polys.append(p)
+    return polys
+
+
+HAND_BUILT = [
+    ([square(10.25, 10.0, 20.25, 20.0)], [1.0], (0, 0, 30, 30)),
+    ([square(2.0, 2.0, 4.0, 4.0)[::-1]], [3.5], (0, 0, 8, 8)),
+    ([np.array([[0.5, 0.5], [3.5, 3.5], [0.5, 3.5]])], [1.0], (0, 0, 5, 5)),  # a diagonal through corners
+    ([square(-4.0, 1.3, 3.7, 2.9), square(1.5, 1.5, 2.5, 2.5)], [1.0, 200.0], (0, 0, 6, 6)),
+    ([np.array([[0.0, 0.0], [9.0, 7.0], [9.0, 0.0], [0.0, 7.0]])], [2.0], (1, 1, 8, 6)),  # a bow tie
+]
+
+
+@pytest.mark.parametrize("polys, weights, window", HAND_BUILT)
+def test_compiled_coverage_is_the_numpy_one_bit_for_bit_on_hand_built_polygons(polys, weights, window):
+    np.testing.assert_array_equal(coverage(polys, weights, window), reference_coverage(polys, weights, window))
+
+
+def test_compiled_coverage_is_the_numpy_one_bit_for_bit_on_random_polygons():
+    rng = np.random.default_rng(18)
+    for _ in range(300):
+        polys = _random_polygons(rng)
+        weights = list(rng.uniform(0.0, 255.0, len(polys)))
+        window = (int(rng.integers(-2, 10)), int(rng.integers(-2, 10)), int(rng.integers(15, 50)), int(rng.integers(15, 50)))
+        np.testing.assert_array_equal(coverage(polys, weights, window), reference_coverage(polys, weights, window))
+
+
+def test_an_edge_crossing_many_pixels():
+    # a sliver 1 px high and 3000 px long: thousands of crossings on one edge
+    p = np.array([[-0.5, 0.0], [2999.5, 1.0], [2999.5, 2.0], [-0.5, 1.0]])
+    c = coverage([p], [1.0], (0, 0, 3000, 3))
+    np.testing.assert_array_equal(c, reference_coverage([p], [1.0], (0, 0, 3000, 3)))
+    assert c.sum() == pytest.approx(3000.0, rel=1e-12)
+
+
+def test_vertices_must_be_finite():
+    with pytest.raises(ValueError, match="finite"):
+        coverage([np.array([[0.0, 0.0], [np.nan, 1.0], [1.0, 1.0]])], [1.0], (0, 0, 3, 3))
