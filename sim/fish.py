@@ -17,6 +17,9 @@ pixels, and a fish moved by a fraction of a pixel moves its pixels' centroid by 
 
 Coordinates: image pixels, x to the right, y down, (0, 0) the centre of the top-left pixel. Angles in
 radians, ``atan2(dy, dx)`` in image coordinates.
+
+Over 400 lines because the midline and outlines a live camera draws every frame are compiled here, beside
+the model whose arrays they read (the numba kernels at the end).
 """
 
 from __future__ import annotations
