@@ -15,7 +15,8 @@
   each importing and loading it again (about 1.3 s of a core per worker on the 2-core VM); with other
   threads running it spawns them instead. ``--cluster ADDRESS`` sends the same
   jobs to a ``dask.distributed`` scheduler instead (optional extra ``vfish[cluster]``); the workers write
-  the CSVs, so the output folder must be on a disk they share. The tracking is the same code with the
+  the CSVs, so the output folder must be on a disk they share. Workers started with ``--preload
+  tracker.archive`` load the tracker as they start (:func:`dask_setup`). The tracking is the same code with the
   same inputs, so the CSVs are the same byte for byte either way.
 """
 
@@ -224,6 +225,15 @@ def load_tracker(config, fish) -> None:
             cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, body, -1)
             cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, body, -1)
         tracker.track(frame)
+
+
+def dask_setup(worker=None) -> None:
+    """``dask worker ADDRESS --preload tracker.archive``: each worker loads the tracker as it starts, not at
+    its first job (about 1.3 s of a core on the 2-core VM)."""
+    from rig.config import load_config
+
+    config = load_config(None)
+    load_tracker(config, config.fish)
 
 
 def start_method() -> str:

@@ -193,3 +193,14 @@ def test_the_progress_bar_is_made_at_its_first_update_and_not_at_all_without_a_t
     assert bar.bar.n == 4 and bar.bar.total == 10
     bar.close()
     assert "tracking 2 inputs" in capsys.readouterr().err
+
+
+def test_a_dask_worker_preloading_the_module_has_the_tracker_loaded_before_its_first_job():
+    """``dask worker ADDRESS --preload tracker.archive`` calls ``dask_setup``: numba's code is loaded then."""
+    code = ("from tracker import archive, geometry\n"
+            "assert not geometry.sharpness.signatures\n"
+            "archive.dask_setup(None)\n"
+            "assert geometry.sharpness.signatures and geometry.closed_arc.signatures\n")
+    run = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=300,
+                         cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert run.returncode == 0, run.stderr
