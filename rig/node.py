@@ -316,10 +316,12 @@ class NodeRuntime:
         self.counts["dropped"] = self._ring.dropped
         return False
 
-    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None) -> dict:
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int | None = None,
+                check: bool = True) -> dict:
         """Publish a data message descending from camera frame (``epoch``, ``frame``); ``epoch`` defaults
-        to the node's :attr:`epoch` (the capture start of the newest upstream message)."""
-        header = self.publisher.publish(topic, fields, frame, t, pixels, epoch=self.epoch if epoch is None else epoch)
+        to the node's :attr:`epoch` (the capture start of the newest upstream message); ``check``: see
+        :meth:`rig.wire.Publisher.publish`."""
+        header = self.publisher.publish(topic, fields, frame, t, pixels, epoch=self.epoch if epoch is None else epoch, check=check)
         self.last_frame = frame
         self.counts["published"] += 1
         return header

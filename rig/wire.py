@@ -286,8 +286,10 @@ class Publisher:
             except zmq.Again:
                 self.record_dropped += 1
 
-    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int = 0) -> dict:
-        """Stamp ``v``, ``seq`` and ``epoch``, encode and send. Returns the header sent (a new dict)."""
+    def publish(self, topic: str, fields: dict, frame: int, t: dict, pixels=None, epoch: int = 0, check: bool = True) -> dict:
+        """Stamp ``v``, ``seq`` and ``epoch``, encode and send. Returns the header sent (a new dict).
+        ``check=False`` leaves the header's check to the subscribers' decode (which always checks): for
+        a producer whose fields are well-formed by construction (the tracker's poses)."""
         header = {**fields, "v": VERSION, "seq": self.next_seq(topic), "frame": int(frame), "epoch": int(epoch), "t": dict(t)}
         if pixels is None:
             if topic == "frame":  # a frame in the ring, the hot path: checked by every subscriber's decode
@@ -296,7 +298,7 @@ class Publisher:
                     return header
                 except (TypeError, ValueError, OverflowError):
                     pass  # numpy scalars in the fields: the general encoder below
-            self.send_parts(encode(topic, header))
+            self.send_parts(encode(topic, header, check=check))
             return header
         # frames, the hot path: the pixels themselves must match the header; the header's other fields
         # are checked by every subscriber's decode

@@ -15,11 +15,14 @@ Config: ``[tracker]``, ``[fish]`` (the bone chain), ``[rig]``.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
 from rig.config import ConfigError
 from rig.node import NodeRuntime, run_node
+from rig.poses import Pose
 from rig.wire import now_ns
 from tracker.pipeline import Tracker
 
@@ -35,6 +38,17 @@ def outline(contour, max_points: int = CONTOUR_POINTS) -> list:
     if n > max_points:
         points = points[(np.arange(max_points) * n) // max_points]
     return points.astype(int).tolist()
+
+
+def well_formed(pose) -> bool:
+    """Whether a pose passes the wire's check of a ``pose`` header (:mod:`rig.message`): a confidence in
+    [0, 1] and, when found, finite geometry."""
+    if not 0.0 <= pose.confidence <= 1.0:
+        return False
+    if not pose.found:
+        return True
+    return (all(math.isfinite(v) for v in (pose.heading, pose.length, pose.area)) and bool(np.isfinite(pose.midline).all())
+            and bool(np.isfinite(pose.bones).all()) and bool(np.isfinite(pose.head).all()) and bool(np.isfinite(pose.tail).all()))
 
 
 def warm_up(config) -> None:
@@ -105,6 +119,8 @@ class TrackerNode:
             self.drop(msg)
             return
         t = {**msg.t, "tracked": t_tracked}
+        if not well_formed(pose):  # never seen; a NaN would make every subscriber refuse the message
+            pose = Pose.lost("not finite")
         fields = pose.to_fields()
         blob = self.tracker.last_blob
         fields["contour"] = outline(blob.contour) if pose.found and blob else None
@@ -112,7 +128,8 @@ class TrackerNode:
             if self._dropped_epoch == msg.epoch:  # a pose names frames of its own epoch
                 fields["dropped_frames"] = self.dropped_frames
             self.dropped_frames = []
-        self.runtime.publish("pose", fields, frame=msg.frame, t=t, epoch=msg.epoch)
+        # well-formed (above): the header's check is left to the subscribers' decode, which always makes it
+        self.runtime.publish("pose", fields, frame=msg.frame, t=t, epoch=msg.epoch, check=False)
         self.runtime.counts["processed"] += 1
         if not pose.found:
             self.lost += 1

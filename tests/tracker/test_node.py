@@ -142,6 +142,48 @@ def test_a_slot_rewritten_while_its_frame_is_tracked_in_place_is_dropped_and_its
         slots.close()
 
 
+def test_a_pose_with_numbers_the_wire_refuses_goes_out_as_not_found_not_finite(tmp_path):
+    """The node publishes its poses without checking each number again (every subscriber's decode does):
+    a pose the check would refuse (a NaN, a confidence past 1) goes out as not found, reason
+    ``not finite``, and the subscriber decodes it."""
+    from rig.poses import Pose
+    from tracker.node import well_formed
+
+    midline = np.stack([np.linspace(0, 100, 21), np.zeros(21)], axis=1)
+    good = Pose(found=True, confidence=0.9, reason="", head=midline[0].copy(), tail=midline[-1].copy(), heading=3.1,
+                midline=midline, bones=np.zeros(8), length=100.0, area=900.0)
+    bad_midline = midline.copy()
+    bad_midline[4, 1] = np.nan
+    assert well_formed(good) and well_formed(Pose.lost("no fish"))
+    assert not well_formed(Pose(**{**vars(good), "midline": bad_midline}))
+    assert not well_formed(Pose(**{**vars(good), "confidence": 1.5})) and not well_formed(Pose(**{**vars(good), "length": np.inf}))
+
+    config = _config(tmp_path)
+    frames = wire.Publisher(config.rig.endpoint("capture"), hwm=100)
+    stop = threading.Event()
+    node = TrackerNode(config, stop=stop, install_signals=False)
+    node.tracker.track = lambda pixels, bits=None: Pose(**{**vars(good), "midline": bad_midline}) if pixels[0, 0] == 1 else good
+    poses = wire.Collector([config.rig.endpoint("tracker")], ["pose"])
+    thread = threading.Thread(target=node.run, daemon=True)
+    try:
+        assert frames.wait_for_subscribers("frame", 1, timeout_s=10)
+        assert node.runtime.publisher.wait_for_subscribers("pose", 1, timeout_s=10)
+        thread.start()
+        fields = {"shape": [48, 64], "dtype": "uint8", "trigger": -1, "source": "test"}
+        got = []
+        for i, value in enumerate((1, 2)):
+            frames.publish("frame", fields, frame=i, t={"captured": wire.now_ns()}, pixels=np.full((48, 64), value, np.uint8), epoch=3)
+            assert wait_for(lambda: got.extend(poses.receive_waiting(20)) or len(got) == i + 1, 20)
+        assert [(m.header["found"], m.header["reason"]) for m in got] == [(False, "not finite"), (True, "")]
+        assert got[1].header["midline"][20] == [100.0, 0.0] and poses.errors == 0
+    finally:
+        stop.set()
+        thread.join(5)
+        node.close()
+        poses.close()
+        frames.close()
+
+
 def _arrays_in(obj, depth=6, seen=None):
     """Every numpy array reachable from ``obj`` through attributes, dicts, lists and tuples."""
     seen = set() if seen is None else seen
