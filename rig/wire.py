@@ -501,7 +501,10 @@ class Collector(_Subscriber):
     def receive_waiting(self, timeout_ms: int = 100, limit: int = 10000) -> list[Message]:
         """Every message waiting (after up to ``timeout_ms`` for the first), in order, up to ``limit``."""
         out = []
-        if not self._sock.poll(timeout_ms, zmq.POLLIN):
+        if timeout_ms <= 0:  # every loop of every node asks its control socket: no poller, no system call
+            if not self._sock.get(zmq.EVENTS) & zmq.POLLIN:
+                return out
+        elif not self._sock.poll(timeout_ms, zmq.POLLIN):
             return out
         while len(out) < limit:
             try:
