@@ -6,6 +6,8 @@ ends exclusive (its scissor box is ``(x0, y0, x1 - x0, y1 - y0)``); None is an e
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from display.mesh import FishMesh
@@ -34,6 +36,7 @@ class FishBox:
                 bones.append(bone)
         self.bones = np.asarray(bones, dtype=int)
         self.corners = np.asarray(corners, dtype=float)  # (bones, 8, 4): each bone's rest box, homogeneous
+        self.corners_t = np.ascontiguousarray(self.corners.transpose(0, 2, 1))  # (bones, 4, 8), column vectors
         self.view_proj = np.asarray(view_proj, dtype=float)
         self.near = float(near)
 
@@ -42,17 +45,17 @@ class FishBox:
         exclusive), clipped to ``size``; None where nothing of it is on the screen; the whole screen
         where part of the fish is at or before the near plane (no box bounds it there)."""
         w, h = size
-        world = np.einsum("nij,nkj->nki", np.asarray(matrices, dtype=float)[self.bones], self.corners)
-        clip = world.reshape(-1, 4) @ self.view_proj.T
-        if clip[:, 3].min() <= self.near:
+        # clip-space corners, (bones, 4, 8): the view-projection times each bone's matrix, then its corners
+        clip = (self.view_proj @ np.asarray(matrices, dtype=float)[self.bones]) @ self.corners_t
+        cw = clip[:, 3]
+        if cw.min() <= self.near:
             return (0, 0, w, h)
-        ndc = clip[:, :2] / clip[:, 3:4]
-        x = (ndc[:, 0] + 1.0) * 0.5 * w
-        y = (ndc[:, 1] + 1.0) * 0.5 * h
-        x0 = max(0, int(np.floor(x.min())) - BOX_PAD_PX)
-        y0 = max(0, int(np.floor(y.min())) - BOX_PAD_PX)
-        x1 = min(w, int(np.ceil(x.max())) + BOX_PAD_PX)
-        y1 = min(h, int(np.ceil(y.max())) + BOX_PAD_PX)
+        x = clip[:, 0] / cw
+        y = clip[:, 1] / cw
+        x0 = max(0, math.floor((x.min() + 1.0) * 0.5 * w) - BOX_PAD_PX)
+        y0 = max(0, math.floor((y.min() + 1.0) * 0.5 * h) - BOX_PAD_PX)
+        x1 = min(w, math.ceil((x.max() + 1.0) * 0.5 * w) + BOX_PAD_PX)
+        y1 = min(h, math.ceil((y.max() + 1.0) * 0.5 * h) + BOX_PAD_PX)
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
 

@@ -19,6 +19,7 @@ it takes the newest stimulus, draws and swaps, so the picture is as fresh as the
 
 from __future__ import annotations
 
+import bisect
 import collections
 import time
 
@@ -183,22 +184,32 @@ class LatchTimer:
         self.floor_ns = int(margin_ns)
         self.margin_ns = int(margin_ns)
         self._renders = collections.deque(maxlen=int(window))
+        self._sorted: list[int] = []  # the same renders in order, for the p99 at every refresh without a sort
         self._settle = max(1, int(settle))
         self._p99 = None
 
     def add(self, render_ns: int) -> None:
         """One render, latch to finish (ns)."""
-        self._renders.append(max(0, int(render_ns)))
+        r = max(0, int(render_ns))
+        if len(self._renders) == self._renders.maxlen:
+            del self._sorted[bisect.bisect_left(self._sorted, self._renders[0])]
+        self._renders.append(r)
+        bisect.insort(self._sorted, r)
         self._p99 = None
 
     @property
     def p99_ns(self) -> int:
         """p99 of the renders kept (their maximum below 100 of them); 0 before the first."""
         if self._p99 is None:
-            if not self._renders:
+            a, n = self._sorted, len(self._sorted)
+            if n == 0:
                 return 0
-            a = np.fromiter(self._renders, dtype=np.int64)
-            self._p99 = int(a.max() if a.size < 100 else np.percentile(a, 99))
+            if n < 100:
+                self._p99 = a[-1]
+            else:  # numpy's default (linear) percentile of the sorted renders
+                pos = 0.99 * (n - 1)
+                lo = int(pos)
+                self._p99 = int(a[lo] + (a[min(lo + 1, n - 1)] - a[lo]) * (pos - lo))
         return self._p99
 
     def lead_ns(self, period_ns: int) -> int:

@@ -1,5 +1,6 @@
 """RefreshClock and LatchTimer: refresh instants, missed refreshes and the latch lead, on a fake clock."""
 
+import numpy as np
 import pytest
 
 from display.timing import HeadlessClock, LatchTimer, RefreshClock
@@ -152,3 +153,16 @@ def test_after_a_burst_of_late_refreshes_the_lead_comes_back_down():
     assert after[290] == period  # the slow renders still in the window: their p99 holds the lead
     assert after[300] < 4.5 * MS  # out of the window: the p99 is 2 ms, the margin's excess a third of a period's
     assert after[-1] < 3 * MS + 20_000  # 15 s on: back to the render p99 plus the floor
+
+
+def test_the_render_p99_is_numpys_over_the_window():
+    rng = np.random.default_rng(5)
+    lt = LatchTimer(0, window=300)
+    renders = []
+    for i in range(1000):
+        r = int(rng.lognormal(15, 0.6)) if i % 7 else int(rng.uniform(0, 3e7))
+        lt.add(r)
+        renders.append(r)
+        kept = np.array(renders[-300:])
+        want = kept.max() if kept.size < 100 else np.percentile(kept, 99)
+        assert abs(lt.p99_ns - want) <= 1, i
