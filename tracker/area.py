@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from tracker.segment import (auto_threshold, border_samples, expand_box, find_contours, fish_mask, robust_level, robust_level_u8,
-                             select_blob)
+                             select_blob, several_cores, without_foreign_cores)
 
 #: a blob this many times the fish's running median area holds the fish and something touching it
 #: (another fish, a splash): the predicted centre coasts on the fish's velocity instead of following the
@@ -25,6 +25,10 @@ MERGED, COAST_FRAMES, COAST_DAMP = 1.5, 15, 0.5
 #: while the fish was tracked a moment ago, the whole-frame search takes no blob farther from its
 #: predicted centre than GATE_K body lengths plus GATE_V times its speed (px per frame)
 GATE_K, GATE_V = 1.0, 3.0
+
+#: a part of the blob wider than twice CORE_K * the fish's mean width (running area / length) that is not
+#: the fish's own widest part is another body touching it (debris at the tail), and is cut away
+CORE_K = 0.5
 
 #: a region's border level this many noise sigmas above its running level is a flicker of the light
 FLICKER_SIGMAS = 2.0
@@ -63,7 +67,9 @@ class FishArea:
     pipeline: difference, threshold, contours), then its box again at full precision; while the fish was
     tracked a moment ago, that search takes no blob far from its predicted centre (another fish). A blob
     much larger than the fish (the fish touching another) leaves the predicted centre coasting, so the
-    fish is itself again when the two part. State that persists
+    fish is itself again when the two part. Another body joined to the fish by a thin part (debris at
+    its tail tip, another fish's tail) is cut away from its blob once the fish's size is known
+    (:func:`tracker.segment.without_foreign_cores`); the blob says where (``cut_at``). State that persists
     (the previous blob, its velocity, the region's threshold) lives here; ``reset()`` forgets it.
 
     Parameters
@@ -100,7 +106,7 @@ class FishArea:
             lo, hi = max(lo, area / c.area_tolerance), min(hi, area * c.area_tolerance)
         return lo, hi
 
-    def _in_region(self, frame, roi, near, area):
+    def _in_region(self, frame, roi, near, area, length=None, core_near=None):
         """The blob in a region of interest (blurred difference, threshold from the region's border)."""
         c = self.config
         diff = self.background.difference(frame, roi)
@@ -130,8 +136,27 @@ class FishArea:
             mask = cv2.threshold(diff, float(thr), 255, cv2.THRESH_BINARY)[1]
         lo, hi = self._area_range(area)
         blob = select_blob(find_contours(mask, (roi[0], roi[1])), lo, hi, frame.shape, roi, near=near)
+        if blob and area is not None and length:
+            blob = self._part_of_fish(blob, CORE_K * area / length, frame.shape, roi, near if core_near is None else core_near, mask)
         blob.diff, blob.origin, blob.level = diff, (roi[0], roi[1]), float(self._level)
         return blob
+
+    @staticmethod
+    def _part_of_fish(blob, radius, frame_shape, roi, near, roi_mask):
+        """The blob without another body joined to it (:func:`tracker.segment.without_foreign_cores`)."""
+        x0, y0, x1, y1 = blob.box
+        if not several_cores(roi_mask[y0 - roi[1] : y1 - roi[1], x0 - roi[0] : x1 - roi[0]], radius):
+            return blob
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        cv2.drawContours(mask, [blob.contour.reshape(-1, 1, 2)], -1, 255, -1, offset=(-x0, -y0))
+        cut = without_foreign_cores(mask, radius, near=None if near is None else (near[0] - x0, near[1] - y0))
+        if cut is None:
+            return blob
+        part = select_blob(find_contours(cut[0], (x0, y0)), 1.0, float(mask.size), frame_shape, roi)
+        if not part:
+            return blob
+        part.cut_at = cut[1] + (x0, y0)
+        return part
 
     def _whole_frame(self, frame, area, length):
         """Full-frame search (fallback): the floor pipeline."""
@@ -216,7 +241,7 @@ class FishArea:
             x0, y0, x1, y1 = self.prev.box
             box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
             roi = expand_box(box, self._track_margin(length), frame.shape)
-            blob = self._in_region(frame, roi, self._predicted(), area)
+            blob = self._in_region(frame, roi, self._predicted(), area, length)
             if blob and not blob.touches_roi:
                 return blob
         self.last_fallback = True
@@ -226,10 +251,13 @@ class FishArea:
             return found
         x0, y0, x1, y1 = found.box
         roi = expand_box(found.box, max(self._margin(length), 0.5 * max(x1 - x0, y1 - y0)), frame.shape)
-        blob = self._in_region(frame, roi, found.centroid, area)
+        # the fish's own part of a blob it shares with another is the part nearest where it was heading
+        tracked = self.prev is not None and self.missing < self.config.lost_frames
+        core_near = self._predicted() if tracked else found.centroid
+        blob = self._in_region(frame, roi, found.centroid, area, length, core_near)
         if blob and blob.touches_roi:
             roi = expand_box(blob.box, 3 * self._margin(length), frame.shape)
-            blob = self._in_region(frame, roi, found.centroid, area)
+            blob = self._in_region(frame, roi, found.centroid, area, length, core_near)
         return blob
 
     def keep_box(self, blob, length, frame_shape):

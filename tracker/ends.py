@@ -263,3 +263,45 @@ def place_ends(poly, contour, head_index, diff=None, origin=(0, 0), level=0.0, s
         if math.hypot(px - ex, py - ey) <= reach:
             poly[end] = (px, py)
     return poly
+
+
+def extend_tail(poly, length, cut_at, reach):
+    """A head-to-tail middle curve whose tail ends at another body, run on straight to the fish's length.
+
+    Where debris lies over the tail tip, the blob is cut where the debris begins (:func:`tracker.segment.
+    without_foreign_cores`) and the curve stops short: its last tenth's direction carries it on by the
+    missing length, when the tail end (not the head) is the end nearest a body that was cut away.
+
+    Parameters
+    ----------
+    poly : ndarray (M, 2)
+        Snout to tail tip (x, y), M >= 2.
+    length : float
+        The fish's running length (px).
+    cut_at : ndarray (k, 2)
+        Centres of the bodies cut from the blob (x, y).
+    reach : float
+        How near the tail end a cut body's centre must be (px).
+
+    Returns
+    -------
+    ndarray (M or M + 1, 2)
+        ``poly`` itself where it is not shorter than ``length`` or its tail is not by a cut body.
+    """
+    pts = np.asarray(poly, dtype=float)
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    arc = float(seg.sum())
+    cut = np.asarray(cut_at, dtype=float).reshape(-1, 2)
+    if not length > arc or cut.shape[0] == 0 or arc <= 0:
+        return pts
+    d_tail = np.hypot(*(cut - pts[-1]).T).min()
+    d_head = np.hypot(*(cut - pts[0]).T).min()
+    if d_tail > reach or d_tail >= d_head:
+        return pts
+    back = np.concatenate([[0.0], np.cumsum(seg[::-1])])
+    k = min(int(np.searchsorted(back, 0.1 * arc)), pts.shape[0] - 1)
+    direction = pts[-1] - pts[-1 - k]
+    norm = math.hypot(*direction)
+    if norm <= 0:
+        return pts
+    return np.vstack([pts, pts[-1] + direction * ((length - arc) / norm)])

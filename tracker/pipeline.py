@@ -9,7 +9,7 @@
 5. fin filtering (:func:`tracker.fins.filter_fins`)
 6. middle curve (:func:`tracker.midcurve.middle_curve`)
 7. head or tail (:meth:`tracker.headtail.HeadTail.decide`), then where the ends lie
-   (:func:`tracker.ends.place_ends`)
+   (:func:`tracker.ends.place_ends`; a tail tip under debris cut from the blob, :func:`tracker.ends.extend_tail`)
 8. bones (:func:`tracker.bones.fit_chain`)
 9. confidence (:func:`tracker.confidence.pose_confidence`)
 
@@ -37,7 +37,7 @@ from tracker.bones import fit_chain
 from tracker.confidence import RunningMedian, jump_factor, pose_confidence
 from tracker.config import TrackerConfig
 from tracker.contour import prepare_contour
-from tracker.ends import place_ends
+from tracker.ends import extend_tail, place_ends
 from tracker.fins import filter_fins
 from tracker.headtail import HeadTail, darkness_profile
 from tracker.midcurve import middle_curve
@@ -263,6 +263,10 @@ class Tracker:
             poly, head_index = curve.points[::-1], v2.index * contour.step
         poly = place_ends(poly, contour.full, head_index, blob.diff if c.subpixel_vertices else None, blob.origin, blob.level,
                           snout=c.background != "mog2")
+        if blob.cut_at is not None and self.length_median.value is not None:
+            # debris over the tail tip was cut away with it: the tail runs on under the debris
+            lm = self.length_median.value
+            poly = extend_tail(poly, lm, blob.cut_at, 0.5 * lm)
         t, timings["headtail"] = clock(), clock() - t
         chain = fit_chain(poly, self.fractions)
         t, timings["bones"] = clock(), clock() - t

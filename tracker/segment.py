@@ -4,7 +4,9 @@ The background difference is thresholded (automatically by default: the median p
 robust standard deviations of the difference, estimated from pixels that are background), cleaned by a
 small blur (and optionally an opening), and its outer contours are traced with Suzuki & Abe's border
 following (Suzuki & Abe 1985, ``cv2.findContours``, ``RETR_EXTERNAL``, ``CHAIN_APPROX_NONE``: every
-boundary pixel kept). The fish is the blob within an area range nearest the predicted position.
+boundary pixel kept). The fish is the blob within an area range nearest the predicted position; a body
+joined to it by a thin part (debris touching the tail) is cut away where the blob's cores part
+(:func:`without_foreign_cores`).
 
 Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left
 pixel. Contour points are the centres of the outermost foreground pixels. Boxes are (x0, y0, x1, y1)
@@ -191,6 +193,8 @@ class Blob:
         Frame position of ``diff``'s pixel (0, 0).
     level : float
         Background level of ``diff`` (its robust median, grey levels).
+    cut_at : ndarray (k, 2) or None
+        Centres (x, y, frame px) of other bodies cut away from the blob (:func:`without_foreign_cores`).
     """
 
     ok: bool
@@ -206,6 +210,7 @@ class Blob:
     diff: np.ndarray | None = None
     origin: tuple = (0, 0)
     level: float = 0.0
+    cut_at: np.ndarray | None = None
 
     def __bool__(self):
         return self.ok
@@ -351,6 +356,96 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
     touches_roi = (x <= rx0 and rx0 > 0) or (y <= ry0 and ry0 > 0) or (x + bw >= rx1 and rx1 < w) or (y + bh >= ry1 and ry1 < h)
     return Blob(True, contour=pts, area=float(area), oriented_area=float(oriented), centroid=cen, box=box, touches_edge=bool(touches_edge),
                 touches_roi=bool(touches_roi), candidates=n)
+
+
+def several_cores(mask, radius, min_fraction=0.1):
+    """Whether a blob may have another core than its largest (:func:`without_foreign_cores`'s test, cheap).
+
+    The same test on the mask shrunk so that ``radius`` is at least 3 of its pixels, with contours instead
+    of labels: most frames have a single core, and this is what they cost.
+
+    Parameters
+    ----------
+    mask : ndarray (h, w) uint8
+        The blob, 255 on a zero background (other blobs in it count too).
+    radius, min_fraction : float
+        As :func:`without_foreign_cores`'s.
+
+    Returns
+    -------
+    bool
+    """
+    s = max(1, int(radius // 3))
+    small = mask if s == 1 else cv2.threshold(cv2.resize(mask, None, fx=1.0 / s, fy=1.0 / s, interpolation=cv2.INTER_AREA),
+                                              127, 255, cv2.THRESH_BINARY)[1]
+    dist = cv2.distanceTransform(cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0), cv2.DIST_L2, 3)
+    cores, _ = cv2.findContours((dist > radius / s).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if len(cores) < 2:
+        return False
+    areas = sorted((cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in cores), reverse=True)
+    return areas[1] >= min_fraction * areas[0]
+
+
+def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):
+    """A blob's mask without the parts that are a separate body joined to it (debris touching the tail).
+
+    The blob's cores are where it is wider than ``2 * radius`` (its pixels farther than ``radius`` from the
+    background); the fish is the largest core (or the one whose centre is nearest ``near``: two fish
+    touching), and a thin tail or fin joins it without a core of its own. Every other core of at least
+    ``min_fraction`` of the largest is another body that touches the fish:
+    its opening (the core grown back by ``radius``) is cleared, and what stays joined to the fish's core is
+    kept; unless the cut leaves another sizeable part (the fish's tail running on across the other body).
+
+    Parameters
+    ----------
+    mask : ndarray (h, w) uint8
+        The blob, 255 on a zero background (one blob; a zero border of a pixel is not needed).
+    radius : float
+        Half the width below which a part is not a core (px, > 0): about the fish's mean half width.
+    min_fraction : float
+        Smallest core, as a fraction of the largest, that is cleared.
+    near : array_like (2,), optional
+        Where the fish's centre is expected (x, y, mask pixels).
+
+    Returns
+    -------
+    (ndarray (h, w) uint8, ndarray (k, 2)) or None
+        The fish's part of the mask (255 inside) and the centres (x, y, mask pixels) of the bodies cut
+        away; None when the blob has a single core or the cut would cut off part of the fish.
+    """
+    if mask.ndim != 2 or mask.dtype != np.uint8:
+        raise ValueError(f"mask must be a 2-D uint8 array, got {mask.shape} {mask.dtype}")
+    if not radius > 0:
+        raise ValueError(f"radius must be > 0, got {radius}")
+    padded = cv2.copyMakeBorder(mask, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform(padded, cv2.DIST_L2, 3)
+    cores = (dist > radius).astype(np.uint8)
+    n, labels, stats, centres = cv2.connectedComponentsWithStats(cores, connectivity=8)
+    if n <= 2:
+        return None
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    big = [k + 1 for k, a in enumerate(areas.tolist()) if a >= min_fraction * areas.max()]
+    if near is None:
+        fish = 1 + int(np.argmax(areas))
+    else:
+        fish = min(big, key=lambda k: math.hypot(centres[k][0] - 1.0 - float(near[0]), centres[k][1] - 1.0 - float(near[1])))
+    foreign = [k for k in big if k != fish]
+    if not foreign:
+        return None
+    # the opening of each foreign core: the pixels of the blob within radius of it
+    near = np.isin(labels, foreign).astype(np.uint8)
+    grown = cv2.distanceTransform(1 - near, cv2.DIST_L2, 3) <= radius + 1.0
+    rest = (padded > 0) & ~grown
+    n, parts, stats, _ = cv2.connectedComponentsWithStats(rest.astype(np.uint8), connectivity=8)
+    votes = np.bincount(parts[labels == fish], minlength=n)[1:]
+    if votes.sum() == 0:
+        return None
+    kept = int(votes.argmax()) + 1
+    if any(k != kept and a >= 2.0 * radius * radius for k, a in enumerate(stats[:, cv2.CC_STAT_AREA].tolist()) if k):
+        # the fish runs on beyond the other body (its tail across debris): the cut would lose that part
+        return None
+    keep = parts == kept
+    return keep[1:-1, 1:-1].astype(np.uint8) * 255, centres[foreign] - 1.0
 
 
 def expand_box(box, margin, frame_shape):

@@ -276,9 +276,10 @@ def test_a_lamp_flicker_that_darkens_one_frame_keeps_the_fish_in_its_roi():
     assert areas[20] == pytest.approx(np.median(areas), rel=0.15)
 
 
-def test_a_fish_that_touches_another_is_followed_after_they_part():
-    # the tracked fish swims right, 8 px a frame, across the tail of a resting one (one blob for about
-    # 15 frames); while the two are one blob its predicted centre coasts, so it is itself once they part
+def test_a_fish_whose_tail_another_crosses_stays_the_one_followed():
+    # the resting fish (the larger, chosen first) has its tail crossed by one swimming right, 8 px a frame
+    # (one blob for about 15 frames): the swimmer is cut away from it or the merge coasts, so the resting
+    # fish stays the one followed; its snout tip is at (200, 31)
     tr = make_tracker(frame_shape=(240, 640))
     for i in range(45):
         img = shapes.add_noise(shapes.blank(240, 640), 1.5, seed=i)
@@ -286,9 +287,33 @@ def test_a_fish_that_touches_another_is_followed_after_they_part():
         shapes.tapered_fish(img, (60 + 8 * i, 150), math.pi, 100, head_radius=9)  # swimming, head right
         pose = tr.track(img)
         assert pose.found, f"frame {i}: {pose.reason}"
-    # the swimmer's midline runs from its head disc at x = 60 + 8 * 44 = 412 back 100 px, on the row
-    # y = 150 (the resting fish's midline centres on (200, 95))
-    assert pose.midline.mean(axis=0) == pytest.approx((362.0, 150.0), abs=6.0)
+        if pose.confidence >= 0.5:
+            assert pose.head == pytest.approx((200.0, 31.0), abs=2.0), f"frame {i}"
+    # the swimmer is past (its tail at x = 60 + 8 * 44 - 100 = 312): the resting fish's midline centres
+    # on (200, 91)
+    assert pose.confidence > 0.8
+    assert pose.midline.mean(axis=0) == pytest.approx((200.0, 91.0), abs=2.0)
+
+
+def test_debris_on_the_tail_tip_is_cut_away_and_the_tail_runs_on_under_it():
+    # a fish swimming right, 2 px a frame, comes to rest with a blob of debris lying over its tail tip: the
+    # debris is cut from the blob, and the tail continues straight beneath it to the fish's length
+    tr = make_tracker()
+    for i in range(40):
+        img = shapes.add_noise(shapes.blank(), 2.0, seed=i)
+        shapes.tapered_fish(img, (170 + 2 * min(i, 20), 120), math.pi, 140, head_radius=10, tail_radius=3.0)
+        if i >= 25:
+            shapes.ellipse(img, (58, 120), (15, 12), 0.0, value=120)
+        pose = tr.track(img)
+        assert pose.found, f"frame {i}: {pose.reason}"
+        if i == 24:
+            free = pose
+    assert tr.last_blob.cut_at is not None
+    np.testing.assert_allclose(tr.last_blob.cut_at, [(58.0, 120.0)], atol=2.0)
+    # the drawn tail tip is at x = 210 - 140 - 3 = 67 (inside the debris)
+    assert pose.length == pytest.approx(free.length, rel=0.02)
+    assert pose.tail == pytest.approx(free.tail, abs=2.0)
+    assert pose.head == pytest.approx(free.head, abs=0.5)
 
 
 def test_light_that_dims_is_followed_by_the_background():

@@ -256,6 +256,60 @@ def test_expand_box_clips_to_the_frame():
     assert seg.expand_box((2, 3, 98, 99), 5.5, (100, 100)) == (0, 0, 100, 100)
 
 
+def body_with_tail(w=200, h=60):
+    """A mask: a body (a bar 20 px wide, x 20..119) and a thin tail (4 px wide, x 120..159), row 30."""
+    m = np.zeros((h, w), np.uint8)
+    m[20:40, 20:120] = 255
+    m[28:32, 120:160] = 255
+    return m
+
+
+def test_without_foreign_cores_leaves_a_fish_with_a_thin_tail_alone():
+    assert seg.without_foreign_cores(body_with_tail(), 5.0) is None
+
+
+def test_without_foreign_cores_cuts_a_disc_at_the_tail_tip_and_keeps_the_tail():
+    m = body_with_tail()
+    cv2.circle(m, (170, 30), 12, 255, -1)  # debris at the tail tip, joined only by the tail
+    fish, centres = seg.without_foreign_cores(m, 5.0)
+    np.testing.assert_allclose(centres, [(170.0, 30.0)], atol=0.5)
+    np.testing.assert_array_equal(fish[20:40, 20:120], 255)  # the body
+    np.testing.assert_array_equal(fish[28:32, 120:152], 255)  # the tail, to 18 px from the disc's centre
+    assert not fish[:, 160:].any()  # the disc: within its radius plus one of its core, cleared
+
+
+def test_without_foreign_cores_keeps_the_core_nearest_the_fish_and_refuses_to_cut_a_fish_in_two():
+    m = np.zeros((60, 200), np.uint8)
+    cv2.circle(m, (40, 30), 15, 255, -1)
+    cv2.circle(m, (150, 30), 20, 255, -1)
+    m[28:32, 40:150] = 255  # two bodies joined by a thin bridge
+    fish, centres = seg.without_foreign_cores(m, 5.0, near=(45, 30))  # the smaller one is the fish
+    np.testing.assert_allclose(centres, [(150.0, 30.0)], atol=0.5)
+    np.testing.assert_array_equal(fish[:, :124], m[:, :124])  # the small body and the bridge
+    assert not fish[:, 130:].any()
+    _, centres = seg.without_foreign_cores(m, 5.0)  # without a prediction, the larger one
+    np.testing.assert_allclose(centres, [(40.0, 30.0)], atol=0.5)
+    m = body_with_tail()
+    m[28:32, 160:199] = 255
+    cv2.circle(m, (170, 30), 12, 255, -1)  # the tail runs on across the disc: no cut
+    assert seg.without_foreign_cores(m, 5.0) is None
+
+
+def test_several_cores_says_whether_a_blob_has_another_core_worth_cutting():
+    m = body_with_tail()
+    assert not seg.several_cores(m, 5.0) and not seg.several_cores(m, 7.0)
+    cv2.circle(m, (170, 30), 12, 255, -1)
+    assert seg.several_cores(m, 5.0) and seg.several_cores(m, 7.0)  # shrunk by 1 and by 2
+    assert not seg.several_cores(m, 5.0, min_fraction=0.9)  # the disc's core is smaller than the body's
+
+
+def test_without_foreign_cores_checks_its_input():
+    with pytest.raises(ValueError, match="radius"):
+        seg.without_foreign_cores(body_with_tail(), 0.0)
+    with pytest.raises(ValueError, match="uint8"):
+        seg.without_foreign_cores(body_with_tail().astype(np.float32), 5.0)
+
+
 # ---------------------------------------------------------------------------------- vertices
 
 
@@ -468,6 +522,20 @@ def test_snout_tip_lies_beyond_the_half_level_edge_of_a_blurred_snout():
 def test_snout_tip_is_none_where_its_grid_leaves_the_image():
     img = parabola_head((60.0, 24.6), 0.0)
     assert ends.snout_tip(img, (59.3, 24.6), (1.0, 0.0), 2.5, 6.0, 7.0) is None
+
+
+def test_extend_tail_runs_a_short_tail_on_straight_under_the_cut_body():
+    poly = np.array([(0.0, 0.0), (50.0, 0.0), (80.0, 0.0)])
+    out = ends.extend_tail(poly, 100.0, [(90.0, 2.0)], 30.0)
+    np.testing.assert_allclose(out, [(0, 0), (50, 0), (80, 0), (100, 0)])
+    bent = np.array([(0.0, 0.0), (60.0, 0.0), (60.0, 40.0)])  # the last tenth points down
+    np.testing.assert_allclose(ends.extend_tail(bent, 110.0, [(60.0, 50.0)], 30.0)[-1], (60.0, 50.0))
+
+
+def test_extend_tail_leaves_a_curve_by_the_head_or_long_enough_alone():
+    poly = np.array([(0.0, 0.0), (80.0, 0.0)])
+    for length, cut in ((100.0, [(-10.0, 0.0)]), (70.0, [(90.0, 0.0)]), (100.0, [(200.0, 0.0)]), (100.0, np.zeros((0, 2)))):
+        np.testing.assert_array_equal(ends.extend_tail(poly, length, cut, 30.0), poly)
 
 
 # ---------------------------------------------------------------------------------- bones
