@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from tracker.segment import (auto_threshold, border_samples, expand_box, find_contours, fish_mask, robust_level, robust_level_u8,
-                             select_blob, several_cores, without_foreign_cores)
+                             select_blob, core_glance, without_foreign_cores)
 
 #: a blob this many times the fish's running median area holds the fish and something touching it
 #: (another fish, a splash): the predicted centre coasts on the fish's velocity instead of following the
@@ -94,6 +94,7 @@ class FishArea:
         self._level = 0.0
         self._frames = 0
         self.centre = None
+        self._core = None
         self._coast = 0
 
     def _fixed_threshold(self):
@@ -137,7 +138,7 @@ class FishArea:
         lo, hi = self._area_range(area)
         blob = select_blob(find_contours(mask, (roi[0], roi[1])), lo, hi, frame.shape, roi, near=near)
         if blob and area is not None and length:
-            blob = self._part_of_fish(blob, CORE_K * area / length, frame.shape, roi, near if core_near is None else core_near, mask)
+            blob = self._part_of_fish(blob, CORE_K * area / length, frame.shape, roi, core_near, mask)
         blob.diff, blob.origin, blob.level = diff, (roi[0], roi[1]), float(self._level)
         return blob
 
@@ -145,7 +146,9 @@ class FishArea:
     def _part_of_fish(blob, radius, frame_shape, roi, near, roi_mask):
         """The blob without another body joined to it (:func:`tracker.segment.without_foreign_cores`)."""
         x0, y0, x1, y1 = blob.box
-        if not several_cores(roi_mask[y0 - roi[1] : y1 - roi[1], x0 - roi[0] : x1 - roi[0]], radius):
+        several, core = core_glance(roi_mask[y0 - roi[1] : y1 - roi[1], x0 - roi[0] : x1 - roi[0]], radius)
+        blob.core = None if core is None else core + (x0, y0)
+        if not several:
             return blob
         mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
         cv2.drawContours(mask, [blob.contour.reshape(-1, 1, 2)], -1, 255, -1, offset=(-x0, -y0))
@@ -155,7 +158,7 @@ class FishArea:
         part = select_blob(find_contours(cut[0], (x0, y0)), 1.0, float(mask.size), frame_shape, roi)
         if not part:
             return blob
-        part.cut_at = cut[1] + (x0, y0)
+        part.cut_at, part.core = cut[1] + (x0, y0), cut[2] + (x0, y0)
         return part
 
     def _whole_frame(self, frame, area, length):
@@ -178,6 +181,10 @@ class FishArea:
                 gate = GATE_K * length + GATE_V * math.hypot(*self.velocity)
         return select_blob(find_contours(mask), c.min_area_px * 0.5, c.max_area_px, frame.shape, None, near=near, prefer_area=area,
                            diff=diff, length=length, gate=gate)
+
+    def _core_predicted(self):
+        """Where the fish's core (its widest part) is expected in this frame, or None."""
+        return None if self._core is None else self._core + np.array(self.velocity)
 
     def _predicted(self):
         """Where the fish's centre is expected in this frame: its centre moved on by its velocity."""
@@ -218,7 +225,9 @@ class FishArea:
                 # the fish in a merge is mostly one slowing beside another: its speed halves each frame
                 self.velocity = (COAST_DAMP * self.velocity[0], COAST_DAMP * self.velocity[1])
                 self.centre = self._predicted()
+                self._core = self._core_predicted()
             else:
+                self._core = blob.core
                 if self.prev is not None and self.missing == 0:
                     (vx, vy), (cx, cy), (px, py) = self.velocity, blob.centroid.tolist(), self.centre.tolist()
                     self.velocity = (0.5 * vx + 0.5 * (cx - px), 0.5 * vy + 0.5 * (cy - py))
@@ -241,7 +250,7 @@ class FishArea:
             x0, y0, x1, y1 = self.prev.box
             box = (x0 + min(dx, 0), y0 + min(dy, 0), x1 + max(dx, 0), y1 + max(dy, 0))
             roi = expand_box(box, self._track_margin(length), frame.shape)
-            blob = self._in_region(frame, roi, self._predicted(), area, length)
+            blob = self._in_region(frame, roi, self._predicted(), area, length, self._core_predicted())
             if blob and not blob.touches_roi:
                 return blob
         self.last_fallback = True
@@ -251,9 +260,9 @@ class FishArea:
             return found
         x0, y0, x1, y1 = found.box
         roi = expand_box(found.box, max(self._margin(length), 0.5 * max(x1 - x0, y1 - y0)), frame.shape)
-        # the fish's own part of a blob it shares with another is the part nearest where it was heading
+        # the fish's own part of a blob it shares with another is the core nearest where its core was
         tracked = self.prev is not None and self.missing < self.config.lost_frames
-        core_near = self._predicted() if tracked else found.centroid
+        core_near = self._core_predicted() if tracked else None
         blob = self._in_region(frame, roi, found.centroid, area, length, core_near)
         if blob and blob.touches_roi:
             roi = expand_box(blob.box, 3 * self._margin(length), frame.shape)

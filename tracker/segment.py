@@ -195,6 +195,8 @@ class Blob:
         Background level of ``diff`` (its robust median, grey levels).
     cut_at : ndarray (k, 2) or None
         Centres (x, y, frame px) of other bodies cut away from the blob (:func:`without_foreign_cores`).
+    core : ndarray (2,) or None
+        Centre (x, y, frame px) of the fish's core, its widest part (:func:`core_glance`), where known.
     """
 
     ok: bool
@@ -211,6 +213,7 @@ class Blob:
     origin: tuple = (0, 0)
     level: float = 0.0
     cut_at: np.ndarray | None = None
+    core: np.ndarray | None = None
 
     def __bool__(self):
         return self.ok
@@ -358,11 +361,11 @@ def select_blob(contours, min_area, max_area, frame_shape, region=None, near=Non
                 touches_roi=bool(touches_roi), candidates=n)
 
 
-def several_cores(mask, radius, min_fraction=0.1):
-    """Whether a blob may have another core than its largest (:func:`without_foreign_cores`'s test, cheap).
+def core_glance(mask, radius, min_fraction=0.1):
+    """Whether a blob may have another core than its largest, and where its largest core lies (cheap).
 
-    The same test on the mask shrunk so that ``radius`` is at least 3 of its pixels, with contours instead
-    of labels: most frames have a single core, and this is what they cost.
+    :func:`without_foreign_cores`'s test on the mask shrunk so that ``radius`` is at least 3 of its
+    pixels, with contours instead of labels: most frames have a single core, and this is what they cost.
 
     Parameters
     ----------
@@ -373,25 +376,33 @@ def several_cores(mask, radius, min_fraction=0.1):
 
     Returns
     -------
-    bool
+    (bool, ndarray (2,) or None)
+        Another core of at least ``min_fraction`` of the largest; the largest core's centre (x, y, mask
+        pixels; None without a core).
     """
     s = max(1, int(radius // 3))
     small = mask if s == 1 else cv2.threshold(cv2.resize(mask, None, fx=1.0 / s, fy=1.0 / s, interpolation=cv2.INTER_AREA),
                                               127, 255, cv2.THRESH_BINARY)[1]
     dist = cv2.distanceTransform(cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0), cv2.DIST_L2, 3)
     cores, _ = cv2.findContours((dist > radius / s).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if len(cores) < 2:
-        return False
-    areas = sorted((cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in cores), reverse=True)
-    return areas[1] >= min_fraction * areas[0]
+    if not cores:
+        return False, None
+    areas = [cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in cores]
+    order = np.argsort(areas)[::-1]
+    top = cores[order[0]]
+    m = cv2.moments(top)
+    centre = np.array((m["m10"] / m["m00"], m["m01"] / m["m00"])) if m["m00"] > 0 else top.reshape(-1, 2).mean(axis=0)
+    # a shrunk pixel i (after the pad) covers mask pixels (i - 1) * s .. i * s - 1
+    centre = (centre - 1.0) * s + 0.5 * (s - 1)
+    return len(cores) > 1 and areas[order[1]] >= min_fraction * areas[order[0]], centre
 
 
 def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):
     """A blob's mask without the parts that are a separate body joined to it (debris touching the tail).
 
     The blob's cores are where it is wider than ``2 * radius`` (its pixels farther than ``radius`` from the
-    background); the fish is the largest core (or the one whose centre is nearest ``near``: two fish
-    touching), and a thin tail or fin joins it without a core of its own. Every other core of at least
+    background); the fish is the largest core, or the one whose centre is nearest ``near`` (where the
+    fish's core was: two fish touching), and a thin tail or fin joins it without a core of its own. Every other core of at least
     ``min_fraction`` of the largest is another body that touches the fish:
     its opening (the core grown back by ``radius``) is cleared, and what stays joined to the fish's core is
     kept; unless the cut leaves another sizeable part (the fish's tail running on across the other body).
@@ -405,13 +416,14 @@ def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):
     min_fraction : float
         Smallest core, as a fraction of the largest, that is cleared.
     near : array_like (2,), optional
-        Where the fish's centre is expected (x, y, mask pixels).
+        Where the fish's core is expected (x, y, mask pixels).
 
     Returns
     -------
-    (ndarray (h, w) uint8, ndarray (k, 2)) or None
-        The fish's part of the mask (255 inside) and the centres (x, y, mask pixels) of the bodies cut
-        away; None when the blob has a single core or the cut would cut off part of the fish.
+    (ndarray (h, w) uint8, ndarray (k, 2), ndarray (2,)) or None
+        The fish's part of the mask (255 inside), the centres (x, y, mask pixels) of the bodies cut away
+        and of the fish's core; None when the blob has a single core or the cut would cut off part of the
+        fish.
     """
     if mask.ndim != 2 or mask.dtype != np.uint8:
         raise ValueError(f"mask must be a 2-D uint8 array, got {mask.shape} {mask.dtype}")
@@ -425,9 +437,8 @@ def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):
         return None
     areas = stats[1:, cv2.CC_STAT_AREA]
     big = [k + 1 for k, a in enumerate(areas.tolist()) if a >= min_fraction * areas.max()]
-    if near is None:
-        fish = 1 + int(np.argmax(areas))
-    else:
+    fish = 1 + int(np.argmax(areas))
+    if near is not None:
         fish = min(big, key=lambda k: math.hypot(centres[k][0] - 1.0 - float(near[0]), centres[k][1] - 1.0 - float(near[1])))
     foreign = [k for k in big if k != fish]
     if not foreign:
@@ -445,7 +456,7 @@ def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):
         # the fish runs on beyond the other body (its tail across debris): the cut would lose that part
         return None
     keep = parts == kept
-    return keep[1:-1, 1:-1].astype(np.uint8) * 255, centres[foreign] - 1.0
+    return keep[1:-1, 1:-1].astype(np.uint8) * 255, centres[foreign] - 1.0, centres[fish] - 1.0
 
 
 def expand_box(box, margin, frame_shape):

@@ -271,8 +271,9 @@ def test_without_foreign_cores_leaves_a_fish_with_a_thin_tail_alone():
 def test_without_foreign_cores_cuts_a_disc_at_the_tail_tip_and_keeps_the_tail():
     m = body_with_tail()
     cv2.circle(m, (170, 30), 12, 255, -1)  # debris at the tail tip, joined only by the tail
-    fish, centres = seg.without_foreign_cores(m, 5.0)
+    fish, centres, core = seg.without_foreign_cores(m, 5.0)
     np.testing.assert_allclose(centres, [(170.0, 30.0)], atol=0.5)
+    np.testing.assert_allclose(core, (69.5, 29.5), atol=0.5)  # the body's middle
     np.testing.assert_array_equal(fish[20:40, 20:120], 255)  # the body
     np.testing.assert_array_equal(fish[28:32, 120:152], 255)  # the tail, to 18 px from the disc's centre
     assert not fish[:, 160:].any()  # the disc: within its radius plus one of its core, cleared
@@ -283,11 +284,11 @@ def test_without_foreign_cores_keeps_the_core_nearest_the_fish_and_refuses_to_cu
     cv2.circle(m, (40, 30), 15, 255, -1)
     cv2.circle(m, (150, 30), 20, 255, -1)
     m[28:32, 40:150] = 255  # two bodies joined by a thin bridge
-    fish, centres = seg.without_foreign_cores(m, 5.0, near=(45, 30))  # the smaller one is the fish
+    fish, centres, _ = seg.without_foreign_cores(m, 5.0, near=(45, 30))  # the smaller one is the fish
     np.testing.assert_allclose(centres, [(150.0, 30.0)], atol=0.5)
     np.testing.assert_array_equal(fish[:, :124], m[:, :124])  # the small body and the bridge
     assert not fish[:, 130:].any()
-    _, centres = seg.without_foreign_cores(m, 5.0)  # without a prediction, the larger one
+    _, centres, _ = seg.without_foreign_cores(m, 5.0)  # without a prediction, the larger one
     np.testing.assert_allclose(centres, [(40.0, 30.0)], atol=0.5)
     m = body_with_tail()
     m[28:32, 160:199] = 255
@@ -295,12 +296,16 @@ def test_without_foreign_cores_keeps_the_core_nearest_the_fish_and_refuses_to_cu
     assert seg.without_foreign_cores(m, 5.0) is None
 
 
-def test_several_cores_says_whether_a_blob_has_another_core_worth_cutting():
+def test_core_glance_says_whether_a_blob_has_another_core_worth_cutting_and_where_its_largest_is():
     m = body_with_tail()
-    assert not seg.several_cores(m, 5.0) and not seg.several_cores(m, 7.0)
+    for radius in (5.0, 7.0):  # shrunk by 1 and by 2
+        several, core = seg.core_glance(m, radius)
+        assert not several
+        np.testing.assert_allclose(core, (69.5, 29.5), atol=1.0)  # the body's middle
     cv2.circle(m, (170, 30), 12, 255, -1)
-    assert seg.several_cores(m, 5.0) and seg.several_cores(m, 7.0)  # shrunk by 1 and by 2
-    assert not seg.several_cores(m, 5.0, min_fraction=0.9)  # the disc's core is smaller than the body's
+    assert seg.core_glance(m, 5.0)[0] and seg.core_glance(m, 7.0)[0]
+    assert not seg.core_glance(m, 5.0, min_fraction=0.9)[0]  # the disc's core is smaller than the body's
+    assert seg.core_glance(np.zeros((20, 20), np.uint8), 5.0) == (False, None)
 
 
 def test_without_foreign_cores_checks_its_input():
