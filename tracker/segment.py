@@ -381,20 +381,30 @@ def core_glance(mask, radius, min_fraction=0.1):
         pixels; None without a core).
     """
     s = max(1, int(radius // 3))
-    small = mask if s == 1 else cv2.threshold(cv2.resize(mask, None, fx=1.0 / s, fy=1.0 / s, interpolation=cv2.INTER_AREA),
-                                              127, 255, cv2.THRESH_BINARY)[1]
+    small = mask
+    if s > 1:
+        h, w = mask.shape[0] // s, mask.shape[1] // s  # whole blocks: OpenCV's fast integer-factor path
+        small = cv2.resize(mask[: h * s, : w * s], (w, h), interpolation=cv2.INTER_AREA) if h and w else mask[:0, :0]
+        small = cv2.threshold(small, 127, 255, cv2.THRESH_BINARY)[1] if small.size else small
+    if small.size == 0:
+        return False, None
     dist = cv2.distanceTransform(cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0), cv2.DIST_L2, 3)
-    cores, _ = cv2.findContours((dist > radius / s).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cores, _ = cv2.findContours(cv2.threshold(dist, radius / s, 1, cv2.THRESH_BINARY)[1].astype(np.uint8), cv2.RETR_EXTERNAL,
+                                cv2.CHAIN_APPROX_SIMPLE)
     if not cores:
         return False, None
-    areas = [cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True) + 1.0 for c in cores]
-    order = np.argsort(areas)[::-1]
-    top = cores[order[0]]
+    several = False
+    top = cores[0]
+    if len(cores) > 1:
+        areas = sorted(((cv2.contourArea(c) + 0.5 * len(c) + 1.0, k) for k, c in enumerate(cores)), reverse=True)
+        top, several = cores[areas[0][1]], areas[1][0] >= min_fraction * areas[0][0]
     m = cv2.moments(top)
-    centre = np.array((m["m10"] / m["m00"], m["m01"] / m["m00"])) if m["m00"] > 0 else top.reshape(-1, 2).mean(axis=0)
+    if m["m00"] > 0:
+        cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    else:
+        cx, cy = (float(v) for v in top.reshape(-1, 2).mean(axis=0))
     # a shrunk pixel i (after the pad) covers mask pixels (i - 1) * s .. i * s - 1
-    centre = (centre - 1.0) * s + 0.5 * (s - 1)
-    return len(cores) > 1 and areas[order[1]] >= min_fraction * areas[order[0]], centre
+    return several, np.array(((cx - 1.0) * s + 0.5 * (s - 1), (cy - 1.0) * s + 0.5 * (s - 1)))
 
 
 def without_foreign_cores(mask, radius, min_fraction=0.1, near=None):

@@ -23,12 +23,7 @@ STEPS = {"resting": 14}
 TARGETS = {"1280x1024": (1.0, 2.0), "640x480": (0.5, 1.0)}
 
 #: (size, preset, tracker) -> what the 2000-frame clips measured where a target is not met
-NOT_MET = {
-    # in 58 of 400 frames (5 apart) the drifting debris touches the slender tail and joins its blob: the
-    # midline runs on into the debris (tail error up to 24 px; the pose's confidence says why)
-    ("1280x1024", "larva", "offline"): "midline 3.06 px: debris that touches the slender tail joins its blob",
-    ("1280x1024", "larva", "live"): "midline 3.06 px: as offline",
-}
+NOT_MET = {}  # (the larva at 1280x1024, 3.06 px while debris joined its tail's blob: 0.58 px since it is cut away)
 #: a frame size where every preset is known to miss (None: none; the snout tip from the difference's
 #: mass, tracker.ends.snout_tip, brought the 70 px fish's head p95 from 1.11-1.41 px to 0.40-0.79 px)
 SMALL_FISH_MISSES = None
