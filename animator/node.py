@@ -1,7 +1,8 @@
 """The animator node: one virtual fish per display, responding to the live fish predicted to the refresh.
 
-Subscribes: ``pose`` (newest only), ``shown.NAME`` of every display (its next refresh: ``t_next``,
-``t_latch``), ``control.behaviour`` (``vfish control behaviour B [--display NAME]``).
+Subscribes: ``pose`` (every pose waiting goes into the prediction; the newest is the live fish),
+``shown.NAME`` of every display (its next refresh: ``t_next``, ``t_latch``), ``control.behaviour``
+(``vfish control behaviour B [--display NAME]``).
 Publishes: ``stimulus.NAME``, one per refresh of display NAME, ``[animator] publish_lead_ms`` (0.8, ≤ 1 ms)
 before that display's ``t_latch``, for its ``t_next`` (``t_show``), from the newest pose with the live
 fish predicted to ``t_next`` (:mod:`animator.prediction`); each carries the ``frame`` and ``t`` chain of
@@ -36,6 +37,9 @@ from rig.wire import now_ns
 
 #: a display silent for this long is paced at its refresh_hz instead (s)
 QUIET_S = 0.5
+#: poses taken from the socket at one wake-up, oldest first, each into the prediction (more waiting: the
+#: oldest are skipped and counted); 16 is 80 ms at 200 fps, past the prediction's window
+POSES_PER_WAKE = 16
 
 
 def build_animator(config, display: str | None = None, calibrated: bool = True) -> Animator:
@@ -132,9 +136,11 @@ class AnimatorNode:
         self.lead_ns = int(round(base.publish_lead_ms * 1e6))
         self.runtime.control_handlers["behaviour"] = self.switch_behaviour
         self.runtime.control_handlers["show"] = self.show
-        self._pose = None  # the newest pose (rig.poses.Pose), its frame and t chain
+        self._header = None  # the newest pose message's header, its Pose (made when a stimulus needs it),
+        self._pose = None  # its frame, t chain and when it came
         self._frame = -1
         self._t: dict = {}
+        self._received = 0
         for d, link in self.links.items():
             self.runtime.figures[f"behaviour.{d}"] = link.animator.behaviour
 
@@ -170,20 +176,44 @@ class AnimatorNode:
 
     # -- input
 
-    def on_pose(self, msg) -> None:
-        received = now_ns()
-        pose = Pose.from_fields(msg.header)
-        self._pose, self._frame, self._t = pose, msg.frame, {**msg.t, "received": received}
-        if pose.found and pose.head is not None:
-            self.predictor.add(msg.t.get("exposure", received), pose.head, pose.heading, pose.confidence)
-        elif not pose.found:
+    def on_pose(self, msg, received: int | None = None) -> None:
+        """Take one pose message (arrived at ``received``, ns; default now) into the prediction; it becomes
+        the newest pose. Its Pose is made only when a stimulus uses it (:attr:`pose`)."""
+        received = now_ns() if received is None else received
+        h = msg.header
+        self._header, self._pose, self._frame, self._t, self._received = h, None, msg.frame, msg.t, received
+        found = bool(h.get("found"))
+        if found and h.get("head") is not None:
+            self.predictor.add(msg.t.get("exposure", received), h["head"], h["heading"], h["confidence"])
+        elif not found:
             self.predictor.reset()
         if not self.predict:
+            pose = self.pose
             for link in self.links.values():
                 link.animator.on_pose(pose, received)
         self.runtime.counts["processed"] += 1
         if "tracked" in msg.t:
             self.runtime.latency.add((received - msg.t["tracked"]) / 1e6)
+
+    @property
+    def pose(self) -> Pose | None:
+        """The newest pose (rig.poses.Pose), or None before the first."""
+        if self._pose is None and self._header is not None:
+            self._pose = Pose.from_fields(self._header)
+        return self._pose
+
+    def receive_poses(self, timeout_ms: int) -> int:
+        """Wait up to ``timeout_ms`` for poses; take every one waiting (up to :data:`POSES_PER_WAKE`, oldest
+        first) into the prediction. Returns how many came."""
+        msgs = self.runtime.input.receive_latest(timeout_ms, limit=POSES_PER_WAKE)
+        if not msgs:
+            return 0
+        received = now_ns()
+        self.runtime.counts["received"] += len(msgs)
+        self.runtime.epoch = msgs[-1].epoch
+        for msg in msgs:
+            self.on_pose(msg, received)
+        return len(msgs)
 
     def read_shown(self) -> None:
         now = now_ns()
@@ -196,15 +226,16 @@ class AnimatorNode:
 
     def live_at(self, t_show: int) -> tuple[Pose | None, dict | None]:
         """The live fish predicted to ``t_show`` (a Pose for the behaviours) and the ``live`` field."""
-        pose = self._pose
-        if pose is None or not pose.found or pose.head is None:
+        h = self._header
+        if h is None or not h.get("found") or h.get("head") is None:
             return None, None
-        live = {"head": [float(v) for v in pose.head]}
+        live = {"head": [float(v) for v in h["head"]]}
         if not self.predict:
             return None, live
         p = self.predictor.predict(t_show)
         if not p:
             return None, live
+        pose = self.pose
         live.update(predicted=[float(v) for v in p.head], heading=float(p.heading), speed_px_s=float(p.speed_px_s),
                     horizon_ms=round(p.horizon_s * 1e3, 3))
         self.runtime.figures["horizon_ms"] = live["horizon_ms"]
@@ -219,21 +250,23 @@ class AnimatorNode:
             fields["stimulus"] = link.stimulus
             if link.blank:
                 fields.update(blank=True, behaviour="blank")
-        t = {**self._t, "animated": now_ns()}
-        self.runtime.publish(link.topic, {**fields, "t_show": int(t_show), "live": live}, frame=self._frame, t=t)
+        t = {**self._t, "received": self._received, "animated": now_ns()} if self._header is not None else {"animated": now_ns()}
+        # well-formed by construction (floats, a list of floats, names): the display's decode checks it
+        self.runtime.publish(link.topic, {**fields, "t_show": int(t_show), "live": live}, frame=self._frame, t=t, check=False)
         link.done_for = t_show
         self.runtime.figures[f"behaviour.{link.name}"] = fields["behaviour"]
 
     def step(self) -> None:
-        """Wait for a pose until the next display is due (at most 50 ms), then publish what is due."""
+        """Wait for poses until the next display is due (at most 50 ms), then publish what is due.
+
+        A pose that comes while nothing is due within 2 ms ends the step: the next one reads the
+        displays' announcements again before it waits."""
         self.read_shown()
         now = now_ns()
-        due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}
-        first = min(at for at, _ in due.values())
+        first = min(link.due(now, self.lead_ns)[0] for link in self.links.values())
         wait_ms = max(0, min(50, (first - now) // 1_000_000 - 1))  # wake a millisecond early: a busy machine oversleeps
-        msg = self.runtime.receive(timeout_ms=int(wait_ms))
-        if msg is not None:
-            self.on_pose(msg)
+        if self.receive_poses(int(wait_ms)) and first - now_ns() >= 2_000_000:
+            return
         self.read_shown()
         now = now_ns()
         due = {d: link.due(now, self.lead_ns) for d, link in self.links.items()}

@@ -164,3 +164,21 @@ def test_due_follows_the_displays_announcements_on_its_grid():
     link.done_for = t_next
     later = now + int(0.6e9)
     assert link.due(later, MS) == (later - P // 2, later)
+
+
+def test_every_waiting_pose_goes_into_the_prediction(tmp_path):
+    config = load_config(None, {"rig": {"runtime_dir": str(tmp_path), "nodes": ["tracker", "animator", "display"]}})
+    tracker = wire.Publisher(config.rig.endpoint("tracker"), hwm=100)
+    node = AnimatorNode(config, install_signals=False)
+    try:
+        assert wait_for(lambda: tracker.subscribers("pose") >= 1)
+        t0 = wire.now_ns() - 50 * MS
+        for i in range(10):  # ten poses 5 ms apart, all sent before the animator looks
+            tracker.publish("pose", pose_fields(100.0 + 5.0 * i, 300.0), frame=i, t={"exposure": t0 + i * 5 * MS})
+        assert wait_for(lambda: node.receive_poses(10) >= 0 and node._frame == 9)
+        # none taken as the newest only: all ten are fitted (the window is 45 ms), each counted once
+        assert len(node.predictor) == 10 and node.runtime.counts["processed"] == 10
+        assert node.pose.found and list(node.pose.head) == [145.0, 300.0]
+    finally:
+        node.close()
+        tracker.close()
