@@ -3,7 +3,10 @@
 The capture node hands every frame to :class:`Recorder` before publishing it. The parts:
 
 - :mod:`~capture.recorder.estimate` — at the start, what this machine holds for this frame size: FFV1
-  (through PyAV), else raw if the disk keeps up, else a one-line refusal naming the rates measured;
+  (through PyAV), else raw if the disk keeps up, else a one-line refusal naming the rates measured; and
+  whether a recording of the planned length fits on the disk;
+- :mod:`~capture.recorder.disk` — the recording's disk: the write test at a start, and the rate a raw
+  recording sustained when the disk (not a busy machine) held it back, kept for the next start;
 - :mod:`~capture.recorder.roi` — where the fish is, cheaply, for ``[record] mode = "roi"``;
 - :mod:`~capture.recorder.writer` — the queue and the writer thread: keyframes, rotation, disk checks,
   stopping cleanly;
@@ -16,7 +19,7 @@ The files' layout is :mod:`rig.recording`; every reader reads them through :mod:
 from __future__ import annotations
 
 from capture.recorder import estimate
-from capture.recorder.estimate import Plan, RateError, RecorderError, estimate_gb_per_hour
+from capture.recorder.estimate import Plan, RateError, RecorderError, SpaceError, estimate_gb_per_hour
 from capture.recorder.writer import Recorder, _disk_free_mb
 from rig.recording import (
     CSV_COLUMNS,
@@ -55,6 +58,7 @@ __all__ = [
     "Recorder",
     "RecorderError",
     "RecordingError",
+    "SpaceError",
     "_disk_free_mb",
     "bench_main",
     "estimate",
