@@ -97,6 +97,11 @@ class FishArea:
         self._core = None
         self._coast = 0
 
+    @property
+    def merging(self):
+        """Whether the last blob was the fish merged with another body (much larger, its centre coasting)."""
+        return 0 < self._coast <= COAST_FRAMES
+
     def _fixed_threshold(self):
         return 127.0 if self.config.background == "mog2" else float(self.config.threshold)
 

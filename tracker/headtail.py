@@ -214,7 +214,7 @@ class HeadTail:
             out["darkness"] = math.tanh(geometry.front_back(u, np.ascontiguousarray(darkness, dtype=float)) / 0.1)
         return out
 
-    def decide(self, first, second, u, widths, centroid, darkness=None, key=None):
+    def decide(self, first, second, u, widths, centroid, darkness=None, key=None, cues=True):
         """Decide whether the first vertex is the head (the live decision).
 
         Parameters
@@ -229,6 +229,9 @@ class HeadTail:
             :func:`darkness_profile` at the middle curve's inner points.
         key : hashable, optional
             The frame's name in :meth:`revisions` (default: a running count).
+        cues : bool
+            False: the frame adds no evidence (its outline is not the fish's alone, as in a merge with
+            another body); the orientation follows from continuity.
 
         Returns
         -------
@@ -242,8 +245,7 @@ class HeadTail:
             self._velocity = (0.7 * vx + 0.3 * (cen[0] - self._prev_centroid[0]), 0.7 * vy + 0.3 * (cen[1] - self._prev_centroid[1]))
         self._prev_centroid = cen
         self._missing = 0
-        cues = self.cues(p0, p1, u, widths, darkness)
-        evidence = sum(self.weights[k] * v for k, v in cues.items())
+        evidence = sum(self.weights[k] * v for k, v in self.cues(p0, p1, u, widths, darkness).items()) if cues else 0.0
         length = math.hypot(p1[0] - p0[0], p1[1] - p0[1])
         flip = self.flip_cost
         new_segment = self._ends is None

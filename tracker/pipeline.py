@@ -13,6 +13,10 @@
 8. bones (:func:`tracker.bones.fit_chain`)
 9. confidence (:func:`tracker.confidence.pose_confidence`)
 
+While the fish's blob is merged with another body (:attr:`tracker.area.FishArea.merging`), the head/tail
+decision takes no cues from it and the pose says so in its reason; a merged midline that turns the heading
+round gives no pose (:meth:`Tracker._in_merge`).
+
 :class:`Tracker` holds what persists between frames (the background model, the fish area's region of
 interest, the head/tail state, running medians of area and length). The background is kept up one
 stripe a frame, outside the box around the fish.
@@ -47,6 +51,8 @@ from tracker.vertices import estimate_vertices
 #: step names of :attr:`Tracker.last_timings`, in order
 STEPS = ("background", "segment", "contour", "vertices", "refine", "fins", "midcurve", "headtail", "bones", "confidence")
 _NO_TIME = dict.fromkeys(STEPS, 0.0)
+#: in a merge with another body, a midline that turns the heading by more than this (rad) gives no pose
+MERGE_TURN = 0.5 * math.pi
 
 
 def to_uint8(frame, bits=None):
@@ -149,6 +155,7 @@ class Tracker:
         self.area_median.reset()
         self.length_median.reset()
         self._prev_head = None
+        self._heading = None
         self.frames = 0
         self.fallbacks = 0
 
@@ -229,6 +236,23 @@ class Tracker:
         timings["background"] += clock() - t2
         return pose
 
+    def _in_merge(self, blob, chain, confidence):
+        """The pose of a frame whose blob is the fish merged with another body (it learns nothing from it).
+
+        Where the merged outline's midline turns the heading by more than :data:`MERGE_TURN` from the
+        fish's last heading before the merge, its ends are not the fish's (two bodies side by side, two
+        tails at the ends): no pose, with the reason, rather than a head/tail flip.
+        """
+        heading = heading_of(float(chain.bones[0]))
+        ratio = blob.area / self.area_median.value
+        if self._heading is not None and abs((heading - self._heading + math.pi) % (2.0 * math.pi) - math.pi) > MERGE_TURN:
+            self._prev_head = None
+            return Pose.lost(f"merged with another body (area {ratio:.1f}x the fish's), its ends are not the fish's")
+        self._prev_head = chain.midline[0].copy()
+        return Pose(found=True, confidence=float(confidence), reason=f"merged with another body (area {ratio:.1f}x the fish's)",
+                    head=chain.midline[0].copy(), tail=chain.midline[-1].copy(), heading=heading, midline=chain.midline,
+                    bones=chain.bones, length=chain.length, area=float(blob.area))
+
     def _pose(self, blob):
         """Steps 2 to 9 on the fish's blob."""
         c = self.config
@@ -256,7 +280,10 @@ class Tracker:
             return self._lost(curve.reason)
         t, timings["midcurve"] = clock(), clock() - t
         darkness = darkness_profile(blob.diff, blob.origin, curve.points[1:-1]) if blob.diff is not None else None
-        orient = self.headtail.decide(curve.points[0], curve.points[-1], curve.u, curve.widths, blob.centroid, darkness, key=self.frames)
+        merging = self.area.merging
+        # in a merge the cues are of two bodies: the orientation follows from continuity alone
+        orient = self.headtail.decide(curve.points[0], curve.points[-1], curve.u, curve.widths, blob.centroid, darkness, key=self.frames,
+                                      cues=not merging)
         if orient.first_is_head:
             poly, head_index = curve.points, v1.index * contour.step
         else:
@@ -279,7 +306,10 @@ class Tracker:
             blob.area, self.area_median.value, chain.length, self.length_median.value, self._length_tolerance(),
             min(fins.kept_fraction_a, fins.kept_fraction_b), (v1.ok, v2.ok), blob.touches_edge, orient.by == "flip", jump,
             c.low_confidence)
-        # every found frame feeds the running medians (a median over 101 frames shrugs off a short
+        if merging:
+            return self._in_merge(blob, chain, confidence)
+        self._heading = heading_of(float(chain.bones[0]))
+        # every found frame outside a merge feeds the running medians (a median over 101 frames shrugs off a short
         # merge; leaving low-confidence frames out would freeze them when the fish really changes)
         self.area_median.add(blob.area)
         self.length_median.add(chain.length)

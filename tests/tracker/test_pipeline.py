@@ -374,3 +374,25 @@ def test_removed_tracker_keys_are_errors_naming_their_replacement(tmp_path, key,
     cfg.write_text(f"[tracker]\n{key} = true\n")
     with pytest.raises(ConfigError, match=f"rig.toml: \\[tracker\\] {key}: removed: .*{replacement}"):
         load_config(str(cfg))
+
+
+def test_a_fish_merged_side_by_side_with_another_never_flips_and_is_followed_after():
+    # a resting fish, head up (snout tip at (150, 41)), alone for 20 frames; another, head down, swims in
+    # from the right, lies
+    # alongside it (one blob whose two ends are a head and a tail of different fish) and swims away again:
+    # no pose turns the heading round, the merge is said, and the resting fish is the one followed after
+    tr = make_tracker(frame_shape=(240, 320))
+    xs = list(range(280, 160, -8)) + [160] * 10 + list(range(168, 290, 8))
+    reasons = []
+    for i, x in enumerate([None] * 20 + xs):
+        img = shapes.add_noise(shapes.blank(240, 320), 1.5, seed=i)
+        shapes.tapered_fish(img, (150, 50), 0.5 * math.pi, 110, head_radius=9)
+        if x is not None:
+            shapes.tapered_fish(img, (x, 170), -0.5 * math.pi, 110, head_radius=9)
+        pose = tr.track(img)
+        reasons.append(pose.reason)
+        if pose.found:
+            assert abs(angle_diff(pose.heading, -0.5 * math.pi)) < 0.5 * math.pi, f"frame {i}: heading {pose.heading:.2f}"
+    assert any(r.startswith("merged with another body") for r in reasons)
+    assert pose.found and pose.confidence > 0.8
+    assert pose.head == pytest.approx((150.0, 41.0), abs=2.0)

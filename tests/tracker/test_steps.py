@@ -633,6 +633,15 @@ def test_head_tail_needs_the_flip_cost_in_contrary_evidence_to_turn():
     assert [g.by for g in got] == ["continuity", "continuity", "continuity", "flip", "continuity"]
 
 
+def test_head_tail_without_cues_keeps_the_orientation_continuity_carries():
+    # frames of a merge give no evidence: ten frames whose widths say the other end is the head turn nothing
+    h = ht.HeadTail(flip_frames=3, lost_frames=2, weights={"widest": 0.0, "darkness": 0.0, "motion": 0.0})
+    _fish_frames(h, 10)
+    u = np.linspace(0, 1, 11)
+    got = [h.decide((0.0, 0.0), (100.0, 0.0), u, 2 + 8 * u, (50.0, 0.0), key=i, cues=False) for i in range(10, 20)]
+    assert all(g.first_is_head and g.by == "continuity" and g.evidence == 0.0 for g in got)
+
+
 def test_head_tail_revisions_turn_a_wrong_start_backwards():
     # the first 5 frames look wide at the tail (a broad opaque caudal fin), then the fish swims toward its first end
     h = ht.HeadTail(flip_frames=4, lost_frames=2, weights={"widest": 0.0, "darkness": 0.0})
