@@ -21,6 +21,7 @@ import numpy as np
 
 from sim.compiled import jit
 
+
 def coverage(polys, weights, window) -> np.ndarray:
     """Weighted area coverage of closed polygons in a pixel window.
 
@@ -39,6 +40,12 @@ def coverage(polys, weights, window) -> np.ndarray:
     ndarray, shape (y1 - y0, x1 - x0), float64
         Sum over polygons of weight x covered fraction of each pixel; pixel (i, j) is image pixel
         (y0 + i, x0 + j).
+
+    Raises
+    ------
+    ValueError
+        An empty window, a weight count that is not the polygon count, a polygon of fewer than 3
+        vertices, or a vertex that is not finite.
     """
     x0, y0, x1, y1 = (int(v) for v in window)
     w, h = x1 - x0, y1 - y0
