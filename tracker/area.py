@@ -105,15 +105,16 @@ class FishArea:
     def _fixed_threshold(self):
         return 127.0 if self.config.background == "mog2" else float(self.config.threshold)
 
-    def _area_range(self, area):
+    def _area_range(self, area, merged=False):
         c = self.config
         lo, hi = c.min_area_px, c.max_area_px
         if area is not None and self.prev is not None:
-            lo, hi = max(lo, area / c.area_tolerance), min(hi, area * c.area_tolerance)
+            lo, hi = max(lo, area / c.area_tolerance), (hi if merged else min(hi, area * c.area_tolerance))
         return lo, hi
 
-    def _in_region(self, frame, roi, near, area, length=None, core_near=None):
-        """The blob in a region of interest (blurred difference, threshold from the region's border)."""
+    def _in_region(self, frame, roi, near, area, length=None, core_near=None, merged=False):
+        """The blob in a region of interest (blurred difference, threshold from the region's border);
+        ``merged``: blobs larger than the fish count too (the fish may be inside a merge)."""
         c = self.config
         diff = self.background.difference(frame, roi)
         if c.blur_px > 1:
@@ -140,7 +141,7 @@ class FishArea:
             mask, _ = fish_mask(diff, thr, 0, c.open_px)
         else:
             mask = cv2.threshold(diff, float(thr), 255, cv2.THRESH_BINARY)[1]
-        lo, hi = self._area_range(area)
+        lo, hi = self._area_range(area, merged)
         blob = select_blob(find_contours(mask, (roi[0], roi[1])), lo, hi, frame.shape, roi, near=near)
         if blob and area is not None and length:
             blob = self._part_of_fish(blob, CORE_K * area / length, frame.shape, roi, core_near, mask)
@@ -268,10 +269,12 @@ class FishArea:
         # the fish's own part of a blob it shares with another is the core nearest where its core was
         tracked = self.prev is not None and self.missing < self.config.lost_frames
         core_near = self._core_predicted() if tracked else None
-        blob = self._in_region(frame, roi, found.centroid, area, length, core_near)
+        # the part found may be the fish's or another's in a merge (the full frame's threshold splits it):
+        # the whole merge nearest it is the blob, not a lone fish of the fish's size beside it
+        blob = self._in_region(frame, roi, found.centroid, area, length, core_near, tracked)
         if blob and blob.touches_roi:
             roi = expand_box(blob.box, 3 * self._margin(length), frame.shape)
-            blob = self._in_region(frame, roi, found.centroid, area, length, core_near)
+            blob = self._in_region(frame, roi, found.centroid, area, length, core_near, tracked)
         return blob
 
     def keep_box(self, blob, length, frame_shape):

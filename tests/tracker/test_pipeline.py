@@ -396,3 +396,26 @@ def test_a_fish_merged_side_by_side_with_another_never_flips_and_is_followed_aft
     assert any(r.startswith("merged with another body") for r in reasons)
     assert pose.found and pose.confidence > 0.8
     assert pose.head == pytest.approx((150.0, 41.0), abs=2.0)
+
+
+def test_a_fish_that_two_others_join_is_followed_through_the_merge_not_lost():
+    # a resting fish, head right (snout tip at (159, 120)); a pair side by side swims down onto its snout
+    # (one blob about three fish large), lies there 8 frames and leaves upward: the merge is followed and
+    # said (the search after the blob left its region takes the merge, larger than the fish, not nothing)
+    tr = make_tracker(frame_shape=(240, 320))
+    ys = [None] * 20 + list(range(-60, 120, 10)) + [120] * 8 + list(range(110, -120, -10))
+    merged = []
+    for i, y in enumerate(ys):
+        img = shapes.add_noise(shapes.blank(240, 320), 1.5, seed=i)
+        shapes.tapered_fish(img, (150, 120), math.pi, 100, head_radius=9)
+        if y is not None:
+            for x in (166, 181):
+                shapes.tapered_fish(img, (x, y), -0.5 * math.pi, 100, head_radius=9)
+        pose = tr.track(img)
+        if y == 120:
+            merged.append(pose.reason.startswith("merged with another body"))
+        elif y is None or y <= 100:  # apart (at 110 the pair's heads touch its snout)
+            assert pose.found and pose.head == pytest.approx((159.0, 120.0), abs=2.0), f"frame {i}"
+    assert merged == [True] * 8
+    assert pose.found and pose.confidence > 0.8
+    assert pose.head == pytest.approx((159.0, 120.0), abs=2.0)
