@@ -70,6 +70,20 @@ def restart_delay(backoff_s: float, restarts: int) -> float:
     return min(max(BACKOFF_CAP_S, backoff_s), backoff_s * 2.0 ** min(int(restarts), 64))
 
 
+def node_env(env: dict, name: str) -> dict:
+    """A node's environment: ``env`` and ``VFISH_NICE``, the priority its systemd unit gives it
+    (:data:`rig.systemd.NICE`: display -10, capture, tracker and animator -5), so that a rig the
+    launcher starts is scheduled as the installed one is; the node takes it as it starts
+    (:func:`rig.node.take_priority`). ``VFISH_NICE=off`` in the launcher's environment keeps every
+    node at the launcher's priority."""
+    from rig.systemd import NICE
+
+    if env.get("VFISH_NICE") == "off":
+        return env
+    nice = NICE.get(name.split(".", 1)[0], 0)
+    return {**env, "VFISH_NICE": str(nice)} if nice else {k: v for k, v in env.items() if k != "VFISH_NICE"}
+
+
 class Launcher:
     """Runs the rig's nodes as processes and records the session.
 
@@ -242,7 +256,7 @@ class Launcher:
         if self.skipped_nodes:
             self.say(f"not in this installation, running without: {', '.join(self.skipped_nodes)}")
         for name in reversed(self.nodes):  # downstream first: each is ready once its downstream listens
-            self.procs[name] = self.process_class(name, self.config_path, env, self._on_line)
+            self.procs[name] = self.process_class(name, self.config_path, node_env(env, name), self._on_line)
             self.procs[name].start()
         deadline = time.monotonic() + rig.ready_timeout_s + 30.0
         while not all(p.ready for p in self.procs.values()):

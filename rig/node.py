@@ -436,6 +436,26 @@ class NodeRuntime:
         wire.close_context(self._context, linger_ms=0)
 
 
+def take_priority() -> int | None:
+    """Raise this process's priority to ``VFISH_NICE`` (set by the launcher: the node's ``Nice=`` of
+    its systemd unit), never lowering it below the priority it started with; the nice value taken, or
+    None (no ``VFISH_NICE``, or no permission: raising a priority needs root or ``RLIMIT_NICE``, and
+    the node then runs at the launcher's priority, as every node did before)."""
+    want = os.environ.get("VFISH_NICE", "")
+    try:
+        target = int(want)
+    except ValueError:
+        return None
+    current = os.getpriority(os.PRIO_PROCESS, 0)
+    if target >= current:
+        return current
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, target)
+    except OSError:
+        return None
+    return target
+
+
 def run_node(node_cls, argv=None, prog=None) -> int:
     """The ``main`` of every node: parse ``--config``, build the node, run it, exit cleanly.
 
@@ -451,6 +471,7 @@ def run_node(node_cls, argv=None, prog=None) -> int:
     parser.add_argument("--config", help="rig config TOML (default: every default)")
     args = parser.parse_args(argv)
     name = node_cls.name
+    take_priority()  # before the node makes any thread: a thread keeps the priority it was made with
     try:
         config = load_config(args.config)
         node = node_cls(config)
