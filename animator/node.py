@@ -273,7 +273,9 @@ class AnimatorNode:
         first = min(at for at, _ in due.values())
         if 0 < first - now < 2_000_000:  # the last millisecond or two: slept, not waited on a socket timeout
             time.sleep((first - now) / 1e9)
-            now = now_ns()
+        if first <= now_ns():  # a stimulus is due: it answers the newest pose, one that came in the sleep too
+            self.receive_poses(0)
+        now = now_ns()
         for d, (at, t_show) in due.items():
             if at <= now:
                 self.publish_stimulus(self.links[d], t_show)

@@ -182,3 +182,38 @@ def test_every_waiting_pose_goes_into_the_prediction(tmp_path):
     finally:
         node.close()
         tracker.close()
+
+
+def test_a_stimulus_answers_the_pose_that_came_while_it_waited_for_its_moment(tmp_path, monkeypatch):
+    import time as real_time
+    from types import SimpleNamespace
+
+    import animator.node as animator_node
+
+    config = load_config(None, {"rig": {"runtime_dir": str(tmp_path), "nodes": ["tracker", "animator", "display"]}})
+    tracker = wire.Publisher(config.rig.endpoint("tracker"), hwm=100)
+    node = AnimatorNode(config, install_signals=False)
+    try:
+        assert wait_for(lambda: tracker.subscribers("pose") >= 1)
+        t0 = wire.now_ns()
+        tracker.publish("pose", pose_fields(100.0, 300.0), frame=1, t={"exposure": t0})
+        assert wait_for(lambda: node.receive_poses(10) >= 0 and node._frame == 1)
+        clock = [wire.now_ns()]  # the node's clock, moved only by its sleep: the test does not race it
+        monkeypatch.setattr(animator_node, "now_ns", lambda: clock[0])
+
+        def sleep(seconds):  # frame 2's pose comes while the node sleeps its last millisecond
+            tracker.publish("pose", pose_fields(105.0, 300.0), frame=2, t={"exposure": t0 + 5 * MS})
+            real_time.sleep(0.3)
+            clock[0] += int(seconds * 1e9)
+
+        monkeypatch.setattr(animator_node, "time", SimpleNamespace(sleep=sleep))
+        # due 1 ms from now: the latch 1.8 ms ahead, less the 0.8 ms publish lead
+        node.links["main"].on_shown({"t_next": clock[0] + 6 * MS, "t_latch": clock[0] + 18 * MS // 10}, clock[0])
+        frames = []
+        publish = node.publish_stimulus
+        monkeypatch.setattr(node, "publish_stimulus", lambda link, t_show: (frames.append(node._frame), publish(link, t_show)))
+        node.step()
+        assert frames == [2]
+    finally:
+        node.close()
+        tracker.close()
