@@ -166,21 +166,23 @@ def test_one_input_into_one_csv_is_tracked_whatever_j_says(tmp_path, capsys, job
 
 def test_workers_are_forked_only_while_no_other_thread_runs():
     """A fork inherits the tracker the parent loaded; a lock another thread holds would stay held in the
-    child, so with a second thread running the workers are spawned."""
-    import threading
+    child, so with a second thread running the workers are spawned. In a process of its own: threads
+    other tests left in this one would decide it."""
+    import subprocess
+    import sys
 
-    if threading.active_count() != 1:
-        pytest.skip("another test left a thread running in this process")
-    assert archive.start_method() == "fork"
-    release = threading.Event()
-    other = threading.Thread(target=release.wait)
-    other.start()
-    try:
-        assert archive.start_method() == "spawn"
-    finally:
-        release.set()
-        other.join()
-    assert archive.start_method() == "fork"
+    code = ("import threading\n"
+            "from tracker import archive\n"
+            "before = archive.start_method()\n"
+            "release = threading.Event()\n"
+            "other = threading.Thread(target=release.wait)\n"
+            "other.start()\n"
+            "during = archive.start_method()\n"
+            "release.set()\n"
+            "other.join()\n"
+            "print(before, during, archive.start_method())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["fork", "spawn", "fork"]
 
 
 def test_the_progress_bar_is_made_at_its_first_update_and_not_at_all_without_a_total(capsys):
