@@ -8,7 +8,8 @@ so far), ``t_next`` and ``t_latch`` of the next refresh (when it reaches the scr
 takes the newest stimulus for it), ``marker`` (the photodiode marker's level, where ``[display] marker``
 is on), ``look`` (the look drawn, ``""`` the display's own), and the stimulus's ``frame`` and ``t``
 chain plus ``t.shown``; ``answer.look``; and ``stats.display.NAME`` (figures ``missed.NAME``,
-``render_ms_p99``, ``lead_ms``, ``refresh_hz``, ``look``).
+``render_ms_p99``, ``lead_ms``, ``refresh_hz``, ``look``, ``stimuli_late``: stimuli that came after the
+wait past the latch).
 Config: ``[display.NAME]`` over ``[display]`` (mode window|headless, monitor, size, refresh rate, latch
 margin, marker, look), ``[fish]``, ``[rig]``; the visible picture's mm from the calibration
 (``[rig] calibration``: ``[display.NAME] width_mm, height_mm``).
@@ -258,6 +259,9 @@ class DisplayNode:
         while newest is None or int(newest.header.get("t_show", t_next)) < earlier:
             left_ms = (deadline - now_ns()) // 1_000_000
             if left_ms < 1:
+                if newest is not None:  # it comes after the wait: a longer margin, or it shows a refresh late
+                    p.timer.on_stimulus_missed(p.clock.period_ns)
+                    self.runtime.figures["stimuli_late"] = self.runtime.figures.get("stimuli_late", 0) + 1
                 break
             got = self._receive(int(min(left_ms, 50)))
             if got is not None:

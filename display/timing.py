@@ -171,7 +171,9 @@ class LatchTimer:
     -----
     ``lead = p99(render) + margin``, at most one period. A missed refresh (the picture was ready after
     its refresh) adds what it was late by to the margin, at most a quarter period (a stall of the whole
-    machine is not what a margin can absorb); every good refresh takes back ``1 / settle`` of the
+    machine is not what a margin can absorb), and a stimulus that came after the wait the margin leaves
+    past the latch adds an eighth of a period (:meth:`on_stimulus_missed`: it would be shown a whole
+    refresh late, which is what the margin is there to spare); every good refresh takes back ``1 / settle`` of the
     margin above its floor. So the margin follows the rate of misses: with misses a fraction ``r`` of
     the refreshes, late by ``a`` on average, it settles near ``floor + settle * r * a``. (Taking it
     back only after ``settle`` good refreshes in a row let a busy machine's occasional miss hold the
@@ -215,6 +217,12 @@ class LatchTimer:
     def lead_ns(self, period_ns: int) -> int:
         """How long before a refresh to latch: render p99 plus the margin, at most ``period_ns``."""
         return min(int(period_ns), self.p99_ns + self.margin_ns)
+
+    def on_stimulus_missed(self, period_ns: int) -> None:
+        """The stimulus for a refresh did not come by the end of the wait after the latch (the margin):
+        the margin grows by an eighth of a period, so the latch comes earlier and the wait after it is
+        longer, as after a late render; the refreshes after give it back as they do."""
+        self.margin_ns = min(int(period_ns), self.margin_ns + int(period_ns) // 8)
 
     def on_refresh(self, late_ns: int, period_ns: int) -> None:
         """Learn from one refresh: ``late_ns`` > 0 when the picture was ready that long after its refresh."""

@@ -5,6 +5,7 @@ from types import SimpleNamespace
 
 import display.node as display_node
 from display.node import DisplayNode
+from display.timing import LatchTimer
 
 MS = 1_000_000
 P = 20 * MS
@@ -42,9 +43,9 @@ def node_at(rig, monkeypatch, t_next, t_latch, deadline, live=True):
     monkeypatch.setattr(display_node, "now_ns", rig.now)
     node = DisplayNode.__new__(DisplayNode)
     node.stimulus_topic = "stimulus.main"
-    node.runtime = SimpleNamespace(receive=rig.receive)
+    node.runtime = SimpleNamespace(receive=rig.receive, figures={})
     node.presenter = SimpleNamespace(plan=lambda: SimpleNamespace(t_next=t_next, t_latch=t_latch), wait_deadline=lambda: deadline,
-                                     clock=SimpleNamespace(period_ns=P))
+                                     clock=SimpleNamespace(period_ns=P), timer=LatchTimer(1 * MS))
     node.current = stimulus(1, t_next - P)  # on the screen: the one for the refresh before
     node._stimulus_ns = rig.t - P if live else None
     return node
@@ -57,6 +58,7 @@ def test_the_stimulus_for_this_refresh_is_waited_for_when_it_comes_after_the_lat
     node = node_at(rig, monkeypatch, t_next, t_latch, deadline=t_next - 2 * MS)
     msg = node.take_stimulus()
     assert msg.seq == 2 and rig.t == t_latch + 2 * MS  # taken as it came, 1 ms before the deadline
+    assert node.presenter.timer.margin_ns == 1 * MS and "stimuli_late" not in node.runtime.figures
 
 
 def test_one_meant_for_an_earlier_refresh_is_drawn_once_the_deadline_has_come(monkeypatch):
@@ -67,6 +69,8 @@ def test_one_meant_for_an_earlier_refresh_is_drawn_once_the_deadline_has_come(mo
     msg = node.take_stimulus()
     assert msg.seq == 2  # the newest there was: the one for this refresh came too late for its render
     assert rig.t == t_next - 2 * MS
+    # counted, and the margin grows: the next latch comes earlier and waits longer after it
+    assert node.runtime.figures["stimuli_late"] == 1 and node.presenter.timer.margin_ns == 1 * MS + P // 8
 
 
 def test_no_wait_when_the_stimulus_for_this_refresh_is_there(monkeypatch):
@@ -75,6 +79,7 @@ def test_no_wait_when_the_stimulus_for_this_refresh_is_there(monkeypatch):
     rig.arrivals = [(t_latch - MS, stimulus(2, t_next))]
     node = node_at(rig, monkeypatch, t_next, t_latch, deadline=t_next - 2 * MS)
     assert node.take_stimulus().seq == 2 and rig.waits == [0] and rig.t == t_latch
+    assert node.presenter.timer.margin_ns == 1 * MS
 
 
 def test_no_wait_while_the_animator_is_silent(monkeypatch):

@@ -166,3 +166,18 @@ def test_the_render_p99_is_numpys_over_the_window():
         kept = np.array(renders[-300:])
         want = kept.max() if kept.size < 100 else np.percentile(kept, 99)
         assert abs(lt.p99_ns - want) <= 1, i
+
+
+def test_a_stimulus_after_the_wait_widens_the_margin_and_good_refreshes_take_it_back():
+    lt = LatchTimer(1 * MS, settle=10)
+    for _ in range(5):
+        lt.add(3 * MS)
+    lt.on_stimulus_missed(P)
+    assert lt.margin_ns == 1 * MS + P // 8  # the latch an eighth of a period earlier, the wait after it longer
+    assert lt.lead_ns(P) == 3 * MS + 1 * MS + P // 8
+    for _ in range(20):
+        lt.on_stimulus_missed(P)
+    assert lt.margin_ns == P  # never more than a period
+    for _ in range(10 * 200):
+        lt.on_refresh(late_ns=0, period_ns=P)
+    assert 1 * MS <= lt.margin_ns < 1 * MS + 10
