@@ -35,6 +35,10 @@ from rig.video import VideoReader, to_grey
 
 log = logging.getLogger(__name__)
 
+#: unreadable frames in a row after which the input counts as damaged: a header can claim any frame count,
+#: and its "missing" tail would otherwise run for ever
+UNREADABLE_IN_A_ROW = 1000
+
 __all__ = ["FileSource", "read_timestamps", "to_grey"]
 
 
@@ -122,6 +126,7 @@ class FileSource(FrameSource):
         self._ended = False
         self._due_frame = None  # a frame read but not due yet (realtime): served by a later read
         self._warned: set[str] = set()  # files already named in a warning (once each, not every loop)
+        self._unreadable = 0  # unreadable frames in a row
         self._t0 = time.monotonic_ns()
         self._file_t0 = None
         self._last_due = None
@@ -176,10 +181,15 @@ class FileSource(FrameSource):
             self._position += 1
             if f.pixels is None:  # skipped: its index left as a gap and in failed_frames
                 name = f.source if self._reader.kind == "images" else f"{f.source} frame {f.index}"
+                self._unreadable += 1
+                if self._unreadable > UNREADABLE_IN_A_ROW:
+                    raise SourceError(f"{self.path}: {self._unreadable} frames in a row cannot be read, from frame "
+                                      f"{self._position - self._unreadable}: the file is damaged")
                 self._warn_once(f"{name}", "%s: unreadable %s: frame %d skipped (a gap in the frame indices)", name,
                                 "image" if self._reader.kind == "images" else "frame", self._position - 1)
                 self.failed_frames.append(self._position - 1)
                 continue
+            self._unreadable = 0
             return f
 
     def read(self) -> CapturedFrame | None:

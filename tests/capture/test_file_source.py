@@ -271,3 +271,21 @@ def test_recording_segments_play_in_number_order_past_9999(tmp_path):
         write_timestamps(tmp_path / f"{name}.csv", [n])
     got = read_all(FileSource(str(tmp_path), realtime=False))
     assert [f.index for f in got] == [0, 1, 2]
+
+
+def test_an_input_that_stays_unreadable_ends_with_a_one_line_error(tmp_path, monkeypatch):
+    """A damaged header can claim any number of frames: past UNREADABLE_IN_A_ROW unreadable frames in a
+    row the source gives up, naming where they began, instead of serving gaps for ever."""
+    import capture.file_source as file_source
+
+    monkeypatch.setattr(file_source, "UNREADABLE_IN_A_ROW", 3)
+    for i in range(7):
+        cv2.imwrite(str(tmp_path / f"img_{i}.png"), np.full((8, 8), i * 30, np.uint8))
+    for i in (1, 3, 4, 5, 6):  # one gap that is read past, then four in a row
+        (tmp_path / f"img_{i}.png").write_bytes(b"corrupt")
+    src = FileSource(str(tmp_path), realtime=False)
+    src.open()
+    assert [src.read().index for _ in range(2)] == [0, 2]
+    with pytest.raises(SourceError, match=r": 4 frames in a row cannot be read, from frame 3: the file is damaged$"):
+        src.read()
+    src.close()
