@@ -2,10 +2,7 @@
 
 The sim camera's per-frame loops (:mod:`sim.raster`, the midline in :mod:`sim.fish`) are compiled
 with ``numba.njit(cache=True)`` so that a capture node does not compile them at every start. The cache
-folder follows the tracker's rule (the packages do not share code): ``$NUMBA_CACHE_DIR`` when set, else
-``$CACHE_DIRECTORY/numba`` (systemd's ``CacheDirectory=vfish``, which the rig's units set), else
-``$XDG_CACHE_HOME/vfish/numba``, else ``~/.cache/vfish/numba``; when that folder cannot be written, a
-private folder under the system's temporary directory.
+folder is :mod:`rig.numba_cache`'s, the tracker's too.
 
 The kernels are compiled without ``fastmath``: each does its arithmetic in the order of the numpy code
 it replaced, so the frames are the same to the bit.
@@ -13,39 +10,9 @@ it replaced, so the frames are the same to the bit.
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
+from rig.numba_cache import cache_dir, set_cache_dir  # noqa: F401 (cache_dir: where it is, for callers)
 
-
-def cache_dir() -> Path:
-    """The folder numba caches the sim's compiled code in (see the module docstring)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return Path(os.environ["NUMBA_CACHE_DIR"])
-    if os.environ.get("CACHE_DIRECTORY"):
-        return Path(os.environ["CACHE_DIRECTORY"].split(":")[0]) / "numba"
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]) / "vfish" / "numba"
-    return Path.home() / ".cache" / "vfish" / "numba"
-
-
-def _writable(path: Path) -> bool:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return False
-    return os.access(path, os.W_OK | os.X_OK)
-
-
-def _set_cache_dir() -> None:
-    path = cache_dir()
-    if not _writable(path):
-        path = Path(tempfile.gettempdir()) / f"vfish-numba-{os.getuid()}"
-        path.mkdir(mode=0o700, exist_ok=True)
-    os.environ["NUMBA_CACHE_DIR"] = str(path)
-
-
-_set_cache_dir()  # numba reads the folder when it is first imported
+set_cache_dir()  # numba reads the folder when it is first imported
 
 import numba  # noqa: E402
 

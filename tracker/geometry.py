@@ -8,49 +8,17 @@ call overhead. Each function is the one implementation of its step (no numpy twi
 inputs and call these. The module is over 400 lines because it holds every compiled kernel, so that
 they share one cache setting.
 
-Compiled code is cached on disk (``cache=True``) so a node does not compile at every start. The folder
-is ``$NUMBA_CACHE_DIR`` when set, else ``$CACHE_DIRECTORY/numba`` (systemd's ``CacheDirectory=vfish``, which
-the rig's units set), else ``$XDG_CACHE_HOME/vfish/numba``, else ``~/.cache/vfish/numba``; when that
-folder cannot be written, a private folder under the system's temporary directory.
+Compiled code is cached on disk (``cache=True``) so a node does not compile at every start, in
+:mod:`rig.numba_cache`'s folder (systemd's ``CacheDirectory=vfish`` under the rig's units).
 
 Points are (x, y) in image coordinates: pixels, x right, y down, (0, 0) the centre of the top-left pixel.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
+from rig.numba_cache import cache_dir, set_cache_dir  # noqa: F401 (cache_dir: where it is, for callers)
 
-
-def cache_dir() -> Path:
-    """The folder numba caches the tracker's compiled code in (see the module docstring)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return Path(os.environ["NUMBA_CACHE_DIR"])
-    if os.environ.get("CACHE_DIRECTORY"):
-        return Path(os.environ["CACHE_DIRECTORY"].split(":")[0]) / "numba"
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]) / "vfish" / "numba"
-    return Path.home() / ".cache" / "vfish" / "numba"
-
-
-def _writable(path: Path) -> bool:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        return False
-    return os.access(path, os.W_OK | os.X_OK)
-
-
-def _set_cache_dir() -> None:
-    path = cache_dir()
-    if not _writable(path):
-        path = Path(tempfile.gettempdir()) / f"vfish-numba-{os.getuid()}"
-        path.mkdir(mode=0o700, exist_ok=True)
-    os.environ["NUMBA_CACHE_DIR"] = str(path)
-
-
-_set_cache_dir()  # numba reads the folder when it is first imported
+set_cache_dir()  # numba reads the folder when it is first imported
 
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
