@@ -212,19 +212,11 @@ def load_tracker(config, fish) -> None:
     """Import the tracker and load its compiled code (numba's disk cache) in this process, by tracking a
     drawn fish the way the tracker node warms up: forked workers then start with it loaded."""
     import cv2
-    import numpy as np
 
-    from tracker.pipeline import Tracker
+    from tracker.pipeline import warm_up
 
     cv2.setNumThreads(1)  # no OpenCV thread pool in a process that forks
-    tracker = Tracker(config.tracker, fish)
-    tank, body = (200, 40) if config.tracker.polarity == "dark" else (40, 200)
-    for i in range(9):
-        frame = np.full((256, 320), tank, np.uint8)
-        if i >= 3:  # three empty frames for the background, then the fish
-            cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, body, -1)
-            cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, body, -1)
-        tracker.track(frame)
+    warm_up(config.tracker, fish)
 
 
 def dask_setup(worker=None) -> None:

@@ -25,6 +25,7 @@ from rig.node import NodeRuntime, run_node
 from rig.poses import Pose
 from rig.wire import now_ns
 from tracker.pipeline import Tracker
+from tracker.pipeline import warm_up as pipeline_warm_up
 
 #: most points of the ``contour`` a pose carries (for the console's view; ``vfish track`` keeps none)
 CONTOUR_POINTS = 64
@@ -52,19 +53,9 @@ def well_formed(pose) -> bool:
 
 
 def warm_up(config) -> None:
-    """Track a drawn fish a few times with a tracker of its own, and forget it: numba compiles the
-    tracker's geometry at its first call (25 s on the loaded 2-core VM with an empty cache; from its disk
-    cache, much less). Done before the node subscribes, so the camera starts only after it, and the run's
-    first frames are not skipped while the tracker compiles."""
-    tracker = Tracker(config.tracker, config.fish)
-    dark = config.tracker.polarity == "dark"
-    tank, fish = (200, 40) if dark else (40, 200)
-    for i in range(9):
-        frame = np.full((256, 320), tank, np.uint8)
-        if i >= 3:  # three empty frames for the background, then the fish
-            cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, fish, -1)
-            cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, fish, -1)
-        tracker.track(frame)
+    """The tracker's compiled code loaded before the node subscribes (:func:`tracker.pipeline.warm_up`),
+    so the camera starts only after it, and the run's first frames are not skipped while it compiles."""
+    pipeline_warm_up(config.tracker, config.fish)
 
 
 def check(config) -> None:

@@ -319,3 +319,17 @@ class Tracker:
                     area=float(blob.area))
         timings["confidence"] = clock() - t
         return pose
+
+
+def warm_up(tracker_config: TrackerConfig, fish: FishConfig) -> None:
+    """Track a drawn fish a few times with a tracker of its own, and forget it: numba compiles (or loads
+    from its disk cache) the tracker's geometry at its first call, 25 s on the loaded 2-core VM with an
+    empty cache. The tracker node does it before it subscribes, ``vfish track -j N`` before it forks."""
+    tracker = Tracker(tracker_config, fish)
+    tank, body = (200, 40) if tracker_config.polarity == "dark" else (40, 200)
+    for i in range(9):
+        frame = np.full((256, 320), tank, np.uint8)
+        if i >= 3:  # three empty frames for the background, then the fish
+            cv2.ellipse(frame, (140 + 3 * i, 128), (60, 9), 10, 0, 360, body, -1)
+            cv2.ellipse(frame, (80 + 3 * i, 128), (14, 5), 10, 0, 360, body, -1)
+        tracker.track(frame)

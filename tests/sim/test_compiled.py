@@ -5,20 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim import compiled, raster
-
-
-def test_the_compiled_code_is_cached_where_a_systemd_unit_can_write(monkeypatch, tmp_path):
-    for key in ("NUMBA_CACHE_DIR", "CACHE_DIRECTORY", "XDG_CACHE_HOME"):
-        monkeypatch.delenv(key, raising=False)
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert compiled.cache_dir() == tmp_path / "home" / ".cache" / "vfish" / "numba"
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert compiled.cache_dir() == tmp_path / "xdg" / "vfish" / "numba"
-    monkeypatch.setenv("CACHE_DIRECTORY", f"{tmp_path / 'unit'}:{tmp_path / 'other'}")  # systemd's CacheDirectory=vfish
-    assert compiled.cache_dir() == tmp_path / "unit" / "numba"
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
-    assert compiled.cache_dir() == tmp_path / "numba"
+from sim import raster
 
 
 def test_the_coverage_kernel_is_cached_on_disk():

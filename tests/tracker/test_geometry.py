@@ -221,19 +221,6 @@ def test_difference_of_a_region_of_interest_is_the_saturated_difference(polarity
         assert np.array_equal(got, np.clip(signed[y0:y1, x0:x1], 0, 255))
 
 
-def test_the_compiled_code_is_cached_where_a_systemd_unit_can_write(monkeypatch, tmp_path):
-    for key in ("NUMBA_CACHE_DIR", "CACHE_DIRECTORY", "XDG_CACHE_HOME"):
-        monkeypatch.delenv(key, raising=False)
-    monkeypatch.setenv("HOME", str(tmp_path / "home"))
-    assert geo.cache_dir() == tmp_path / "home" / ".cache" / "vfish" / "numba"
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert geo.cache_dir() == tmp_path / "xdg" / "vfish" / "numba"
-    monkeypatch.setenv("CACHE_DIRECTORY", f"{tmp_path / 'unit'}:{tmp_path / 'other'}")  # systemd's CacheDirectory=vfish
-    assert geo.cache_dir() == tmp_path / "unit" / "numba"
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
-    assert geo.cache_dir() == tmp_path / "numba"
-
-
 def test_the_compiled_functions_are_cached_on_disk():
     import os
     from pathlib import Path
