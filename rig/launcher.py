@@ -49,7 +49,7 @@ from rig.latency import ChainLatency, end_stage_for
 from rig.node import EXIT_CONFIG, PUBLISHES, control_endpoints, node_kind, nodes_in_run
 from rig.nodes import console_url, node_available
 from rig.overload import OverloadWatch, stage_input
-from rig.process import NodeProcess, print_stderr
+from rig.process import NodeProcess, node_env, print_stderr
 from rig.procstat import cpu_seconds, rss_mb
 from rig.riglock import claim_rig
 from rig.session import SessionRecord
@@ -68,20 +68,6 @@ def restart_delay(backoff_s: float, restarts: int) -> float:
     """The back-off (s) before restart number ``restarts + 1`` of a node: ``backoff_s`` doubled for each
     restart in a row before it, at most :data:`BACKOFF_CAP_S` (or ``backoff_s`` where that is longer)."""
     return min(max(BACKOFF_CAP_S, backoff_s), backoff_s * 2.0 ** min(int(restarts), 64))
-
-
-def node_env(env: dict, name: str) -> dict:
-    """A node's environment: ``env`` and ``VFISH_NICE``, the priority its systemd unit gives it
-    (:data:`rig.systemd.NICE`: display -10, capture, tracker and animator -5), so that a rig the
-    launcher starts is scheduled as the installed one is; the node takes it as it starts
-    (:func:`rig.node.take_priority`). ``VFISH_NICE=off`` in the launcher's environment keeps every
-    node at the launcher's priority."""
-    from rig.systemd import NICE
-
-    if env.get("VFISH_NICE") == "off":
-        return env
-    nice = NICE.get(name.split(".", 1)[0], 0)
-    return {**env, "VFISH_NICE": str(nice)} if nice else {k: v for k, v in env.items() if k != "VFISH_NICE"}
 
 
 class Launcher:

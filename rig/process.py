@@ -168,3 +168,17 @@ def print_stderr(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
     except (OSError, ValueError):
         pass
+
+
+def node_env(env: dict, name: str) -> dict:
+    """A node's environment: ``env`` and ``VFISH_NICE``, the priority its systemd unit gives it
+    (:data:`rig.systemd.NICE`: display -10, capture, tracker and animator -5), so that a rig the
+    launcher starts is scheduled as the installed one is; the node takes it as it starts
+    (:func:`rig.node.take_priority`). ``VFISH_NICE=off`` in the launcher's environment keeps every
+    node at the launcher's priority."""
+    from rig.systemd import NICE
+
+    if env.get("VFISH_NICE") == "off":
+        return env
+    nice = NICE.get(name.split(".", 1)[0], 0)
+    return {**env, "VFISH_NICE": str(nice)} if nice else {k: v for k, v in env.items() if k != "VFISH_NICE"}

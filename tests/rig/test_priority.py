@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from rig.launcher import node_env
+from rig.process import node_env
 from rig.systemd import NICE
 
 
